@@ -1,0 +1,117 @@
+"""Configuration dataclasses of the whole-body IK: costs, limits, budgets."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+# Self-collision pairs that matter for manipulation near the body (issue 2): hands and
+# forearms against torso, pelvis and thighs; hand against hand; knee against knee; foot
+# against foot. Names are the collision geoms of mjlab's G1. Each entry is a pair of geom
+# groups; every geom of the first is kept away from every geom of the second.
+_ARM = ("{s}_hand_collision", "{s}_wrist_collision", "{s}_elbow_yaw_collision")
+_BODY = ("torso_collision", "pelvis_collision", "left_thigh_collision", "right_thigh_collision")
+
+
+def _arm(side: str) -> tuple[str, ...]:
+    return tuple(name.format(s=side) for name in _ARM)
+
+
+DEFAULT_COLLISION_PAIRS: tuple[tuple[tuple[str, ...], tuple[str, ...]], ...] = (
+    (_arm("left"), _BODY),
+    (_arm("right"), _BODY),
+    (("left_hand_collision", "left_wrist_collision"),
+     ("right_hand_collision", "right_wrist_collision")),
+    (("left_shin_collision", "left_linkage_brace_collision"),
+     ("right_shin_collision", "right_linkage_brace_collision")),
+    # The inner edge and centre line of each sole (capsules 1, 2, 4 on the left foot face
+    # the right foot; 7, 6, 4 on the right foot face the left).
+    (("left_foot1_collision", "left_foot2_collision", "left_foot4_collision"),
+     ("right_foot7_collision", "right_foot6_collision", "right_foot4_collision")),
+)
+
+
+@dataclass
+class KeypointCost:
+    """Weights of one keypoint's ``FrameTask``: cost per metre and per radian of error."""
+
+    position: float = 1.0
+    orientation: float = 0.5
+
+
+def _default_keypoint_costs() -> dict[str, KeypointCost]:
+    return {
+        "pelvis": KeypointCost(1.0, 0.5),
+        "left_gripper": KeypointCost(1.0, 0.5),
+        "right_gripper": KeypointCost(1.0, 0.5),
+        "left_foot": KeypointCost(1.0, 0.5),
+        "right_foot": KeypointCost(1.0, 0.5),
+    }
+
+
+@dataclass
+class CollisionConfig:
+    """``mink.CollisionAvoidanceLimit`` on :data:`DEFAULT_COLLISION_PAIRS`."""
+
+    enabled: bool = True
+    margin: float = 0.02
+    """Minimum distance kept between the geoms of a pair, metres."""
+    detection_distance: float = 0.06
+    """Pairs closer than this enter the QP as constraints."""
+    gain: float = 0.85
+    pairs: tuple[tuple[tuple[str, ...], tuple[str, ...]], ...] = DEFAULT_COLLISION_PAIRS
+
+
+@dataclass
+class StreamingConfig:
+    """Live preview: warm-started from the previous frame, a fixed budget per frame."""
+
+    iterations: int = 2
+
+
+@dataclass
+class BatchConfig:
+    """Offline: iterate every frame to a tolerance, then smooth in the task null space."""
+
+    max_iterations: int = 30
+    first_frame_iterations: int = 200
+    position_tolerance: float = 2e-4
+    """Stop iterating once every keypoint is this close (metres) ..."""
+    orientation_tolerance: float = 2e-3
+    """... and this well aligned (radians), or when a step improves less than ``min_improvement``."""
+    min_improvement: float = 1e-6
+    smoothing_window: float = 0.06
+    """Width (s) of the moving average that the null-space smoothing pass pulls toward; 0 off."""
+    smoothing_posture_cost: float = 0.05
+    smoothing_iterations: int = 5
+
+
+@dataclass
+class FeasibilityConfig:
+    """When a frame counts as unreachable for the robot."""
+
+    max_position_error: float = 0.03
+    max_orientation_error_deg: float = 15.0
+    joint_limit_tolerance: float = 1e-3
+    """A joint within this many radians of a limit counts as at its limit."""
+    collision_report_distance: float = 0.1
+    """Self-collision distances are measured up to this bound (farther reads as this)."""
+
+
+@dataclass
+class IKConfig:
+    """Everything the whole-body IK needs besides the robot model."""
+
+    keypoint_costs: dict[str, KeypointCost] = field(default_factory=_default_keypoint_costs)
+    posture_cost: float = 3e-3
+    """Pull toward the natural posture, per radian (small: it only resolves redundancy)."""
+    lm_damping: float = 1e-3
+    """Levenberg-Marquardt damping of the frame tasks: keeps steps sane near singularities."""
+    solver: str = "daqp"
+    limit_gain: float = 0.95
+    collision: CollisionConfig = field(default_factory=CollisionConfig)
+    streaming: StreamingConfig = field(default_factory=StreamingConfig)
+    batch: BatchConfig = field(default_factory=BatchConfig)
+    feasibility: FeasibilityConfig = field(default_factory=FeasibilityConfig)
+    pelvis_height_scale: float = 1.0
+    """Robot standing pelvis height over the demonstrator's (from calibration)."""
+    floor_height: float = 0.0

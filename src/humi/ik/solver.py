@@ -1,0 +1,343 @@
+r"""Whole-body IK for the G1 on five unscaled keypoint targets, with mink.
+
+Each iteration solves mink's differential-IK quadratic program
+
+.. math::
+
+    \min_{\Delta q}\; \sum_{k=1}^{5} \lVert W_k (J_k \Delta q + e_k) \rVert^2
+      + c_p^2 \lVert \Delta q - (q_\mathrm{nat} \ominus q) \rVert^2_{\text{joints}}
+      + \mu \lVert \Delta q \rVert^2
+    \quad \text{s.t.}\quad q \oplus \Delta q \in [q_{\min}, q_{\max}],\;
+      d_{ij} + n_{ij}^\top J_{ij} \Delta q \ge d_\mathrm{margin},\;
+      \Delta q_\mathrm{wrist\,yaw} = 0
+
+(five ``FrameTask`` errors :math:`e_k` in :math:`\mathfrak{se}(3)`, a ``PostureTask``,
+``ConfigurationLimit``, ``CollisionAvoidanceLimit`` linearised on the near geom pairs, and a
+``DofFreezingTask`` equality constraint that holds the gripper-driving wrist-yaw joints at
+zero), then integrates :math:`q \leftarrow q \oplus \Delta q`.
+
+Two modes share the solver:
+
+* **streaming** (:meth:`WholeBodyIK.stream`): warm-started from the previous frame, a fixed
+  number of iterations, for the live preview;
+* **batch** (:meth:`WholeBodyIK.solve_batch`): every frame iterated to a tolerance, then a
+  null-space smoothing pass re-solves each frame from the moving average of its neighbours,
+  with the posture task pulling toward that average, so redundant directions and unreachable
+  frames change smoothly while reachable targets stay at tolerance.
+"""
+
+from __future__ import annotations
+
+import time as _time
+from dataclasses import dataclass
+
+import mink
+import mujoco
+import numpy as np
+from tqdm import tqdm
+
+from humi.errors import HumiError
+from humi.geometry import quat_make_continuous
+from humi.ik.config import IKConfig
+from humi.ik.feasibility import FeasibilityMonitor, FeasibilityReport, FrameFeasibility
+from humi.ik.targets import KeypointTargets
+from humi.robot import G1Robot, default_robot
+
+# mink's QP is posed in velocities; the integration step only rescales them. The limits'
+# bounds scale by 1/dt as well, so any positive value gives the same Δq.
+_DT = 1.0
+
+
+@dataclass
+class IKResult:
+    """A solved trajectory and its feasibility."""
+
+    targets: KeypointTargets
+    """The targets actually solved for (pelvis height already scaled)."""
+    qpos: np.ndarray
+    """(T, nq) MuJoCo configurations: base position, wxyz base orientation, 29 joints."""
+    report: FeasibilityReport
+    iterations: np.ndarray
+    """(T,) solver iterations spent per frame."""
+    solve_seconds: float
+    """Wall time of the solve alone (no model loading or I/O)."""
+
+    @property
+    def time(self) -> np.ndarray:
+        return self.targets.time
+
+    @property
+    def frames_per_second(self) -> float:
+        return float(len(self.qpos) / self.solve_seconds) if self.solve_seconds > 0 else 0.0
+
+
+class WholeBodyIK:
+    """The G1 whole-body IK on the five keypoints (see the module docstring for the math)."""
+
+    def __init__(self, robot: G1Robot | None = None, config: IKConfig | None = None) -> None:
+        self.robot = robot or default_robot()
+        self.config = config or IKConfig()
+        cfg = self.config
+        model = self.robot.model
+        missing = set(self.robot.keypoint_names) - set(cfg.keypoint_costs)
+        if missing:
+            raise HumiError(f"IK config has no cost for keypoints {sorted(missing)}")
+        self.configuration = mink.Configuration(model, q=self.robot.natural_qpos.copy())
+        self.frame_tasks = [
+            mink.FrameTask(
+                frame_name=k.frame_name,
+                frame_type=k.frame_type,
+                position_cost=cfg.keypoint_costs[k.name].position,
+                orientation_cost=cfg.keypoint_costs[k.name].orientation,
+                lm_damping=cfg.lm_damping,
+            )
+            for k in self.robot.keypoints
+        ]
+        self.posture_task = mink.PostureTask(model, cost=cfg.posture_cost)
+        self.posture_task.set_target(self.robot.natural_qpos)
+        self.tasks: list[mink.Task] = [*self.frame_tasks, self.posture_task]
+        self.limits: list[mink.Limit] = [mink.ConfigurationLimit(model, gain=cfg.limit_gain)]
+        if cfg.collision.enabled:
+            self.limits.append(
+                mink.CollisionAvoidanceLimit(
+                    model,
+                    geom_pairs=[(list(a), list(b)) for a, b in cfg.collision.pairs],
+                    gain=cfg.collision.gain,
+                    minimum_distance_from_collisions=cfg.collision.margin,
+                    collision_detection_distance=cfg.collision.detection_distance,
+                )
+            )
+        self.constraints = [
+            mink.DofFreezingTask(model, dof_indices=[int(i) for i in self.robot.gripper_dof_adr])
+        ]
+        self.monitor = FeasibilityMonitor(self.robot, cfg.collision, cfg.feasibility)
+        self._target_pos = np.full((len(self.frame_tasks), 3), np.nan)
+        self._target_quat = np.full((len(self.frame_tasks), 4), np.nan)
+        self._has_target = np.zeros(len(self.frame_tasks), dtype=bool)
+        self._started = False
+
+    # ----------------------------------------------------------------------------- state
+
+    @property
+    def qpos(self) -> np.ndarray:
+        return self.configuration.q.copy()
+
+    def reset(self, qpos: np.ndarray | None = None) -> None:
+        """Forget targets and return to ``qpos`` (default: the natural posture)."""
+        q = self.robot.natural_qpos if qpos is None else qpos
+        self.configuration.update(np.asarray(q, dtype=float).copy())
+        self._has_target[:] = False
+        self._started = False
+
+    def set_targets(self, pos: np.ndarray, quat: np.ndarray, valid: np.ndarray | None = None
+                    ) -> None:
+        """Set the frame-task targets of the valid keypoints; invalid ones hold their last.
+
+        A keypoint that never had a valid target holds the robot's current frame pose.
+        """
+        valid = np.ones(len(pos), dtype=bool) if valid is None else np.asarray(valid, bool)
+        for i, task in enumerate(self.frame_tasks):
+            if valid[i]:
+                self._target_pos[i] = pos[i]
+                self._target_quat[i] = quat[i]
+                self._has_target[i] = True
+                task.set_target(mink.SE3(wxyz_xyz=np.concatenate([quat[i], pos[i]])))
+            elif not self._has_target[i]:
+                task.set_target_from_configuration(self.configuration)
+                fp, fq = self.monitor.keypoint_poses(self.configuration.data)
+                self._target_pos[i], self._target_quat[i] = fp[i], fq[i]
+
+    def _place_at_pelvis_target(self) -> None:
+        """Natural posture placed at the pelvis target: a sane start for a first frame."""
+        q = self.robot.natural_qpos.copy()
+        pelvis = self.robot.keypoint_names.index("pelvis")
+        if self._has_target[pelvis]:
+            q[:3] = self._target_pos[pelvis]
+            q[3:7] = self._target_quat[pelvis]
+        self.configuration.update(q)
+
+    # ----------------------------------------------------------------------------- solving
+
+    def _step(self) -> None:
+        velocity = mink.solve_ik(
+            self.configuration,
+            self.tasks,
+            _DT,
+            solver=self.config.solver,
+            damping=1e-12,
+            limits=self.limits,
+            constraints=self.constraints,
+        )
+        self.configuration.integrate_inplace(velocity, _DT)
+
+    def _max_errors(self) -> tuple[float, float]:
+        """Largest position (m) and orientation (rad) frame-task error over valid keypoints."""
+        pos_err, ori_err = 0.0, 0.0
+        for i, task in enumerate(self.frame_tasks):
+            if self._has_target[i]:
+                e = task.compute_error(self.configuration)
+                pos_err = max(pos_err, float(np.linalg.norm(e[:3])))
+                ori_err = max(ori_err, float(np.linalg.norm(e[3:])))
+        return pos_err, ori_err
+
+    def iterate(self, max_iterations: int, position_tolerance: float = 0.0,
+                orientation_tolerance: float = 0.0, min_improvement: float = 0.0) -> int:
+        """Solve up to ``max_iterations`` QPs; stop early at tolerance or on stagnation.
+
+        Returns the number of iterations spent. With zero tolerances this is a fixed budget
+        (no error evaluation at all, the streaming mode).
+        """
+        check = position_tolerance > 0.0 or orientation_tolerance > 0.0
+        prev = np.inf
+        for it in range(1, max_iterations + 1):
+            try:
+                self._step()
+            except mink.NoSolutionFound:
+                # Infeasible QP (e.g. a start inside a collision margin): keep the last
+                # configuration rather than inventing one; the report flags the frame.
+                return it
+            if check:
+                pos_err, ori_err = self._max_errors()
+                if pos_err <= position_tolerance and ori_err <= orientation_tolerance:
+                    return it
+                score = pos_err + 0.1 * ori_err
+                if prev - score < min_improvement:
+                    return it
+                prev = score
+        return max_iterations
+
+    def evaluate(self) -> FrameFeasibility:
+        """Feasibility of the current configuration against the current targets."""
+        return self.monitor.evaluate(
+            self.configuration.data, self._target_pos, self._target_quat, self._has_target
+        )
+
+    def stream(self, pos: np.ndarray, quat: np.ndarray, valid: np.ndarray | None = None
+               ) -> np.ndarray:
+        """One live frame: set targets, spend the streaming budget, return ``qpos``.
+
+        Warm-started from the previous frame; the first frame starts from the natural
+        posture at the pelvis target and gets the batch first-frame budget.
+        """
+        self.set_targets(pos, quat, valid)
+        if not self._started:
+            self._place_at_pelvis_target()
+            b = self.config.batch
+            self.iterate(b.first_frame_iterations, b.position_tolerance,
+                         b.orientation_tolerance, b.min_improvement)
+            self._started = True
+        else:
+            self.iterate(self.config.streaming.iterations)
+        return self.configuration.q.copy()
+
+    def scaled_targets(self, targets: KeypointTargets) -> KeypointTargets:
+        """Targets with the configured pelvis height scale applied (and nothing else)."""
+        if self.config.pelvis_height_scale == 1.0:
+            return targets
+        return targets.with_pelvis_height_scaled(
+            self.config.pelvis_height_scale, self.config.floor_height
+        )
+
+    def solve_streaming(self, targets: KeypointTargets) -> IKResult:
+        """Run a whole clip through the streaming mode (what the preview would show)."""
+        targets = self.scaled_targets(targets)
+        self.reset()
+        qpos = np.empty((targets.num_frames, self.robot.model.nq))
+        frames: list[FrameFeasibility] = []
+        iterations = np.full(targets.num_frames, self.config.streaming.iterations)
+        start = _time.perf_counter()
+        for t in range(targets.num_frames):
+            qpos[t] = self.stream(targets.pos[t], targets.quat[t], targets.valid[t])
+            frames.append(self.evaluate())
+        elapsed = _time.perf_counter() - start
+        return self._result(targets, qpos, frames, iterations, elapsed)
+
+    def solve_batch(self, targets: KeypointTargets, progress: bool = False) -> IKResult:
+        """Solve every frame to tolerance, then smooth in the task null space."""
+        targets = self.scaled_targets(targets)
+        b = self.config.batch
+        n = targets.num_frames
+        qpos = np.empty((n, self.robot.model.nq))
+        iterations = np.zeros(n, dtype=int)
+        self.reset()
+        start = _time.perf_counter()
+        bar = tqdm(total=n, desc="batch IK", unit="frame", disable=not progress, leave=False)
+        for t in range(n):
+            self.set_targets(targets.pos[t], targets.quat[t], targets.valid[t])
+            if t == 0:
+                self._place_at_pelvis_target()
+            budget = b.first_frame_iterations if t == 0 else b.max_iterations
+            iterations[t] = self.iterate(budget, b.position_tolerance, b.orientation_tolerance,
+                                         b.min_improvement)
+            qpos[t] = self.configuration.q
+            bar.update()
+        bar.close()
+        qpos[:, 3:7] = quat_make_continuous(qpos[:, 3:7])
+        if b.smoothing_window > 0 and n > 2:
+            qpos, extra = self._smooth(targets, qpos, progress)
+            iterations += extra
+        frames = []
+        for t in range(n):
+            self.set_targets(targets.pos[t], targets.quat[t], targets.valid[t])
+            self.configuration.update(qpos[t])
+            frames.append(self.evaluate())
+        elapsed = _time.perf_counter() - start
+        self.posture_task.set_target(self.robot.natural_qpos)
+        return self._result(targets, qpos, frames, iterations, elapsed)
+
+    def _smooth(self, targets: KeypointTargets, qpos: np.ndarray, progress: bool
+                ) -> tuple[np.ndarray, np.ndarray]:
+        b = self.config.batch
+        n = len(qpos)
+        dt = float(np.median(np.diff(targets.time)))
+        half = max(1, int(round(b.smoothing_window / dt / 2)))
+        joints = self.robot.joint_qpos_adr
+        # Moving average of the joint angles (the base follows the pelvis task exactly).
+        padded = np.pad(qpos[:, joints], ((half, half), (0, 0)), mode="edge")
+        kernel = np.ones(2 * half + 1) / (2 * half + 1)
+        averaged = np.stack([np.convolve(padded[:, j], kernel, "valid")
+                             for j in range(len(joints))], axis=1)
+        out = qpos.copy()
+        extra = np.zeros(n, dtype=int)
+        saved_cost = self.posture_task.cost.copy()
+        self.posture_task.set_cost(b.smoothing_posture_cost)
+        bar = tqdm(total=n, desc="smoothing", unit="frame", disable=not progress, leave=False)
+        for t in range(n):
+            start_q = qpos[t].copy()
+            start_q[joints] = averaged[t]
+            self.set_targets(targets.pos[t], targets.quat[t], targets.valid[t])
+            self.posture_task.set_target(start_q)
+            self.configuration.update(start_q)
+            extra[t] = self.iterate(b.smoothing_iterations, b.position_tolerance,
+                                    b.orientation_tolerance, b.min_improvement)
+            out[t] = self.configuration.q
+            bar.update()
+        bar.close()
+        self.posture_task.cost[:] = saved_cost
+        out[:, 3:7] = quat_make_continuous(out[:, 3:7])
+        return out, extra
+
+    def _result(self, targets: KeypointTargets, qpos: np.ndarray,
+                frames: list[FrameFeasibility], iterations: np.ndarray,
+                elapsed: float) -> IKResult:
+        joint_pos = qpos[:, self.robot.joint_qpos_adr]
+        lim = self.robot.joint_limits
+        violations = int(np.sum((joint_pos < lim[:, 0] - 1e-6) | (joint_pos > lim[:, 1] + 1e-6)))
+        report = FeasibilityReport.from_frames(
+            targets.time, frames, violations, self.robot.joint_names
+        )
+        return IKResult(targets, qpos, report, iterations, elapsed)
+
+
+def forward_keypoints(robot: G1Robot, qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(T, 5, 3) positions and (T, 5, 4) wxyz orientations of the keypoints for ``qpos``."""
+    monitor = FeasibilityMonitor(robot, IKConfig().collision, IKConfig().feasibility)
+    data = mujoco.MjData(robot.model)
+    qpos = np.atleast_2d(qpos)
+    pos = np.empty((len(qpos), len(robot.keypoints), 3))
+    quat = np.empty((len(qpos), len(robot.keypoints), 4))
+    for t, q in enumerate(qpos):
+        data.qpos[:] = q
+        mujoco.mj_kinematics(robot.model, data)
+        pos[t], quat[t] = monitor.keypoint_poses(data)
+    return pos, quat

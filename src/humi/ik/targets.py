@@ -1,0 +1,177 @@
+"""Keypoint targets: timestamped world poses of the five robot frames.
+
+This is what every source (trackers, BVH mocap, a recorded session) hands to the IK, and
+the ``.npz`` keypoint-target file that ``humi retarget`` accepts:
+
+=========  ==========  ==================================================
+key        shape       meaning
+=========  ==========  ==================================================
+time       (T,)        seconds, strictly increasing
+keypoints  (5,)        names, in :data:`humi.robot.KEYPOINT_NAMES` order
+pos        (T, 5, 3)   frame positions in the z-up world, metres
+quat       (T, 5, 4)   frame orientations, wxyz
+valid      (T, 5)      optional; False where a tracker had no pose
+=========  ==========  ==================================================
+"""
+
+from __future__ import annotations
+
+import zipfile
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from humi.errors import HumiError
+from humi.geometry import quat_make_continuous, quat_slerp
+from humi.robot import KEYPOINT_NAMES
+
+SCHEMA = "humi.keypoint_targets/1"
+
+
+@dataclass(frozen=True)
+class KeypointTargets:
+    """World poses of the five keypoint frames over time (already offset to robot frames)."""
+
+    time: np.ndarray
+    pos: np.ndarray
+    quat: np.ndarray
+    valid: np.ndarray
+    keypoints: tuple[str, ...] = KEYPOINT_NAMES
+
+    def __post_init__(self) -> None:
+        self.check()
+
+    @classmethod
+    def create(
+        cls,
+        time: np.ndarray,
+        pos: np.ndarray,
+        quat: np.ndarray,
+        valid: np.ndarray | None = None,
+        keypoints: tuple[str, ...] = KEYPOINT_NAMES,
+    ) -> KeypointTargets:
+        """Targets with quaternions normalised and made sign-continuous in time."""
+        pos = np.asarray(pos, dtype=float)
+        quat = np.asarray(quat, dtype=float)
+        if valid is None:
+            valid = np.ones(pos.shape[:2], dtype=bool)
+        if quat.ndim == 3 and quat.shape[-1] == 4:
+            norm = np.linalg.norm(quat, axis=-1, keepdims=True)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                quat = quat_make_continuous(quat / norm)
+        return cls(np.asarray(time, dtype=float), pos, quat, np.asarray(valid, dtype=bool),
+                   tuple(keypoints))
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.time.shape[0])
+
+    def check(self) -> None:
+        """Raise :class:`HumiError` naming the first problem found."""
+        if tuple(self.keypoints) != KEYPOINT_NAMES:
+            raise HumiError(
+                f"keypoints must be {list(KEYPOINT_NAMES)} in that order, got {list(self.keypoints)}"
+            )
+        t = self.time
+        if t.ndim != 1 or t.shape[0] < 1:
+            raise HumiError(f"time must have shape (T,) with T >= 1, got {t.shape}")
+        n, k = t.shape[0], len(KEYPOINT_NAMES)
+        for name, arr, shape in (
+            ("pos", self.pos, (n, k, 3)),
+            ("quat", self.quat, (n, k, 4)),
+            ("valid", self.valid, (n, k)),
+        ):
+            if arr.shape != shape:
+                raise HumiError(f"{name} must have shape {shape} (T={n}), got {arr.shape}")
+        if not np.all(np.isfinite(t)):
+            raise HumiError("time contains NaN or infinite values")
+        if n > 1 and np.any(np.diff(t) <= 0):
+            raise HumiError("time must be strictly increasing")
+        v = self.valid
+        bad = ~np.isfinite(self.pos).all(-1) | ~np.isfinite(self.quat).all(-1)
+        if np.any(bad & v):
+            f, kp = np.argwhere(bad & v)[0]
+            raise HumiError(
+                f"NaN or infinite target at frame {f} for {KEYPOINT_NAMES[kp]} "
+                f"(mark it invalid instead)"
+            )
+        norms = np.linalg.norm(self.quat, axis=-1)
+        if np.any(v & (np.abs(norms - 1.0) > 1e-3)):
+            f, kp = np.argwhere(v & (np.abs(norms - 1.0) > 1e-3))[0]
+            raise HumiError(f"quaternion at frame {f} for {KEYPOINT_NAMES[kp]} is not unit-norm")
+        if not np.any(v):
+            raise HumiError("no valid target in any frame")
+
+    def with_pelvis_height_scaled(self, scale: float, floor_height: float = 0.0) -> KeypointTargets:
+        r"""Scale only the pelvis height above the floor: :math:`z' = z_f + s\,(z - z_f)`.
+
+        HuMI keeps every tracker pose unscaled (the robot must reach the real objects);
+        the pelvis height alone is scaled by robot over demonstrator standing height.
+        """
+        if not np.isfinite(scale) or scale <= 0:
+            raise HumiError(f"pelvis height scale must be positive, got {scale}")
+        pos = self.pos.copy()
+        pelvis = KEYPOINT_NAMES.index("pelvis")
+        pos[:, pelvis, 2] = floor_height + scale * (pos[:, pelvis, 2] - floor_height)
+        return replace(self, pos=pos)
+
+    def resampled(self, fps: float) -> KeypointTargets:
+        """Targets at a uniform rate over the same span (linear positions, slerp rotations).
+
+        A keypoint is valid at a new sample only where both neighbouring samples were.
+        """
+        if fps <= 0:
+            raise HumiError(f"fps must be positive, got {fps}")
+        t0, t1 = self.time[0], self.time[-1]
+        n = int(np.floor((t1 - t0) * fps + 1e-9)) + 1
+        new_t = t0 + np.arange(n) / fps
+        if self.num_frames == 1:
+            return replace(self, time=new_t[:1])
+        hi = np.clip(np.searchsorted(self.time, new_t, side="right"), 1, self.num_frames - 1)
+        lo = hi - 1
+        frac = np.clip((new_t - self.time[lo]) / (self.time[hi] - self.time[lo]), 0.0, 1.0)
+        f = frac[:, None, None]
+        pos = (1.0 - f) * self.pos[lo] + f * self.pos[hi]
+        quat = quat_slerp(
+            np.nan_to_num(self.quat[lo], nan=0.5), np.nan_to_num(self.quat[hi], nan=0.5),
+            np.broadcast_to(frac[:, None], (n, len(KEYPOINT_NAMES))),
+        )
+        valid = self.valid[lo] & self.valid[hi]
+        pos[~valid] = np.nan
+        quat[~valid] = np.nan
+        return KeypointTargets(new_t, pos, quat, valid, self.keypoints)
+
+    def save(self, path: str | Path) -> None:
+        """Write the keypoint-target ``.npz`` described in the module docstring."""
+        np.savez(
+            path,
+            schema=SCHEMA,
+            time=self.time,
+            keypoints=np.array(self.keypoints),
+            pos=self.pos,
+            quat=self.quat,
+            valid=self.valid,
+        )
+
+    @classmethod
+    def load(cls, path: str | Path) -> KeypointTargets:
+        """Read a keypoint-target ``.npz``; any defect is a :class:`HumiError`."""
+        path = Path(path)
+        if not path.is_file():
+            raise HumiError(f"{path}: no such file")
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                missing = [k for k in ("time", "keypoints", "pos", "quat") if k not in data]
+                if missing:
+                    raise HumiError(f"{path}: keypoint file lacks {missing}")
+                arrays = {k: data[k] for k in data.files}
+        except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
+            raise HumiError(f"{path}: not a readable .npz file ({exc})") from None
+        names = tuple(str(n) for n in np.atleast_1d(arrays["keypoints"]))
+        try:
+            return cls.create(
+                arrays["time"], arrays["pos"], arrays["quat"], arrays.get("valid"), names
+            )
+        except HumiError as exc:
+            raise HumiError(f"{path}: {exc}") from None
