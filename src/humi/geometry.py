@@ -210,3 +210,24 @@ def pose_compose(
         np.asarray(pos_a, dtype=float) + quat_rotate(quat_a, pos_b),
         quat_multiply(quat_a, quat_b),
     )
+
+
+def quat_between(a: ArrayLike, b: ArrayLike) -> Array:
+    r"""Shortest-arc rotation taking direction ``a`` to direction ``b`` (``(..., 3)``).
+
+    :math:`q \propto (1 + \hat a \cdot \hat b,\; \hat a \times \hat b)`; for opposite
+    directions, a half turn about an axis perpendicular to ``a``.
+    """
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    a = a / np.linalg.norm(a, axis=-1, keepdims=True)
+    b = b / np.linalg.norm(b, axis=-1, keepdims=True)
+    w = 1.0 + np.sum(a * b, axis=-1, keepdims=True)
+    q = np.concatenate([w, np.cross(a, b)], axis=-1)
+    opposite = w[..., 0] < 1e-9
+    if np.any(opposite):
+        helper = np.where(np.abs(a[..., :1]) < 0.9, [1.0, 0.0, 0.0], [0.0, 1.0, 0.0])
+        axis = np.cross(a, helper)
+        axis /= np.linalg.norm(axis, axis=-1, keepdims=True)
+        q = np.where(opposite[..., None], np.concatenate([np.zeros_like(w), axis], -1), q)
+    return quat_normalize(q)

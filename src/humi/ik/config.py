@@ -79,6 +79,8 @@ class BatchConfig:
     orientation_tolerance: float = 2e-3
     """... and this well aligned (radians), or when a step improves less than ``min_improvement``."""
     min_improvement: float = 1e-6
+    separation_iterations: int = 10
+    """Iterations a frame may spend restoring the collision margin before it may stop."""
     smoothing_window: float = 0.06
     """Width (s) of the moving average that the null-space smoothing pass pulls toward; 0 off."""
     smoothing_posture_cost: float = 0.05
@@ -108,6 +110,9 @@ class IKConfig:
     """Levenberg-Marquardt damping of the frame tasks: keeps steps sane near singularities."""
     solver: str = "daqp"
     limit_gain: float = 0.95
+    max_joint_step: float = 0.2
+    """Largest change of any joint in one iteration, radians: a trust region that keeps the
+    linearised collision constraints valid (a bigger step can tunnel one geom through another)."""
     collision: CollisionConfig = field(default_factory=CollisionConfig)
     streaming: StreamingConfig = field(default_factory=StreamingConfig)
     batch: BatchConfig = field(default_factory=BatchConfig)

@@ -48,6 +48,36 @@ from humi.robot import G1Robot, default_robot
 _DT = 1.0
 
 
+class SeparatingCollisionLimit(mink.CollisionAvoidanceLimit):
+    r"""mink's collision limit, plus recovery for pairs already inside the margin.
+
+    mink bounds the approach of a pair by :math:`\gamma (d - d_m)` while it is outside the
+    margin and forbids approach (bound 0) once inside. The linearisation errs at second
+    order, so over many iterations on an unreachable target a pair can creep inside and
+    stay there. Here a pair inside the margin must separate by
+    :math:`\min(\gamma (d_m - d), s_{\max})` per iteration instead, so the margin is
+    restored rather than merely defended.
+    """
+
+    max_separation_step: float = 0.005
+
+    def compute_qp_inequalities(self, configuration: mink.Configuration, dt: float
+                                ) -> mink.Constraint:
+        constraint = super().compute_qp_inequalities(configuration, dt)
+        G, h = constraint.G, constraint.h
+        if G is None or h is None:
+            return constraint
+        inside = np.flatnonzero((h <= self.bound_relaxation) & np.any(G != 0.0, axis=1))
+        for row in inside:
+            g1, g2 = self.geom_id_pairs[row]
+            d = mujoco.mj_geomDistance(self.model, configuration.data, g1, g2,
+                                       self.collision_detection_distance, self._fromto)
+            push = min(self.gain * (self.minimum_distance_from_collisions - d),
+                       self.max_separation_step)
+            h[row] = -push / dt
+        return constraint
+
+
 @dataclass
 class IKResult:
     """A solved trajectory and its feasibility."""
@@ -96,10 +126,13 @@ class WholeBodyIK:
         self.posture_task = mink.PostureTask(model, cost=cfg.posture_cost)
         self.posture_task.set_target(self.robot.natural_qpos)
         self.tasks: list[mink.Task] = [*self.frame_tasks, self.posture_task]
-        self.limits: list[mink.Limit] = [mink.ConfigurationLimit(model, gain=cfg.limit_gain)]
+        self.limits: list[mink.Limit] = [
+            mink.ConfigurationLimit(model, gain=cfg.limit_gain),
+            mink.VelocityLimit(model, {n: cfg.max_joint_step / _DT for n in self.robot.joint_names}),
+        ]
         if cfg.collision.enabled:
             self.limits.append(
-                mink.CollisionAvoidanceLimit(
+                SeparatingCollisionLimit(
                     model,
                     geom_pairs=[(list(a), list(b)) for a, b in cfg.collision.pairs],
                     gain=cfg.collision.gain,
@@ -181,9 +214,12 @@ class WholeBodyIK:
         return pos_err, ori_err
 
     def iterate(self, max_iterations: int, position_tolerance: float = 0.0,
-                orientation_tolerance: float = 0.0, min_improvement: float = 0.0) -> int:
+                orientation_tolerance: float = 0.0, min_improvement: float = 0.0,
+                separation_iterations: int = 0) -> int:
         """Solve up to ``max_iterations`` QPs; stop early at tolerance or on stagnation.
 
+        While a collision pair is inside the margin, iterating goes on (up to
+        ``separation_iterations`` in all) so the margin is restored before stopping.
         Returns the number of iterations spent. With zero tolerances this is a fixed budget
         (no error evaluation at all, the streaming mode).
         """
@@ -198,6 +234,8 @@ class WholeBodyIK:
                 return it
             if check:
                 pos_err, ori_err = self._max_errors()
+                if it < separation_iterations and self._inside_margin():
+                    continue  # keep separating (SeparatingCollisionLimit) before stopping
                 if pos_err <= position_tolerance and ori_err <= orientation_tolerance:
                     return it
                 score = pos_err + 0.1 * ori_err
@@ -205,6 +243,12 @@ class WholeBodyIK:
                     return it
                 prev = score
         return max_iterations
+
+    def _inside_margin(self, tolerance: float = 5e-4) -> bool:
+        if not self.config.collision.enabled:
+            return False
+        distance, _ = self.monitor.min_collision_distance(self.configuration.data)
+        return distance < self.config.collision.margin - tolerance
 
     def evaluate(self) -> FrameFeasibility:
         """Feasibility of the current configuration against the current targets."""
@@ -224,7 +268,7 @@ class WholeBodyIK:
             self._place_at_pelvis_target()
             b = self.config.batch
             self.iterate(b.first_frame_iterations, b.position_tolerance,
-                         b.orientation_tolerance, b.min_improvement)
+                         b.orientation_tolerance, b.min_improvement, b.separation_iterations)
             self._started = True
         else:
             self.iterate(self.config.streaming.iterations)
@@ -268,7 +312,7 @@ class WholeBodyIK:
                 self._place_at_pelvis_target()
             budget = b.first_frame_iterations if t == 0 else b.max_iterations
             iterations[t] = self.iterate(budget, b.position_tolerance, b.orientation_tolerance,
-                                         b.min_improvement)
+                                         b.min_improvement, b.separation_iterations)
             qpos[t] = self.configuration.q
             bar.update()
         bar.close()
@@ -302,15 +346,26 @@ class WholeBodyIK:
         saved_cost = self.posture_task.cost.copy()
         self.posture_task.set_cost(b.smoothing_posture_cost)
         bar = tqdm(total=n, desc="smoothing", unit="frame", disable=not progress, leave=False)
+        margin = self.config.collision.margin if self.config.collision.enabled else -np.inf
         for t in range(n):
+            self.set_targets(targets.pos[t], targets.quat[t], targets.valid[t])
+            self.configuration.update(qpos[t])
+            before = self.evaluate()
             start_q = qpos[t].copy()
             start_q[joints] = averaged[t]
-            self.set_targets(targets.pos[t], targets.quat[t], targets.valid[t])
             self.posture_task.set_target(start_q)
             self.configuration.update(start_q)
             extra[t] = self.iterate(b.smoothing_iterations, b.position_tolerance,
                                     b.orientation_tolerance, b.min_improvement)
-            out[t] = self.configuration.q
+            after = self.evaluate()
+            # The average of collision-free neighbours need not be collision-free, and the
+            # pull may cost accuracy: keep the smoothed frame only if it loses neither.
+            keeps_clear = after.min_collision_distance >= min(
+                margin, before.min_collision_distance) - 1e-3
+            keeps_accuracy = np.nanmax(after.position_error) <= np.nanmax(
+                before.position_error) + b.position_tolerance
+            if keeps_clear and keeps_accuracy:
+                out[t] = self.configuration.q
             bar.update()
         bar.close()
         self.posture_task.cost[:] = saved_cost
