@@ -55,9 +55,12 @@ class CollisionConfig:
     enabled: bool = True
     margin: float = 0.02
     """Minimum distance kept between the geoms of a pair, metres."""
+    solver_buffer: float = 0.002
+    """Extra distance the QP constraint asks for beyond ``margin``: the constraint is
+    linearised, and a hand sliding along the torso otherwise loses a millimetre or two."""
     detection_distance: float = 0.06
     """Pairs closer than this enter the QP as constraints."""
-    gain: float = 0.85
+    gain: float = 0.5
     pairs: tuple[tuple[tuple[str, ...], tuple[str, ...]], ...] = DEFAULT_COLLISION_PAIRS
 
 

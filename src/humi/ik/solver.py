@@ -136,7 +136,8 @@ class WholeBodyIK:
                     model,
                     geom_pairs=[(list(a), list(b)) for a, b in cfg.collision.pairs],
                     gain=cfg.collision.gain,
-                    minimum_distance_from_collisions=cfg.collision.margin,
+                    minimum_distance_from_collisions=cfg.collision.margin
+                    + cfg.collision.solver_buffer,
                     collision_detection_distance=cfg.collision.detection_distance,
                 )
             )

@@ -119,7 +119,8 @@ class KeypointTargets:
     def resampled(self, fps: float) -> KeypointTargets:
         """Targets at a uniform rate over the same span (linear positions, slerp rotations).
 
-        A keypoint is valid at a new sample only where both neighbouring samples were.
+        A keypoint is valid at a new sample only where the samples it is interpolated from
+        were (both neighbours, or the one it coincides with).
         """
         if fps <= 0:
             raise HumiError(f"fps must be positive, got {fps}")
@@ -132,12 +133,16 @@ class KeypointTargets:
         lo = hi - 1
         frac = np.clip((new_t - self.time[lo]) / (self.time[hi] - self.time[lo]), 0.0, 1.0)
         f = frac[:, None, None]
-        pos = (1.0 - f) * self.pos[lo] + f * self.pos[hi]
+        finite_pos = np.nan_to_num(self.pos)  # invalid samples carry NaN; weight 0 is not enough
+        pos = (1.0 - f) * finite_pos[lo] + f * finite_pos[hi]
         quat = quat_slerp(
             np.nan_to_num(self.quat[lo], nan=0.5), np.nan_to_num(self.quat[hi], nan=0.5),
             np.broadcast_to(frac[:, None], (n, len(KEYPOINT_NAMES))),
         )
-        valid = self.valid[lo] & self.valid[hi]
+        # A sample that falls on an original one needs only that one to be valid.
+        on_hi = (frac > 1.0 - 1e-9)[:, None]
+        on_lo = (frac < 1e-9)[:, None]
+        valid = (self.valid[lo] | on_hi) & (self.valid[hi] | on_lo)
         pos[~valid] = np.nan
         quat[~valid] = np.nan
         return KeypointTargets(new_t, pos, quat, valid, self.keypoints)

@@ -1,0 +1,111 @@
+"""The ``humi`` command line: one program, a subcommand per job.
+
+Every bad input ends with one line, ``humi: error: ...``, and exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from humi import __version__
+from humi.errors import HumiError
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be positive: {text!r}")
+    return value
+
+
+def _add_retarget(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "retarget",
+        help="human motion (BVH or keypoint targets) to a G1 motion file, with a feasibility "
+        "report",
+        description=(
+            "Solve the G1 whole-body IK on the five keypoints (pelvis, grippers, feet) of a "
+            "clip, unscaled except for the pelvis height, and write a low-level motion file in "
+            "mjlab's format (all 30 bodies, depth-first order) with the keypoint targets. "
+            "INPUT is a .bvh file (hips, hands and feet are found for the CMU cgspeed and "
+            "iClone skeletons) or a keypoint .npz with time (T), keypoints (5 names), "
+            "pos (T,5,3) and quat (T,5,4, wxyz): world poses of the robot frames."
+        ),
+        epilog="example: humi retarget walk.bvh --out walk_motion.npz --report walk.json",
+    )
+    p.add_argument("input", type=Path, metavar="INPUT", help=".bvh or keypoint .npz file")
+    p.add_argument("--out", type=Path, required=True, metavar="OUT.npz",
+                   help="motion file to write")
+    p.add_argument("--report", type=Path, metavar="REPORT.json",
+                   help="write the feasibility report (residuals, collisions, limits) as JSON")
+    p.add_argument("--fps", type=_positive_float, default=50.0,
+                   help="output rate in Hz (default 50, the low-level controller's rate)")
+    p.add_argument("--mode", choices=("batch", "streaming"), default="batch",
+                   help="batch: every frame to tolerance, then smoothed (default); "
+                   "streaming: the live preview's fixed budget")
+    p.add_argument("--pelvis-scale", type=_positive_float, default=None,
+                   help="pelvis height scale (default: robot over demonstrator standing "
+                   "pelvis height for BVH, 1 for keypoint files)")
+    p.add_argument("--hand-to-tcp", type=float, default=None, metavar="M",
+                   help="BVH only: wrist joint to gripper TCP distance in metres (default 0.18)")
+    p.add_argument("--no-collision", action="store_true",
+                   help="drop the self-collision limit (faster, may self-intersect)")
+    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    p.set_defaults(func=_run_retarget)
+
+
+def _run_retarget(args: argparse.Namespace) -> int:
+    from humi.retarget import RetargetConfig, format_summary, retarget, write_report
+
+    config = RetargetConfig(fps=args.fps, mode=args.mode, pelvis_height_scale=args.pelvis_scale)
+    config.ik.collision.enabled = not args.no_collision
+    if args.hand_to_tcp is not None:
+        config.mocap.hand_to_tcp = args.hand_to_tcp
+    if args.out.suffix != ".npz":
+        raise HumiError(f"--out must name a .npz file, got {args.out}")
+    result = retarget(args.input, config, progress=not args.quiet and sys.stderr.isatty())
+    result.motion.save(args.out)
+    if args.report:
+        write_report(result.report, args.report)
+    if not args.quiet:
+        print(format_summary(result.report))
+        print(f"wrote {args.out}" + (f" and {args.report}" if args.report else ""))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="humi",
+        description="HuMI: teach a Unitree G1 whole-body manipulation from robot-free human "
+        "demonstrations (capture, process, learn, deploy).",
+    )
+    parser.add_argument("--version", action="version", version=f"humi {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    _add_retarget(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args))
+    except HumiError as exc:
+        print(f"humi: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("humi: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,188 @@
+"""Low-level motion files: whole-body robot motion in mjlab's format (DESIGN §3).
+
+One ``.npz`` per episode that mjlab's own ``MotionLoader`` reads unchanged:
+
+================  =============  ========================================================
+key               shape          meaning
+================  =============  ========================================================
+fps               (1,)           frame rate (50 Hz by default)
+joint_pos         (T, 29)        joint angles, MJCF (= Unitree SDK) order
+joint_vel         (T, 29)        joint velocities (central differences)
+body_pos_w        (T, 30, 3)     world positions of all bodies of the mjlab G1 entity,
+                                 in the model's own depth-first order
+body_quat_w       (T, 30, 4)     world orientations, wxyz
+body_lin_vel_w    (T, 30, 3)     world linear velocity of each body frame origin
+body_ang_vel_w    (T, 30, 3)     world angular velocity of each body
+================  =============  ========================================================
+
+humi adds (mjlab ignores them): ``schema``, ``joint_names``, ``body_names``, ``time``,
+``keypoint_names`` and the IK targets ``keypoint_pos_w`` (T, 5, 3), ``keypoint_quat_w``
+(T, 5, 4), ``keypoint_valid`` (T, 5), and the per-frame ``unreachable`` flag.
+
+Body poses come from MuJoCo forward kinematics of the solved ``qpos``; velocities from the
+configuration's finite-difference velocity :math:`\\dot q_t = (q_{t+1} \\ominus q_{t-1}) /
+2\\Delta t` (one-sided at the ends) pushed through ``mj_comVel`` and ``mj_objectVelocity``, so
+they agree with differentiating the poses.
+"""
+
+from __future__ import annotations
+
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from humi.errors import HumiError
+from humi.robot import G1Robot
+
+SCHEMA = "humi.lowlevel_motion/1"
+MJLAB_KEYS = (
+    "fps",
+    "joint_pos",
+    "joint_vel",
+    "body_pos_w",
+    "body_quat_w",
+    "body_lin_vel_w",
+    "body_ang_vel_w",
+)
+
+
+@dataclass
+class Motion:
+    """A whole-body robot motion at a fixed rate, with optional keypoint targets."""
+
+    fps: float
+    joint_pos: np.ndarray
+    joint_vel: np.ndarray
+    body_pos_w: np.ndarray
+    body_quat_w: np.ndarray
+    body_lin_vel_w: np.ndarray
+    body_ang_vel_w: np.ndarray
+    joint_names: tuple[str, ...]
+    body_names: tuple[str, ...]
+    keypoint_names: tuple[str, ...] = ()
+    keypoint_pos_w: np.ndarray | None = None
+    keypoint_quat_w: np.ndarray | None = None
+    keypoint_valid: np.ndarray | None = None
+    unreachable: np.ndarray | None = None
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.joint_pos.shape[0])
+
+    @property
+    def time(self) -> np.ndarray:
+        return np.arange(self.num_frames) / self.fps
+
+    def save(self, path: str | Path) -> None:
+        """Write the ``.npz`` (mjlab's keys plus humi's, see the module docstring)."""
+        arrays: dict[str, np.ndarray] = {
+            "schema": np.array(SCHEMA),
+            "fps": np.array([self.fps]),
+            "time": self.time,
+            "joint_pos": self.joint_pos.astype(np.float32),
+            "joint_vel": self.joint_vel.astype(np.float32),
+            "body_pos_w": self.body_pos_w.astype(np.float32),
+            "body_quat_w": self.body_quat_w.astype(np.float32),
+            "body_lin_vel_w": self.body_lin_vel_w.astype(np.float32),
+            "body_ang_vel_w": self.body_ang_vel_w.astype(np.float32),
+            "joint_names": np.array(self.joint_names),
+            "body_names": np.array(self.body_names),
+        }
+        if self.keypoint_pos_w is not None:
+            arrays["keypoint_names"] = np.array(self.keypoint_names)
+            arrays["keypoint_pos_w"] = self.keypoint_pos_w
+            arrays["keypoint_quat_w"] = self.keypoint_quat_w
+            arrays["keypoint_valid"] = self.keypoint_valid
+        if self.unreachable is not None:
+            arrays["unreachable"] = self.unreachable
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        # Write next to the destination, then rename: a crash never leaves half a file.
+        tmp = path.with_name(path.name + ".partial.npz")
+        np.savez(tmp, **arrays)
+        tmp.replace(path)
+
+    @classmethod
+    def load(cls, path: str | Path) -> Motion:
+        path = Path(path)
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                missing = [k for k in MJLAB_KEYS if k not in data]
+                if missing:
+                    raise HumiError(f"{path}: not a motion file (lacks {missing})")
+                d = {k: data[k] for k in data.files}
+        except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
+            raise HumiError(f"{path}: not a readable .npz file ({exc})") from None
+
+        def names(key: str) -> tuple[str, ...]:
+            return tuple(str(n) for n in d[key]) if key in d else ()
+
+        return cls(
+            fps=float(np.atleast_1d(d["fps"])[0]),
+            joint_pos=d["joint_pos"],
+            joint_vel=d["joint_vel"],
+            body_pos_w=d["body_pos_w"],
+            body_quat_w=d["body_quat_w"],
+            body_lin_vel_w=d["body_lin_vel_w"],
+            body_ang_vel_w=d["body_ang_vel_w"],
+            joint_names=names("joint_names"),
+            body_names=names("body_names"),
+            keypoint_names=names("keypoint_names"),
+            keypoint_pos_w=d.get("keypoint_pos_w"),
+            keypoint_quat_w=d.get("keypoint_quat_w"),
+            keypoint_valid=d.get("keypoint_valid"),
+            unreachable=d.get("unreachable"),
+        )
+
+
+def qpos_velocity(model: mujoco.MjModel, qpos: np.ndarray, fps: float) -> np.ndarray:
+    """(T, nv) generalized velocities by central differences on the configuration manifold."""
+    n = len(qpos)
+    qvel = np.zeros((n, model.nv))
+    if n < 2:
+        return qvel
+    for t in range(n):
+        lo, hi = max(t - 1, 0), min(t + 1, n - 1)
+        mujoco.mj_differentiatePos(model, qvel[t], (hi - lo) / fps, qpos[lo], qpos[hi])
+    return qvel
+
+
+def motion_from_qpos(robot: G1Robot, qpos: np.ndarray, fps: float) -> Motion:
+    """Body poses and velocities of every body for a ``(T, nq)`` trajectory at ``fps``."""
+    model = robot.model
+    data = mujoco.MjData(model)
+    qvel = qpos_velocity(model, qpos, fps)
+    n, nb = len(qpos), model.nbody - 1
+    body_pos = np.empty((n, nb, 3))
+    body_quat = np.empty((n, nb, 4))
+    lin_vel = np.empty((n, nb, 3))
+    ang_vel = np.empty((n, nb, 3))
+    twist = np.zeros(6)
+    for t in range(n):
+        data.qpos[:] = qpos[t]
+        data.qvel[:] = qvel[t]
+        mujoco.mj_kinematics(model, data)
+        mujoco.mj_comPos(model, data)
+        mujoco.mj_comVel(model, data)
+        body_pos[t] = data.xpos[1:]
+        body_quat[t] = data.xquat[1:]
+        for b in range(1, model.nbody):
+            # [angular; linear] at the body frame origin (XBODY; BODY would be the centre
+            # of mass), world-aligned axes: what mjlab calls body_link_*_vel_w.
+            mujoco.mj_objectVelocity(model, data, mujoco.mjtObj.mjOBJ_XBODY, b, twist, 0)
+            ang_vel[t, b - 1] = twist[:3]
+            lin_vel[t, b - 1] = twist[3:]
+    return Motion(
+        fps=float(fps),
+        joint_pos=qpos[:, robot.joint_qpos_adr],
+        joint_vel=qvel[:, robot.joint_dof_adr],
+        body_pos_w=body_pos,
+        body_quat_w=body_quat,
+        body_lin_vel_w=lin_vel,
+        body_ang_vel_w=ang_vel,
+        joint_names=robot.joint_names,
+        body_names=robot.body_names,
+    )

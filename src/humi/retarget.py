@@ -1,0 +1,156 @@
+"""Retargeting: human keypoint motion (BVH or a keypoint-target file) to a G1 motion file.
+
+Targets are resampled to the output rate, solved by the whole-body IK (unscaled, only the
+pelvis height scaled by robot over demonstrator standing height) and written as a low-level
+motion file with the keypoint targets, beside a JSON feasibility report.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from humi import __version__
+from humi.capture.mocap import BVHSource, MocapConfig
+from humi.datasets.motion import Motion, motion_from_qpos
+from humi.errors import HumiError
+from humi.ik import IKConfig, IKResult, KeypointTargets, WholeBodyIK
+from humi.robot import G1Robot, default_robot
+
+
+@dataclass
+class RetargetConfig:
+    fps: float = 50.0
+    mode: str = "batch"
+    """``batch`` (offline quality) or ``streaming`` (what the live preview shows)."""
+    pelvis_height_scale: float | None = None
+    """None: robot over demonstrator standing pelvis height for BVH input, 1 for keypoints."""
+    ik: IKConfig = field(default_factory=IKConfig)
+    mocap: MocapConfig = field(default_factory=MocapConfig)
+
+
+@dataclass
+class RetargetResult:
+    motion: Motion
+    ik: IKResult
+    report: dict
+
+
+def load_targets(path: str | Path, mocap: MocapConfig | None = None
+                 ) -> tuple[KeypointTargets, dict]:
+    """Keypoint targets from a ``.bvh`` or keypoint ``.npz`` file, and what was calibrated."""
+    path = Path(path)
+    if not path.exists():
+        raise HumiError(f"{path}: no such file")
+    suffix = path.suffix.lower()
+    if suffix == ".bvh":
+        source = BVHSource(path, mocap or MocapConfig())
+        c = source.calibration
+        info = {
+            "source": "bvh",
+            "skeleton_family": source.mapping.family,
+            "source_fps": source.rate,
+            "floor_height_m": c.floor_height,
+            "ankle_height_m": c.ankle_height,
+            "demonstrator_standing_pelvis_height_m": c.standing_pelvis_height,
+            "calibration_frame": c.reference_frame,
+        }
+        return source.targets(), info
+    if suffix == ".npz":
+        return KeypointTargets.load(path), {"source": "keypoints"}
+    raise HumiError(f"{path}: unsupported input; give a .bvh file or a keypoint .npz file")
+
+
+def retarget(path: str | Path, config: RetargetConfig | None = None,
+             robot: G1Robot | None = None, progress: bool = False) -> RetargetResult:
+    """Retarget one clip; see the module docstring."""
+    config = config or RetargetConfig()
+    robot = robot or default_robot()
+    if config.mode not in ("batch", "streaming"):
+        raise HumiError(f"mode must be 'batch' or 'streaming', not {config.mode!r}")
+    if not config.fps > 0:
+        raise HumiError(f"fps must be positive, got {config.fps}")
+    targets, info = load_targets(path, config.mocap)
+    if targets.num_frames < 2:
+        raise HumiError(f"{path}: needs at least two frames to retarget")
+    scale = config.pelvis_height_scale
+    if scale is None:
+        standing = info.get("demonstrator_standing_pelvis_height_m")
+        scale = robot.standing_pelvis_height / standing if standing else 1.0
+    config.ik.pelvis_height_scale = float(scale)
+    targets = targets.resampled(config.fps)
+    solver = WholeBodyIK(robot, config.ik)
+    result = (solver.solve_batch(targets, progress=progress) if config.mode == "batch"
+              else solver.solve_streaming(targets))
+    motion = motion_from_qpos(robot, result.qpos, config.fps)
+    motion.keypoint_names = robot.keypoint_names
+    motion.keypoint_pos_w = result.targets.pos
+    motion.keypoint_quat_w = result.targets.quat
+    motion.keypoint_valid = result.targets.valid
+    motion.unreachable = result.report.unreachable
+    summary = result.report.summary()
+    report = {
+        "input": str(path),
+        "humi_version": __version__,
+        "mode": config.mode,
+        "frames": summary["frames"],
+        "fps": config.fps,
+        "duration_s": float(result.time[-1] - result.time[0]),
+        "ik_frames_per_second": result.frames_per_second,
+        "ik_iterations_mean": float(np.mean(result.iterations)),
+        "pelvis_height_scale": float(scale),
+        "robot_standing_pelvis_height_m": robot.standing_pelvis_height,
+        "feasible_fraction": summary["feasible_fraction"],
+        "unreachable_frames": summary["unreachable_frames"],
+        "residuals": summary["residuals"],
+        "min_collision_distance": summary["min_collision_distance"],
+        "collision_margin": config.ik.collision.margin,
+        "joint_limit_violations": summary["joint_limit_violations"],
+        "frames_at_joint_limits": summary["frames_at_joint_limits"],
+        "worst_frames": summary["worst_frames"],
+        "unreachable_thresholds": {
+            "position_m": config.ik.feasibility.max_position_error,
+            "orientation_deg": config.ik.feasibility.max_orientation_error_deg,
+        },
+        "calibration": info,
+    }
+    return RetargetResult(motion, result, report)
+
+
+def write_report(report: dict, path: str | Path) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(report, indent=2) + "\n")
+
+
+def format_summary(report: dict) -> str:
+    """The feasibility summary as a short table for the terminal."""
+    lines = [
+        f"{report['input']}: {report['frames']} frames at {report['fps']:g} Hz "
+        f"({report['duration_s']:.1f} s), {report['mode']} IK at "
+        f"{report['ik_frames_per_second']:.0f} frames/s",
+        f"pelvis height scale {report['pelvis_height_scale']:.3f}; feasible "
+        f"{100 * report['feasible_fraction']:.1f}% of frames "
+        f"(unreachable: residual > {100 * report['unreachable_thresholds']['position_m']:g} cm "
+        f"or {report['unreachable_thresholds']['orientation_deg']:g} deg)",
+        f"{'keypoint':<14}{'pos mean':>10}{'pos max':>10}{'rot mean':>10}{'rot max':>10}"
+        f"{'unreach.':>10}",
+    ]
+    for name, r in report["residuals"].items():
+        if r["position_mean_m"] is None:
+            lines.append(f"{name:<14}{'(no valid target)':>40}")
+            continue
+        lines.append(
+            f"{name:<14}{100 * r['position_mean_m']:>8.1f}cm{100 * r['position_max_m']:>8.1f}cm"
+            f"{r['orientation_mean_deg']:>8.1f}°{r['orientation_max_deg']:>9.1f}°"
+            f"{100 * r['unreachable_fraction']:>9.1f}%"
+        )
+    lines.append(
+        f"min self-collision distance {100 * report['min_collision_distance']:.1f} cm "
+        f"(margin {100 * report['collision_margin']:g} cm); joint limit violations "
+        f"{report['joint_limit_violations']}"
+    )
+    return "\n".join(lines)
