@@ -83,8 +83,9 @@ def test_angular_velocity_of_constant_rotation(frame):
     # Spin about a world axis: q(t) = exp(w t) q0, so the body rate is R0^T w.
     q = g.quat_multiply(rot, start)
     expected = omega if frame == "world" else g.quat_rotate(g.quat_conjugate(start), omega)
-    np.testing.assert_allclose(g.angular_velocity(q, t, frame), np.broadcast_to(expected, (101, 3)),
-                               atol=1e-6)
+    np.testing.assert_allclose(
+        g.angular_velocity(q, t, frame), np.broadcast_to(expected, (101, 3)), atol=1e-6
+    )
     np.testing.assert_allclose(g.angular_velocity(q, t[1] - t[0], frame)[50], expected, atol=1e-6)
 
 

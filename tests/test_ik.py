@@ -102,8 +102,12 @@ def test_dropped_out_keypoint_holds_its_last_target(robot):
     pos[40:65, k] = np.nan
     broken = KeypointTargets.create(targets.time, pos, targets.quat, valid)
     ik = WholeBodyIK(robot)
-    qpos = np.array([ik.stream(broken.pos[t], broken.quat[t], broken.valid[t])
-                     for t in range(broken.num_frames)])
+    qpos = np.array(
+        [
+            ik.stream(broken.pos[t], broken.quat[t], broken.valid[t])
+            for t in range(broken.num_frames)
+        ]
+    )
     tcp, _ = forward_keypoints(robot, qpos)
     held = tcp[41:65, k]
     assert np.linalg.norm(held - targets.pos[39, k], axis=1).max() < 5e-3

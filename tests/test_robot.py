@@ -31,7 +31,12 @@ def test_bodies_are_the_mjlab_entity_bodies(robot):
 def test_keypoint_frames(robot):
     assert robot.keypoint_names == KEYPOINT_NAMES
     assert [k.frame_name for k in robot.keypoints] == [
-        "pelvis", "left_gripper_tcp", "right_gripper_tcp", "left_foot", "right_foot"]
+        "pelvis",
+        "left_gripper_tcp",
+        "right_gripper_tcp",
+        "left_foot",
+        "right_foot",
+    ]
 
 
 def test_tcp_offset_is_configurable():

@@ -62,8 +62,12 @@ def test_resample_propagates_invalid():
     ],
 )
 def test_bad_targets_are_rejected(mutate, message):
-    d = {"time": np.arange(5) / 50.0, "pos": np.zeros((5, 5, 3)),
-         "quat": quat_identity((5, 5)), "keypoints": KEYPOINT_NAMES}
+    d = {
+        "time": np.arange(5) / 50.0,
+        "pos": np.zeros((5, 5, 3)),
+        "quat": quat_identity((5, 5)),
+        "keypoints": KEYPOINT_NAMES,
+    }
     mutate(d)
     with pytest.raises(HumiError, match=message):
         KeypointTargets.create(d["time"], d["pos"], d["quat"], keypoints=d["keypoints"])

@@ -40,22 +40,47 @@ def _add_retarget(sub: argparse._SubParsersAction) -> None:
         epilog="example: humi retarget walk.bvh --out walk_motion.npz --report walk.json",
     )
     p.add_argument("input", type=Path, metavar="INPUT", help=".bvh or keypoint .npz file")
-    p.add_argument("--out", type=Path, required=True, metavar="OUT.npz",
-                   help="motion file to write")
-    p.add_argument("--report", type=Path, metavar="REPORT.json",
-                   help="write the feasibility report (residuals, collisions, limits) as JSON")
-    p.add_argument("--fps", type=_positive_float, default=50.0,
-                   help="output rate in Hz (default 50, the low-level controller's rate)")
-    p.add_argument("--mode", choices=("batch", "streaming"), default="batch",
-                   help="batch: every frame to tolerance, then smoothed (default); "
-                   "streaming: the live preview's fixed budget")
-    p.add_argument("--pelvis-scale", type=_positive_float, default=None,
-                   help="pelvis height scale (default: robot over demonstrator standing "
-                   "pelvis height for BVH, 1 for keypoint files)")
-    p.add_argument("--hand-to-tcp", type=float, default=None, metavar="M",
-                   help="BVH only: wrist joint to gripper TCP distance in metres (default 0.18)")
-    p.add_argument("--no-collision", action="store_true",
-                   help="drop the self-collision limit (faster, may self-intersect)")
+    p.add_argument(
+        "--out", type=Path, required=True, metavar="OUT.npz", help="motion file to write"
+    )
+    p.add_argument(
+        "--report",
+        type=Path,
+        metavar="REPORT.json",
+        help="write the feasibility report (residuals, collisions, limits) as JSON",
+    )
+    p.add_argument(
+        "--fps",
+        type=_positive_float,
+        default=50.0,
+        help="output rate in Hz (default 50, the low-level controller's rate)",
+    )
+    p.add_argument(
+        "--mode",
+        choices=("batch", "streaming"),
+        default="batch",
+        help="batch: every frame to tolerance, then smoothed (default); "
+        "streaming: the live preview's fixed budget",
+    )
+    p.add_argument(
+        "--pelvis-scale",
+        type=_positive_float,
+        default=None,
+        help="pelvis height scale (default: robot over demonstrator standing "
+        "pelvis height for BVH, 1 for keypoint files)",
+    )
+    p.add_argument(
+        "--hand-to-tcp",
+        type=float,
+        default=None,
+        metavar="M",
+        help="BVH only: wrist joint to gripper TCP distance in metres (default 0.18)",
+    )
+    p.add_argument(
+        "--no-collision",
+        action="store_true",
+        help="drop the self-collision limit (faster, may self-intersect)",
+    )
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     p.set_defaults(func=_run_retarget)
 

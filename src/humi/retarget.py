@@ -39,8 +39,9 @@ class RetargetResult:
     report: dict
 
 
-def load_targets(path: str | Path, mocap: MocapConfig | None = None
-                 ) -> tuple[KeypointTargets, dict]:
+def load_targets(
+    path: str | Path, mocap: MocapConfig | None = None
+) -> tuple[KeypointTargets, dict]:
     """Keypoint targets from a ``.bvh`` or keypoint ``.npz`` file, and what was calibrated."""
     path = Path(path)
     if not path.exists():
@@ -64,8 +65,12 @@ def load_targets(path: str | Path, mocap: MocapConfig | None = None
     raise HumiError(f"{path}: unsupported input; give a .bvh file or a keypoint .npz file")
 
 
-def retarget(path: str | Path, config: RetargetConfig | None = None,
-             robot: G1Robot | None = None, progress: bool = False) -> RetargetResult:
+def retarget(
+    path: str | Path,
+    config: RetargetConfig | None = None,
+    robot: G1Robot | None = None,
+    progress: bool = False,
+) -> RetargetResult:
     """Retarget one clip; see the module docstring."""
     config = config or RetargetConfig()
     robot = robot or default_robot()
@@ -83,8 +88,11 @@ def retarget(path: str | Path, config: RetargetConfig | None = None,
     config.ik.pelvis_height_scale = float(scale)
     targets = targets.resampled(config.fps)
     solver = WholeBodyIK(robot, config.ik)
-    result = (solver.solve_batch(targets, progress=progress) if config.mode == "batch"
-              else solver.solve_streaming(targets))
+    result = (
+        solver.solve_batch(targets, progress=progress)
+        if config.mode == "batch"
+        else solver.solve_streaming(targets)
+    )
     motion = motion_from_qpos(robot, result.qpos, config.fps)
     motion.keypoint_names = robot.keypoint_names
     motion.keypoint_pos_w = result.targets.pos

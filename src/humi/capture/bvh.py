@@ -163,9 +163,7 @@ def read_bvh(path: str | Path) -> BVHClip:
     frames, frame_time, first_row = _parse_motion_header(lines, motion_line, path)
     rows = [line for line in lines[first_row:] if line.strip()]
     if len(rows) < frames:
-        raise HumiError(
-            f"{path.name}: truncated: declares {frames} frames but holds {len(rows)}"
-        )
+        raise HumiError(f"{path.name}: truncated: declares {frames} frames but holds {len(rows)}")
     motion = np.empty((frames, channel_count))
     for f, row in enumerate(rows[:frames]):
         values = row.split()
@@ -183,8 +181,7 @@ def read_bvh(path: str | Path) -> BVHClip:
     return BVHClip(path, tuple(joints), frame_time, motion)
 
 
-def _parse_joint(tokens: _Tokens, joints: list[BVHJoint], parent: int, channel_start: int
-                 ) -> int:
+def _parse_joint(tokens: _Tokens, joints: list[BVHJoint], parent: int, channel_start: int) -> int:
     name = tokens.next("a joint name")
     tokens.expect("{")
     tokens.expect("OFFSET")
@@ -217,10 +214,16 @@ def _parse_joint(tokens: _Tokens, joints: list[BVHJoint], parent: int, channel_s
 
 
 def _parse_motion_header(lines: list[str], motion_line: int, path: Path) -> tuple[int, float, int]:
-    header = [(i, line.strip()) for i, line in enumerate(lines[motion_line + 1:], motion_line + 1)
-              if line.strip()][:2]
-    if len(header) < 2 or not header[0][1].startswith("Frames:") \
-            or not header[1][1].startswith("Frame Time:"):
+    header = [
+        (i, line.strip())
+        for i, line in enumerate(lines[motion_line + 1 :], motion_line + 1)
+        if line.strip()
+    ][:2]
+    if (
+        len(header) < 2
+        or not header[0][1].startswith("Frames:")
+        or not header[1][1].startswith("Frame Time:")
+    ):
         raise HumiError(f"{path.name}: MOTION lacks 'Frames:' and 'Frame Time:' lines")
     try:
         frames = int(header[0][1].split(":", 1)[1])

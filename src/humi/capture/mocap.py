@@ -70,21 +70,62 @@ class SkeletonMapping:
     """Leading frames to drop (family A starts with a synthetic T-pose)."""
 
     def joints(self) -> dict[str, str]:
-        return {k: v for k, v in self.__dict__.items()
-                if k not in ("family", "metres_per_unit", "skip_frames")}
+        return {
+            k: v
+            for k, v in self.__dict__.items()
+            if k not in ("family", "metres_per_unit", "skip_frames")
+        }
 
 
 SKELETON_FAMILIES: dict[str, SkeletonMapping] = {
-    "A": SkeletonMapping("A", "Hips", "LeftHand", "RightHand", "LeftForeArm", "RightForeArm",
-                         "LeftFoot", "RightFoot", "LeftToeBase", "RightToeBase", "LeftUpLeg",
-                         "RightUpLeg", CMU_UNIT, 1),
-    "B": SkeletonMapping("B", "Hips", "LeftWrist", "RightWrist", "LeftElbow", "RightElbow",
-                         "LeftAnkle", "RightAnkle", "LeftToe", "RightToe", "LeftHip", "RightHip",
-                         CMU_UNIT, 0),
-    "C": SkeletonMapping("C", "CC_Base_Hip", "CC_Base_L_Hand", "CC_Base_R_Hand",
-                         "CC_Base_L_Forearm", "CC_Base_R_Forearm", "CC_Base_L_Foot",
-                         "CC_Base_R_Foot", "CC_Base_L_ToeBase", "CC_Base_R_ToeBase", "CC_Base_L_Thigh",
-                         "CC_Base_R_Thigh", 0.01, 0),
+    "A": SkeletonMapping(
+        "A",
+        "Hips",
+        "LeftHand",
+        "RightHand",
+        "LeftForeArm",
+        "RightForeArm",
+        "LeftFoot",
+        "RightFoot",
+        "LeftToeBase",
+        "RightToeBase",
+        "LeftUpLeg",
+        "RightUpLeg",
+        CMU_UNIT,
+        1,
+    ),
+    "B": SkeletonMapping(
+        "B",
+        "Hips",
+        "LeftWrist",
+        "RightWrist",
+        "LeftElbow",
+        "RightElbow",
+        "LeftAnkle",
+        "RightAnkle",
+        "LeftToe",
+        "RightToe",
+        "LeftHip",
+        "RightHip",
+        CMU_UNIT,
+        0,
+    ),
+    "C": SkeletonMapping(
+        "C",
+        "CC_Base_Hip",
+        "CC_Base_L_Hand",
+        "CC_Base_R_Hand",
+        "CC_Base_L_Forearm",
+        "CC_Base_R_Forearm",
+        "CC_Base_L_Foot",
+        "CC_Base_R_Foot",
+        "CC_Base_L_ToeBase",
+        "CC_Base_R_ToeBase",
+        "CC_Base_L_Thigh",
+        "CC_Base_R_Thigh",
+        0.01,
+        0,
+    ),
 }
 """cgspeed MotionBuilder (A), cgspeed 3dsMax (B), iClone CC3 (C): see ``data/mocap/README``."""
 
@@ -183,7 +224,7 @@ class BVHSource(Source):
         axes_q = matrix_to_quat(axes)
         scale = cfg.metres_per_unit or mp.metres_per_unit
         bvh_pos, bvh_quat = clip.forward_kinematics()
-        bvh_pos, bvh_quat = bvh_pos[mp.skip_frames:], bvh_quat[mp.skip_frames:]
+        bvh_pos, bvh_quat = bvh_pos[mp.skip_frames :], bvh_quat[mp.skip_frames :]
         time = np.arange(len(bvh_pos)) * clip.frame_time
         pos = scale * np.einsum("ij,fkj->fki", axes, bvh_pos)
         quat = quat_multiply(quat_multiply(axes_q, bvh_quat), quat_conjugate(axes_q))
@@ -212,8 +253,9 @@ class BVHSource(Source):
 
         def aligned(joint: int, frame_at_ref: np.ndarray) -> np.ndarray:
             # A_k = G_j(ref)^-1 F_k(ref), so q_k(t) = G_j(t) A_k equals F_k at the reference.
-            return quat_multiply(quat[:, joint],
-                                 quat_multiply(quat_conjugate(quat[ref, joint]), frame_at_ref))
+            return quat_multiply(
+                quat[:, joint], quat_multiply(quat_conjugate(quat[ref, joint]), frame_at_ref)
+            )
 
         out_pos[:, 0] = pos[:, jid("pelvis")]
         out_quat[:, 0] = aligned(jid("pelvis"), pelvis_frame)
@@ -235,37 +277,50 @@ class BVHSource(Source):
         out_pos[..., 2] -= calib.floor_height
         return KeypointTargets.create(time, out_pos, out_quat), calib
 
-    def _calibrate(self, time: np.ndarray, pos: np.ndarray, jid, toe_tip: dict[str, np.ndarray]
-                   ) -> StandingCalibration:
+    def _calibrate(
+        self, time: np.ndarray, pos: np.ndarray, jid, toe_tip: dict[str, np.ndarray]
+    ) -> StandingCalibration:
         cfg = self.config
-        lowest = np.minimum.reduce([
-            np.minimum(pos[:, jid(f"{s}_foot"), 2], np.minimum(pos[:, jid(f"{s}_toe"), 2],
-                                                               toe_tip[s][:, 2]))
-            for s in ("left", "right")
-        ])
-        floor = cfg.floor_height if cfg.floor_height is not None else float(
-            np.percentile(lowest, 2.0))
+        lowest = np.minimum.reduce(
+            [
+                np.minimum(
+                    pos[:, jid(f"{s}_foot"), 2],
+                    np.minimum(pos[:, jid(f"{s}_toe"), 2], toe_tip[s][:, 2]),
+                )
+                for s in ("left", "right")
+            ]
+        )
+        floor = (
+            cfg.floor_height if cfg.floor_height is not None else float(np.percentile(lowest, 2.0))
+        )
         planted = {}
         ankle_heights = []
         for side in ("left", "right"):
             ankle = pos[:, jid(f"{side}_foot")]
             height = ankle[:, 2] - floor
-            speed = np.linalg.norm(np.gradient(ankle, time, axis=0), axis=1) if len(time) > 1 \
+            speed = (
+                np.linalg.norm(np.gradient(ankle, time, axis=0), axis=1)
+                if len(time) > 1
                 else np.zeros(len(time))
+            )
             near = height < np.percentile(height, 10.0) + 0.03
             planted[side] = near & (speed < cfg.planted_speed)
             if not planted[side].any():
                 planted[side] = near
             ankle_heights.append(height[planted[side]])
-        ankle_height = cfg.ankle_height if cfg.ankle_height is not None else float(
-            np.median(np.concatenate(ankle_heights)))
+        ankle_height = (
+            cfg.ankle_height
+            if cfg.ankle_height is not None
+            else float(np.median(np.concatenate(ankle_heights)))
+        )
         both = planted["left"] & planted["right"]
         pelvis_height = pos[:, jid("pelvis"), 2] - floor
         if cfg.standing_pelvis_height is not None:
             standing = cfg.standing_pelvis_height
         else:
-            standing = float(np.percentile(pelvis_height[both] if both.any() else pelvis_height,
-                                           90.0))
+            standing = float(
+                np.percentile(pelvis_height[both] if both.any() else pelvis_height, 90.0)
+            )
         # The reference frame for the keypoint frames' alignment: both feet planted and the
         # pelvis nearest the standing height, i.e. the demonstrator standing upright.
         candidates = np.flatnonzero(both) if both.any() else np.arange(len(time))

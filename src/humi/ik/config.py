@@ -19,14 +19,20 @@ def _arm(side: str) -> tuple[str, ...]:
 DEFAULT_COLLISION_PAIRS: tuple[tuple[tuple[str, ...], tuple[str, ...]], ...] = (
     (_arm("left"), _BODY),
     (_arm("right"), _BODY),
-    (("left_hand_collision", "left_wrist_collision"),
-     ("right_hand_collision", "right_wrist_collision")),
-    (("left_shin_collision", "left_linkage_brace_collision"),
-     ("right_shin_collision", "right_linkage_brace_collision")),
+    (
+        ("left_hand_collision", "left_wrist_collision"),
+        ("right_hand_collision", "right_wrist_collision"),
+    ),
+    (
+        ("left_shin_collision", "left_linkage_brace_collision"),
+        ("right_shin_collision", "right_linkage_brace_collision"),
+    ),
     # The inner edge and centre line of each sole (capsules 1, 2, 4 on the left foot face
     # the right foot; 7, 6, 4 on the right foot face the left).
-    (("left_foot1_collision", "left_foot2_collision", "left_foot4_collision"),
-     ("right_foot7_collision", "right_foot6_collision", "right_foot4_collision")),
+    (
+        ("left_foot1_collision", "left_foot2_collision", "left_foot4_collision"),
+        ("right_foot7_collision", "right_foot6_collision", "right_foot4_collision"),
+    ),
 )
 
 
@@ -46,6 +52,18 @@ def _default_keypoint_costs() -> dict[str, KeypointCost]:
         "left_foot": KeypointCost(1.0, 0.5),
         "right_foot": KeypointCost(1.0, 0.5),
     }
+
+
+# IK-only joint ranges, tighter than the robot's: no knee or elbow past straight. On those
+# two-link chains a joint that crosses straight lands on the mirrored (hyperextended) branch,
+# where the target pulls it *into* its limit; it then sticks there while the target moves
+# back into reach and snaps over a frame later. The G1 elbow is straight at about 1.47 rad.
+DEFAULT_IK_JOINT_RANGES: dict[str, tuple[float | None, float | None]] = {
+    "left_knee_joint": (0.05, None),
+    "right_knee_joint": (0.05, None),
+    "left_elbow_joint": (None, 1.42),
+    "right_elbow_joint": (None, 1.42),
+}
 
 
 @dataclass
@@ -80,7 +98,7 @@ class BatchConfig:
     position_tolerance: float = 2e-4
     """Stop iterating once every keypoint is this close (metres) ..."""
     orientation_tolerance: float = 2e-3
-    """... and this well aligned (radians), or when a step improves less than ``min_improvement``."""
+    """... and this well aligned (radians), or once a step gains less than ``min_improvement``."""
     min_improvement: float = 1e-6
     separation_iterations: int = 10
     """Iterations a frame may spend restoring the collision margin before it may stop."""
@@ -113,6 +131,17 @@ class IKConfig:
     """Levenberg-Marquardt damping of the frame tasks: keeps steps sane near singularities."""
     solver: str = "daqp"
     limit_gain: float = 0.95
+    max_joint_velocity: float = 15.0
+    """Joint speed bound between successive frames, rad/s (``inf`` off): keeps the solved
+    trajectory time-consistent where the IK would otherwise switch branches in one frame."""
+    max_base_linear_velocity: float = 3.0
+    """Pelvis speed bound between successive frames, m/s."""
+    max_base_angular_velocity: float = 6.0
+    """Pelvis angular speed bound between successive frames, rad/s."""
+    joint_ranges: dict[str, tuple[float | None, float | None]] = field(
+        default_factory=lambda: dict(DEFAULT_IK_JOINT_RANGES)
+    )
+    """IK-only tightening of joint ranges, (lower, upper) with None for the robot's own."""
     max_joint_step: float = 0.2
     """Largest change of any joint in one iteration, radians: a trust region that keeps the
     linearised collision constraints valid (a bigger step can tunnel one geom through another)."""

@@ -66,9 +66,16 @@ class FeasibilityMonitor:
         self.config = config
         m = robot.model
         self._frames = [
-            (mujoco.mjtObj.mjOBJ_BODY if k.frame_type == "body" else mujoco.mjtObj.mjOBJ_SITE,
-             mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY if k.frame_type == "body"
-                               else mujoco.mjtObj.mjOBJ_SITE, k.frame_name))
+            (
+                mujoco.mjtObj.mjOBJ_BODY if k.frame_type == "body" else mujoco.mjtObj.mjOBJ_SITE,
+                mujoco.mj_name2id(
+                    m,
+                    mujoco.mjtObj.mjOBJ_BODY
+                    if k.frame_type == "body"
+                    else mujoco.mjtObj.mjOBJ_SITE,
+                    k.frame_name,
+                ),
+            )
             for k in robot.keypoints
         ]
         self.geom_pairs = expand_geom_pairs(m, collision.pairs)

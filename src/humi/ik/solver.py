@@ -28,6 +28,7 @@ Two modes share the solver:
 
 from __future__ import annotations
 
+import copy
 import time as _time
 from dataclasses import dataclass
 
@@ -61,8 +62,9 @@ class SeparatingCollisionLimit(mink.CollisionAvoidanceLimit):
 
     max_separation_step: float = 0.005
 
-    def compute_qp_inequalities(self, configuration: mink.Configuration, dt: float
-                                ) -> mink.Constraint:
+    def compute_qp_inequalities(
+        self, configuration: mink.Configuration, dt: float
+    ) -> mink.Constraint:
         constraint = super().compute_qp_inequalities(configuration, dt)
         G, h = constraint.G, constraint.h
         if G is None or h is None:
@@ -70,10 +72,17 @@ class SeparatingCollisionLimit(mink.CollisionAvoidanceLimit):
         inside = np.flatnonzero((h <= self.bound_relaxation) & np.any(G != 0.0, axis=1))
         for row in inside:
             g1, g2 = self.geom_id_pairs[row]
-            d = mujoco.mj_geomDistance(self.model, configuration.data, g1, g2,
-                                       self.collision_detection_distance, self._fromto)
-            push = min(self.gain * (self.minimum_distance_from_collisions - d),
-                       self.max_separation_step)
+            d = mujoco.mj_geomDistance(
+                self.model,
+                configuration.data,
+                g1,
+                g2,
+                self.collision_detection_distance,
+                self._fromto,
+            )
+            push = min(
+                self.gain * (self.minimum_distance_from_collisions - d), self.max_separation_step
+            )
             h[row] = -push / dt
         return constraint
 
@@ -99,6 +108,56 @@ class IKResult:
     @property
     def frames_per_second(self) -> float:
         return float(len(self.qpos) / self.solve_seconds) if self.solve_seconds > 0 else 0.0
+
+
+class FrameToFrameLimit(mink.Limit):
+    r"""Velocity bounds between successive frames, for the whole of a frame's iterations.
+
+    Every hinge: :math:`|q_t - q_{t-1}| \le \dot q_{\max} \Delta t`; the floating base:
+    each component of :math:`q_t \ominus q_{t-1}` (world linear, local angular) within
+    :math:`v_{\max} \Delta t` and :math:`\omega_{\max} \Delta t`. mink's ``VelocityLimit``
+    bounds one iteration's step; this bounds the change from the previous *frame's*
+    solution, so an IK branch switch (a wrist flipping, a leg snapping out of a stretched
+    pose, the base swinging to reach an unreachable hand) is spread over several frames
+    instead of happening in one. Inactive until :meth:`set_reference` is called.
+    """
+
+    def __init__(
+        self,
+        robot: G1Robot,
+        max_joint_velocity: float,
+        max_base_linear: float,
+        max_base_angular: float,
+    ) -> None:
+        self.model = robot.model
+        self.nv = robot.model.nv
+        self.qpos_adr = robot.joint_qpos_adr
+        self.rates = np.empty(self.nv)
+        self.rates[:3] = max_base_linear
+        self.rates[3:6] = max_base_angular
+        self.rates[6:] = np.inf
+        self.rates[robot.joint_dof_adr] = max_joint_velocity
+        self._reference: np.ndarray | None = None
+        self._max_change = np.zeros(self.nv)
+        self._offset = np.zeros(self.nv)
+        self._G = np.vstack([np.eye(self.nv), -np.eye(self.nv)])
+
+    def set_reference(self, qpos: np.ndarray | None, frame_dt: float = 0.0) -> None:
+        self._reference = None if qpos is None else np.array(qpos, dtype=float)
+        self._max_change = self.rates * frame_dt
+
+    def compute_qp_inequalities(
+        self, configuration: mink.Configuration, dt: float
+    ) -> mink.Constraint:
+        if self._reference is None:
+            return mink.Constraint()
+        # Tangent-space offset of the current configuration from the reference frame's.
+        mujoco.mj_differentiatePos(self.model, self._offset, 1.0, self._reference, configuration.q)
+        upper = np.maximum(self._max_change - self._offset, 0.0)
+        lower = np.maximum(self._max_change + self._offset, 0.0)
+        h = np.concatenate([upper, lower]) / dt
+        keep = np.isfinite(h)
+        return mink.Constraint(G=self._G[keep], h=h[keep])
 
 
 class WholeBodyIK:
@@ -127,9 +186,18 @@ class WholeBodyIK:
         self.posture_task.set_target(self.robot.natural_qpos)
         self.tasks: list[mink.Task] = [*self.frame_tasks, self.posture_task]
         self.limits: list[mink.Limit] = [
-            mink.ConfigurationLimit(model, gain=cfg.limit_gain),
-            mink.VelocityLimit(model, {n: cfg.max_joint_step / _DT for n in self.robot.joint_names}),
+            mink.ConfigurationLimit(self._limit_model(), gain=cfg.limit_gain),
+            mink.VelocityLimit(
+                model, {n: cfg.max_joint_step / _DT for n in self.robot.joint_names}
+            ),
         ]
+        self.frame_limit = FrameToFrameLimit(
+            self.robot,
+            cfg.max_joint_velocity,
+            cfg.max_base_linear_velocity,
+            cfg.max_base_angular_velocity,
+        )
+        self.limits.append(self.frame_limit)
         if cfg.collision.enabled:
             self.limits.append(
                 SeparatingCollisionLimit(
@@ -150,6 +218,21 @@ class WholeBodyIK:
         self._has_target = np.zeros(len(self.frame_tasks), dtype=bool)
         self._started = False
 
+    def _limit_model(self) -> mujoco.MjModel:
+        """A copy of the model whose joint ranges carry the IK-only tightening."""
+        model = copy.copy(self.robot.model)
+        for name, (lower, upper) in self.config.joint_ranges.items():
+            try:
+                jid = model.joint(name).id
+            except KeyError:
+                raise HumiError(f"IK joint range names an unknown joint {name!r}") from None
+            low, high = model.jnt_range[jid]
+            model.jnt_range[jid] = (
+                low if lower is None else max(low, lower),
+                high if upper is None else min(high, upper),
+            )
+        return model
+
     # ----------------------------------------------------------------------------- state
 
     @property
@@ -162,9 +245,12 @@ class WholeBodyIK:
         self.configuration.update(np.asarray(q, dtype=float).copy())
         self._has_target[:] = False
         self._started = False
+        self._last_time: float | None = None
+        self.frame_limit.set_reference(None)
 
-    def set_targets(self, pos: np.ndarray, quat: np.ndarray, valid: np.ndarray | None = None
-                    ) -> None:
+    def set_targets(
+        self, pos: np.ndarray, quat: np.ndarray, valid: np.ndarray | None = None
+    ) -> None:
         """Set the frame-task targets of the valid keypoints; invalid ones hold their last.
 
         A keypoint that never had a valid target holds the robot's current frame pose.
@@ -214,9 +300,14 @@ class WholeBodyIK:
                 ori_err = max(ori_err, float(np.linalg.norm(e[3:])))
         return pos_err, ori_err
 
-    def iterate(self, max_iterations: int, position_tolerance: float = 0.0,
-                orientation_tolerance: float = 0.0, min_improvement: float = 0.0,
-                separation_iterations: int = 0) -> int:
+    def iterate(
+        self,
+        max_iterations: int,
+        position_tolerance: float = 0.0,
+        orientation_tolerance: float = 0.0,
+        min_improvement: float = 0.0,
+        separation_iterations: int = 0,
+    ) -> int:
         """Solve up to ``max_iterations`` QPs; stop early at tolerance or on stagnation.
 
         While a collision pair is inside the margin, iterating goes on (up to
@@ -257,23 +348,42 @@ class WholeBodyIK:
             self.configuration.data, self._target_pos, self._target_quat, self._has_target
         )
 
-    def stream(self, pos: np.ndarray, quat: np.ndarray, valid: np.ndarray | None = None
-               ) -> np.ndarray:
+    def stream(
+        self,
+        pos: np.ndarray,
+        quat: np.ndarray,
+        valid: np.ndarray | None = None,
+        time: float | None = None,
+    ) -> np.ndarray:
         """One live frame: set targets, spend the streaming budget, return ``qpos``.
 
         Warm-started from the previous frame; the first frame starts from the natural
-        posture at the pelvis target and gets the batch first-frame budget.
+        posture at the pelvis target and gets the batch first-frame budget. With ``time``
+        (seconds), joints move at most ``max_joint_velocity`` since the previous frame.
         """
         self.set_targets(pos, quat, valid)
+        self._limit_change_since_last_frame(time)
         if not self._started:
             self._place_at_pelvis_target()
             b = self.config.batch
-            self.iterate(b.first_frame_iterations, b.position_tolerance,
-                         b.orientation_tolerance, b.min_improvement, b.separation_iterations)
+            self.iterate(
+                b.first_frame_iterations,
+                b.position_tolerance,
+                b.orientation_tolerance,
+                b.min_improvement,
+                b.separation_iterations,
+            )
             self._started = True
         else:
             self.iterate(self.config.streaming.iterations)
         return self.configuration.q.copy()
+
+    def _limit_change_since_last_frame(self, time: float | None) -> None:
+        if time is None or self._last_time is None or not self._started:
+            self.frame_limit.set_reference(None)
+        else:
+            self.frame_limit.set_reference(self.configuration.q, max(time - self._last_time, 0.0))
+        self._last_time = time
 
     def scaled_targets(self, targets: KeypointTargets) -> KeypointTargets:
         """Targets with the configured pelvis height scale applied (and nothing else)."""
@@ -292,7 +402,9 @@ class WholeBodyIK:
         iterations = np.full(targets.num_frames, self.config.streaming.iterations)
         start = _time.perf_counter()
         for t in range(targets.num_frames):
-            qpos[t] = self.stream(targets.pos[t], targets.quat[t], targets.valid[t])
+            qpos[t] = self.stream(
+                targets.pos[t], targets.quat[t], targets.valid[t], float(targets.time[t])
+            )
             frames.append(self.evaluate())
         elapsed = _time.perf_counter() - start
         return self._result(targets, qpos, frames, iterations, elapsed)
@@ -311,12 +423,20 @@ class WholeBodyIK:
             self.set_targets(targets.pos[t], targets.quat[t], targets.valid[t])
             if t == 0:
                 self._place_at_pelvis_target()
+            else:
+                self.frame_limit.set_reference(qpos[t - 1], targets.time[t] - targets.time[t - 1])
             budget = b.first_frame_iterations if t == 0 else b.max_iterations
-            iterations[t] = self.iterate(budget, b.position_tolerance, b.orientation_tolerance,
-                                         b.min_improvement, b.separation_iterations)
+            iterations[t] = self.iterate(
+                budget,
+                b.position_tolerance,
+                b.orientation_tolerance,
+                b.min_improvement,
+                b.separation_iterations,
+            )
             qpos[t] = self.configuration.q
             bar.update()
         bar.close()
+        self.frame_limit.set_reference(None)
         qpos[:, 3:7] = quat_make_continuous(qpos[:, 3:7])
         if b.smoothing_window > 0 and n > 2:
             qpos, extra = self._smooth(targets, qpos, progress)
@@ -330,18 +450,20 @@ class WholeBodyIK:
         self.posture_task.set_target(self.robot.natural_qpos)
         return self._result(targets, qpos, frames, iterations, elapsed)
 
-    def _smooth(self, targets: KeypointTargets, qpos: np.ndarray, progress: bool
-                ) -> tuple[np.ndarray, np.ndarray]:
+    def _smooth(
+        self, targets: KeypointTargets, qpos: np.ndarray, progress: bool
+    ) -> tuple[np.ndarray, np.ndarray]:
         b = self.config.batch
         n = len(qpos)
         dt = float(np.median(np.diff(targets.time)))
-        half = max(1, int(round(b.smoothing_window / dt / 2)))
+        half = max(1, round(b.smoothing_window / dt / 2))
         joints = self.robot.joint_qpos_adr
         # Moving average of the joint angles (the base follows the pelvis task exactly).
         padded = np.pad(qpos[:, joints], ((half, half), (0, 0)), mode="edge")
         kernel = np.ones(2 * half + 1) / (2 * half + 1)
-        averaged = np.stack([np.convolve(padded[:, j], kernel, "valid")
-                             for j in range(len(joints))], axis=1)
+        averaged = np.stack(
+            [np.convolve(padded[:, j], kernel, "valid") for j in range(len(joints))], axis=1
+        )
         out = qpos.copy()
         extra = np.zeros(n, dtype=int)
         saved_cost = self.posture_task.cost.copy()
@@ -356,26 +478,41 @@ class WholeBodyIK:
             start_q[joints] = averaged[t]
             self.posture_task.set_target(start_q)
             self.configuration.update(start_q)
-            extra[t] = self.iterate(b.smoothing_iterations, b.position_tolerance,
-                                    b.orientation_tolerance, b.min_improvement)
+            if t > 0:
+                self.frame_limit.set_reference(out[t - 1], targets.time[t] - targets.time[t - 1])
+            extra[t] = self.iterate(
+                b.smoothing_iterations,
+                b.position_tolerance,
+                b.orientation_tolerance,
+                b.min_improvement,
+            )
             after = self.evaluate()
             # The average of collision-free neighbours need not be collision-free, and the
             # pull may cost accuracy: keep the smoothed frame only if it loses neither.
-            keeps_clear = after.min_collision_distance >= min(
-                margin, before.min_collision_distance) - 1e-3
-            keeps_accuracy = np.nanmax(after.position_error) <= np.nanmax(
-                before.position_error) + b.position_tolerance
+            keeps_clear = (
+                after.min_collision_distance >= min(margin, before.min_collision_distance) - 1e-3
+            )
+            keeps_accuracy = (
+                np.nanmax(after.position_error)
+                <= np.nanmax(before.position_error) + b.position_tolerance
+            )
             if keeps_clear and keeps_accuracy:
                 out[t] = self.configuration.q
             bar.update()
         bar.close()
+        self.frame_limit.set_reference(None)
         self.posture_task.cost[:] = saved_cost
         out[:, 3:7] = quat_make_continuous(out[:, 3:7])
         return out, extra
 
-    def _result(self, targets: KeypointTargets, qpos: np.ndarray,
-                frames: list[FrameFeasibility], iterations: np.ndarray,
-                elapsed: float) -> IKResult:
+    def _result(
+        self,
+        targets: KeypointTargets,
+        qpos: np.ndarray,
+        frames: list[FrameFeasibility],
+        iterations: np.ndarray,
+        elapsed: float,
+    ) -> IKResult:
         joint_pos = qpos[:, self.robot.joint_qpos_adr]
         lim = self.robot.joint_limits
         violations = int(np.sum((joint_pos < lim[:, 0] - 1e-6) | (joint_pos > lim[:, 1] + 1e-6)))

@@ -60,8 +60,13 @@ class KeypointTargets:
             norm = np.linalg.norm(quat, axis=-1, keepdims=True)
             with np.errstate(invalid="ignore", divide="ignore"):
                 quat = quat_make_continuous(quat / norm)
-        return cls(np.asarray(time, dtype=float), pos, quat, np.asarray(valid, dtype=bool),
-                   tuple(keypoints))
+        return cls(
+            np.asarray(time, dtype=float),
+            pos,
+            quat,
+            np.asarray(valid, dtype=bool),
+            tuple(keypoints),
+        )
 
     @property
     def num_frames(self) -> int:
@@ -136,7 +141,8 @@ class KeypointTargets:
         finite_pos = np.nan_to_num(self.pos)  # invalid samples carry NaN; weight 0 is not enough
         pos = (1.0 - f) * finite_pos[lo] + f * finite_pos[hi]
         quat = quat_slerp(
-            np.nan_to_num(self.quat[lo], nan=0.5), np.nan_to_num(self.quat[hi], nan=0.5),
+            np.nan_to_num(self.quat[lo], nan=0.5),
+            np.nan_to_num(self.quat[hi], nan=0.5),
             np.broadcast_to(frac[:, None], (n, len(KEYPOINT_NAMES))),
         )
         # A sample that falls on an original one needs only that one to be valid.

@@ -134,7 +134,9 @@ class G1Robot:
         self.joint_limits = np.array([m.jnt_range[j] for j in hinge_ids])
         self.body_names: tuple[str, ...] = tuple(m.body(b).name for b in range(1, m.nbody))
         self.gripper_dof_adr = np.array([m.joint(n).dofadr[0] for n in GRIPPER_JOINT_NAMES])
-        self.gripper_joint_index = np.array([self.joint_names.index(n) for n in GRIPPER_JOINT_NAMES])
+        self.gripper_joint_index = np.array(
+            [self.joint_names.index(n) for n in GRIPPER_JOINT_NAMES]
+        )
         self.natural_qpos = self._natural_qpos()
         self.standing_pelvis_height = self._standing_pelvis_height()
 
@@ -142,8 +144,9 @@ class G1Robot:
     def keypoint_names(self) -> tuple[str, ...]:
         return tuple(k.name for k in self.keypoints)
 
-    def joint_pos_to_qpos(self, joint_pos: np.ndarray, base_pos: np.ndarray,
-                          base_quat: np.ndarray) -> np.ndarray:
+    def joint_pos_to_qpos(
+        self, joint_pos: np.ndarray, base_pos: np.ndarray, base_quat: np.ndarray
+    ) -> np.ndarray:
         """Full ``qpos`` from 29 joint positions and the floating-base pose (wxyz)."""
         q = np.zeros(self.model.nq)
         q[:3] = base_pos

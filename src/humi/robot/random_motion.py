@@ -34,12 +34,13 @@ def random_robot_motion(
         geom_pairs: geom-id pairs that must stay ``clearance`` apart (none: no check).
     """
     rng = np.random.default_rng(seed)
-    n = int(round(seconds * fps)) + 1
+    n = round(seconds * fps) + 1
     t = np.arange(n) / fps
     model = robot.model
     data = mujoco.MjData(model)
     lim = robot.joint_limits
     for _ in range(max_draws):
+
         def wave(dims: int, amp: float) -> np.ndarray:
             out = np.zeros((n, dims))
             for _ in range(3):
@@ -60,8 +61,13 @@ def random_robot_motion(
     raise RuntimeError(f"no collision-free motion in {max_draws} draws; lower the amplitude")
 
 
-def _clear(model: mujoco.MjModel, data: mujoco.MjData, qpos: np.ndarray,
-           pairs: list[tuple[int, int]], clearance: float) -> bool:
+def _clear(
+    model: mujoco.MjModel,
+    data: mujoco.MjData,
+    qpos: np.ndarray,
+    pairs: list[tuple[int, int]],
+    clearance: float,
+) -> bool:
     fromto = np.zeros(6)
     for q in qpos:
         data.qpos[:] = q

@@ -1,0 +1,122 @@
+"""Every real CMU clip in ../shared/data/mocap parses and retargets to a valid G1 motion."""
+
+import mujoco
+import numpy as np
+import pytest
+
+from humi.capture import BVHSource
+from humi.retarget import retarget
+from tests.conftest import MOCAP, require_shared
+
+CLIPS = {
+    "cmu_13_29_squats_bendover_jumpingjacks.bvh": "A",
+    "cmu_12_01_walk.bvh": "A",
+    "cmu_131_01_start_walk_stop_3dsmax.bvh": "B",
+    "cmu_06_15_dribble_shoot_ccrig.bvh": "C",
+    "cmu_02_10_wash_self_ccrig.bvh": "C",
+}
+
+
+@pytest.fixture(scope="module", params=sorted(CLIPS))
+def retargeted(request, robot):
+    path = require_shared(MOCAP / request.param)
+    return request.param, retarget(path, robot=robot)
+
+
+def test_family_and_calibration(mocap_dir):
+    for name, family in CLIPS.items():
+        source = BVHSource(mocap_dir / name)
+        assert source.mapping.family == family, name
+        c = source.calibration
+        assert 0.8 < c.standing_pelvis_height < 1.15, (name, c)
+        assert 0.02 < c.ankle_height < 0.15, (name, c)
+        targets = source.targets()
+        # Planted feet rest on the floor (z = 0) after calibration.
+        soles = targets.pos[:, 3:, 2]
+        assert abs(np.percentile(soles.min(axis=1), 10)) < 0.03, name
+        assert np.all(np.isfinite(targets.pos)) and np.all(np.isfinite(targets.quat))
+
+
+def test_family_a_skips_its_synthetic_t_pose(mocap_dir):
+    source = BVHSource(mocap_dir / "cmu_12_01_walk.bvh")
+    assert source.targets().num_frames == source.clip.num_frames - 1
+
+
+def test_joints_inside_limits(retargeted, robot):
+    name, result = retargeted
+    lim = robot.joint_limits
+    jp = result.motion.joint_pos
+    assert np.all(jp >= lim[:, 0] - 1e-5) and np.all(jp <= lim[:, 1] + 1e-5), name
+    assert result.report["joint_limit_violations"] == 0
+    assert result.report["min_collision_distance"] > 0.0, name
+
+
+def test_body_poses_are_forward_kinematics_of_joint_pos(retargeted, robot):
+    _, result = retargeted
+    m = result.motion
+    data = mujoco.MjData(robot.model)
+    for t in range(0, m.num_frames, 7):
+        data.qpos[:] = robot.joint_pos_to_qpos(
+            m.joint_pos[t], m.body_pos_w[t, 0], m.body_quat_w[t, 0]
+        )
+        mujoco.mj_kinematics(robot.model, data)
+        np.testing.assert_allclose(data.xpos[1:], m.body_pos_w[t], atol=2e-5)
+        dots = np.abs(np.sum(data.xquat[1:] * m.body_quat_w[t], axis=1))
+        np.testing.assert_allclose(dots, 1.0, atol=1e-5)
+
+
+def test_velocities_agree_with_finite_differences(retargeted):
+    """Joint velocities are central differences; body velocities follow from them.
+
+    Body velocities are the rigid-body velocities of the differenced configuration, so they
+    match differencing the body positions up to O(dt^2) terms. Real clips have bursts at
+    the IK's speed bounds (unreachable targets, mocap glitches) where those terms are large,
+    so the bound holds for typical frames (median, 90th percentile) in every clip.
+    """
+    name, result = retargeted
+    m = result.motion
+    dt = 1.0 / m.fps
+    inner = slice(1, -1)
+    jv = np.gradient(m.joint_pos.astype(float), dt, axis=0)
+    np.testing.assert_allclose(m.joint_vel[inner], jv[inner], atol=1e-3)
+    lv = np.gradient(m.body_pos_w.astype(float), dt, axis=0)
+    err = np.linalg.norm(m.body_lin_vel_w[inner] - lv[inner], axis=-1)
+    assert np.median(err) < 0.01, name
+    assert np.percentile(err, 90) < 0.2, name
+    if name == "cmu_12_01_walk.bvh":
+        assert err.max() < 0.1 * np.linalg.norm(lv, axis=-1).max()
+    # The IK's frame-to-frame bound caps joint speeds at 15 rad/s; the smoothing pass may keep
+    # a forward-pass frame beside a smoothed one, which can add a little.
+    assert np.abs(m.joint_vel).max() <= 1.1 * 15.0
+
+
+def test_report_fields(retargeted):
+    name, result = retargeted
+    r = result.report
+    for key in (
+        "frames",
+        "fps",
+        "ik_frames_per_second",
+        "residuals",
+        "feasible_fraction",
+        "min_collision_distance",
+        "joint_limit_violations",
+    ):
+        assert key in r, key
+    assert r["fps"] == 50.0 and r["frames"] == result.motion.num_frames
+    assert 0.0 <= r["feasible_fraction"] <= 1.0
+    if name == "cmu_12_01_walk.bvh":
+        assert r["feasible_fraction"] > 0.95  # an ordinary walk is within the G1's reach
+
+
+def test_loads_in_mjlab_motion_loader(tmp_path, robot, mocap_dir):
+    torch = pytest.importorskip("torch")
+    from mjlab.tasks.tracking.mdp.commands import MotionLoader
+
+    result = retarget(mocap_dir / "cmu_12_01_walk.bvh", robot=robot)
+    path = tmp_path / "walk.npz"
+    result.motion.save(path)
+    loader = MotionLoader(str(path), torch.arange(len(robot.body_names)))
+    assert loader.time_step_total == result.motion.num_frames
+    assert tuple(loader.body_pos_w.shape) == (result.motion.num_frames, 30, 3)
+    np.testing.assert_allclose(loader.joint_pos.numpy(), result.motion.joint_pos, atol=1e-6)
