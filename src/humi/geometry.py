@@ -205,7 +205,7 @@ def pose_from_matrix(matrix: ArrayLike) -> tuple[Array, Array]:
 def pose_compose(
     pos_a: ArrayLike, quat_a: ArrayLike, pos_b: ArrayLike, quat_b: ArrayLike
 ) -> tuple[Array, Array]:
-    r"""Composition :math:`T_a T_b`: ``b`` expressed in ``a``'s frame, returned in ``a``'s parent."""
+    r"""Composition :math:`T_a T_b`: ``b`` given in ``a``'s frame, returned in ``a``'s parent."""
     return (
         np.asarray(pos_a, dtype=float) + quat_rotate(quat_a, pos_b),
         quat_multiply(quat_a, quat_b),

@@ -76,7 +76,8 @@ class KeypointTargets:
         """Raise :class:`HumiError` naming the first problem found."""
         if tuple(self.keypoints) != KEYPOINT_NAMES:
             raise HumiError(
-                f"keypoints must be {list(KEYPOINT_NAMES)} in that order, got {list(self.keypoints)}"
+                f"keypoints must be {list(KEYPOINT_NAMES)} in that order, "
+                f"got {list(self.keypoints)}"
             )
         t = self.time
         if t.ndim != 1 or t.shape[0] < 1:
