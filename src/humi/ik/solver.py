@@ -469,35 +469,27 @@ class WholeBodyIK:
         saved_cost = self.posture_task.cost.copy()
         self.posture_task.set_cost(b.smoothing_posture_cost)
         bar = tqdm(total=n, desc="smoothing", unit="frame", disable=not progress, leave=False)
-        margin = self.config.collision.margin if self.config.collision.enabled else -np.inf
         for t in range(n):
             self.set_targets(targets.pos[t], targets.quat[t], targets.valid[t])
-            self.configuration.update(qpos[t])
-            before = self.evaluate()
             start_q = qpos[t].copy()
             start_q[joints] = averaged[t]
+            if t > 0:
+                frame_dt = targets.time[t] - targets.time[t - 1]
+                # Start inside the frame-to-frame bound so the bound holds for the result.
+                reach = self.config.max_joint_velocity * frame_dt
+                previous = out[t - 1, joints]
+                start_q[joints] = np.clip(start_q[joints], previous - reach, previous + reach)
+                self.frame_limit.set_reference(out[t - 1], frame_dt)
             self.posture_task.set_target(start_q)
             self.configuration.update(start_q)
-            if t > 0:
-                self.frame_limit.set_reference(out[t - 1], targets.time[t] - targets.time[t - 1])
             extra[t] = self.iterate(
                 b.smoothing_iterations,
                 b.position_tolerance,
                 b.orientation_tolerance,
                 b.min_improvement,
+                b.separation_iterations,
             )
-            after = self.evaluate()
-            # The average of collision-free neighbours need not be collision-free, and the
-            # pull may cost accuracy: keep the smoothed frame only if it loses neither.
-            keeps_clear = (
-                after.min_collision_distance >= min(margin, before.min_collision_distance) - 1e-3
-            )
-            keeps_accuracy = (
-                np.nanmax(after.position_error)
-                <= np.nanmax(before.position_error) + b.position_tolerance
-            )
-            if keeps_clear and keeps_accuracy:
-                out[t] = self.configuration.q
+            out[t] = self.configuration.q
             bar.update()
         bar.close()
         self.frame_limit.set_reference(None)
