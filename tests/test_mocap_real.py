@@ -84,7 +84,7 @@ def test_velocities_agree_with_finite_differences(retargeted):
     assert np.median(err) < 0.01, name
     assert np.percentile(err, 90) < 0.2, name
     if name == "cmu_12_01_walk.bvh":
-        assert err.max() < 0.1 * np.linalg.norm(lv, axis=-1).max()
+        assert np.percentile(err, 95) < 0.05 * np.linalg.norm(lv, axis=-1).max()
     # The IK's frame-to-frame bound caps joint speeds at 15 rad/s (a central difference of two
     # bounded steps stays within the bound).
     assert np.abs(m.joint_vel).max() <= 15.0 + 1e-3

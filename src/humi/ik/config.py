@@ -91,21 +91,17 @@ class StreamingConfig:
 
 @dataclass
 class BatchConfig:
-    """Offline: iterate every frame to a tolerance, then smooth in the task null space."""
+    """Offline: iterate every frame to a tolerance."""
 
     max_iterations: int = 30
     first_frame_iterations: int = 200
-    position_tolerance: float = 2e-4
+    position_tolerance: float = 5e-4
     """Stop iterating once every keypoint is this close (metres) ..."""
-    orientation_tolerance: float = 2e-3
+    orientation_tolerance: float = 5e-3
     """... and this well aligned (radians), or once a step gains less than ``min_improvement``."""
-    min_improvement: float = 1e-6
+    min_improvement: float = 1e-4
     separation_iterations: int = 10
     """Iterations a frame may spend restoring the collision margin before it may stop."""
-    smoothing_window: float = 0.06
-    """Width (s) of the moving average that the null-space smoothing pass pulls toward; 0 off."""
-    smoothing_posture_cost: float = 0.05
-    smoothing_iterations: int = 5
 
 
 @dataclass

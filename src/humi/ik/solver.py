@@ -11,24 +11,27 @@ Each iteration solves mink's differential-IK quadratic program
       d_{ij} + n_{ij}^\top J_{ij} \Delta q \ge d_\mathrm{margin},\;
       \Delta q_\mathrm{wrist\,yaw} = 0
 
-(five ``FrameTask`` errors :math:`e_k` in :math:`\mathfrak{se}(3)`, a ``PostureTask``,
-``ConfigurationLimit``, ``CollisionAvoidanceLimit`` linearised on the near geom pairs, and a
-``DofFreezingTask`` equality constraint that holds the gripper-driving wrist-yaw joints at
-zero), then integrates :math:`q \leftarrow q \oplus \Delta q`.
+(five ``FrameTask`` errors :math:`e_k` in :math:`\mathfrak{se}(3)`, a ``PostureTask``, a
+box on :math:`\Delta q` joining the joint range, a per-iteration trust region and the
+frame-to-frame velocity bounds (:class:`~humi.ik.limits.JointBoxLimit`), mink's collision
+limit linearised on the near geom pairs (:class:`~humi.ik.limits.SeparatingCollisionLimit`),
+and a ``DofFreezingTask`` equality constraint that holds the gripper-driving wrist-yaw joints
+at zero), then integrates :math:`q \leftarrow q \oplus \Delta q`.
 
 Two modes share the solver:
 
 * **streaming** (:meth:`WholeBodyIK.stream`): warm-started from the previous frame, a fixed
   number of iterations, for the live preview;
-* **batch** (:meth:`WholeBodyIK.solve_batch`): every frame iterated to a tolerance, then a
-  null-space smoothing pass re-solves each frame from the moving average of its neighbours,
-  with the posture task pulling toward that average, so redundant directions and unreachable
-  frames change smoothly while reachable targets stay at tolerance.
+* **batch** (:meth:`WholeBodyIK.solve_batch`): every frame iterated to a tolerance.
+
+Both are time-consistent the same way: each frame is warm-started from the previous
+solution, and joints and base move at most their frame-to-frame velocity bounds
+(:class:`~humi.ik.limits.JointBoxLimit`), so a branch switch of the IK (a wrist flipping, a
+leg snapping out of a stretched pose) is spread over several frames instead of one.
 """
 
 from __future__ import annotations
 
-import copy
 import time as _time
 from dataclasses import dataclass
 
@@ -41,50 +44,13 @@ from humi.errors import HumiError
 from humi.geometry import quat_make_continuous
 from humi.ik.config import IKConfig
 from humi.ik.feasibility import FeasibilityMonitor, FeasibilityReport, FrameFeasibility
+from humi.ik.limits import JointBoxLimit, SeparatingCollisionLimit
 from humi.ik.targets import KeypointTargets
 from humi.robot import G1Robot, default_robot
 
 # mink's QP is posed in velocities; the integration step only rescales them. The limits'
 # bounds scale by 1/dt as well, so any positive value gives the same Δq.
 _DT = 1.0
-
-
-class SeparatingCollisionLimit(mink.CollisionAvoidanceLimit):
-    r"""mink's collision limit, plus recovery for pairs already inside the margin.
-
-    mink bounds the approach of a pair by :math:`\gamma (d - d_m)` while it is outside the
-    margin and forbids approach (bound 0) once inside. The linearisation errs at second
-    order, so over many iterations on an unreachable target a pair can creep inside and
-    stay there. Here a pair inside the margin must separate by
-    :math:`\min(\gamma (d_m - d), s_{\max})` per iteration instead, so the margin is
-    restored rather than merely defended.
-    """
-
-    max_separation_step: float = 0.005
-
-    def compute_qp_inequalities(
-        self, configuration: mink.Configuration, dt: float
-    ) -> mink.Constraint:
-        constraint = super().compute_qp_inequalities(configuration, dt)
-        G, h = constraint.G, constraint.h
-        if G is None or h is None:
-            return constraint
-        inside = np.flatnonzero((h <= self.bound_relaxation) & np.any(G != 0.0, axis=1))
-        for row in inside:
-            g1, g2 = self.geom_id_pairs[row]
-            d = mujoco.mj_geomDistance(
-                self.model,
-                configuration.data,
-                g1,
-                g2,
-                self.collision_detection_distance,
-                self._fromto,
-            )
-            push = min(
-                self.gain * (self.minimum_distance_from_collisions - d), self.max_separation_step
-            )
-            h[row] = -push / dt
-        return constraint
 
 
 @dataclass
@@ -99,7 +65,7 @@ class IKResult:
     iterations: np.ndarray
     """(T,) solver iterations spent per frame."""
     solve_seconds: float
-    """Wall time of the solve alone (no model loading or I/O)."""
+    """Wall time of the solve alone (no model loading, feasibility report or I/O)."""
 
     @property
     def time(self) -> np.ndarray:
@@ -108,56 +74,6 @@ class IKResult:
     @property
     def frames_per_second(self) -> float:
         return float(len(self.qpos) / self.solve_seconds) if self.solve_seconds > 0 else 0.0
-
-
-class FrameToFrameLimit(mink.Limit):
-    r"""Velocity bounds between successive frames, for the whole of a frame's iterations.
-
-    Every hinge: :math:`|q_t - q_{t-1}| \le \dot q_{\max} \Delta t`; the floating base:
-    each component of :math:`q_t \ominus q_{t-1}` (world linear, local angular) within
-    :math:`v_{\max} \Delta t` and :math:`\omega_{\max} \Delta t`. mink's ``VelocityLimit``
-    bounds one iteration's step; this bounds the change from the previous *frame's*
-    solution, so an IK branch switch (a wrist flipping, a leg snapping out of a stretched
-    pose, the base swinging to reach an unreachable hand) is spread over several frames
-    instead of happening in one. Inactive until :meth:`set_reference` is called.
-    """
-
-    def __init__(
-        self,
-        robot: G1Robot,
-        max_joint_velocity: float,
-        max_base_linear: float,
-        max_base_angular: float,
-    ) -> None:
-        self.model = robot.model
-        self.nv = robot.model.nv
-        self.qpos_adr = robot.joint_qpos_adr
-        self.rates = np.empty(self.nv)
-        self.rates[:3] = max_base_linear
-        self.rates[3:6] = max_base_angular
-        self.rates[6:] = np.inf
-        self.rates[robot.joint_dof_adr] = max_joint_velocity
-        self._reference: np.ndarray | None = None
-        self._max_change = np.zeros(self.nv)
-        self._offset = np.zeros(self.nv)
-        self._G = np.vstack([np.eye(self.nv), -np.eye(self.nv)])
-
-    def set_reference(self, qpos: np.ndarray | None, frame_dt: float = 0.0) -> None:
-        self._reference = None if qpos is None else np.array(qpos, dtype=float)
-        self._max_change = self.rates * frame_dt
-
-    def compute_qp_inequalities(
-        self, configuration: mink.Configuration, dt: float
-    ) -> mink.Constraint:
-        if self._reference is None:
-            return mink.Constraint()
-        # Tangent-space offset of the current configuration from the reference frame's.
-        mujoco.mj_differentiatePos(self.model, self._offset, 1.0, self._reference, configuration.q)
-        upper = np.maximum(self._max_change - self._offset, 0.0)
-        lower = np.maximum(self._max_change + self._offset, 0.0)
-        h = np.concatenate([upper, lower]) / dt
-        keep = np.isfinite(h)
-        return mink.Constraint(G=self._G[keep], h=h[keep])
 
 
 class WholeBodyIK:
@@ -185,30 +101,26 @@ class WholeBodyIK:
         self.posture_task = mink.PostureTask(model, cost=cfg.posture_cost)
         self.posture_task.set_target(self.robot.natural_qpos)
         self.tasks: list[mink.Task] = [*self.frame_tasks, self.posture_task]
-        self.limits: list[mink.Limit] = [
-            mink.ConfigurationLimit(self._limit_model(), gain=cfg.limit_gain),
-            mink.VelocityLimit(
-                model, {n: cfg.max_joint_step / _DT for n in self.robot.joint_names}
-            ),
-        ]
-        self.frame_limit = FrameToFrameLimit(
+        self.box_limit = JointBoxLimit(
             self.robot,
-            cfg.max_joint_velocity,
-            cfg.max_base_linear_velocity,
-            cfg.max_base_angular_velocity,
+            self._ik_joint_ranges(),
+            gain=cfg.limit_gain,
+            max_step=cfg.max_joint_step,
+            max_joint_velocity=cfg.max_joint_velocity,
+            max_base_linear_velocity=cfg.max_base_linear_velocity,
+            max_base_angular_velocity=cfg.max_base_angular_velocity,
         )
-        self.limits.append(self.frame_limit)
+        self.limits: list[mink.Limit] = [self.box_limit]
+        self.collision_limit: SeparatingCollisionLimit | None = None
         if cfg.collision.enabled:
-            self.limits.append(
-                SeparatingCollisionLimit(
-                    model,
-                    geom_pairs=[(list(a), list(b)) for a, b in cfg.collision.pairs],
-                    gain=cfg.collision.gain,
-                    minimum_distance_from_collisions=cfg.collision.margin
-                    + cfg.collision.solver_buffer,
-                    collision_detection_distance=cfg.collision.detection_distance,
-                )
+            self.collision_limit = SeparatingCollisionLimit(
+                model,
+                geom_pairs=[(list(a), list(b)) for a, b in cfg.collision.pairs],
+                gain=cfg.collision.gain,
+                minimum_distance_from_collisions=cfg.collision.margin + cfg.collision.solver_buffer,
+                collision_detection_distance=cfg.collision.detection_distance,
             )
+            self.limits.append(self.collision_limit)
         self.constraints = [
             mink.DofFreezingTask(model, dof_indices=[int(i) for i in self.robot.gripper_dof_adr])
         ]
@@ -216,22 +128,20 @@ class WholeBodyIK:
         self._target_pos = np.full((len(self.frame_tasks), 3), np.nan)
         self._target_quat = np.full((len(self.frame_tasks), 4), np.nan)
         self._has_target = np.zeros(len(self.frame_tasks), dtype=bool)
-        self._started = False
+        self.reset()
 
-    def _limit_model(self) -> mujoco.MjModel:
-        """A copy of the model whose joint ranges carry the IK-only tightening."""
-        model = copy.copy(self.robot.model)
+    def _ik_joint_ranges(self) -> np.ndarray:
+        """(29, 2) joint ranges with the IK-only tightening of ``IKConfig.joint_ranges``."""
+        ranges = self.robot.joint_limits.copy()
         for name, (lower, upper) in self.config.joint_ranges.items():
-            try:
-                jid = model.joint(name).id
-            except KeyError:
-                raise HumiError(f"IK joint range names an unknown joint {name!r}") from None
-            low, high = model.jnt_range[jid]
-            model.jnt_range[jid] = (
-                low if lower is None else max(low, lower),
-                high if upper is None else min(high, upper),
-            )
-        return model
+            if name not in self.robot.joint_names:
+                raise HumiError(f"IK joint range names an unknown joint {name!r}")
+            j = self.robot.joint_names.index(name)
+            if lower is not None:
+                ranges[j, 0] = max(ranges[j, 0], lower)
+            if upper is not None:
+                ranges[j, 1] = min(ranges[j, 1], upper)
+        return ranges
 
     # ----------------------------------------------------------------------------- state
 
@@ -244,9 +154,9 @@ class WholeBodyIK:
         q = self.robot.natural_qpos if qpos is None else qpos
         self.configuration.update(np.asarray(q, dtype=float).copy())
         self._has_target[:] = False
-        self._started = False
         self._last_time: float | None = None
-        self.frame_limit.set_reference(None)
+        self._previous: np.ndarray | None = None
+        self.box_limit.set_reference(None)
 
     def set_targets(
         self, pos: np.ndarray, quat: np.ndarray, valid: np.ndarray | None = None
@@ -288,17 +198,34 @@ class WholeBodyIK:
             limits=self.limits,
             constraints=self.constraints,
         )
-        self.configuration.integrate_inplace(velocity, _DT)
+        if self.collision_limit is None or not self.collision_limit.active_pairs:
+            self.configuration.integrate_inplace(velocity, _DT)
+            return
+        # Backtracking on the collision constraint: it is linearised, and between two nearly
+        # parallel capsules the closest points can jump from one end to the other, so a full
+        # step the QP thought safe can cut into the margin. Halve it until it does not.
+        data = self.configuration.data
+        before = self.collision_limit.min_active_distance(data)
+        floor = min(before, self.config.collision.margin) - 1e-4
+        start = self.configuration.q.copy()
+        for fraction in (1.0, 0.5, 0.25, 0.125):
+            self.configuration.update(start)
+            self.configuration.integrate_inplace(velocity * fraction, _DT)
+            if self.collision_limit.min_active_distance(data) >= floor:
+                return
+        self.configuration.update(start)
 
-    def _max_errors(self) -> tuple[float, float]:
-        """Largest position (m) and orientation (rad) frame-task error over valid keypoints."""
-        pos_err, ori_err = 0.0, 0.0
+    def _task_errors(self) -> tuple[float, float, float]:
+        """Largest position (m) and orientation (rad) frame-task error over valid keypoints,
+        and the frame tasks' weighted squared error :math:`\\sum_k \\lVert W_k e_k \rVert^2`."""
+        pos_err, ori_err, cost = 0.0, 0.0, 0.0
         for i, task in enumerate(self.frame_tasks):
             if self._has_target[i]:
                 e = task.compute_error(self.configuration)
                 pos_err = max(pos_err, float(np.linalg.norm(e[:3])))
                 ori_err = max(ori_err, float(np.linalg.norm(e[3:])))
-        return pos_err, ori_err
+                cost += float(np.sum((task.cost * e) ** 2))
+        return pos_err, ori_err, cost
 
     def iterate(
         self,
@@ -325,21 +252,22 @@ class WholeBodyIK:
                 # configuration rather than inventing one; the report flags the frame.
                 return it
             if check:
-                pos_err, ori_err = self._max_errors()
+                pos_err, ori_err, cost = self._task_errors()
                 if it < separation_iterations and self._inside_margin():
                     continue  # keep separating (SeparatingCollisionLimit) before stopping
                 if pos_err <= position_tolerance and ori_err <= orientation_tolerance:
                     return it
-                score = pos_err + 0.1 * ori_err
-                if prev - score < min_improvement:
+                # Stagnation of the whole objective, not of the worst keypoint: an
+                # unreachable keypoint stalls while the others still converge.
+                if np.sqrt(prev) - np.sqrt(cost) < min_improvement:
                     return it
-                prev = score
+                prev = cost
         return max_iterations
 
     def _inside_margin(self, tolerance: float = 5e-4) -> bool:
-        if not self.config.collision.enabled:
+        if self.collision_limit is None:
             return False
-        distance, _ = self.monitor.min_collision_distance(self.configuration.data)
+        distance = self.collision_limit.min_active_distance(self.configuration.data)
         return distance < self.config.collision.margin - tolerance
 
     def evaluate(self) -> FrameFeasibility:
@@ -358,32 +286,45 @@ class WholeBodyIK:
         """One live frame: set targets, spend the streaming budget, return ``qpos``.
 
         Warm-started from the previous frame; the first frame starts from the natural
-        posture at the pelvis target and gets the batch first-frame budget. With ``time``
-        (seconds), joints move at most ``max_joint_velocity`` since the previous frame.
+        posture at the pelvis target and is solved to tolerance. With ``time`` (seconds) the
+        frame-to-frame velocity bounds apply.
         """
+        self._advance(pos, quat, valid, time, to_tolerance=False)
+        return self.configuration.q.copy()
+
+    def _advance(
+        self,
+        pos: np.ndarray,
+        quat: np.ndarray,
+        valid: np.ndarray | None,
+        time: float | None,
+        to_tolerance: bool,
+    ) -> int:
+        """Solve the next frame of a sequence; returns the iterations spent."""
+        b = self.config.batch
         self.set_targets(pos, quat, valid)
-        self._limit_change_since_last_frame(time)
-        if not self._started:
+        if self._previous is None:
             self._place_at_pelvis_target()
-            b = self.config.batch
-            self.iterate(
-                b.first_frame_iterations,
+            self.box_limit.set_reference(None)
+            budget = b.first_frame_iterations
+            to_tolerance = True
+        else:
+            dt = None if time is None or self._last_time is None else time - self._last_time
+            self.box_limit.set_reference(self._previous if dt is not None else None, dt or 0.0)
+            budget = b.max_iterations if to_tolerance else self.config.streaming.iterations
+        if to_tolerance:
+            spent = self.iterate(
+                budget,
                 b.position_tolerance,
                 b.orientation_tolerance,
                 b.min_improvement,
                 b.separation_iterations,
             )
-            self._started = True
         else:
-            self.iterate(self.config.streaming.iterations)
-        return self.configuration.q.copy()
-
-    def _limit_change_since_last_frame(self, time: float | None) -> None:
-        if time is None or self._last_time is None or not self._started:
-            self.frame_limit.set_reference(None)
-        else:
-            self.frame_limit.set_reference(self.configuration.q, max(time - self._last_time, 0.0))
+            spent = self.iterate(budget)
         self._last_time = time
+        self._previous = self.configuration.q.copy()
+        return spent
 
     def scaled_targets(self, targets: KeypointTargets) -> KeypointTargets:
         """Targets with the configured pelvis height scale applied (and nothing else)."""
@@ -400,102 +341,35 @@ class WholeBodyIK:
         qpos = np.empty((targets.num_frames, self.robot.model.nq))
         frames: list[FrameFeasibility] = []
         iterations = np.full(targets.num_frames, self.config.streaming.iterations)
-        start = _time.perf_counter()
+        elapsed = 0.0
         for t in range(targets.num_frames):
+            start = _time.perf_counter()
             qpos[t] = self.stream(
                 targets.pos[t], targets.quat[t], targets.valid[t], float(targets.time[t])
             )
+            elapsed += _time.perf_counter() - start
             frames.append(self.evaluate())
-        elapsed = _time.perf_counter() - start
         return self._result(targets, qpos, frames, iterations, elapsed)
 
     def solve_batch(self, targets: KeypointTargets, progress: bool = False) -> IKResult:
-        """Solve every frame to tolerance, then smooth in the task null space."""
+        """Solve every frame to tolerance, warm-started from the previous one."""
         targets = self.scaled_targets(targets)
-        b = self.config.batch
         n = targets.num_frames
         qpos = np.empty((n, self.robot.model.nq))
         iterations = np.zeros(n, dtype=int)
+        frames: list[FrameFeasibility] = []
         self.reset()
-        start = _time.perf_counter()
-        bar = tqdm(total=n, desc="batch IK", unit="frame", disable=not progress, leave=False)
-        for t in range(n):
-            self.set_targets(targets.pos[t], targets.quat[t], targets.valid[t])
-            if t == 0:
-                self._place_at_pelvis_target()
-            else:
-                self.frame_limit.set_reference(qpos[t - 1], targets.time[t] - targets.time[t - 1])
-            budget = b.first_frame_iterations if t == 0 else b.max_iterations
-            iterations[t] = self.iterate(
-                budget,
-                b.position_tolerance,
-                b.orientation_tolerance,
-                b.min_improvement,
-                b.separation_iterations,
+        elapsed = 0.0
+        for t in tqdm(range(n), desc="batch IK", unit="frame", disable=not progress, leave=False):
+            start = _time.perf_counter()
+            iterations[t] = self._advance(
+                targets.pos[t], targets.quat[t], targets.valid[t], float(targets.time[t]), True
             )
+            elapsed += _time.perf_counter() - start
             qpos[t] = self.configuration.q
-            bar.update()
-        bar.close()
-        self.frame_limit.set_reference(None)
-        qpos[:, 3:7] = quat_make_continuous(qpos[:, 3:7])
-        if b.smoothing_window > 0 and n > 2:
-            qpos, extra = self._smooth(targets, qpos, progress)
-            iterations += extra
-        frames = []
-        for t in range(n):
-            self.set_targets(targets.pos[t], targets.quat[t], targets.valid[t])
-            self.configuration.update(qpos[t])
             frames.append(self.evaluate())
-        elapsed = _time.perf_counter() - start
-        self.posture_task.set_target(self.robot.natural_qpos)
+        qpos[:, 3:7] = quat_make_continuous(qpos[:, 3:7])
         return self._result(targets, qpos, frames, iterations, elapsed)
-
-    def _smooth(
-        self, targets: KeypointTargets, qpos: np.ndarray, progress: bool
-    ) -> tuple[np.ndarray, np.ndarray]:
-        b = self.config.batch
-        n = len(qpos)
-        dt = float(np.median(np.diff(targets.time)))
-        half = max(1, round(b.smoothing_window / dt / 2))
-        joints = self.robot.joint_qpos_adr
-        # Moving average of the joint angles (the base follows the pelvis task exactly).
-        padded = np.pad(qpos[:, joints], ((half, half), (0, 0)), mode="edge")
-        kernel = np.ones(2 * half + 1) / (2 * half + 1)
-        averaged = np.stack(
-            [np.convolve(padded[:, j], kernel, "valid") for j in range(len(joints))], axis=1
-        )
-        out = qpos.copy()
-        extra = np.zeros(n, dtype=int)
-        saved_cost = self.posture_task.cost.copy()
-        self.posture_task.set_cost(b.smoothing_posture_cost)
-        bar = tqdm(total=n, desc="smoothing", unit="frame", disable=not progress, leave=False)
-        for t in range(n):
-            self.set_targets(targets.pos[t], targets.quat[t], targets.valid[t])
-            start_q = qpos[t].copy()
-            start_q[joints] = averaged[t]
-            if t > 0:
-                frame_dt = targets.time[t] - targets.time[t - 1]
-                # Start inside the frame-to-frame bound so the bound holds for the result.
-                reach = self.config.max_joint_velocity * frame_dt
-                previous = out[t - 1, joints]
-                start_q[joints] = np.clip(start_q[joints], previous - reach, previous + reach)
-                self.frame_limit.set_reference(out[t - 1], frame_dt)
-            self.posture_task.set_target(start_q)
-            self.configuration.update(start_q)
-            extra[t] = self.iterate(
-                b.smoothing_iterations,
-                b.position_tolerance,
-                b.orientation_tolerance,
-                b.min_improvement,
-                b.separation_iterations,
-            )
-            out[t] = self.configuration.q
-            bar.update()
-        bar.close()
-        self.frame_limit.set_reference(None)
-        self.posture_task.cost[:] = saved_cost
-        out[:, 3:7] = quat_make_continuous(out[:, 3:7])
-        return out, extra
 
     def _result(
         self,
