@@ -59,7 +59,7 @@ def _add_retarget(sub: argparse._SubParsersAction) -> None:
         "--mode",
         choices=("batch", "streaming"),
         default="batch",
-        help="batch: every frame to tolerance, then smoothed (default); "
+        help="batch: every frame iterated to tolerance (default); "
         "streaming: the live preview's fixed budget",
     )
     p.add_argument(
