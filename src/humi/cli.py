@@ -104,6 +104,123 @@ def _run_retarget(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_telemetry(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "telemetry",
+        help="GoPro gyro and accelerometer (GPMF) of a video, on the video's clock",
+        description="Read the GPMF telemetry track of a GoPro MP4 (or a raw GPMF payload): "
+        "GYRO (rad/s) and ACCL (m/s^2) in humi's camera frame (x right/left, y forward/back, "
+        "z up/down) with per-sample times on the video's presentation clock, and the video "
+        "frame times.",
+    )
+    p.add_argument("video", type=Path, metavar="VIDEO")
+    p.add_argument("--out", type=Path, required=True, metavar="IMU.npz")
+    p.add_argument("--json", action="store_true", help="print a JSON summary")
+    p.set_defaults(func=_run_telemetry)
+
+
+def _run_telemetry(args: argparse.Namespace) -> int:
+    import json
+
+    from humi.process.telemetry import read_telemetry
+
+    tel = read_telemetry(args.video)
+    tel.save(args.out)
+    summary = {
+        "camera": tel.camera,
+        "gyro_samples": len(tel.gyro.time),
+        "gyro_rate_hz": tel.gyro.rate,
+        "gyro_axis_order": tel.gyro.axis_order,
+        "accl_samples": 0 if tel.accl is None else len(tel.accl.time),
+        "video_frames": 0 if tel.frame_times is None else len(tel.frame_times),
+        "video_duration_s": tel.duration,
+        "warnings": list(tel.warnings),
+    }
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        print(f"{args.video}: {tel.camera}, {summary['gyro_samples']} GYRO samples at "
+              f"{tel.gyro.rate:.1f} Hz, {summary['video_frames']} video frames; wrote {args.out}")
+        for warning in tel.warnings:
+            print(f"warning: {warning}")
+    return 0
+
+
+def _add_sync(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "sync",
+        help="map a gripper video's clock to the tracker clock from its gyro",
+        description="Cross-correlate the GoPro gyro's angular speed with the gripper tracker's "
+        "for a coarse offset, refine it on the angular-velocity vectors with the "
+        "camera-to-tracker rotation, and estimate clock drift on long recordings. "
+        "tracker time = video time + offset + drift * video time.",
+    )
+    p.add_argument("--video", type=Path, required=True, help="GoPro MP4 (or a telemetry .npz "
+                   "written by `humi telemetry`)")
+    p.add_argument("--trackers", type=Path, required=True, metavar="TRACKERS",
+                   help="a single-tracker .npz with time (N), quat (N,4 wxyz), valid (N)")
+    p.add_argument("--role", default="right_gripper",
+                   help="which gripper tracker the camera rides on (default right_gripper)")
+    p.add_argument("--max-offset", type=_positive_float, default=60.0,
+                   help="search window in seconds (default 60)")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.add_argument("--plot", type=Path, metavar="SYNC.png",
+                   help="write both speeds aligned and the correlation curve")
+    p.set_defaults(func=_run_sync)
+
+
+def _load_tracker(path: Path, role: str):
+    import numpy as np
+
+    if path.is_dir():
+        raise HumiError(
+            f"{path}: session directories are read once the recorder's format lands; pass the "
+            f"{role} tracker stream as an .npz with time, quat and valid"
+        )
+    if not path.is_file():
+        raise HumiError(f"{path}: no such file")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            missing = [k for k in ("time", "quat") if k not in data]
+            if missing:
+                raise HumiError(f"{path}: tracker file lacks {missing}")
+            time, quat = data["time"].astype(float), data["quat"].astype(float)
+            valid = data["valid"].astype(bool) if "valid" in data else np.ones(len(time), bool)
+    except (OSError, ValueError) as exc:
+        raise HumiError(f"{path}: not a readable .npz file ({exc})") from None
+    if quat.shape != (len(time), 4) or valid.shape != (len(time),):
+        raise HumiError(f"{path}: quat must be (N, 4) and valid (N,) for time (N,)")
+    return time, quat, valid
+
+
+def _run_sync(args: argparse.Namespace) -> int:
+    import json
+
+    from humi.process.sync import SyncConfig, synchronize
+    from humi.process.telemetry import Telemetry, read_telemetry
+
+    tel = (Telemetry.load(args.video) if args.video.suffix == ".npz"
+           else read_telemetry(args.video))
+    time, quat, valid = _load_tracker(args.trackers, args.role)
+    result = synchronize(tel.gyro.time, tel.gyro.data, time, quat, valid,
+                         SyncConfig(max_offset=args.max_offset))
+    if args.plot:
+        from humi.process.plots import plot_sync
+
+        plot_sync(args.plot, result, tel.gyro.time, tel.gyro.data, time, quat, valid,
+                  title=f"{args.video.name} vs {args.role}: offset {result.offset_s:+.4f} s, "
+                  f"drift {result.drift_ppm:+.1f} ppm, confidence {result.confidence:.2f}")
+    summary = result.summary()
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        print(f"tracker time = video time {result.offset_s:+.4f} s "
+              f"{result.drift_ppm:+.1f} ppm; confidence {result.confidence:.2f}; "
+              f"camera-to-tracker rotation (wxyz) "
+              f"{[round(x, 4) for x in summary['camera_to_tracker_quat']]}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="humi",
@@ -113,6 +230,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"humi {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     _add_retarget(sub)
+    _add_telemetry(sub)
+    _add_sync(sub)
     return parser
 
 
