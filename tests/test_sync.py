@@ -110,7 +110,7 @@ def test_integrated_gyro_round_trip():
 def test_offset_outside_the_search_window_is_refused():
     t, w = synthetic_gyro()
     tt, q, v = simulate_tracker(t, w, MOUNT, offset=8.0, seed=6)
-    with pytest.raises(HumiError, match=r"no convincing match|ambiguous"):
+    with pytest.raises(HumiError, match=r"no convincing match|no consistent match|ambiguous"):
         synchronize(t, w, tt, q, v, SyncConfig(max_offset=2.0))
 
 

@@ -47,7 +47,10 @@ class SyncConfig:
     """Boxcar (s) applied to both magnitudes before correlating."""
     min_motion: float = 0.05
     """Least RMS angular speed (rad/s) of either stream's variation: below, no sync."""
-    min_correlation: float = 0.5
+    min_correlation: float = 0.6
+    max_relative_residual: float = 0.5
+    """Largest RMS vector residual after the fit, relative to the tracker's RMS rate: a
+    magnitude match whose vectors do not agree under one rotation is a false match."""
     max_ambiguity: float = 0.9
     """Largest ratio of the second correlation peak to the first."""
     peak_exclusion: float = 0.5
@@ -310,6 +313,14 @@ def synchronize(
             offset, drift = float(intercept), float(slope * 1e6)
             rot = _kabsch(*pairs(offset, drift))
     residual = float(np.sqrt(cost(offset, drift, rot)))
+    scale = float(np.sqrt(np.mean(np.sum(wt**2, axis=1))))
+    if residual > cfg.max_relative_residual * scale:
+        raise HumiError(
+            f"no consistent match: after alignment at {offset:+.3f} s the angular velocities "
+            f"still differ by {residual:.2f} rad/s RMS ({100 * residual / scale:.0f}% of the "
+            "motion); the true offset may lie outside the search window, or the video and "
+            "tracker do not belong together"
+        )
     return SyncResult(
         offset_s=offset,
         drift_ppm=drift,
