@@ -1,0 +1,364 @@
+r"""Gripper width from the two ArUco finger tags seen by the gripper's own GoPro (as UMI).
+
+Per frame: detect (OpenCV ``aruco.ArucoDetector``, corners refined to subpixel) the finger
+tags of gripper ``g`` (ids ``6g`` left, ``6g + 1`` right); undistort their corners through the
+fisheye model; pose each tag with ``solvePnP`` (``SOLVEPNP_IPPE_SQUARE``) on the normalised
+corners; keep a tag only if its depth is within ``nominal_depth ± depth_tolerance`` (a
+reflection or another gripper's tag fails the gate); width
+:math:`w = x_\mathrm{right} - x_\mathrm{left}`, or :math:`2|x|` from one tag. A per-gripper
+calibration (closed and open raw widths, ``humi gripper-calibrate``) maps raw widths linearly
+onto the physical range and clips to it, as UMI does. Gaps up to ``max_gap`` seconds are
+linearly interpolated and flagged; longer gaps stay invalid.
+
+**Speed.** Detection runs on a region of interest only: around the tags found in the previous
+frame, else the image region where finger tags can appear at all (the projection of a 3D box
+of tag positions allowed by the depth gate), else the full frame. Frames are decoded and
+measured in parallel: the video is split into contiguous segments, one worker process each,
+each seeking to its segment; a worker holds one frame at a time, so memory stays flat.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import os
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field
+from multiprocessing import get_context
+from pathlib import Path
+
+import numpy as np
+
+from humi.errors import HumiError
+from humi.process.camera import ArucoConfig, FisheyeIntrinsics, bundled
+
+SCHEMA = "humi.gripper_width/1"
+
+
+@dataclass
+class GripperWidthConfig:
+    gripper_id: int = 0
+    nominal_depth: float = 0.072
+    depth_tolerance: float = 0.008
+    max_gap: float = 0.1
+    """Longest gap (s) that is interpolated; longer gaps stay invalid."""
+    search_box: tuple[tuple[float, float], tuple[float, float]] = ((-0.08, 0.08), (-0.02, 0.1))
+    """x and y ranges (m, camera frame) where finger tags can be; z comes from the depth gate."""
+    roi_margin: float = 0.6
+    """Tracked region of interest grows by this fraction of the tag size in pixels."""
+    use_roi: bool = True
+    workers: int = 0
+    """Worker processes (0: all cores)."""
+
+    @property
+    def tag_ids(self) -> tuple[int, int]:
+        return 6 * self.gripper_id, 6 * self.gripper_id + 1
+
+
+@dataclass(frozen=True)
+class GripperCalibration:
+    """Raw tag separations with the gripper closed and fully open, and the widths they mean."""
+
+    gripper_id: int
+    closed_raw: float
+    open_raw: float
+    closed_width: float = 0.0
+    open_width: float | None = None
+    """Physical opening when fully open; None: open_raw - closed_raw (fingers touch when
+    closed, and the tags move with the fingertips)."""
+
+    def apply(self, raw: np.ndarray) -> np.ndarray:
+        open_width = self.open_width if self.open_width is not None else (
+            self.open_raw - self.closed_raw)
+        span = self.open_raw - self.closed_raw
+        if not span > 0:
+            raise HumiError("gripper calibration has open_raw <= closed_raw")
+        gain = (open_width - self.closed_width) / span
+        width = self.closed_width + (raw - self.closed_raw) * gain
+        return np.clip(width, self.closed_width, open_width)
+
+    def save(self, path: str | Path) -> None:
+        Path(path).write_text(json.dumps({"schema": "humi.gripper_calibration/1",
+                                          **asdict(self)}, indent=2) + "\n")
+
+    @classmethod
+    def load(cls, path: str | Path) -> GripperCalibration:
+        try:
+            data = json.loads(Path(path).read_text())
+            data.pop("schema", None)
+            return cls(**data)
+        except FileNotFoundError:
+            raise HumiError(f"{path}: no such file") from None
+        except (json.JSONDecodeError, TypeError) as exc:
+            raise HumiError(f"{path}: not a gripper calibration ({exc})") from None
+
+
+@dataclass
+class GripperWidths:
+    time: np.ndarray
+    """(F,) video presentation times, s."""
+    width: np.ndarray
+    """(F,) metres (calibrated when a calibration was given), NaN where invalid."""
+    valid: np.ndarray
+    interpolated: np.ndarray
+    raw_width: np.ndarray
+    """(F,) measured tag separation before calibration and interpolation, NaN if none."""
+    tags_seen: np.ndarray
+    """(F,) 0, 1 or 2 finger tags inside the depth gate."""
+    frames_per_second: float = 0.0
+    messages: list[str] = field(default_factory=list)
+
+    @property
+    def valid_fraction(self) -> float:
+        return float(np.mean(self.valid)) if len(self.valid) else 0.0
+
+    def save(self, path: str | Path) -> None:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(path.name + ".partial.npz")
+        np.savez(tmp, schema=np.array(SCHEMA), time=self.time, width=self.width,
+                 valid=self.valid, interpolated=self.interpolated, raw_width=self.raw_width,
+                 tags_seen=self.tags_seen)
+        tmp.replace(path)
+
+
+# ------------------------------------------------------------------------------ per frame
+
+
+class FingerTagMeter:
+    """Measures the raw width in single grayscale frames (stateful: it tracks the ROI)."""
+
+    def __init__(self, intrinsics: FisheyeIntrinsics, aruco: ArucoConfig,
+                 config: GripperWidthConfig) -> None:
+        import cv2
+
+        self.intrinsics = intrinsics
+        self.config = config
+        params = cv2.aruco.DetectorParameters()
+        params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+        self.detector = cv2.aruco.ArucoDetector(aruco.dictionary_object(), params)
+        self.ids = config.tag_ids
+        self.sizes = {i: aruco.size(i) for i in self.ids}
+        self._object = {i: 0.5 * s * np.array([[-1, 1, 0], [1, 1, 0], [1, -1, 0], [-1, -1, 0]],
+                                              dtype=np.float64) for i, s in self.sizes.items()}
+        self.search_roi = self._search_roi()
+        self.tracked: tuple[int, int, int, int] | None = None
+
+    def _search_roi(self) -> tuple[int, int, int, int]:
+        (x0, x1), (y0, y1) = self.config.search_box
+        c = self.config
+        zs = (c.nominal_depth - c.depth_tolerance, c.nominal_depth + c.depth_tolerance)
+        half = max(self.sizes.values())
+        corners = np.array([[x, y, z] for x in (x0 - half, x1 + half)
+                            for y in (y0 - half, y1 + half) for z in zs])
+        px = self.intrinsics.project(corners)
+        return self._clip(px.min(axis=0), px.max(axis=0))
+
+    def _clip(self, lo: np.ndarray, hi: np.ndarray) -> tuple[int, int, int, int]:
+        w, h = self.intrinsics.width, self.intrinsics.height
+        return (int(max(lo[0], 0)), int(max(lo[1], 0)), int(min(hi[0] + 1, w)),
+                int(min(hi[1] + 1, h)))
+
+    def _detect(self, gray: np.ndarray, roi: tuple[int, int, int, int] | None
+                ) -> dict[int, np.ndarray]:
+        x0, y0 = (roi[0], roi[1]) if roi else (0, 0)
+        image = gray[roi[1]:roi[3], roi[0]:roi[2]] if roi else gray
+        corners, ids, _ = self.detector.detectMarkers(image)
+        found: dict[int, np.ndarray] = {}
+        if ids is None:
+            return found
+        for c, i in zip(corners, ids.ravel(), strict=True):
+            if int(i) in self.ids:
+                found.setdefault(int(i), []).append(c.reshape(4, 2) + np.array([x0, y0]))
+        return found
+
+    def _pose_x(self, marker_id: int, corners: np.ndarray) -> tuple[float, float] | None:
+        import cv2
+
+        norm = self.intrinsics.undistort(corners).reshape(-1, 1, 2)
+        ok, _, tvec = cv2.solvePnP(self._object[marker_id], norm, np.eye(3), None,
+                                   flags=cv2.SOLVEPNP_IPPE_SQUARE)
+        if not ok:
+            return None
+        return float(tvec[0, 0]), float(tvec[2, 0])
+
+    def measure(self, gray: np.ndarray) -> tuple[float, int]:
+        """Raw width (NaN if no tag passes the gate) and the number of gated tags."""
+        c = self.config
+        # Tracked region, then where tags can be at all, then the full frame (None).
+        attempts = [self.tracked, self.search_roi, None] if c.use_roi else [None]
+        if attempts[0] is None and c.use_roi:
+            attempts = attempts[1:]
+        best: tuple[float, int] = (float("nan"), 0)
+        for roi in dict.fromkeys(attempts):  # unique, in order
+            xs, boxes = self._gated_tags(self._detect(gray, roi))
+            if not xs:
+                if roi == self.tracked:
+                    self.tracked = None
+                continue
+            left, right = self.ids
+            if left in xs and right in xs:
+                self._track(boxes)
+                return xs[right] - xs[left], 2
+            if best[1] == 0:
+                # One tag: UMI's 2|x|; but look further out for the other one first.
+                best = (2.0 * abs(next(iter(xs.values()))), 1)
+                best_boxes = boxes
+        if best[1]:
+            self._track(best_boxes)
+        return best
+
+    def _gated_tags(self, found: dict[int, list[np.ndarray]]
+                    ) -> tuple[dict[int, float], list[np.ndarray]]:
+        """x of each finger tag whose pose passes the depth gate, and their corners."""
+        c = self.config
+        xs: dict[int, float] = {}
+        boxes = []
+        for marker_id, candidates in found.items():
+            for corners in candidates:
+                pose = self._pose_x(marker_id, corners)
+                if pose is None or abs(pose[1] - c.nominal_depth) > c.depth_tolerance:
+                    continue  # outside the depth gate: a reflection, another gripper
+                xs[marker_id] = pose[0]
+                boxes.append(corners)
+        return xs, boxes
+
+    def _track(self, boxes: list[np.ndarray]) -> None:
+        pts = np.concatenate(boxes)
+        pad = self.config.roi_margin * (pts.max(axis=0) - pts.min(axis=0)).max()
+        self.tracked = self._clip(pts.min(axis=0) - pad, pts.max(axis=0) + pad)
+
+
+# ------------------------------------------------------------------------------ per video
+
+
+def _frame_pts(path: Path) -> tuple[np.ndarray, float, int, int]:
+    """Sorted frame PTS, the stream's time base, and the frame size."""
+    import av
+
+    try:
+        container = av.open(str(path))
+    except av.error.FFmpegError as exc:
+        raise HumiError(f"{path.name}: not a readable video ({exc})") from None
+    with container:
+        if not container.streams.video:
+            raise HumiError(f"{path.name}: holds no video stream")
+        stream = container.streams.video[0]
+        width, height = stream.codec_context.width, stream.codec_context.height
+        pts = [p.pts for p in container.demux(stream) if p.pts is not None]
+        base = float(stream.time_base)
+    if not pts:
+        raise HumiError(f"{path.name}: the video stream holds no frames")
+    return np.sort(np.asarray(pts, dtype=np.int64)), base, width, height
+
+
+def _measure_segment(args: tuple) -> tuple[int, np.ndarray, np.ndarray]:
+    """Worker: decode frames [start, stop) of the video (by PTS order) and measure them."""
+    import av
+
+    path, start, stop, first_pts, last_pts, intrinsics, aruco, config = args
+    meter = FingerTagMeter(intrinsics, aruco, config)
+    n = stop - start
+    widths = np.full(n, np.nan)
+    seen = np.zeros(n, dtype=np.int8)
+    with av.open(str(path)) as container:
+        stream = container.streams.video[0]
+        if start > 0:
+            container.seek(int(first_pts), stream=stream, backward=True, any_frame=False)
+        index = 0
+        for frame in container.decode(stream):
+            if frame.pts is None or frame.pts < first_pts:
+                continue
+            if frame.pts > last_pts or index >= n:
+                break
+            widths[index], seen[index] = meter.measure(frame.to_ndarray(format="gray"))
+            index += 1
+    return start, widths, seen
+
+
+def measure_gripper_widths(
+    video: str | Path,
+    intrinsics: FisheyeIntrinsics | None = None,
+    aruco: ArucoConfig | None = None,
+    config: GripperWidthConfig | None = None,
+    calibration: GripperCalibration | None = None,
+    progress: bool = False,
+) -> GripperWidths:
+    """Width per video frame; see the module docstring."""
+    import time as _time
+
+    from tqdm import tqdm
+
+    video = Path(video)
+    if not video.is_file():
+        raise HumiError(f"{video}: no such file")
+    config = config or GripperWidthConfig()
+    aruco = aruco or ArucoConfig.from_umi_yaml(bundled("aruco_config.yaml"))
+    base = intrinsics or FisheyeIntrinsics.from_umi_json(bundled("gopro_intrinsics_2_7k.json"))
+    t0 = _time.perf_counter()
+    pts, time_base, width, height = _frame_pts(video)
+    times = pts * time_base
+    intrinsics = base.scaled_to(width, height)
+    n = len(times)
+    workers = config.workers or os.cpu_count() or 1
+    workers = max(1, min(workers, n // 30 or 1))
+    bounds = np.linspace(0, n, workers + 1).astype(int)
+    jobs = [(video, int(a), int(b), int(pts[a]), int(pts[b - 1]), intrinsics, aruco, config)
+            for a, b in itertools.pairwise(bounds) if b > a]
+    raw = np.full(n, np.nan)
+    seen = np.zeros(n, dtype=np.int8)
+    bar = tqdm(total=len(jobs), desc="gripper width", unit="segment", disable=not progress,
+               leave=False)
+    if len(jobs) == 1:
+        results = [_measure_segment(jobs[0])]
+        bar.update()
+    else:
+        results = []
+        with ProcessPoolExecutor(len(jobs), mp_context=get_context("fork")) as pool:
+            for result in pool.map(_measure_segment, jobs):
+                results.append(result)
+                bar.update()
+    bar.close()
+    for start, w, s in results:
+        raw[start:start + len(w)] = w
+        seen[start:start + len(s)] = s
+    elapsed = _time.perf_counter() - t0
+    return finish_widths(times, raw, seen, config, calibration, n / elapsed if elapsed else 0.0)
+
+
+def finish_widths(times: np.ndarray, raw: np.ndarray, seen: np.ndarray,
+                  config: GripperWidthConfig, calibration: GripperCalibration | None,
+                  fps: float) -> GripperWidths:
+    """Calibrate, interpolate short gaps (flagged), leave long gaps invalid."""
+    measured = np.isfinite(raw)
+    width = calibration.apply(raw) if calibration is not None else raw.copy()
+    interpolated = np.zeros(len(raw), dtype=bool)
+    messages: list[str] = []
+    if measured.any():
+        idx = np.flatnonzero(measured)
+        for a, b in itertools.pairwise(idx):
+            if b - a > 1 and times[b] - times[a] <= config.max_gap:
+                gap = slice(a + 1, b)
+                width[gap] = np.interp(times[gap], [times[a], times[b]], [width[a], width[b]])
+                interpolated[gap] = True
+    else:
+        left, right = config.tag_ids
+        messages.append(f"no finger tag of gripper {config.gripper_id} (ids {left}, {right}) "
+                        "passed detection and the depth gate in any frame: check --gripper-id, "
+                        "the ArUco config and the intrinsics; every frame is invalid")
+    valid = measured | interpolated
+    width[~valid] = np.nan
+    return GripperWidths(times, width, valid, interpolated, raw, seen, fps, messages)
+
+
+def calibrate_gripper(widths: GripperWidths, gripper_id: int, closed_width: float = 0.0,
+                      open_width: float | None = None) -> GripperCalibration:
+    """Closed and open raw widths from a video that closes and fully opens the gripper."""
+    raw = widths.raw_width[np.isfinite(widths.raw_width)]
+    if len(raw) < 10:
+        raise HumiError("too few frames with finger tags to calibrate (need at least 10)")
+    closed, opened = np.percentile(raw, [1.0, 99.0])
+    if opened - closed < 0.01:
+        raise HumiError(f"the gripper barely moved ({1000 * (opened - closed):.1f} mm): close "
+                        "it fully and open it fully during the calibration video")
+    return GripperCalibration(gripper_id, float(closed), float(opened), closed_width, open_width)
