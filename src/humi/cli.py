@@ -221,6 +221,99 @@ def _run_sync(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_gripper(sub: argparse._SubParsersAction) -> None:
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("video", type=Path, metavar="VIDEO")
+    common.add_argument("--intrinsics", type=Path, default=None, metavar="JSON",
+                        help="UMI fisheye intrinsics JSON (default: UMI's GoPro 2.7k Max Lens "
+                        "Mod file, scaled to the video)")
+    common.add_argument("--aruco-config", type=Path, default=None, metavar="YAML",
+                        help="UMI ArUco config (default: UMI's, DICT_4X4_50, 16 mm finger tags)")
+    common.add_argument("--gripper-id", type=int, default=0, metavar="N",
+                        help="gripper N has finger tags 6N (left) and 6N+1 (right); default 0")
+    common.add_argument("--workers", type=int, default=0,
+                        help="decode/detect processes (default: all cores)")
+    p = sub.add_parser(
+        "gripper-width", parents=[common],
+        help="gripper width per video frame from the ArUco finger tags",
+        description="Detect the two finger tags in every frame (region of interest tracked "
+        "frame to frame, decoding in parallel), pose them through the fisheye model, keep tags "
+        "within the depth gate, and write time (video clock), width (m) and valid per frame. "
+        "Short gaps are interpolated and flagged; long gaps stay invalid.",
+    )
+    p.add_argument("--out", type=Path, required=True, metavar="WIDTH.npz")
+    p.add_argument("--calibration", type=Path, default=None, metavar="JSON",
+                   help="from `humi gripper-calibrate`; without it widths are the raw tag "
+                   "separation")
+    p.add_argument("--json", action="store_true",
+                   help="print valid fraction and frames per second as JSON")
+    p.add_argument("--plot", type=Path, metavar="WIDTH.png")
+    p.set_defaults(func=_run_gripper_width)
+    c = sub.add_parser(
+        "gripper-calibrate", parents=[common],
+        help="closed and open tag separations of one gripper, from a video that closes and "
+        "fully opens it",
+    )
+    c.add_argument("--out", type=Path, required=True, metavar="CALIBRATION.json")
+    c.add_argument("--closed-width", type=float, default=0.0,
+                   help="physical width when closed, m (default 0)")
+    c.add_argument("--open-width", type=float, default=None,
+                   help="physical width when fully open, m (default: the measured travel)")
+    c.set_defaults(func=_run_gripper_calibrate)
+
+
+def _measure(args: argparse.Namespace, calibration=None):
+    from humi.process.camera import ArucoConfig, FisheyeIntrinsics
+    from humi.process.gripper import GripperWidthConfig, measure_gripper_widths
+
+    intrinsics = FisheyeIntrinsics.from_umi_json(args.intrinsics) if args.intrinsics else None
+    aruco = ArucoConfig.from_umi_yaml(args.aruco_config) if args.aruco_config else None
+    config = GripperWidthConfig(gripper_id=args.gripper_id, workers=args.workers)
+    return measure_gripper_widths(args.video, intrinsics, aruco, config, calibration,
+                                  progress=sys.stderr.isatty())
+
+
+def _run_gripper_width(args: argparse.Namespace) -> int:
+    import json
+
+    from humi.process.gripper import GripperCalibration
+
+    calibration = GripperCalibration.load(args.calibration) if args.calibration else None
+    if calibration is not None and calibration.gripper_id != args.gripper_id:
+        raise HumiError(f"{args.calibration} is for gripper {calibration.gripper_id}, not "
+                        f"{args.gripper_id}")
+    widths = _measure(args, calibration)
+    widths.save(args.out)
+    for message in widths.messages:
+        print(f"humi: warning: {message}", file=sys.stderr)
+    if args.plot:
+        from humi.process.plots import plot_gripper_widths
+
+        plot_gripper_widths(args.plot, widths, title=f"{args.video.name}, gripper "
+                            f"{args.gripper_id}: valid {100 * widths.valid_fraction:.1f}%")
+    summary = {"frames": len(widths.time), "valid_fraction": widths.valid_fraction,
+               "interpolated_frames": int(widths.interpolated.sum()),
+               "frames_per_second": widths.frames_per_second}
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        print(f"{args.video}: {summary['frames']} frames, valid {100 * widths.valid_fraction:.1f}%"
+              f" ({summary['interpolated_frames']} interpolated), "
+              f"{widths.frames_per_second:.0f} frames/s; wrote {args.out}")
+    return 0
+
+
+def _run_gripper_calibrate(args: argparse.Namespace) -> int:
+    from humi.process.gripper import calibrate_gripper
+
+    widths = _measure(args)
+    calibration = calibrate_gripper(widths, args.gripper_id, args.closed_width, args.open_width)
+    calibration.save(args.out)
+    print(f"gripper {args.gripper_id}: closed {1000 * calibration.closed_raw:.1f} mm, open "
+          f"{1000 * calibration.open_raw:.1f} mm (tag separation); wrote {args.out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="humi",
@@ -232,6 +325,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_retarget(sub)
     _add_telemetry(sub)
     _add_sync(sub)
+    _add_gripper(sub)
     return parser
 
 

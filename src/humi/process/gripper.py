@@ -44,8 +44,8 @@ class GripperWidthConfig:
     """Longest gap (s) that is interpolated; longer gaps stay invalid."""
     search_box: tuple[tuple[float, float], tuple[float, float]] = ((-0.08, 0.08), (-0.02, 0.1))
     """x and y ranges (m, camera frame) where finger tags can be; z comes from the depth gate."""
-    roi_margin: float = 0.6
-    """Tracked region of interest grows by this fraction of the tag size in pixels."""
+    roi_margin: float = 1.0
+    """The tracked region of interest extends this many tag sizes beyond the tags."""
     use_roi: bool = True
     workers: int = 0
     """Worker processes (0: all cores)."""
@@ -225,7 +225,9 @@ class FingerTagMeter:
 
     def _track(self, boxes: list[np.ndarray]) -> None:
         pts = np.concatenate(boxes)
-        pad = self.config.roi_margin * (pts.max(axis=0) - pts.min(axis=0)).max()
+        # Grow by a fraction of one tag's size: enough for the motion between two frames.
+        tag = max(float((b.max(axis=0) - b.min(axis=0)).max()) for b in boxes)
+        pad = self.config.roi_margin * tag
         self.tracked = self._clip(pts.min(axis=0) - pad, pts.max(axis=0) + pad)
 
 
@@ -252,11 +254,23 @@ def _frame_pts(path: Path) -> tuple[np.ndarray, float, int, int]:
     return np.sort(np.asarray(pts, dtype=np.int64)), base, width, height
 
 
+def _luma(frame) -> np.ndarray:
+    """The frame's luma plane as a grayscale image, without a colour conversion when the
+    video is planar YUV (GoPro H.264/HEVC are)."""
+    if frame.format.name in ("yuv420p", "yuvj420p", "yuv422p", "yuv444p"):
+        plane = frame.planes[0]
+        rows = np.frombuffer(plane, dtype=np.uint8).reshape(plane.height, plane.line_size)
+        return rows[:, : plane.width]
+    return frame.to_ndarray(format="gray")
+
+
 def _measure_segment(args: tuple) -> tuple[int, np.ndarray, np.ndarray]:
     """Worker: decode frames [start, stop) of the video (by PTS order) and measure them."""
     import av
+    import cv2
 
     path, start, stop, first_pts, last_pts, intrinsics, aruco, config = args
+    cv2.setNumThreads(1)  # the parallelism is across processes
     meter = FingerTagMeter(intrinsics, aruco, config)
     n = stop - start
     widths = np.full(n, np.nan)
@@ -271,7 +285,7 @@ def _measure_segment(args: tuple) -> tuple[int, np.ndarray, np.ndarray]:
                 continue
             if frame.pts > last_pts or index >= n:
                 break
-            widths[index], seen[index] = meter.measure(frame.to_ndarray(format="gray"))
+            widths[index], seen[index] = meter.measure(_luma(frame))
             index += 1
     return start, widths, seen
 
@@ -314,7 +328,9 @@ def measure_gripper_widths(
         bar.update()
     else:
         results = []
-        with ProcessPoolExecutor(len(jobs), mp_context=get_context("fork")) as pool:
+        # spawn, not fork: a forked child of a process whose OpenCV or FFmpeg thread pools
+        # are running can deadlock on their locks.
+        with ProcessPoolExecutor(len(jobs), mp_context=get_context("spawn")) as pool:
             for result in pool.map(_measure_segment, jobs):
                 results.append(result)
                 bar.update()

@@ -60,3 +60,29 @@ def plot_sync(
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def plot_gripper_widths(path: str | Path, widths, title: str = "") -> None:
+    """Width over time; interpolated samples and invalid stretches marked."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(10, 3.2), constrained_layout=True)
+    measured = widths.valid & ~widths.interpolated
+    ax.plot(widths.time, 1000 * widths.width, lw=0.9, label="width")
+    ax.plot(widths.time[widths.interpolated], 1000 * widths.width[widths.interpolated], ".",
+            ms=3, color="C1", label="interpolated")
+    invalid = ~widths.valid
+    if invalid.any():
+        top = np.nanmax(1000 * widths.width) if measured.any() else 1.0
+        ax.fill_between(widths.time, 0, top, where=invalid, color="C3", alpha=0.15,
+                        step="mid", label="invalid")
+    ax.set_xlabel("video time (s)")
+    ax.set_ylabel("gripper width (mm)")
+    ax.set_title(title or f"valid {100 * widths.valid_fraction:.1f}% of frames")
+    ax.legend(loc="upper right")
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

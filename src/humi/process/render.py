@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from humi.errors import HumiError
 from humi.geometry import quat_from_euler, quat_to_matrix
 from humi.process.camera import ArucoConfig, FisheyeIntrinsics, bundled
 
@@ -104,6 +105,8 @@ def render_gripper_video(
     aruco = aruco or ArucoConfig.from_umi_yaml(bundled("aruco_config.yaml"))
     intrinsics = (intrinsics or FisheyeIntrinsics.from_umi_json(
         bundled("gopro_intrinsics_2_7k.json"))).scaled_to(*resolution)
+    if resolution[0] % 2 or resolution[1] % 2:
+        raise HumiError(f"H.264 (yuv420p) needs even frame sizes, got {resolution}")
     widths = np.asarray(widths, dtype=float)
     n = len(widths)
     occluded = np.zeros(n, bool) if occluded is None else np.asarray(occluded, bool)
