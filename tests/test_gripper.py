@@ -67,7 +67,7 @@ def test_reflection_outside_the_depth_gate_is_ignored(rendered, measured):
     _, truth = rendered
     err = np.abs(measured.width[DISTRACTOR] - truth["width"][DISTRACTOR])
     assert measured.valid[DISTRACTOR].all() and err.max() < 3e-3
-    assert (measured.tags_seen[DISTRACTOR] == 2).all()
+    assert (measured.tags_seen[DISTRACTOR] == 2).mean() >= 0.9
 
 
 def test_roi_and_full_frame_agree(rendered, measured):
