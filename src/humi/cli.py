@@ -314,6 +314,74 @@ def _run_gripper_calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_capture(sub: argparse._SubParsersAction) -> None:
+    r = sub.add_parser(
+        "record",
+        help="record a session headless from a source",
+        description="Record every role of SOURCE (openvr[:MAP.json], bvh:FILE played at real "
+        "time, replay:SESSION) into a new session directory, as one episode. Writes are "
+        "append-only: a crash or kill -9 loses at most the last quarter second and leaves the "
+        "episode marked incomplete.",
+    )
+    r.add_argument("--source", required=True, metavar="SRC")
+    r.add_argument("--out", type=Path, required=True, metavar="SESSION")
+    r.add_argument("--duration", type=_positive_float, required=True, metavar="SECONDS")
+    r.add_argument("--label", default="", help="task label of the episode")
+    r.set_defaults(func=_run_record)
+    s = sub.add_parser("session", help="inspect a recorded session")
+    ssub = s.add_subparsers(dest="session_command", metavar="COMMAND")
+    info = ssub.add_parser("info", help="samples, rates, validity and episodes of a session")
+    info.add_argument("session", type=Path, metavar="SESSION")
+    info.add_argument("--json", action="store_true")
+    info.set_defaults(func=_run_session_info)
+
+
+def _run_record(args: argparse.Namespace) -> int:
+    import time
+
+    from humi.capture.session import SessionWriter
+    from humi.capture.sources import make_source
+
+    source = make_source(args.source)
+    writer = SessionWriter(args.out, source=args.source,
+                           serial_to_role=getattr(source, "serial_to_role", None))
+    end = None
+    try:
+        for frame in source.frames():
+            if end is None:
+                writer.start_episode(frame.time, args.label)
+                end = time.monotonic() + args.duration
+            writer.add_frame(frame.time, frame.pos, frame.quat, frame.valid)
+            if time.monotonic() >= end:
+                writer.stop_episode(frame.time)
+                break
+    finally:
+        writer.close()
+        source.close()
+    print(f"recorded {args.duration:g} s from {args.source} into {args.out}")
+    return 0
+
+
+def _run_session_info(args: argparse.Namespace) -> int:
+    import json
+
+    from humi.capture.session import Session
+
+    info = Session.open(args.session).info()
+    if args.json:
+        print(json.dumps(info, indent=2))
+        return 0
+    print(f"{info['path']} ({info['source']}, created {info['created']})")
+    for role, r in info["roles"].items():
+        print(f"  {role:<14} {r['samples']:>7} samples {r['rate_hz']:7.1f} Hz "
+              f"{100 * r['valid_fraction']:6.1f}% valid {r['duration_s']:8.2f} s")
+    for e in info["episodes"]:
+        state = "complete" if e["complete"] else "INCOMPLETE"
+        verdict = {True: "accepted", False: "discarded", None: "undecided"}[e["accepted"]]
+        print(f"  episode {e['episode']}: {state}, {verdict}, label {e['label']!r}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="humi",
@@ -326,6 +394,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_telemetry(sub)
     _add_sync(sub)
     _add_gripper(sub)
+    _add_capture(sub)
     return parser
 
 

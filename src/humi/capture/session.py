@@ -1,0 +1,242 @@
+"""The raw session on disk: crash-safe while recording, complete when read back.
+
+``SESSION/``
+
+* ``session.json``: schema, creation time, software version, the source, the tracker serial to
+  role map, calibration and IK settings (rewritten atomically when they change);
+* ``trackers/<role>.bin``: every sample of that role, append-only fixed-size records
+  (float64 time, position xyz, quaternion wxyz, uint8 valid; little endian); the record
+  layout is in ``session.json``;
+* ``episodes.jsonl``: append-only events, one JSON object a line: ``start`` (episode number,
+  time, label), ``stop`` (time), ``accept`` / ``discard``;
+* ``videos/``: the GoPro files, copied in after recording.
+
+Writers flush to the operating system at least every ``flush_interval`` seconds (0.25 s) and
+``fsync`` every second, so a crash or ``kill -9`` loses at most the samples of the last
+flush interval; a reader drops a torn last record. An episode with a ``start`` and no ``stop``
+(the recorder was killed) reads back as incomplete.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from humi import __version__
+from humi.errors import HumiError
+from humi.robot import KEYPOINT_NAMES
+
+SCHEMA = "humi.session/1"
+RECORD = np.dtype([("time", "<f8"), ("pos", "<f8", (3,)), ("quat", "<f8", (4,)),
+                   ("valid", "u1")])
+
+
+@dataclass
+class Episode:
+    index: int
+    start: float
+    stop: float | None
+    label: str
+    accepted: bool | None
+    """True/False once accepted or discarded; None while undecided."""
+
+    @property
+    def complete(self) -> bool:
+        return self.stop is not None
+
+
+@dataclass
+class RoleStream:
+    time: np.ndarray
+    pos: np.ndarray
+    quat: np.ndarray
+    valid: np.ndarray
+
+    @property
+    def rate(self) -> float:
+        if len(self.time) < 2:
+            return 0.0
+        return float((len(self.time) - 1) / (self.time[-1] - self.time[0]))
+
+
+class SessionWriter:
+    """Appends samples and episode marks to a session directory."""
+
+    def __init__(self, path: str | Path, source: str, roles: tuple[str, ...] = KEYPOINT_NAMES,
+                 serial_to_role: dict[str, str] | None = None, calibration: dict | None = None,
+                 flush_interval: float = 0.25) -> None:
+        self.path = Path(path)
+        if (self.path / "session.json").exists():
+            raise HumiError(f"{self.path}: a session already exists there; choose a new path")
+        (self.path / "trackers").mkdir(parents=True, exist_ok=True)
+        (self.path / "videos").mkdir(exist_ok=True)
+        self.roles = roles
+        self.meta = {
+            "schema": SCHEMA,
+            "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            "software": f"humi {__version__}",
+            "source": source,
+            "roles": list(roles),
+            "serial_to_role": serial_to_role or {},
+            "calibration": calibration or {},
+            "record_dtype": [[name, str(RECORD.fields[name][0].str),
+                              list(RECORD.fields[name][0].shape)] for name in RECORD.names],
+        }
+        self.write_meta()
+        self._files = {r: open(self.path / "trackers" / f"{r}.bin", "ab") for r in roles}  # noqa: SIM115
+        self._events = open(self.path / "episodes.jsonl", "a")  # noqa: SIM115
+        self._buffers: dict[str, list[np.ndarray]] = {r: [] for r in roles}
+        self.flush_interval = flush_interval
+        self._last_flush = time.monotonic()
+        self._last_sync = self._last_flush
+        self.episode = 0
+        self.recording = False
+        self.episode_start: float | None = None
+
+    def write_meta(self) -> None:
+        tmp = self.path / "session.json.tmp"
+        tmp.write_text(json.dumps(self.meta, indent=2) + "\n")
+        tmp.replace(self.path / "session.json")
+
+    def set_calibration(self, calibration: dict) -> None:
+        self.meta["calibration"] = calibration
+        self.write_meta()
+
+    def add(self, role: str, t: float, pos: np.ndarray, quat: np.ndarray, valid: bool) -> None:
+        record = np.zeros(1, dtype=RECORD)
+        record["time"], record["pos"], record["quat"], record["valid"] = t, pos, quat, valid
+        self._buffers[role].append(record)
+        now = time.monotonic()
+        if now - self._last_flush >= self.flush_interval:
+            self.flush(sync=now - self._last_sync >= 1.0)
+
+    def add_frame(self, t: float, pos: np.ndarray, quat: np.ndarray, valid: np.ndarray) -> None:
+        """All roles at one time (a :class:`~humi.capture.source.PoseFrame`'s content)."""
+        for k, role in enumerate(self.roles):
+            self.add(role, t, np.nan_to_num(pos[k]), np.nan_to_num(quat[k]), bool(valid[k]))
+
+    def flush(self, sync: bool = False) -> None:
+        for role, records in self._buffers.items():
+            if records:
+                self._files[role].write(np.concatenate(records).tobytes())
+                records.clear()
+            self._files[role].flush()
+            if sync:
+                os.fsync(self._files[role].fileno())
+        self._events.flush()
+        if sync:
+            os.fsync(self._events.fileno())
+            self._last_sync = time.monotonic()
+        self._last_flush = time.monotonic()
+
+    def _event(self, **event) -> None:
+        self._events.write(json.dumps(event) + "\n")
+        self._events.flush()
+        os.fsync(self._events.fileno())
+
+    def start_episode(self, t: float, label: str = "") -> int:
+        if self.recording:
+            raise HumiError("an episode is already recording")
+        self.episode += 1
+        self.recording = True
+        self.episode_start = t
+        self._event(event="start", episode=self.episode, time=t, label=label)
+        return self.episode
+
+    def stop_episode(self, t: float) -> None:
+        if not self.recording:
+            raise HumiError("no episode is recording")
+        self.recording = False
+        self.flush(sync=True)
+        self._event(event="stop", episode=self.episode, time=t)
+
+    def mark_last(self, accepted: bool) -> None:
+        if self.episode == 0:
+            raise HumiError("no episode to accept or discard")
+        self._event(event="accept" if accepted else "discard", episode=self.episode)
+
+    def close(self) -> None:
+        self.flush(sync=True)
+        for f in self._files.values():
+            f.close()
+        self._events.close()
+
+
+@dataclass
+class Session:
+    """A session read back from disk."""
+
+    path: Path
+    meta: dict
+    streams: dict[str, RoleStream]
+    episodes: list[Episode] = field(default_factory=list)
+
+    @classmethod
+    def open(cls, path: str | Path) -> Session:
+        path = Path(path)
+        meta_path = path / "session.json"
+        if not meta_path.is_file():
+            raise HumiError(f"{path}: not a humi session (no session.json)")
+        try:
+            meta = json.loads(meta_path.read_text())
+        except json.JSONDecodeError as exc:
+            raise HumiError(f"{meta_path}: unreadable ({exc})") from None
+        if meta.get("schema") != SCHEMA:
+            raise HumiError(f"{meta_path}: schema {meta.get('schema')!r}, expected {SCHEMA}")
+        streams = {}
+        for role in meta.get("roles", []):
+            file = path / "trackers" / f"{role}.bin"
+            raw = file.read_bytes() if file.exists() else b""
+            usable = len(raw) - len(raw) % RECORD.itemsize  # a torn last record is dropped
+            records = np.frombuffer(raw[:usable], dtype=RECORD)
+            streams[role] = RoleStream(records["time"].copy(), records["pos"].copy(),
+                                       records["quat"].copy(), records["valid"].astype(bool))
+        return cls(path, meta, streams, _read_episodes(path / "episodes.jsonl"))
+
+    def info(self) -> dict:
+        roles = {}
+        for role, s in self.streams.items():
+            roles[role] = {
+                "samples": len(s.time),
+                "rate_hz": s.rate,
+                "valid_fraction": float(s.valid.mean()) if len(s.valid) else 0.0,
+                "duration_s": float(s.time[-1] - s.time[0]) if len(s.time) > 1 else 0.0,
+            }
+        return {
+            "path": str(self.path),
+            "created": self.meta.get("created"),
+            "source": self.meta.get("source"),
+            "roles": roles,
+            "episodes": [
+                {"episode": e.index, "start": e.start, "stop": e.stop, "label": e.label,
+                 "complete": e.complete, "accepted": e.accepted,
+                 "duration_s": None if e.stop is None else e.stop - e.start}
+                for e in self.episodes
+            ],
+            "calibration": self.meta.get("calibration", {}),
+        }
+
+
+def _read_episodes(path: Path) -> list[Episode]:
+    episodes: dict[int, Episode] = {}
+    if not path.exists():
+        return []
+    for line in path.read_text().splitlines():
+        try:
+            event = json.loads(line)
+        except json.JSONDecodeError:
+            continue  # a torn last line from a crash
+        k = int(event.get("episode", 0))
+        kind = event.get("event")
+        if kind == "start":
+            episodes[k] = Episode(k, float(event["time"]), None, event.get("label", ""), None)
+        elif k in episodes and kind == "stop":
+            episodes[k].stop = float(event["time"])
+        elif k in episodes and kind in ("accept", "discard"):
+            episodes[k].accepted = kind == "accept"
+    return [episodes[k] for k in sorted(episodes)]
