@@ -136,7 +136,7 @@ def test_openvr_pose_conversion():
 
 
 def test_openvr_without_steamvr_gives_one_clear_error():
-    with pytest.raises(HumiError, match="SteamVR|openvr package"):
+    with pytest.raises(HumiError, match=r"SteamVR|openvr package"):
         make_source("openvr")
     proc = subprocess.run([sys.executable, "-m", "humi.cli", "record", "--source", "openvr",
                            "--out", "/tmp/never", "--duration", "1"], capture_output=True,
