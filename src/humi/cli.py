@@ -336,6 +336,48 @@ def _add_capture(sub: argparse._SubParsersAction) -> None:
     info.set_defaults(func=_run_session_info)
 
 
+def _add_preview(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "preview",
+        help="live IK preview in the browser: the G1 following the demonstrator",
+        description="Stream SOURCE through the whole-body IK and show the G1, the tracker "
+        "targets (red: unreachable, grey: tracking lost) and warnings in a browser (viser). "
+        "Record / stop marks episodes in the session; accept or discard the last one.",
+    )
+    p.add_argument("--source", required=True, metavar="SRC",
+                   help="openvr[:MAP.json], bvh:FILE or replay:SESSION")
+    p.add_argument("--session", type=Path, default=None, metavar="OUT",
+                   help="session directory to record into (default: sessions/<time> on the "
+                   "first Record)")
+    p.add_argument("--port", type=int, default=8080)
+    p.add_argument("--host", default="127.0.0.1",
+                   help="address to serve on (0.0.0.0 to reach it from another device)")
+    p.add_argument("--speed", type=_positive_float, default=1.0,
+                   help="replay/BVH playback speed (default real time)")
+    p.set_defaults(func=_run_preview)
+
+
+def _run_preview(args: argparse.Namespace) -> int:
+    import time
+
+    from humi.capture.sources import make_source
+    from humi.preview import PreviewApp
+
+    source = make_source(args.source, speed=args.speed)
+    app = PreviewApp(source, args.session, port=args.port, host=args.host,
+                     source_name=args.source)
+    app.start()
+    print(f"humi preview: open {app.url}", flush=True)
+    try:
+        while app._thread.is_alive():
+            time.sleep(0.2)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        app.stop()
+    return 0
+
+
 def _run_record(args: argparse.Namespace) -> int:
     import time
 
@@ -395,6 +437,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_sync(sub)
     _add_gripper(sub)
     _add_capture(sub)
+    _add_preview(sub)
     return parser
 
 

@@ -30,13 +30,15 @@ class PacedSource(Source):
     """
 
     def __init__(self, targets: KeypointTargets, loop: bool = True, speed: float = 1.0,
-                 name: str = "clip") -> None:
+                 name: str = "clip", pelvis_height_scale: float = 1.0) -> None:
         if not speed > 0:
             raise HumiError(f"speed must be positive, got {speed}")
         self.targets = targets
         self.loop = loop
         self.speed = speed
         self.name = name
+        self.pelvis_height_scale = pelvis_height_scale
+        """Robot over demonstrator standing pelvis height, when the source knows it."""
         span = float(targets.time[-1] - targets.time[0])
         self.rate = (targets.num_frames - 1) / span if span > 0 else 1.0
         self._stop = False
@@ -103,13 +105,19 @@ def make_source(spec: str, speed: float = 1.0) -> Source:
     if kind == "bvh":
         if not arg:
             raise HumiError("--source bvh:FILE needs a file")
-        return PacedSource(BVHSource(Path(arg)).targets(), loop=True, speed=speed,
-                           name=f"bvh:{arg}")
+        from humi.robot import default_robot
+
+        clip = BVHSource(Path(arg))
+        scale = clip.calibration.pelvis_height_scale(default_robot().standing_pelvis_height)
+        return PacedSource(clip.targets(), loop=True, speed=speed, name=f"bvh:{arg}",
+                           pelvis_height_scale=scale)
     if kind == "replay":
         if not arg:
             raise HumiError("--source replay:SESSION needs a session directory")
-        return PacedSource(session_targets(Session.open(arg)), loop=False, speed=speed,
-                           name=f"replay:{arg}")
+        session = Session.open(arg)
+        scale = float(session.meta.get("calibration", {}).get("pelvis_height_scale", 1.0))
+        return PacedSource(session_targets(session), loop=False, speed=speed,
+                           name=f"replay:{arg}", pelvis_height_scale=scale)
     if kind == "openvr":
         from humi.capture.openvr import OpenVRSource
 

@@ -336,7 +336,7 @@ class WholeBodyIK:
 
     def solve_streaming(self, targets: KeypointTargets) -> IKResult:
         """Run a whole clip through the streaming mode (what the preview would show)."""
-        targets = self.scaled_targets(targets)
+        raw, targets = targets, self.scaled_targets(targets)
         self.reset()
         qpos = np.empty((targets.num_frames, self.robot.model.nq))
         frames: list[FrameFeasibility] = []
@@ -344,9 +344,7 @@ class WholeBodyIK:
         elapsed = 0.0
         for t in range(targets.num_frames):
             start = _time.perf_counter()
-            qpos[t] = self.stream(
-                targets.pos[t], targets.quat[t], targets.valid[t], float(targets.time[t])
-            )
+            qpos[t] = self.stream(raw.pos[t], raw.quat[t], raw.valid[t], float(raw.time[t]))
             elapsed += _time.perf_counter() - start
             frames.append(self.evaluate())
         return self._result(targets, qpos, frames, iterations, elapsed)

@@ -1,0 +1,5 @@
+"""The browser IK preview (viser)."""
+
+from humi.preview.app import PreviewApp
+
+__all__ = ["PreviewApp"]
