@@ -1,0 +1,121 @@
+"""The IK preview in a real headless Chromium: record and stop from the page, see the robot."""
+
+import shutil
+import socket
+import time
+
+import numpy as np
+import pytest
+
+from humi.capture.session import Session
+from humi.capture.sources import PacedSource, make_source
+from humi.ik import KeypointTargets, forward_keypoints
+from humi.preview import PreviewApp
+from tests.conftest import REPO
+
+SAMPLE = REPO / "data" / "sample" / "cmu_12_01_walk.bvh"
+CHROMIUM = shutil.which("chromium")
+CHROMEDRIVER = shutil.which("chromedriver")
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def browser():
+    if not (CHROMIUM and CHROMEDRIVER):
+        pytest.skip("Debian's chromium and chromium-driver are not installed (.ci/run installs "
+                    "them)")
+    from selenium import webdriver
+    from selenium.webdriver.chrome.options import Options
+    from selenium.webdriver.chrome.service import Service
+
+    options = Options()
+    for flag in ("--headless=new", "--no-sandbox", "--disable-gpu", "--use-gl=swiftshader",
+                 "--enable-unsafe-swiftshader", "--disable-dev-shm-usage", "--no-first-run",
+                 "--disable-background-networking", "--disable-component-update",
+                 "--disable-sync", "--disable-quic", "--window-size=960,640"):
+        options.add_argument(flag)
+    options.binary_location = CHROMIUM
+    driver = webdriver.Chrome(service=Service(CHROMEDRIVER), options=options)
+    yield driver
+    driver.quit()
+
+
+def test_record_and_stop_from_the_browser(tmp_path, browser):
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.support.ui import WebDriverWait
+
+    session = tmp_path / "session"
+    app = PreviewApp(make_source(f"bvh:{SAMPLE}"), session, port=free_port())
+    app.start()
+    try:
+        browser.get(app.url)
+
+        def button(text):
+            return WebDriverWait(browser, 60).until(
+                lambda d: d.find_element(By.XPATH, f"//button[contains(., '{text}')]"))
+
+        record = button("Record")
+        time.sleep(2.0)  # let the scene arrive and the robot move
+        browser.execute_script("arguments[0].click();", record)
+        stop = button("Stop")
+        time.sleep(1.0)
+        browser.execute_script("arguments[0].click();", stop)
+        button("Record")
+        time.sleep(1.0)
+        shot = tmp_path / "preview.png"
+        browser.save_screenshot(str(shot))
+    finally:
+        app.stop()
+    episodes = Session.open(session).episodes
+    assert len(episodes) == 1 and episodes[0].complete
+    assert episodes[0].stop - episodes[0].start > 0.5
+    # The robot is drawn: the 3D view (left of the panel) holds grey-white robot pixels that
+    # are neither the white background nor the grid lines' uniform grey.
+    from PIL import Image
+
+    image = np.asarray(Image.open(shot).convert("RGB")).astype(int)
+    view = image[:, : int(image.shape[1] * 0.6)]
+    assert view.std() > 10, "blank canvas"
+    bluish = (view[..., 2] - view[..., 0] > 6) & (view.mean(axis=2) > 120)
+    assert bluish.sum() > 200, "no robot pixels in the view"
+
+
+def test_dropout_holds_the_last_target_and_is_reported(robot):
+    """A tracker out for 0.5 s: the warning names it and the IK holds its last good target."""
+    n = 180
+    t = np.arange(n) / 90.0
+    qpos = np.repeat(robot.natural_qpos[None], n, axis=0)
+    qpos[:, 0] += 0.2 * t  # walk forward slowly so holding is distinguishable from following
+    pos, quat = forward_keypoints(robot, qpos)
+    valid = np.ones((n, 5), bool)
+    valid[60:105, 2] = False  # the right gripper tracker is lost for 0.5 s
+    pos[~valid] = np.nan
+    targets = KeypointTargets.create(t, pos, quat, valid)
+    app = PreviewApp(PacedSource(targets, loop=False), None, port=free_port())
+    warnings, solved = [], []
+    update_text, stream = app._update_text, app.ik.stream
+
+    def spy_text(frame, feasibility):
+        update_text(frame, feasibility)
+        warnings.append((bool(frame.valid[2]), app.warning_md.content))
+
+    def spy_stream(p, q, v, time):
+        result = stream(p, q, v, time)
+        solved.append(result)
+        return result
+
+    app._update_text, app.ik.stream = spy_text, spy_stream
+    app.start()
+    app._thread.join(timeout=30)
+    app.stop()
+    assert any(not ok and "tracking lost: right_gripper" in text for ok, text in warnings)
+    tcp, _ = forward_keypoints(robot, np.array(solved))
+    held = tcp[62:105, 2]
+    last_good = targets.pos[59, 2]
+    assert np.linalg.norm(held - last_good, axis=1).max() < 5e-3  # held, not jumping
+    assert np.linalg.norm(tcp[-1, 2] - targets.pos[-1, 2]) < 5e-3  # and follows again
