@@ -378,6 +378,63 @@ def _run_preview(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_calibrate(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "calibrate",
+        help="tracker-to-frame offsets, floor and standing height from a session's standing "
+        "pose",
+        description="Find the calmest second of SESSION (or --standing), where the "
+        "demonstrator stands upright with the feet apart, and derive the floor height, the "
+        "waist-to-pelvis and foot-to-sole offsets, the standing pelvis height and the "
+        "pelvis-height scale; check which tracker is on which limb; store it all in "
+        "session.json.",
+    )
+    p.add_argument("session", type=Path, metavar="SESSION")
+    p.add_argument("--standing", default=None, metavar="START:END",
+                   help="seconds (tracker clock) of the standing pose")
+    p.add_argument("--foot-tracker-height", type=float, default=0.07,
+                   help="foot tracker height above the sole, m (default 0.07)")
+    p.add_argument("--floor-height", type=float, default=None,
+                   help="floor height on the tracker clock's z axis, if known (else from "
+                   "the feet)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=_run_calibrate)
+
+
+def _run_calibrate(args: argparse.Namespace) -> int:
+    import json
+
+    from humi.capture.calibration import CalibrationConfig, calibrate
+    from humi.capture.session import Session
+
+    standing = None
+    if args.standing:
+        try:
+            a, b = (float(x) for x in args.standing.split(":"))
+        except ValueError:
+            raise HumiError(
+                f"--standing must be START:END in seconds, got {args.standing!r}") from None
+        standing = (a, b)
+    session = Session.open(args.session)
+    calibration = calibrate(session, CalibrationConfig(
+        foot_tracker_height=args.foot_tracker_height, floor_height=args.floor_height,
+        standing=standing))
+    meta = dict(session.meta)
+    meta["calibration"] = calibration.to_dict()
+    tmp = args.session / "session.json.tmp"
+    tmp.write_text(json.dumps(meta, indent=2) + "\n")
+    tmp.replace(args.session / "session.json")
+    if args.json:
+        print(json.dumps(calibration.to_dict(), indent=2))
+    else:
+        lo, hi = calibration.standing_window
+        print(f"standing pose {lo:.2f}-{hi:.2f} s: floor {calibration.floor_height:+.3f} m, "
+              f"standing pelvis height {calibration.standing_pelvis_height:.3f} m, pelvis "
+              f"scale {calibration.pelvis_height_scale:.3f}; written to "
+              f"{args.session / 'session.json'}")
+    return 0
+
+
 def _run_record(args: argparse.Namespace) -> int:
     import time
 
@@ -438,6 +495,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_gripper(sub)
     _add_capture(sub)
     _add_preview(sub)
+    _add_calibrate(sub)
     return parser
 
 

@@ -1,0 +1,192 @@
+r"""Tracker calibration: from raw tracker poses to the five robot keypoint frames.
+
+Each role's keypoint frame is its tracker's pose composed with a constant offset,
+:math:`T_k = T_\mathrm{tracker} \, T_\mathrm{offset}`, then shifted so the floor is z = 0.
+
+* **Floor**: both feet at rest, the foot trackers' mean height minus the tracker's height
+  above the sole (``foot_tracker_height``), unless given.
+* **Heading** of the standing demonstrator: the horizontal axis from the right foot tracker to
+  the left one is the body's +y; +x (forward) = y × z.
+* **Pelvis** (waist tracker): at the standing pose the pelvis frame is upright with that
+  heading, at the waist tracker's position plus ``waist_to_pelvis`` (heading frame).
+* **Soles** (foot trackers): upright with the heading, directly below the tracker on the floor
+  (plus ``foot_to_sole`` in the heading frame).
+* **Gripper TCPs**: from the mount geometry (``gripper_tcp_in_tracker``: position and wxyz
+  rotation of the TCP in the tracker frame), not from the pose.
+* **Standing pelvis height** above the floor, and the pelvis-height scale robot / human.
+* **Role check**: feet lowest and near the floor, the waist 0.5 to 1.4 m up, the grippers in
+  front of the body; left and right swapped show up as grippers behind the body.
+
+The standing window is the calmest second of the recording (least tracker motion) unless
+given.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from humi.capture.session import Session
+from humi.errors import HumiError
+from humi.geometry import (
+    pose_compose,
+    quat_between,
+    quat_conjugate,
+    quat_multiply,
+    quat_rotate,
+)
+from humi.robot import KEYPOINT_NAMES, default_robot
+
+
+@dataclass
+class CalibrationConfig:
+    foot_tracker_height: float = 0.07
+    """Foot tracker (strapped on the instep) above the sole, metres."""
+    floor_height: float | None = None
+    waist_to_pelvis: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    foot_to_sole: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    gripper_tcp_in_tracker: dict[str, tuple[tuple[float, ...], tuple[float, ...]]] = field(
+        default_factory=lambda: {
+            # The tracker sits on the gripper's top cover; the TCP is between the fingertips,
+            # about 0.2 m ahead of it and 0.06 m below, on the tracker's -z axis side.
+            # Measure your mount and pass it here.
+            "left_gripper": ((0.0, -0.06, -0.2), (1.0, 0.0, 0.0, 0.0)),
+            "right_gripper": ((0.0, -0.06, -0.2), (1.0, 0.0, 0.0, 0.0)),
+        })
+    standing: tuple[float, float] | None = None
+    """(start, end) seconds of the standing pose on the tracker clock; None: automatic."""
+    window: float = 1.0
+
+
+@dataclass
+class Calibration:
+    offsets: dict[str, tuple[list[float], list[float]]]
+    """Per role: (position, wxyz) of the keypoint frame in the tracker frame."""
+    floor_height: float
+    standing_pelvis_height: float
+    pelvis_height_scale: float
+    standing_window: tuple[float, float]
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> Calibration:
+        try:
+            return cls(
+                {k: (list(v[0]), list(v[1])) for k, v in data["offsets"].items()},
+                float(data["floor_height"]), float(data["standing_pelvis_height"]),
+                float(data["pelvis_height_scale"]), tuple(data["standing_window"]))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise HumiError(f"not a humi calibration ({exc})") from None
+
+    def apply(self, role: str, pos: np.ndarray, quat: np.ndarray) -> tuple[np.ndarray,
+                                                                            np.ndarray]:
+        """Keypoint-frame poses (floor at z = 0) from raw tracker poses of ``role``."""
+        offset_pos, offset_quat = self.offsets[role]
+        p, q = pose_compose(pos, quat, np.asarray(offset_pos), np.asarray(offset_quat))
+        p = np.array(p, dtype=float)
+        p[..., 2] -= self.floor_height
+        return p, q
+
+
+def _standing_window(session: Session, config: CalibrationConfig) -> tuple[float, float]:
+    if config.standing is not None:
+        return config.standing
+    ref = session.streams[KEYPOINT_NAMES[0]]
+    if len(ref.time) < 10:
+        raise HumiError(f"{session.path}: too few samples to calibrate")
+    t0, t1 = ref.time[0], ref.time[-1]
+    starts = np.arange(t0, max(t0, t1 - config.window) + 1e-9, config.window / 4)
+    best, best_motion = None, np.inf
+    for s in starts:
+        motion = 0.0
+        for role in KEYPOINT_NAMES:
+            st = session.streams[role]
+            sel = (st.time >= s) & (st.time < s + config.window) & st.valid
+            if sel.sum() < 5:
+                motion = np.inf
+                break
+            motion += float(np.linalg.norm(st.pos[sel].std(axis=0)))
+        if motion < best_motion:
+            best, best_motion = s, motion
+    if best is None:
+        raise HumiError(f"{session.path}: no window where all five trackers are valid")
+    return float(best), float(best + config.window)
+
+
+def calibrate(session: Session, config: CalibrationConfig | None = None) -> Calibration:
+    """Tracker-to-frame offsets, floor and standing height from a session's standing pose."""
+    config = config or CalibrationConfig()
+    missing = [r for r in KEYPOINT_NAMES if r not in session.streams]
+    if missing:
+        raise HumiError(f"{session.path}: no stream for {missing}")
+    lo, hi = _standing_window(session, config)
+    pose: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    for role in KEYPOINT_NAMES:
+        st = session.streams[role]
+        sel = (st.time >= lo) & (st.time <= hi) & st.valid
+        if sel.sum() < 3:
+            raise HumiError(f"{role}: no valid samples in the standing window {lo:.2f}-{hi:.2f} s")
+        q = st.quat[sel]
+        q = q * np.sign(np.sum(q * q[:1], axis=1, keepdims=True))
+        mean_q = q.mean(axis=0)
+        pose[role] = (st.pos[sel].mean(axis=0), mean_q / np.linalg.norm(mean_q))
+    lf, rf = pose["left_foot"][0], pose["right_foot"][0]
+    floor = (config.floor_height if config.floor_height is not None
+             else 0.5 * (lf[2] + rf[2]) - config.foot_tracker_height)
+    lateral = lf - rf
+    lateral[2] = 0.0
+    if np.linalg.norm(lateral) < 0.05:
+        raise HumiError("the feet are less than 5 cm apart in the standing window: stand "
+                        "with the feet hip-width apart")
+    heading = quat_between([0.0, 1.0, 0.0], lateral)  # upright frame, +y to the left foot
+    forward = quat_rotate(heading, [1.0, 0.0, 0.0])
+    problems = _role_problems(pose, floor, forward)
+    if problems:
+        raise HumiError("role check failed: " + "; ".join(problems))
+
+    def offset(role: str, frame_pos: np.ndarray) -> tuple[list[float], list[float]]:
+        tp, tq = pose[role]
+        inv = quat_conjugate(tq)
+        return (quat_rotate(inv, frame_pos - tp).tolist(), quat_multiply(inv, heading).tolist())
+
+    offsets = {"pelvis": offset("pelvis", pose["pelvis"][0] + quat_rotate(
+        heading, config.waist_to_pelvis))}
+    for role in ("left_foot", "right_foot"):
+        sole = pose[role][0].copy()
+        sole[2] = floor
+        offsets[role] = offset(role, sole + quat_rotate(heading, config.foot_to_sole))
+    for role in ("left_gripper", "right_gripper"):
+        p, q = config.gripper_tcp_in_tracker[role]
+        offsets[role] = (list(p), list(q))
+    standing = float(pose["pelvis"][0][2] + quat_rotate(heading, config.waist_to_pelvis)[2]
+                     - floor)
+    scale = default_robot().standing_pelvis_height / standing
+    return Calibration(offsets, float(floor), standing, scale, (lo, hi))
+
+
+def _role_problems(pose: dict[str, tuple[np.ndarray, np.ndarray]], floor: float,
+                   forward: np.ndarray) -> list[str]:
+    problems = []
+    heights = {r: float(p[0][2] - floor) for r, p in pose.items()}
+    for role in ("left_foot", "right_foot"):
+        if heights[role] > 0.25:
+            problems.append(f"{role} tracker is {heights[role]:.2f} m above the floor (expected "
+                            "on a foot)")
+    if not 0.5 <= heights["pelvis"] <= 1.4:
+        problems.append(f"waist tracker is {heights['pelvis']:.2f} m above the floor "
+                        "(expected 0.5 to 1.4 m)")
+    waist = pose["pelvis"][0]
+    for role in ("left_gripper", "right_gripper"):
+        ahead = float((pose[role][0] - waist) @ forward)
+        if ahead < -0.05:
+            problems.append(f"{role} is {-ahead:.2f} m behind the body: left and right trackers "
+                            "(feet or grippers) look swapped")
+    lateral = np.cross([0.0, 0.0, 1.0], forward)
+    side = float((pose["left_gripper"][0] - pose["right_gripper"][0]) @ lateral)
+    if side < 0.0:
+        problems.append("the left gripper is right of the right gripper: gripper trackers "
+                        "look swapped")
+    return problems

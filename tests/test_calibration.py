@@ -1,0 +1,59 @@
+"""Tracker calibration from a synthetic standing pose with unknown tracker mounts."""
+
+import numpy as np
+import pytest
+
+from humi.capture.calibration import Calibration, CalibrationConfig, calibrate
+from humi.capture.session import Session, SessionWriter
+from humi.errors import HumiError
+from humi.geometry import quat_distance, quat_rotate, so3_exp
+from humi.robot import KEYPOINT_NAMES
+
+FLOOR = 0.31  # the tracking universe's floor is not at z = 0
+YAW = 0.7  # the demonstrator faces 40 degrees left of +x
+
+
+def standing_session(tmp_path, swap_feet=False, seconds=3.0, rate=90.0):
+    rng = np.random.default_rng(0)
+    heading = so3_exp([0.0, 0.0, YAW])
+    body = {  # tracker positions in the body's heading frame, z above the floor
+        "pelvis": [-0.1, 0.0, 0.95], "left_gripper": [0.35, 0.25, 1.0],
+        "right_gripper": [0.35, -0.25, 1.0], "left_foot": [0.05, 0.12, 0.07],
+        "right_foot": [0.05, -0.12, 0.07],
+    }
+    if swap_feet:
+        body["left_foot"], body["right_foot"] = body["right_foot"], body["left_foot"]
+    mounts = {r: so3_exp(rng.normal(size=3)) for r in KEYPOINT_NAMES}  # unknown strapping
+    writer = SessionWriter(tmp_path / "s", source="synthetic")
+    for i in range(int(seconds * rate)):
+        t = i / rate
+        pos = np.array([quat_rotate(heading, body[r]) + [0, 0, FLOOR] for r in KEYPOINT_NAMES])
+        pos += rng.normal(scale=0.002 if t > 1.0 else 0.05, size=pos.shape)  # calm after 1 s
+        quat = np.array([mounts[r] for r in KEYPOINT_NAMES])
+        writer.add_frame(t, pos, quat, np.ones(5, bool))
+    writer.close()
+    return Session.open(tmp_path / "s"), heading
+
+
+def test_offsets_put_frames_upright_on_the_floor(tmp_path):
+    session, heading = standing_session(tmp_path)
+    c = calibrate(session, CalibrationConfig(foot_tracker_height=0.07))
+    assert c.standing_window[0] >= 1.0  # found the calm part
+    assert c.floor_height == pytest.approx(FLOOR, abs=0.005)
+    assert c.standing_pelvis_height == pytest.approx(0.95, abs=0.005)
+    assert c.pelvis_height_scale == pytest.approx(0.784 / 0.95, abs=0.01)
+    for role in ("pelvis", "left_foot", "right_foot"):
+        st = session.streams[role]
+        p, q = c.apply(role, st.pos[-1], st.quat[-1])
+        # The keypoint frame is upright with the demonstrator's heading ...
+        assert np.degrees(quat_distance(q, heading)) < 1.0, role
+        if role != "pelvis":
+            assert abs(p[2]) < 0.01  # ... and the soles are on the floor
+    again = Calibration.from_dict(c.to_dict())
+    assert again.offsets == c.offsets
+
+
+def test_swapped_feet_fail_the_role_check(tmp_path):
+    session, _ = standing_session(tmp_path, swap_feet=True)
+    with pytest.raises(HumiError, match="role check failed"):
+        calibrate(session)
