@@ -27,7 +27,8 @@ def standing_session(tmp_path, swap_feet=False, seconds=3.0, rate=90.0):
     writer = SessionWriter(tmp_path / "s", source="synthetic")
     for i in range(int(seconds * rate)):
         t = i / rate
-        pos = np.array([quat_rotate(heading, body[r]) + [0, 0, FLOOR] for r in KEYPOINT_NAMES])
+        up = np.array([0.0, 0.0, FLOOR])
+        pos = np.array([quat_rotate(heading, body[r]) + up for r in KEYPOINT_NAMES])
         pos += rng.normal(scale=0.002 if t > 1.0 else 0.05, size=pos.shape)  # calm after 1 s
         quat = np.array([mounts[r] for r in KEYPOINT_NAMES])
         writer.add_frame(t, pos, quat, np.ones(5, bool))
