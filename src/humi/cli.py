@@ -391,7 +391,8 @@ def _add_calibrate(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("session", type=Path, metavar="SESSION")
     p.add_argument("--standing", default=None, metavar="START:END",
-                   help="seconds (tracker clock) of the standing pose")
+                   help="seconds from the start of the session where the demonstrator stands "
+                   "still (default: the calmest second)")
     p.add_argument("--foot-tracker-height", type=float, default=0.07,
                    help="foot tracker height above the sole, m (default 0.07)")
     p.add_argument("--floor-height", type=float, default=None,
@@ -416,6 +417,9 @@ def _run_calibrate(args: argparse.Namespace) -> int:
                 f"--standing must be START:END in seconds, got {args.standing!r}") from None
         standing = (a, b)
     session = Session.open(args.session)
+    first = session.streams["pelvis"].time[0] if len(session.streams["pelvis"].time) else 0.0
+    if standing is not None:
+        standing = (first + standing[0], first + standing[1])
     calibration = calibrate(session, CalibrationConfig(
         foot_tracker_height=args.foot_tracker_height, floor_height=args.floor_height,
         standing=standing))
@@ -427,8 +431,9 @@ def _run_calibrate(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(calibration.to_dict(), indent=2))
     else:
-        lo, hi = calibration.standing_window
-        print(f"standing pose {lo:.2f}-{hi:.2f} s: floor {calibration.floor_height:+.3f} m, "
+        lo, hi = (t - first for t in calibration.standing_window)
+        print(f"standing pose {lo:.2f}-{hi:.2f} s into the session: "
+              f"floor {calibration.floor_height:+.3f} m, "
               f"standing pelvis height {calibration.standing_pelvis_height:.3f} m, pelvis "
               f"scale {calibration.pelvis_height_scale:.3f}; written to "
               f"{args.session / 'session.json'}")

@@ -183,7 +183,7 @@ def _role_problems(pose: dict[str, tuple[np.ndarray, np.ndarray]], floor: float,
         ahead = float((pose[role][0] - waist) @ forward)
         if ahead < -0.05:
             problems.append(f"{role} is {-ahead:.2f} m behind the body: left and right trackers "
-                            "(feet or grippers) look swapped")
+                            "(feet or grippers) look swapped, or this is not a standing pose")
     lateral = np.cross([0.0, 0.0, 1.0], forward)
     side = float((pose["left_gripper"][0] - pose["right_gripper"][0]) @ lateral)
     if side < 0.0:
