@@ -177,17 +177,11 @@ def _load_tracker(path: Path, role: str):
             f"{path}: session directories are read once the recorder's format lands; pass the "
             f"{role} tracker stream as an .npz with time, quat and valid"
         )
-    if not path.is_file():
-        raise HumiError(f"{path}: no such file")
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            missing = [k for k in ("time", "quat") if k not in data]
-            if missing:
-                raise HumiError(f"{path}: tracker file lacks {missing}")
-            time, quat = data["time"].astype(float), data["quat"].astype(float)
-            valid = data["valid"].astype(bool) if "valid" in data else np.ones(len(time), bool)
-    except (OSError, ValueError) as exc:
-        raise HumiError(f"{path}: not a readable .npz file ({exc})") from None
+    from humi.io import load_npz
+
+    data = load_npz(path, ("time", "quat"), "tracker stream")
+    time, quat = data["time"].astype(float), data["quat"].astype(float)
+    valid = data["valid"].astype(bool) if "valid" in data else np.ones(len(time), bool)
     if quat.shape != (len(time), 4) or valid.shape != (len(time),):
         raise HumiError(f"{path}: quat must be (N, 4) and valid (N,) for time (N,)")
     return time, quat, valid

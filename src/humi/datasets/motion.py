@@ -27,14 +27,13 @@ they agree with differentiating the poses.
 
 from __future__ import annotations
 
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import mujoco
 import numpy as np
 
-from humi.errors import HumiError
+from humi.io import load_npz, save_npz_atomic
 from humi.robot import G1Robot
 
 SCHEMA = "humi.lowlevel_motion/1"
@@ -98,24 +97,11 @@ class Motion:
             arrays["keypoint_valid"] = self.keypoint_valid
         if self.unreachable is not None:
             arrays["unreachable"] = self.unreachable
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        # Write next to the destination, then rename: a crash never leaves half a file.
-        tmp = path.with_name(path.name + ".partial.npz")
-        np.savez(tmp, **arrays)
-        tmp.replace(path)
+        save_npz_atomic(path, **arrays)
 
     @classmethod
     def load(cls, path: str | Path) -> Motion:
-        path = Path(path)
-        try:
-            with np.load(path, allow_pickle=False) as data:
-                missing = [k for k in MJLAB_KEYS if k not in data]
-                if missing:
-                    raise HumiError(f"{path}: not a motion file (lacks {missing})")
-                d = {k: data[k] for k in data.files}
-        except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
-            raise HumiError(f"{path}: not a readable .npz file ({exc})") from None
+        d = load_npz(path, MJLAB_KEYS, "motion file")
 
         def names(key: str) -> tuple[str, ...]:
             return tuple(str(n) for n in d[key]) if key in d else ()

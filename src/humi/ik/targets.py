@@ -16,7 +16,6 @@ valid      (T, 5)      optional; False where a tracker had no pose
 
 from __future__ import annotations
 
-import zipfile
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -24,6 +23,7 @@ import numpy as np
 
 from humi.errors import HumiError
 from humi.geometry import quat_make_continuous, quat_slerp
+from humi.io import load_npz
 from humi.robot import KEYPOINT_NAMES
 
 SCHEMA = "humi.keypoint_targets/1"
@@ -169,17 +169,7 @@ class KeypointTargets:
     @classmethod
     def load(cls, path: str | Path) -> KeypointTargets:
         """Read a keypoint-target ``.npz``; any defect is a :class:`HumiError`."""
-        path = Path(path)
-        if not path.is_file():
-            raise HumiError(f"{path}: no such file")
-        try:
-            with np.load(path, allow_pickle=False) as data:
-                missing = [k for k in ("time", "keypoints", "pos", "quat") if k not in data]
-                if missing:
-                    raise HumiError(f"{path}: keypoint file lacks {missing}")
-                arrays = {k: data[k] for k in data.files}
-        except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
-            raise HumiError(f"{path}: not a readable .npz file ({exc})") from None
+        arrays = load_npz(path, ("time", "keypoints", "pos", "quat"), "keypoint-target file")
         names = tuple(str(n) for n in np.atleast_1d(arrays["keypoints"]))
         try:
             return cls.create(

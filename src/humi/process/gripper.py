@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from humi.errors import HumiError
+from humi.io import save_npz_atomic
 from humi.process.camera import ArucoConfig, FisheyeIntrinsics, bundled
 
 SCHEMA = "humi.gripper_width/1"
@@ -113,13 +114,9 @@ class GripperWidths:
         return float(np.mean(self.valid)) if len(self.valid) else 0.0
 
     def save(self, path: str | Path) -> None:
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".partial.npz")
-        np.savez(tmp, schema=np.array(SCHEMA), time=self.time, width=self.width,
-                 valid=self.valid, interpolated=self.interpolated, raw_width=self.raw_width,
-                 tags_seen=self.tags_seen)
-        tmp.replace(path)
+        save_npz_atomic(path, schema=np.array(SCHEMA), time=self.time, width=self.width,
+                        valid=self.valid, interpolated=self.interpolated,
+                        raw_width=self.raw_width, tags_seen=self.tags_seen)
 
 
 # ------------------------------------------------------------------------------ per frame

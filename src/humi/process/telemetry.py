@@ -28,13 +28,13 @@ one second (GoPro writes one payload per second) and its times start at 0.
 
 from __future__ import annotations
 
-import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from humi.errors import HumiError
+from humi.io import load_npz, save_npz_atomic
 
 SCHEMA = "humi.telemetry/1"
 _AXES = "XYZ"
@@ -93,26 +93,20 @@ class Telemetry:
                           accl_axis_order=np.array(self.accl.axis_order))
         if self.frame_times is not None:
             arrays["frame_times"] = self.frame_times
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".partial.npz")
-        np.savez(tmp, **arrays)
-        tmp.replace(path)
+        save_npz_atomic(path, **arrays)
 
     @classmethod
     def load(cls, path: str | Path) -> Telemetry:
+        d = load_npz(path, ("gyro", "gyro_time", "gyro_rate", "gyro_axis_order"),
+                     "telemetry file")
         try:
-            with np.load(path, allow_pickle=False) as d:
-                if "gyro" not in d:
-                    raise HumiError(f"{path}: not a telemetry file (no gyro)")
-                gyro = IMUStream(d["gyro_time"], d["gyro"], float(d["gyro_rate"]),
-                                 str(d["gyro_axis_order"]))
-                accl = (IMUStream(d["accl_time"], d["accl"], float(d["accl_rate"]),
-                                  str(d["accl_axis_order"])) if "accl" in d else None)
-                return cls(str(d["source"]), str(d["camera"]), gyro, accl,
-                           d.get("frame_times"),
-                           tuple(str(w) for w in d["warnings"]))
-        except (OSError, ValueError, zipfile.BadZipFile, KeyError) as exc:
+            gyro = IMUStream(d["gyro_time"], d["gyro"], float(d["gyro_rate"]),
+                             str(d["gyro_axis_order"]))
+            accl = (IMUStream(d["accl_time"], d["accl"], float(d["accl_rate"]),
+                              str(d["accl_axis_order"])) if "accl" in d else None)
+            return cls(str(d["source"]), str(d["camera"]), gyro, accl, d.get("frame_times"),
+                       tuple(str(w) for w in d["warnings"]))
+        except (ValueError, KeyError) as exc:
             raise HumiError(f"{path}: not a readable telemetry file ({exc})") from None
 
 
