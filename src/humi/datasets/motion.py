@@ -33,6 +33,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from humi.errors import HumiError
 from humi.io import load_npz, save_npz_atomic
 from humi.robot import G1Robot
 
@@ -172,3 +173,47 @@ def motion_from_qpos(robot: G1Robot, qpos: np.ndarray, fps: float) -> Motion:
         joint_names=robot.joint_names,
         body_names=robot.body_names,
     )
+
+
+class MotionLibrary:
+    """Every low-level motion file of a directory (the low-level controller's training set).
+
+    All motions must share the rate, the joint order and the body order (the mjlab G1's):
+    mixing orders would train silently wrong, so it is refused.
+    """
+
+    def __init__(self, directory: str | Path) -> None:
+        directory = Path(directory)
+        files = sorted(directory.glob("*.npz")) if directory.is_dir() else []
+        if not files:
+            raise HumiError(f"{directory}: no motion files (*.npz)")
+        self.files = files
+        self.motions = [Motion.load(f) for f in files]
+        first = self.motions[0]
+        for f, m in zip(files, self.motions, strict=True):
+            if m.fps != first.fps:
+                raise HumiError(f"{f}: {m.fps} Hz, the library is at {first.fps} Hz")
+            if m.joint_names and m.joint_names != first.joint_names:
+                raise HumiError(f"{f}: joint order differs from {files[0].name}'s")
+            if m.body_names and m.body_names != first.body_names:
+                raise HumiError(f"{f}: body order differs from {files[0].name}'s")
+        self.fps = first.fps
+
+    def __len__(self) -> int:
+        return len(self.motions)
+
+    @property
+    def names(self) -> list[str]:
+        return [f.stem for f in self.files]
+
+    @property
+    def durations(self) -> np.ndarray:
+        return np.array([(m.num_frames - 1) / m.fps for m in self.motions])
+
+    def sample(self, rng: np.random.Generator, weights: np.ndarray | None = None
+               ) -> tuple[int, float]:
+        """A motion (weighted by duration unless ``weights``) and a start time within it."""
+        w = self.durations if weights is None else np.asarray(weights, dtype=float)
+        w = w / w.sum()
+        k = int(rng.choice(len(self.motions), p=w))
+        return k, float(rng.uniform(0.0, self.durations[k]))

@@ -1,0 +1,174 @@
+"""The high-level dataset (zarr v3, DESIGN §3) and its windowed reader.
+
+One group::
+
+    data/camera0_rgb, data/camera1_rgb   (N, 224, 224, 3) uint8, one frame a chunk
+    data/<keypoint>_pos, _quat           (N, 3), (N, 4) wxyz, for the five keypoints
+    data/left_gripper_width, ...right..  (N, 1) metres
+    data/joint_pos                       (N, 29) from the IK
+    data/timestamp                       (N,) seconds on the session's tracker clock
+    meta/episode_ends                    (E,) int64, exclusive ends (UMI's convention)
+
+attributes: ``schema``, ``fps`` (20 Hz default, the policy's rate), ``keypoints``, ``cameras``,
+``joint_names``, ``sources`` (one entry per episode).
+
+:class:`HighLevelDataset` yields training windows without loading the arrays: each key is read
+over ``[t + start, t + start + length)`` for a sample at step ``t`` of an episode, clamped to
+the episode (edge frames repeated, as Diffusion Policy's sampler pads).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from humi.errors import HumiError
+from humi.robot import KEYPOINT_NAMES
+
+SCHEMA = "humi.highlevel/1"
+CAMERAS = ("camera0", "camera1")
+GRIPPERS = ("left_gripper", "right_gripper")
+
+
+class HighLevelDatasetWriter:
+    """Appends episodes to a new high-level zarr dataset."""
+
+    def __init__(self, path: str | Path, joint_names: tuple[str, ...], fps: float = 20.0,
+                 image_size: int = 224, overwrite: bool = False) -> None:
+        import zarr
+
+        self.path = Path(path)
+        if self.path.exists() and not overwrite:
+            raise HumiError(f"{self.path}: exists; pass overwrite to replace it")
+        self.group = zarr.open_group(str(self.path), mode="w")
+        n_joints = len(joint_names)
+        specs = {f"data/{c}_rgb": ((image_size, image_size, 3), "uint8") for c in CAMERAS}
+        for k in KEYPOINT_NAMES:
+            specs[f"data/{k}_pos"] = ((3,), "float64")
+            specs[f"data/{k}_quat"] = ((4,), "float64")
+        for g in GRIPPERS:
+            specs[f"data/{g}_width"] = ((1,), "float32")
+        specs["data/joint_pos"] = ((n_joints,), "float32")
+        specs["data/timestamp"] = ((), "float64")
+        self.arrays = {}
+        for name, (shape, dtype) in specs.items():
+            chunk = (1, *shape) if name.endswith("_rgb") else (1024, *shape)
+            self.arrays[name] = self.group.create_array(name, shape=(0, *shape), chunks=chunk,
+                                                        dtype=dtype)
+        self.episode_ends = self.group.create_array("meta/episode_ends", shape=(0,),
+                                                    chunks=(1024,), dtype="int64")
+        self.image_size = image_size
+        self.sources: list[str] = []
+        self.group.attrs.update({
+            "schema": SCHEMA, "fps": fps, "keypoints": list(KEYPOINT_NAMES),
+            "cameras": list(CAMERAS), "joint_names": list(joint_names), "sources": [],
+        })
+        self._count = 0
+
+    def add_episode(self, timestamp: np.ndarray, images: dict[str, np.ndarray],
+                    keypoint_pos: np.ndarray, keypoint_quat: np.ndarray,
+                    gripper_widths: np.ndarray, joint_pos: np.ndarray, source: str = "") -> int:
+        """Append one episode of T steps; returns its index."""
+        t = len(timestamp)
+        s = self.image_size
+        checks = {
+            "keypoint_pos": (keypoint_pos, (t, len(KEYPOINT_NAMES), 3)),
+            "keypoint_quat": (keypoint_quat, (t, len(KEYPOINT_NAMES), 4)),
+            "gripper_widths": (gripper_widths, (t, 2)),
+            "joint_pos": (joint_pos, (t, self.arrays["data/joint_pos"].shape[1])),
+        }
+        checks.update({f"images[{c}]": (images.get(c), (t, s, s, 3)) for c in CAMERAS})
+        for name, (array, shape) in checks.items():
+            if array is None or np.shape(array) != shape:
+                raise HumiError(f"episode {name} must have shape {shape}, got "
+                                f"{None if array is None else np.shape(array)}")
+        if t == 0:
+            raise HumiError("an episode needs at least one step")
+        for c in CAMERAS:
+            self.arrays[f"data/{c}_rgb"].append(np.asarray(images[c], dtype=np.uint8))
+        for k, name in enumerate(KEYPOINT_NAMES):
+            self.arrays[f"data/{name}_pos"].append(keypoint_pos[:, k])
+            self.arrays[f"data/{name}_quat"].append(keypoint_quat[:, k])
+        for g, name in enumerate(GRIPPERS):
+            self.arrays[f"data/{name}_width"].append(gripper_widths[:, g:g + 1])
+        self.arrays["data/joint_pos"].append(joint_pos)
+        self.arrays["data/timestamp"].append(np.asarray(timestamp, dtype=np.float64))
+        self._count += t
+        self.episode_ends.append(np.array([self._count], dtype=np.int64))
+        self.sources.append(source)
+        self.group.attrs["sources"] = self.sources
+        return len(self.sources) - 1
+
+
+@dataclass(frozen=True)
+class Window:
+    start: int
+    """Offset of the first step read, relative to the sample's step."""
+    length: int
+
+
+DEFAULT_WINDOWS: dict[str, Window] = {
+    **{f"{c}_rgb": Window(0, 1) for c in CAMERAS},
+    "joint_pos": Window(-2, 3),
+    **{f"{k}_pos": Window(0, 49) for k in KEYPOINT_NAMES},
+    **{f"{k}_quat": Window(0, 49) for k in KEYPOINT_NAMES},
+    **{f"{g}_width": Window(0, 49) for g in GRIPPERS},
+}
+"""The paper's policy: cameras at horizon 1, joint angles at horizon 3, and the current step
+plus 48 future steps of keypoints and widths (the chunk's reference and its actions)."""
+
+
+class HighLevelDataset:
+    """Training windows over a high-level zarr dataset, read lazily, by episode."""
+
+    def __init__(self, path: str | Path, windows: dict[str, Window] | None = None,
+                 episodes: list[int] | None = None) -> None:
+        import zarr
+
+        self.path = Path(path)
+        if not self.path.exists():
+            raise HumiError(f"{self.path}: no such dataset")
+        try:
+            self.group = zarr.open_group(str(self.path), mode="r")
+        except Exception as exc:  # zarr raises several types for a non-zarr folder
+            raise HumiError(f"{self.path}: not a zarr dataset ({exc})") from None
+        if self.group.attrs.get("schema") != SCHEMA:
+            raise HumiError(f"{self.path}: schema {self.group.attrs.get('schema')!r}, "
+                            f"expected {SCHEMA}")
+        self.windows = windows or DEFAULT_WINDOWS
+        missing = [k for k in self.windows if f"data/{k}" not in self.group]
+        if missing:
+            raise HumiError(f"{self.path}: no arrays for {missing}")
+        self.episode_ends = np.asarray(self.group["meta/episode_ends"][:], dtype=np.int64)
+        self.episode_starts = np.concatenate([[0], self.episode_ends[:-1]])
+        chosen = range(len(self.episode_ends)) if episodes is None else episodes
+        self.index = np.array([(e, t) for e in chosen
+                               for t in range(self.episode_starts[e], self.episode_ends[e])],
+                              dtype=np.int64).reshape(-1, 2)
+        self.fps = float(self.group.attrs["fps"])
+        self._arrays = {k: self.group[f"data/{k}"] for k in self.windows}
+
+    @property
+    def num_episodes(self) -> int:
+        return len(self.episode_ends)
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def __getitem__(self, i: int) -> dict[str, np.ndarray]:
+        episode, step = self.index[i]
+        lo, hi = self.episode_starts[episode], self.episode_ends[episode] - 1
+        out = {}
+        for key, w in self.windows.items():
+            first = step + w.start
+            rows = np.clip(np.arange(first, first + w.length), lo, hi)
+            a, b = int(rows.min()), int(rows.max()) + 1
+            block = self._arrays[key][a:b]  # one contiguous read
+            out[key] = block[rows - a]
+        return out
+
+    def episode(self, e: int, key: str) -> np.ndarray:
+        """All steps of one episode for one key."""
+        return self.group[f"data/{key}"][self.episode_starts[e]:self.episode_ends[e]]
