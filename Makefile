@@ -29,6 +29,9 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python bench/ik.py
+	$(BIN)/python bench/sync.py
+	$(BIN)/python bench/preview_latency.py
+	$(BIN)/python bench/gripper.py --frames 480
 
 clean:
 	rm -rf demo_out .pytest_cache

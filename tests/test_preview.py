@@ -111,7 +111,9 @@ def test_dropout_holds_the_last_target_and_is_reported(robot):
 
     app._update_text, app.ik.stream = spy_text, spy_stream
     app.start()
-    app._thread.join(timeout=30)
+    deadline = time.monotonic() + 30
+    while app.running and time.monotonic() < deadline:
+        time.sleep(0.05)
     app.stop()
     assert any(not ok and "tracking lost: right_gripper" in text for ok, text in warnings)
     tcp, _ = forward_keypoints(robot, np.array(solved))

@@ -363,7 +363,7 @@ def _run_preview(args: argparse.Namespace) -> int:
     app.start()
     print(f"humi preview: open {app.url}", flush=True)
     try:
-        while app._thread.is_alive():
+        while app.running:
             time.sleep(0.2)
     except KeyboardInterrupt:
         pass

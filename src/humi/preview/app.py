@@ -182,6 +182,11 @@ class PreviewApp:
 
     # --------------------------------------------------------------------------- loop
 
+    @property
+    def running(self) -> bool:
+        """Whether the source is still delivering frames."""
+        return self._thread.is_alive()
+
     def start(self) -> None:
         if self.session_path is not None:
             self._ensure_writer()
