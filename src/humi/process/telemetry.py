@@ -212,7 +212,10 @@ def read_telemetry(path: str | Path) -> Telemetry:
 def _read_raw_payload(path: Path) -> Telemetry:
     data = path.read_bytes()
     data += b"\0" * ((-len(data)) % 4)
-    blocks, device = _parse_payload(np.frombuffer(data, dtype=np.uint32).copy())
+    try:
+        blocks, device = _parse_payload(np.frombuffer(data, dtype=np.uint32).copy())
+    except HumiError as exc:
+        raise HumiError(f"{path.name}: {exc}") from None
     if not blocks["GYRO"]:
         raise HumiError(f"{path.name}: the GPMF payload holds no GYRO samples")
     n_gyro = sum(len(b) for b, _ in blocks["GYRO"])
@@ -280,7 +283,10 @@ def _read_mp4(path: Path) -> Telemetry:
             payload = gp.GetPayload(handle, resource, i, size)
             if not payload:
                 raise HumiError(f"{path.name}: GPMF payload {i} is missing (truncated file)")
-            part, name = _parse_payload(np.asarray(payload, dtype=np.uint32))
+            try:
+                part, name = _parse_payload(np.asarray(payload, dtype=np.uint32))
+            except HumiError as exc:
+                raise HumiError(f"{path.name}: GPMF payload {i} is corrupt ({exc})") from None
             device = device or name
             for key in blocks:
                 blocks[key].extend(part[key])
