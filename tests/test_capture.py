@@ -143,6 +143,10 @@ def test_openvr_without_steamvr_gives_one_clear_error():
                           text=True, timeout=60)
     assert proc.returncode == 2 and "SteamVR" in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1
+    preview = subprocess.run([sys.executable, "-m", "humi.cli", "preview", "--source", "openvr",
+                              "--port", "0"], capture_output=True, text=True, timeout=60)
+    assert preview.returncode == 2
+    assert preview.stderr.startswith("humi: error:") and "SteamVR" in preview.stderr
 
 
 def test_unknown_source():

@@ -110,8 +110,9 @@ class OpenVRSource(Source):
             with _quiet_stderr():
                 self._vr = openvr.init(openvr.VRApplication_Background)
         except openvr.OpenVRError as exc:
+            detail = str(exc).strip() or type(exc).__name__
             raise HumiError(
-                f"SteamVR is not running or not installed ({exc}); start SteamVR with the "
+                f"SteamVR is not running or not installed ({detail}); start SteamVR with the "
                 "trackers paired, then try again"
             ) from None
         self._openvr = openvr
