@@ -131,6 +131,27 @@ def test_cli_json_and_plot(tmp_path, real_gyro):
     assert (tmp_path / "sync.png").stat().st_size > 10_000
 
 
+def test_cli_reads_the_tracker_from_a_session(tmp_path, real_gyro):
+    from humi.capture.session import SessionWriter
+
+    t, w = real_gyro
+    tt, q, v = simulate_tracker(t, w, MOUNT, offset=4.25, dropout=(7.0, 0.3), seed=8)
+    writer = SessionWriter(tmp_path / "session", source="test", roles=("left_gripper",))
+    for i in range(len(tt)):
+        writer.add("left_gripper", tt[i], np.zeros(3), np.nan_to_num(q[i]), bool(v[i]))
+    writer.close()
+    video = SHARED / "data/gopro/max-heromode.mp4"
+    proc = subprocess.run([sys.executable, "-m", "humi.cli", "sync", "--video", str(video),
+                           "--trackers", str(tmp_path / "session"), "--role", "left_gripper",
+                           "--json"], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert abs(json.loads(proc.stdout)["offset_s"] - 4.25) < 1e-3
+    missing = subprocess.run([sys.executable, "-m", "humi.cli", "sync", "--video", str(video),
+                              "--trackers", str(tmp_path / "session"), "--role", "pelvis"],
+                             capture_output=True, text=True, timeout=300)
+    assert missing.returncode == 2 and "no pelvis stream" in missing.stderr
+
+
 def test_cli_video_without_telemetry_fails_clearly(tmp_path):
     from tests.test_telemetry import write_video_without_telemetry
 

@@ -158,7 +158,8 @@ def _add_sync(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--video", type=Path, required=True, help="GoPro MP4 (or a telemetry .npz "
                    "written by `humi telemetry`)")
     p.add_argument("--trackers", type=Path, required=True, metavar="TRACKERS",
-                   help="a single-tracker .npz with time (N), quat (N,4 wxyz), valid (N)")
+                   help="a recorded session directory (its --role stream is used) or a "
+                   "single-tracker .npz with time (N), quat (N,4 wxyz), valid (N)")
     p.add_argument("--role", default="right_gripper",
                    help="which gripper tracker the camera rides on (default right_gripper)")
     p.add_argument("--max-offset", type=_positive_float, default=60.0,
@@ -173,10 +174,13 @@ def _load_tracker(path: Path, role: str):
     import numpy as np
 
     if path.is_dir():
-        raise HumiError(
-            f"{path}: session directories are read once the recorder's format lands; pass the "
-            f"{role} tracker stream as an .npz with time, quat and valid"
-        )
+        from humi.capture.session import Session
+
+        session = Session.open(path)
+        if role not in session.streams:
+            raise HumiError(f"{path}: no {role} stream (roles: {sorted(session.streams)})")
+        stream = session.streams[role]
+        return stream.time, stream.quat, stream.valid
     from humi.io import load_npz
 
     data = load_npz(path, ("time", "quat"), "tracker stream")
