@@ -21,13 +21,15 @@ import numpy as np
 from humi.capture.mocap import BVHSource
 from humi.capture.session import SessionWriter
 from humi.errors import HumiError
-from humi.geometry import so3_exp
-from humi.process.render import render_gripper_video
+from humi.geometry import quat_conjugate, quat_multiply, so3_exp
+from humi.process.render import TagScene, render_gripper_video
 from humi.process.simulate import simulate_tracker
 from humi.process.telemetry import read_telemetry
 from humi.robot import KEYPOINT_NAMES, default_robot
 
 VIDEO_ROLES = {"left_gripper.mp4": "left_gripper", "right_gripper.mp4": "right_gripper"}
+GRIPPER_IDS = {"left_gripper": 0, "right_gripper": 1}
+"""UMI numbers its grippers; humi's convention: the left gripper is 0, the right one 1."""
 
 
 def remux_with_gpmf(video: Path, gopro: Path, out: Path) -> None:
@@ -72,9 +74,7 @@ def build_sample_session(out: str | Path, gopro: str | Path, bvh: str | Path,
     offsets = {"left_gripper": 1.234, "right_gripper": 1.867}
     mounts = {"left_gripper": so3_exp([0.2, -1.0, 0.4]),
               "right_gripper": so3_exp([-0.3, 0.9, 2.2])}
-    writer = SessionWriter(out, source="synthetic sample", calibration={
-        "pelvis_height_scale": clip.calibration.pelvis_height_scale(
-            default_robot().standing_pelvis_height)})
+    writer = SessionWriter(out, source="synthetic sample")
     writer.meta["videos"] = VIDEO_ROLES
     writer.write_meta()
     tmp = out / "videos" / "render"
@@ -85,6 +85,7 @@ def build_sample_session(out: str | Path, gopro: str | Path, bvh: str | Path,
         t = np.arange(frames) / fps
         widths = 0.03 + 0.025 * (1 - np.cos(2 * np.pi * t / 3.1 + phase))
         render_gripper_video(tmp / name, widths, fps=fps, resolution=resolution,
+                             scene=TagScene(gripper_id=GRIPPER_IDS[role]),
                              seed=int(rng.integers(1 << 30)))
         remux_with_gpmf(tmp / name, Path(gopro), out / "videos" / name)
         streams[role] = simulate_tracker(gyro_t, gyro, mounts[role], offset=offsets[role],
@@ -115,6 +116,22 @@ def build_sample_session(out: str | Path, gopro: str | Path, bvh: str | Path,
         idx = body_index(st)
         for i, t in enumerate(st):
             writer.add(role, float(t), body.pos[idx[i], k], np.nan_to_num(sq[i]), bool(sv[i]))
+    # Calibration: body trackers sit on their frames; each gripper tracker's offset turns its
+    # (gyro-driven) orientation into the hand's at mid-recording, so the gripper frames are
+    # where the mocap hands are then and otherwise rotate as the real camera did.
+    offsets = {r: ([0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0])
+               for r in ("pelvis", "left_foot", "right_foot")}
+    for role, (st, sq, _) in streams.items():
+        k = KEYPOINT_NAMES.index(role)
+        mid = len(st) // 2
+        hand = body.quat[body_index(st[mid:mid + 1])[0], k]
+        offsets[role] = ([0.0, 0.0, 0.0], quat_multiply(quat_conjugate(sq[mid]), hand).tolist())
+    standing = clip.calibration.standing_pelvis_height
+    writer.set_calibration({
+        "offsets": offsets, "floor_height": 0.0, "standing_pelvis_height": standing,
+        "pelvis_height_scale": default_robot().standing_pelvis_height / standing,
+        "standing_window": [float(clock[0]), float(clock[0] + 1.0)],
+    })
     writer.stop_episode(float(clock[-1] - 0.5))
     writer.mark_last(True)
     writer.close()
