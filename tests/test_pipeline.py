@@ -59,9 +59,15 @@ def test_rerun_uses_the_cache(sample):
     root, _ = sample
     out = root / "dataset_cache"
     first = process_session(root / "session", out, CONFIG)
-    again = process_session(root / "session", out, CONFIG)
+    again = process_session(root / "session", out, CONFIG)  # bench/process.py times this
     assert first.computed_steps == 2 and again.cached_steps == 2 and again.computed_steps == 0
-    assert len(again.kept) == 1
+    assert again.kept == first.kept
+    # A changed video is redone; the other one still comes from the cache.
+    video = root / "session" / "videos" / "left_gripper.mp4"
+    video.touch()
+    changed = process_session(root / "session", out, CONFIG)
+    assert changed.computed_steps == 1 and changed.cached_steps == 1
+    assert len(changed.kept) == 1
 
 
 def test_video_without_telemetry_rejects_with_the_reason(sample, tmp_path):

@@ -106,8 +106,8 @@ def _video_steps(video: Path, role: str, session: Session, cache: Path, result: 
     try:
         tel = read_telemetry(video)
         sync = synchronize(tel.gyro.time, tel.gyro.data, stream.time, stream.quat, stream.valid)
-        widths = measure_gripper_widths(video, config=GripperWidthConfig(gripper_id=gripper_id,
-                                                                         workers=1))
+        # The width step spreads itself over all cores (decoding dominates).
+        widths = measure_gripper_widths(video, config=GripperWidthConfig(gripper_id=gripper_id))
     except HumiError as exc:
         return failed(str(exc))
     if not widths.valid.any():
@@ -138,6 +138,7 @@ def _frames_at(video: Path, tracker_frame_times: np.ndarray, times: np.ndarray, 
     for i, f in enumerate(wanted):
         need.setdefault(int(f), []).append(i)
     with av.open(str(video)) as container:
+        container.streams.video[0].thread_type = "AUTO"  # FFmpeg's frame threads
         for index, frame in enumerate(container.decode(video=0)):
             if index in need:
                 image = cv2.resize(frame.to_ndarray(format="rgb24"), (size, size),
@@ -196,6 +197,22 @@ def process_session(session_path: str | Path, out: str | Path,
         result.videos.append(video_result)
         if data is not None:
             per_video[name] = data
+    # The episodes depend on every video step, the episode marks, the calibration, the
+    # tracker streams and the settings: when none changed, the last outputs stand.
+    run_key = hashlib.sha1(json.dumps({
+        "videos": [asdict(v) for v in result.videos],
+        "episodes": [asdict(e) for e in session.episodes],
+        "calibration": calib_data,
+        "trackers": {r: [len(st.time), float(st.time[-1]) if len(st.time) else 0.0]
+                     for r, st in session.streams.items()},
+        "config": {k: v for k, v in asdict(config).items() if k != "force"},
+    }, sort_keys=True, default=str).encode()).hexdigest()
+    manifest = cache / "manifest.json"
+    if not config.force and manifest.exists() and (out / "highlevel.zarr").exists():
+        previous = json.loads(manifest.read_text())
+        if previous.get("key") == run_key:
+            result.kept, result.rejected = previous["kept"], previous["rejected"]
+            return result
     robot = default_robot()
     writer = HighLevelDatasetWriter(out / "highlevel.zarr", robot.joint_names, fps=config.fps,
                                     image_size=config.image_size, overwrite=True)
@@ -249,6 +266,8 @@ def process_session(session_path: str | Path, out: str | Path,
                            source=f"{session.path}#{episode.index}")
         result.kept.append({**entry, "steps": len(times), "motion": motion_path.name,
                             "feasible_fraction": feasible})
+    manifest.write_text(json.dumps({"key": run_key, "kept": result.kept,
+                                    "rejected": result.rejected}, default=float) + "\n")
     report = {"session": str(session.path), "videos": [asdict(v) for v in result.videos],
               "kept": result.kept, "rejected": result.rejected}
     (out / "report").mkdir(exist_ok=True)
