@@ -8,7 +8,7 @@ import pytest
 from humi.capture.session import Session
 from humi.geometry import quat_distance
 from humi.process.gripper import GripperWidthConfig, measure_gripper_widths
-from humi.process.sample import VIDEO_ROLES, build_sample_session
+from humi.process.sample import GRIPPER_IDS, VIDEO_ROLES, build_sample_session
 from humi.process.sync import synchronize
 from humi.process.telemetry import read_telemetry
 from tests.conftest import REPO, SHARED, require_shared
@@ -41,8 +41,8 @@ def test_videos_carry_real_telemetry_and_sync_to_their_trackers(sample):
 def test_videos_show_finger_tags_of_the_known_width(sample):
     out, truth = sample
     for name, role in VIDEO_ROLES.items():
-        widths = measure_gripper_widths(out / "videos" / name,
-                                        config=GripperWidthConfig(workers=1))
+        config = GripperWidthConfig(gripper_id=GRIPPER_IDS[role], workers=1)
+        widths = measure_gripper_widths(out / "videos" / name, config=config)
         err = np.abs(widths.width - np.asarray(truth["width"][role]))
         assert widths.valid.mean() > 0.98
         assert np.nanmedian(err) < 2e-3
