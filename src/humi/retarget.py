@@ -93,12 +93,7 @@ def retarget(
         if config.mode == "batch"
         else solver.solve_streaming(targets)
     )
-    motion = motion_from_qpos(robot, result.qpos, config.fps)
-    motion.keypoint_names = robot.keypoint_names
-    motion.keypoint_pos_w = result.targets.pos
-    motion.keypoint_quat_w = result.targets.quat
-    motion.keypoint_valid = result.targets.valid
-    motion.unreachable = result.report.unreachable
+    motion = motion_from_ik(robot, result, config.fps)
     summary = result.report.summary()
     report = {
         "input": str(path),
@@ -126,6 +121,18 @@ def retarget(
         "calibration": info,
     }
     return RetargetResult(motion, result, report)
+
+
+def motion_from_ik(robot: G1Robot, result: IKResult, fps: float) -> Motion:
+    """The low-level motion file of a solved trajectory, with its keypoint targets and the
+    per-frame unreachable flag."""
+    motion = motion_from_qpos(robot, result.qpos, fps)
+    motion.keypoint_names = robot.keypoint_names
+    motion.keypoint_pos_w = result.targets.pos
+    motion.keypoint_quat_w = result.targets.quat
+    motion.keypoint_valid = result.targets.valid
+    motion.unreachable = result.report.unreachable
+    return motion
 
 
 def write_report(report: dict, path: str | Path) -> None:

@@ -24,12 +24,12 @@ import numpy as np
 from humi.capture.calibration import Calibration
 from humi.capture.session import Session
 from humi.datasets.highlevel import CAMERAS, HighLevelDatasetWriter
-from humi.datasets.motion import motion_from_qpos
 from humi.errors import HumiError
 from humi.geometry import quat_slerp
 from humi.ik import IKConfig, KeypointTargets, WholeBodyIK
 from humi.io import load_npz, save_npz_atomic
 from humi.process.sample import GRIPPER_IDS
+from humi.retarget import motion_from_ik
 from humi.robot import KEYPOINT_NAMES, default_robot
 
 
@@ -246,10 +246,7 @@ def process_session(session_path: str | Path, out: str | Path,
         if reason is not None:
             result.rejected.append({**entry, "reason": reason})
             continue
-        motion = motion_from_qpos(robot, solved.qpos, config.motion_fps)
-        motion.keypoint_names = robot.keypoint_names
-        motion.keypoint_pos_w, motion.keypoint_quat_w = solved.targets.pos, solved.targets.quat
-        motion.keypoint_valid, motion.unreachable = solved.targets.valid, solved.report.unreachable
+        motion = motion_from_ik(robot, solved, config.motion_fps)
         motion_path = out / "motions" / f"episode_{episode.index:04d}.npz"
         motion.save(motion_path)
         joint_pos = np.stack([np.interp(times, solved.time, motion.joint_pos[:, j])
