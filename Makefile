@@ -15,9 +15,12 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install -q -e ".[dev]"
 	@touch $(STAMP)
 
+# humi demo processes the bundled sample session into demo_out/dataset, prints the summary,
+# writes the report and serves the preview (Ctrl-C ends it). `make demo DEMO_ARGS=--no-serve`
+# stops after the report.
+DEMO_ARGS ?=
 demo: $(STAMP)
-	$(BIN)/humi retarget data/sample/cmu_12_01_walk.bvh --out demo_out/walk_motion.npz \
-		--report demo_out/walk_report.json
+	$(BIN)/humi demo $(DEMO_ARGS)
 
 test: $(STAMP)
 	$(BIN)/ruff check src tests bench
@@ -32,6 +35,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/sync.py
 	$(BIN)/python bench/preview_latency.py
 	$(BIN)/python bench/gripper.py --frames 480
+	$(BIN)/python bench/process.py
 
 clean:
 	rm -rf demo_out .pytest_cache

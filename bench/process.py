@@ -1,46 +1,49 @@
-"""``humi process`` speed on the sample session, as a multiple of real time.
+"""``humi process`` speed on the bundled sample session, as a multiple of real time.
 
-    .venv/bin/python bench/process.py
+    .venv/bin/python bench/process.py [--workers N]
 
-Builds the synthetic sample session (two gripper videos of 10.5 s carrying the real GoPro
-Max GPMF track; needs ../shared), processes it from scratch, then again without changes.
-Printed: seconds, the multiple of real time (recorded seconds of both cameras over processing
-seconds; goal at least 4x on this 2-core machine) and the rerun's share of the first run's time
+The bundled sample (data/sample/session: three episodes, six 672x504 gripper videos at
+30 fps, 38 s of video in all) is processed from scratch into a temporary directory, then
+again without changes. Printed: seconds, the multiple of real time (recorded seconds of all
+cameras over processing seconds; goal at least 4x on this 2-core machine), the same run with
+one worker (the baseline: no parallelism) and the rerun's share of the first run's time
 (goal under 10%).
 """
 
 from __future__ import annotations
 
+import argparse
 import tempfile
-import time
 from pathlib import Path
 
+from humi.capture.session import Session
 from humi.process.pipeline import ProcessConfig, process_session
-from humi.process.sample import build_sample_session
 from humi.process.telemetry import read_telemetry
 
-REPO = Path(__file__).resolve().parents[1]
-GOPRO = REPO.parent / "shared/data/gopro/max-heromode.mp4"
+SAMPLE = Path(__file__).resolve().parents[1] / "data/sample/session"
 
 
 def main() -> None:
-    if not GOPRO.exists():
-        raise SystemExit(f"needs {GOPRO} (the real GPMF track of the sample videos)")
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--workers", type=int, default=0, help="0: one per core")
+    args = parser.parse_args()
+    session = Session.open(SAMPLE)
+    recorded = sum(read_telemetry(SAMPLE / "videos" / name).duration
+                   for name in session.meta["videos"])
     with tempfile.TemporaryDirectory() as tmp:
-        session = Path(tmp) / "session"
-        build_sample_session(session, GOPRO, REPO / "data/sample/cmu_12_01_walk.bvh")
-        recorded = sum(read_telemetry(v).duration for v in sorted((session / "videos").glob(
-            "*.mp4")))
-        config = ProcessConfig(min_feasible_fraction=0.3)
-        start = time.perf_counter()
-        result = process_session(session, Path(tmp) / "dataset", config)
-        first = time.perf_counter() - start
-        start = time.perf_counter()
-        process_session(session, Path(tmp) / "dataset", config)
-        again = time.perf_counter() - start
-    print(f"humi process: {recorded:.1f} s of video (2 cameras) in {first:.1f} s = "
-          f"{recorded / first:.1f}x real time; kept {len(result.kept)} episode(s)")
-    print(f"rerun without changes: {again:.2f} s = {100 * again / first:.1f}% of the first run")
+        base = process_session(SAMPLE, Path(tmp) / "serial", ProcessConfig(workers=1))
+        first = process_session(SAMPLE, Path(tmp) / "dataset",
+                                ProcessConfig(workers=args.workers))
+        again = process_session(SAMPLE, Path(tmp) / "dataset",
+                                ProcessConfig(workers=args.workers))
+    files = len(session.meta["videos"])
+    print(f"humi process: {recorded:.1f} s of video ({files} files, two cameras) in "
+          f"{first.seconds:.2f} s = {recorded / first.seconds:.1f}x real time; kept "
+          f"{len(first.kept)} episode(s)")
+    print(f"one worker (baseline): {base.seconds:.2f} s = {recorded / base.seconds:.1f}x real "
+          f"time; parallel speed-up {base.seconds / first.seconds:.2f}x")
+    print(f"rerun without changes: {again.seconds:.3f} s = "
+          f"{100 * again.seconds / first.seconds:.1f}% of the first run")
 
 
 if __name__ == "__main__":

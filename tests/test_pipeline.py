@@ -1,4 +1,4 @@
-"""humi process end to end on the synthetic sample session."""
+"""humi process end to end on the bundled sample session (three episodes, six videos)."""
 
 import json
 import shutil
@@ -8,75 +8,109 @@ import sys
 import numpy as np
 import pytest
 
-from humi.datasets import HighLevelDataset, Motion
+from humi.datasets import HighLevelDataset, Motion, MotionLibrary
 from humi.process.pipeline import ProcessConfig, process_session
-from humi.process.sample import build_sample_session
-from tests.conftest import REPO, SHARED, require_shared
+from tests.conftest import REPO
 
-# The sample's gripper orientations follow a real hand-held GoPro, which turns further than
-# the walking mocap's hands: a little over half of the frames are beyond the robot's reach.
-CONFIG = ProcessConfig(min_feasible_fraction=0.3)
+SAMPLE = REPO / "data/sample/session"
 
 
 @pytest.fixture(scope="module")
 def sample(tmp_path_factory):
-    gopro = require_shared(SHARED / "data/gopro/max-heromode.mp4")
     root = tmp_path_factory.mktemp("pipeline")
-    truth = build_sample_session(root / "session", gopro, REPO / "data/sample/cmu_12_01_walk.bvh")
+    shutil.copytree(SAMPLE, root / "session")
+    truth = json.loads((SAMPLE / "ground_truth.json").read_text())
     return root, truth
 
 
-def test_end_to_end(sample):
+@pytest.fixture(scope="module")
+def processed(sample):
     root, truth = sample
     out = root / "dataset"
-    result = process_session(root / "session", out, CONFIG)
-    assert len(result.kept) == 1 and not result.rejected, result.rejected
+    return out, process_session(root / "session", out, ProcessConfig(workers=2)), truth
+
+
+def test_every_episode_kept_with_synced_videos(processed):
+    _, result, truth = processed
+    assert [e["episode"] for e in result.kept] == [1, 2, 3] and not result.rejected
+    assert len(result.videos) == 6
     for video in result.videos:
         assert video.error is None
-        assert abs(video.offset_s - truth["offset_s"][video.role]) < 1e-3
+        assert abs(video.offset_s - truth["videos"][video.name]["offset_s"]) < 1e-3
+    for e in result.kept:
+        assert all(truth["videos"][v]["episode"] == e["episode"] for v in e["videos"].values())
+
+
+def test_widths_match_the_ground_truth(processed):
+    out, result, truth = processed
     ds = HighLevelDataset(out / "highlevel.zarr")
-    assert ds.num_episodes == 1 and len(ds) > 100
-    sample0 = ds[len(ds) // 2]
-    assert sample0["camera0_rgb"].shape == (1, 224, 224, 3)
-    assert sample0["left_gripper_width"].shape == (49, 1)
-    # Widths on the tracker clock match the rendered ground truth.
-    times = ds.episode(0, "timestamp")
-    for role, key in (("left_gripper", "left_gripper_width"), ("right_gripper",
-                                                               "right_gripper_width")):
-        truth_w = np.asarray(truth["width"][role])
-        frame = np.clip(np.rint((times - truth["offset_s"][role]) * 29.97).astype(int), 0,
-                        len(truth_w) - 1)
-        err = np.abs(ds.episode(0, key)[:, 0] - truth_w[frame])
-        assert np.median(err) < 2e-3, role
-    motion = Motion.load(out / "motions" / result.kept[0]["motion"])
-    assert motion.fps == 50.0 and motion.body_pos_w.shape[1] == 30
+    fps = truth["config"]["fps"]
+    for i, e in enumerate(result.kept):
+        times = ds.episode(i, "timestamp")
+        for role, name in e["videos"].items():
+            gt = np.asarray(truth["videos"][name]["width"])
+            frame = np.rint((times - truth["videos"][name]["offset_s"]) * fps).astype(int)
+            measured = ds.episode(i, f"{role}_width")[:, 0]
+            assert np.median(np.abs(measured - gt[np.clip(frame, 0, len(gt) - 1)])) < 2e-3
+
+
+def test_dataset_round_trips(processed):
+    out, result, _ = processed
+    ds = HighLevelDataset(out / "highlevel.zarr")
+    assert ds.num_episodes == 3
+    assert len(ds) == sum(e["steps"] for e in result.kept)
+    window = ds[len(ds) // 2]
+    assert window["camera0_rgb"].shape == (1, 224, 224, 3)
+    assert window["camera0_rgb"].std() > 5  # real pictures, not an empty array
+    assert window["left_gripper_width"].shape == (49, 1)
+    assert np.isfinite(window["joint_pos"]).all()
+
+
+def test_motion_files_load_in_mjlab(processed):
+    import torch
+    from mjlab.tasks.tracking.mdp.commands import MotionLoader
+
+    out, result, _ = processed
+    library = MotionLibrary(out / "motions")
+    assert len(library) == 3
+    for e in result.kept:
+        motion = Motion.load(out / "motions" / e["motion"])
+        assert motion.fps == 50.0
+        loader = MotionLoader(str(out / "motions" / e["motion"]),
+                              torch.arange(motion.body_pos_w.shape[1]))
+        assert loader.time_step_total == len(motion.joint_pos)
+
+
+def test_report_shows_plots_and_reasons(processed):
+    out, _, _ = processed
     report = json.loads((out / "report" / "report.json").read_text())
-    assert report["kept"][0]["episode"] == 1
-    assert (out / "report" / "index.html").read_text().count("<tr>") >= 4
+    assert len(report["kept"]) == 3
+    page = (out / "report" / "index.html").read_text()
+    for e in report["kept"]:
+        assert e["plot"] in page and (out / "report" / e["plot"]).stat().st_size > 10_000
+    assert page.count("sync_GX") == 6
 
 
-def test_rerun_uses_the_cache(sample):
+def test_rerun_uses_the_cache_and_a_changed_video_redoes_its_episode(sample, processed):
     root, _ = sample
-    out = root / "dataset_cache"
-    first = process_session(root / "session", out, CONFIG)
-    again = process_session(root / "session", out, CONFIG)  # bench/process.py times this
-    assert first.computed_steps == 2 and again.cached_steps == 2 and again.computed_steps == 0
-    assert again.kept == first.kept
-    # A changed video is redone; the other one still comes from the cache.
-    video = root / "session" / "videos" / "left_gripper.mp4"
-    video.touch()
-    changed = process_session(root / "session", out, CONFIG)
-    assert changed.computed_steps == 1 and changed.cached_steps == 1
-    assert len(changed.kept) == 1
+    out, first, _ = processed
+    again = process_session(root / "session", out, ProcessConfig(workers=2))
+    assert again.computed_steps == 0 and again.cached_steps == 6
+    assert again.kept == first.kept and again.seconds < 0.1 * first.seconds
+    (root / "session" / "videos" / "GX020000_left_gripper.MP4").touch()
+    changed = process_session(root / "session", out, ProcessConfig(workers=2))
+    assert changed.computed_steps == 1 and changed.cached_steps == 5
+    assert changed.computed_episodes == 1 and changed.cached_episodes == 2
+    assert [e["episode"] for e in changed.kept] == [1, 2, 3]
 
 
-def test_video_without_telemetry_rejects_with_the_reason(sample, tmp_path):
+def test_video_without_telemetry_rejects_only_its_episode(sample, tmp_path):
     import av
 
     root, _ = sample
     broken = tmp_path / "session"
     shutil.copytree(root / "session", broken)
-    video = broken / "videos" / "right_gripper.mp4"
+    video = broken / "videos" / "GX020000_left_gripper.MP4"
     stripped = tmp_path / "stripped.mp4"
     with av.open(str(video)) as src, av.open(str(stripped), "w") as dst:
         stream = dst.add_stream_from_template(src.streams.video[0])
@@ -89,6 +123,19 @@ def test_video_without_telemetry_rejects_with_the_reason(sample, tmp_path):
                            str(tmp_path / "dataset")], capture_output=True, text=True,
                           timeout=600)
     assert proc.returncode == 0, proc.stderr
-    assert "right_gripper.mp4: " in proc.stdout and "no GPMF telemetry track" in proc.stdout
+    assert "episode 2 rejected" in proc.stdout and "no GPMF telemetry track" in proc.stdout
     report = json.loads((tmp_path / "dataset" / "report" / "report.json").read_text())
-    assert report["rejected"] and "no GPMF telemetry track" in report["rejected"][0]["reason"]
+    assert [e["episode"] for e in report["kept"]] == [1, 3]
+    (rejected,) = report["rejected"]
+    assert rejected["episode"] == 2
+    assert "GX020000_left_gripper.MP4" in rejected["reason"]
+    assert "no GPMF telemetry track" in rejected["reason"]
+    assert HighLevelDataset(tmp_path / "dataset" / "highlevel.zarr").num_episodes == 2
+
+
+def test_demo_without_serving(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "humi.cli", "demo", "--no-serve", "--out",
+                           str(tmp_path / "demo")], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    assert "episodes kept 3, rejected 0" in proc.stdout
+    assert (tmp_path / "demo" / "report" / "index.html").exists()

@@ -12,6 +12,7 @@ from pathlib import Path
 
 from humi import __version__
 from humi.errors import HumiError
+from humi.process import commands as process_commands
 
 
 def _positive_float(text: str) -> float:
@@ -312,36 +313,6 @@ def _run_gripper_calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _add_process(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
-        "process",
-        help="a recorded session to the high-level zarr dataset and low-level motion files",
-        description="Per video: telemetry, sync to its gripper tracker, gripper width (cached); "
-        "per episode: keypoints, widths and frames at 20 Hz into DATASET/highlevel.zarr and the "
-        "batch IK at 50 Hz into DATASET/motions/; a report in DATASET/report/. Bad input rejects "
-        "the episode, with its reason, not the session.",
-    )
-    p.add_argument("session", type=Path, metavar="SESSION")
-    p.add_argument("--out", type=Path, required=True, metavar="DATASET_DIR")
-    p.add_argument("--force", action="store_true", help="ignore the cache")
-    p.set_defaults(func=_run_process)
-
-
-def _run_process(args: argparse.Namespace) -> int:
-    from humi.process.pipeline import ProcessConfig, process_session
-
-    result = process_session(args.session, args.out, ProcessConfig(force=args.force))
-    for v in result.videos:
-        state = v.error or f"offset {v.offset_s:+.4f} s, confidence {v.confidence:.2f}"
-        print(f"{v.name} ({v.role}): {state}")
-    print(f"episodes kept {len(result.kept)}, rejected {len(result.rejected)}; "
-          f"{result.cached_steps} video steps from the cache; report in "
-          f"{args.out / 'report' / 'index.html'}")
-    for r in result.rejected:
-        print(f"  episode {r['episode']} rejected: {r['reason']}")
-    return 0
-
-
 def _add_capture(sub: argparse._SubParsersAction) -> None:
     r = sub.add_parser(
         "record",
@@ -526,7 +497,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_telemetry(sub)
     _add_sync(sub)
     _add_gripper(sub)
-    _add_process(sub)
+    process_commands.add_commands(sub)
     _add_capture(sub)
     _add_preview(sub)
     _add_calibrate(sub)

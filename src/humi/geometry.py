@@ -158,6 +158,37 @@ def quat_slerp(a: ArrayLike, b: ArrayLike, fraction: ArrayLike) -> Array:
     return quat_multiply(a, so3_exp(so3_log(delta) * f))
 
 
+def interpolate_poses(
+    time: ArrayLike, pos: ArrayLike, quat: ArrayLike, valid: ArrayLike, at: ArrayLike,
+    max_gap: float = 0.1,
+) -> tuple[Array, Array, Array]:
+    """A pose trajectory at times ``at``: linear positions, slerp rotations, between the two
+    valid samples around each time.
+
+    ``(T,)`` sorted ``time``, ``(T, 3)`` ``pos``, ``(T, 4)`` ``quat``, ``(T,)`` ``valid``.
+    A result is valid inside the valid samples' span where its two neighbours are at most
+    ``max_gap`` seconds apart (a dropout is not bridged) or where it falls on a valid sample;
+    invalid results are NaN.
+    """
+    ok = np.asarray(valid, dtype=bool)
+    t, p, q = np.asarray(time, float)[ok], np.asarray(pos, float)[ok], np.asarray(quat, float)[ok]
+    at = np.asarray(at, dtype=float)
+    out_p = np.full((len(at), 3), np.nan)
+    out_q = np.full((len(at), 4), np.nan)
+    if len(t) < 2:
+        hit = (len(t) == 1) & (np.abs(at - (t[0] if len(t) else 0.0)) < 1e-9)
+        out_p[hit], out_q[hit] = p[0] if len(t) else 0, q[0] if len(t) else 0
+        return out_p, out_q, hit
+    hi = np.clip(np.searchsorted(t, at), 1, len(t) - 1)
+    lo = hi - 1
+    frac = np.clip((at - t[lo]) / (t[hi] - t[lo]), 0.0, 1.0)
+    on_sample = (np.abs(at - t[lo]) < 1e-9) | (np.abs(at - t[hi]) < 1e-9)
+    inside = (at >= t[0]) & (at <= t[-1]) & ((t[hi] - t[lo] <= max_gap) | on_sample)
+    out_p[inside] = ((1 - frac)[:, None] * p[lo] + frac[:, None] * p[hi])[inside]
+    out_q[inside] = quat_slerp(q[lo[inside]], q[hi[inside]], frac[inside])
+    return out_p, out_q, inside
+
+
 def angular_velocity(quat: ArrayLike, dt: float | ArrayLike, frame: str = "world") -> Array:
     r"""Angular velocity of a ``(T, ..., 4)`` orientation sequence by central differences.
 

@@ -18,6 +18,7 @@ from humi.capture.mocap import BVHSource
 from humi.capture.session import Session
 from humi.capture.source import PoseFrame, Source
 from humi.errors import HumiError
+from humi.geometry import interpolate_poses
 from humi.ik.targets import KeypointTargets
 from humi.robot import KEYPOINT_NAMES
 
@@ -68,35 +69,42 @@ class PacedSource(Source):
             cycle += 1
 
 
-def session_targets(session: Session) -> KeypointTargets:
-    """A recorded session's streams as keypoint targets on the first role's timestamps.
+def session_targets(session: Session, times: np.ndarray | None = None,
+                    calibrated: bool = True, max_gap: float | None = None) -> KeypointTargets:
+    """A recorded session's streams as keypoint targets at ``times`` (tracker clock).
 
-    Roles are resampled (nearest sample within 50 ms, else invalid) onto the first role's
-    sample times, so every role keeps its validity.
+    Each role is interpolated (linear positions, slerp rotations, no bridge over a gap
+    longer than ``max_gap``, by default three of the role's median sample intervals: two
+    missed samples are bridged, a dropout is not) onto ``times``, by default the first
+    role's sample times, so every role keeps its own validity; with ``calibrated`` and a
+    calibration in the session, tracker poses become keypoint-frame poses
+    (:meth:`Calibration.apply`).
     """
+    from humi.capture.calibration import Calibration
+
     streams = [session.streams.get(r) for r in KEYPOINT_NAMES]
     if any(s is None for s in streams):
         missing = [r for r, s in zip(KEYPOINT_NAMES, streams, strict=True) if s is None]
         raise HumiError(f"{session.path}: no stream for {missing}")
-    base = streams[0].time
-    if len(base) < 2:
-        raise HumiError(f"{session.path}: fewer than two samples recorded")
-    n = len(base)
+    if times is None:
+        times = streams[0].time[np.concatenate([[True], np.diff(streams[0].time) > 0])]
+        if len(times) < 2:
+            raise HumiError(f"{session.path}: fewer than two samples recorded")
+    calib_data = session.meta.get("calibration", {})
+    calibration = (Calibration.from_dict(calib_data)
+                   if calibrated and "offsets" in calib_data else None)
+    n = len(times)
     pos = np.full((n, 5, 3), np.nan)
     quat = np.full((n, 5, 4), np.nan)
     valid = np.zeros((n, 5), dtype=bool)
-    for k, s in enumerate(streams):
-        if len(s.time) == 0:
-            continue
-        idx = np.clip(np.searchsorted(s.time, base), 0, len(s.time) - 1)
-        prev = np.clip(idx - 1, 0, len(s.time) - 1)
-        nearest = np.where(np.abs(s.time[prev] - base) < np.abs(s.time[idx] - base), prev, idx)
-        ok = (np.abs(s.time[nearest] - base) <= 0.05) & s.valid[nearest]
-        pos[ok, k] = s.pos[nearest[ok]]
-        quat[ok, k] = s.quat[nearest[ok]]
-        valid[:, k] = ok
-    keep = np.concatenate([[True], np.diff(base) > 0])
-    return KeypointTargets.create(base[keep], pos[keep], quat[keep], valid[keep])
+    for k, (role, s) in enumerate(zip(KEYPOINT_NAMES, streams, strict=True)):
+        gap = max_gap if max_gap is not None else (
+            3.0 * float(np.median(np.diff(s.time))) if len(s.time) > 1 else 0.0)
+        p, q, ok = interpolate_poses(s.time, s.pos, s.quat, s.valid, times, gap)
+        if calibration is not None and role in calibration.offsets and ok.any():
+            p[ok], q[ok] = calibration.apply(role, p[ok], q[ok])
+        pos[:, k], quat[:, k], valid[:, k] = p, q, ok
+    return KeypointTargets.create(np.asarray(times, dtype=float), pos, quat, valid)
 
 
 def make_source(spec: str, speed: float = 1.0) -> Source:

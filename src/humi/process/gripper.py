@@ -15,6 +15,10 @@ frame, else the image region where finger tags can appear at all (the projection
 of tag positions allowed by the depth gate), else the full frame. Frames are decoded and
 measured in parallel: the video is split into contiguous segments, one worker process each,
 each seeking to its segment; a worker holds one frame at a time, so memory stays flat.
+
+**Thumbnails.** The same decode can keep chosen frames, resized for a dataset
+(:class:`Thumbnails`): they go straight into a ``.npy`` file opened as a memory map, so a
+long video never sits in memory and a video is decoded once for widths and images.
 """
 
 from __future__ import annotations
@@ -117,6 +121,23 @@ class GripperWidths:
         save_npz_atomic(path, schema=np.array(SCHEMA), time=self.time, width=self.width,
                         valid=self.valid, interpolated=self.interpolated,
                         raw_width=self.raw_width, tags_seen=self.tags_seen)
+
+
+@dataclass(frozen=True)
+class Thumbnails:
+    """Frames to keep while measuring: ``frame_indices`` (sorted, unique, in presentation
+    order) resized to ``size`` x ``size`` RGB into the ``.npy`` file ``path``, row ``i`` for
+    ``frame_indices[i]``."""
+
+    frame_indices: np.ndarray
+    path: Path
+    size: int = 224
+
+    def create(self) -> None:
+        out = np.lib.format.open_memmap(self.path, mode="w+", dtype=np.uint8,
+                                        shape=(len(self.frame_indices), self.size, self.size, 3))
+        out.flush()
+        del out
 
 
 # ------------------------------------------------------------------------------ per frame
@@ -266,12 +287,19 @@ def _measure_segment(args: tuple) -> tuple[int, np.ndarray, np.ndarray]:
     import av
     import cv2
 
-    path, start, stop, first_pts, last_pts, intrinsics, aruco, config = args
+    path, start, stop, first_pts, last_pts, intrinsics, aruco, config, thumbs = args
     cv2.setNumThreads(1)  # the parallelism is across processes
     meter = FingerTagMeter(intrinsics, aruco, config)
     n = stop - start
     widths = np.full(n, np.nan)
     seen = np.zeros(n, dtype=np.int8)
+    keep: dict[int, int] = {}
+    images = None
+    if thumbs is not None:
+        rows = np.flatnonzero((thumbs.frame_indices >= start) & (thumbs.frame_indices < stop))
+        keep = {int(thumbs.frame_indices[r]) - start: int(r) for r in rows}
+        if keep:
+            images = np.load(thumbs.path, mmap_mode="r+")
     with av.open(str(path)) as container:
         stream = container.streams.video[0]
         if start > 0:
@@ -283,7 +311,13 @@ def _measure_segment(args: tuple) -> tuple[int, np.ndarray, np.ndarray]:
             if frame.pts > last_pts or index >= n:
                 break
             widths[index], seen[index] = meter.measure(_luma(frame))
+            if index in keep:
+                images[keep[index]] = cv2.resize(frame.to_ndarray(format="rgb24"),
+                                                 (thumbs.size, thumbs.size),
+                                                 interpolation=cv2.INTER_AREA)
             index += 1
+    if images is not None:
+        images.flush()
     return start, widths, seen
 
 
@@ -294,8 +328,9 @@ def measure_gripper_widths(
     config: GripperWidthConfig | None = None,
     calibration: GripperCalibration | None = None,
     progress: bool = False,
+    thumbnails: Thumbnails | None = None,
 ) -> GripperWidths:
-    """Width per video frame; see the module docstring."""
+    """Width per video frame (and the ``thumbnails``, if asked); see the module docstring."""
     import time as _time
 
     from tqdm import tqdm
@@ -314,8 +349,13 @@ def measure_gripper_widths(
     workers = config.workers or os.cpu_count() or 1
     workers = max(1, min(workers, n // 30 or 1))
     bounds = np.linspace(0, n, workers + 1).astype(int)
-    jobs = [(video, int(a), int(b), int(pts[a]), int(pts[b - 1]), intrinsics, aruco, config)
-            for a, b in itertools.pairwise(bounds) if b > a]
+    if thumbnails is not None:
+        if len(thumbnails.frame_indices) and (thumbnails.frame_indices.max() >= n
+                                              or thumbnails.frame_indices.min() < 0):
+            raise HumiError(f"{video.name}: thumbnail frame index outside 0..{n - 1}")
+        thumbnails.create()
+    jobs = [(video, int(a), int(b), int(pts[a]), int(pts[b - 1]), intrinsics, aruco, config,
+             thumbnails) for a, b in itertools.pairwise(bounds) if b > a]
     raw = np.full(n, np.nan)
     seen = np.zeros(n, dtype=np.int8)
     bar = tqdm(total=len(jobs), desc="gripper width", unit="segment", disable=not progress,

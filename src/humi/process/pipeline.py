@@ -1,46 +1,77 @@
 """``humi process``: a recorded session to the two training datasets.
 
-Per video (the session's ``videos`` map names each file's gripper role): GPMF telemetry, sync
-to that gripper's tracker, gripper width; each step's result is cached under
-``DATASET/cache`` keyed by the video's size and modification time and the step's settings, so a
-rerun redoes only what changed. Per episode mark: the episode is the intersection of the mark
-with every video's span on the tracker clock; on it, a 20 Hz timeline (the policy's rate)
-takes the keypoint poses (calibrated tracker poses), both gripper widths and both cameras'
-nearest frames (224 × 224), and the batch IK solves the keypoints at 50 Hz into a low-level
-motion file. An episode that cannot be made (a video without telemetry, a failed sync, a
-gripper never seen, a robot that cannot follow most of it) is rejected with its reason and the
-rest goes on. ``DATASET/report/index.html`` shows it all.
+**Videos.** The session's ``videos`` map names each file's gripper role (a gripper usually
+has one file per episode, GoPro style). Per video, in one worker: GPMF telemetry, sync to
+that gripper's tracker, then **one decode** that measures the gripper width in every frame
+and keeps the frames the dataset needs (the 20 Hz grid points inside the episode marks,
+resized to 224 × 224, into a memory-mapped ``.npy``). Results are cached under
+``DATASET/cache`` keyed by the video's size and modification time, its tracker stream, the
+episode marks and the settings; a failure (no telemetry, a failed sync, no finger tags) is
+cached too, with its reason.
+
+**Episodes.** The dataset clock is the tracker clock, on a global grid ``k / fps``. For each
+complete, accepted episode and each gripper, the usable video that covers most of the
+episode is chosen; the episode is the intersection of its marks with the chosen videos'
+spans. On it: keypoint poses (calibrated tracker poses, interpolated), both widths, both
+cameras' thumbnails (20 Hz, the high-level dataset) and the batch IK at 50 Hz (one low-level
+motion file per episode). IK results are cached per episode. An episode that cannot be made
+(no usable video of a gripper, under ``min_covered`` seconds, a robot that cannot follow
+most of it) is rejected with its reason and the rest goes on.
+
+**Parallelism.** Videos and IK episodes are tasks for one pool of ``workers`` spawned
+processes (spawn, not fork: see :mod:`humi.process.gripper`); a session with a single video
+lets that video's width step use the cores instead.
+
+``DATASET/report/index.html`` (with ``report.json`` and PNG plots) shows it all.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import os
+import shutil
+import time as _time
+from concurrent.futures import Executor, Future, ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
+from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
 
-from humi.capture.calibration import Calibration
-from humi.capture.session import Session
-from humi.datasets.highlevel import CAMERAS, HighLevelDatasetWriter
+from humi.capture.session import Episode, Session
+from humi.capture.sources import session_targets
+from humi.datasets.highlevel import HighLevelDatasetWriter
 from humi.errors import HumiError
-from humi.geometry import quat_slerp
-from humi.ik import IKConfig, KeypointTargets, WholeBodyIK
 from humi.io import load_npz, save_npz_atomic
 from humi.process.sample import GRIPPER_IDS
-from humi.retarget import motion_from_ik
-from humi.robot import KEYPOINT_NAMES, default_robot
+from humi.robot import KEYPOINT_NAMES
+
+SCHEMA = "humi.process/2"
+GRIPPER_ROLES = tuple(GRIPPER_IDS)
 
 
 @dataclass
 class ProcessConfig:
     fps: float = 20.0
+    """Rate of the high-level dataset (the policy's)."""
     motion_fps: float = 50.0
+    """Rate of the low-level motion files (the controller's)."""
     image_size: int = 224
     min_feasible_fraction: float = 0.5
     """Episodes the robot can follow for less than this fraction are rejected."""
+    min_covered: float = 1.0
+    """Episodes whose videos cover less than this many seconds are rejected."""
+    workers: int = 0
+    """Worker processes (0: one per core)."""
     force: bool = False
+    """Recompute everything, ignoring the cache."""
+    progress: bool = False
+
+    def settings(self) -> dict:
+        """What the outputs depend on (not how they are computed)."""
+        return {k: v for k, v in asdict(self).items()
+                if k not in ("force", "progress", "workers")}
 
 
 @dataclass
@@ -54,6 +85,7 @@ class VideoResult:
     span: tuple[float, float] | None = None
     """The video's span on the tracker clock."""
     error: str | None = None
+    key: str = ""
 
 
 @dataclass
@@ -63,233 +95,454 @@ class ProcessResult:
     rejected: list[dict] = field(default_factory=list)
     cached_steps: int = 0
     computed_steps: int = 0
+    """Video steps read from the cache and computed."""
+    cached_episodes: int = 0
+    computed_episodes: int = 0
+    seconds: float = 0.0
 
 
-def _key(path: Path, settings: dict) -> str:
-    stat = path.stat()
-    text = json.dumps({"size": stat.st_size, "mtime": stat.st_mtime_ns, **settings},
-                      sort_keys=True)
-    return hashlib.sha1(text.encode()).hexdigest()[:16]
+def _digest(obj: object) -> str:
+    return hashlib.sha1(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
-def _video_steps(video: Path, role: str, session: Session, cache: Path, result: ProcessResult,
-                 force: bool) -> tuple[VideoResult, dict | None]:
-    """Telemetry, sync and width of one video, cached."""
-    from humi.process.gripper import GripperWidthConfig, measure_gripper_widths
+def _stream_digest(session: Session, role: str) -> list:
+    s = session.streams.get(role)
+    if s is None or not len(s.time):
+        return [0]
+    return [len(s.time), float(s.time[0]), float(s.time[-1]),
+            hashlib.sha1(s.quat.tobytes()).hexdigest()[:12]]
+
+
+# ------------------------------------------------------------------------------ videos
+
+
+@dataclass(frozen=True)
+class _VideoTask:
+    video: Path
+    role: str
+    tracker: tuple[np.ndarray, np.ndarray, np.ndarray]
+    """(time, quat, valid) of the role's tracker."""
+    grid: np.ndarray
+    """Grid indices k (times k / fps) the dataset may need from this video."""
+    fps: float
+    image_size: int
+    cache: Path
+    """Cache file stem: ``.npz`` results, ``.npy`` thumbnails, ``-sync.png``."""
+    workers: int
+
+
+def _video_step(task: _VideoTask) -> VideoResult:
+    """Telemetry, sync, width and thumbnails of one video (a worker process)."""
+    from humi.process.gripper import GripperWidthConfig, Thumbnails, measure_gripper_widths
+    from humi.process.plots import plot_sync
     from humi.process.sync import synchronize
     from humi.process.telemetry import read_telemetry
 
-    out = VideoResult(video.name, role)
-    stream = session.streams.get(role)
-    gripper_id = GRIPPER_IDS[role]
-    key = _key(video, {"role": role, "gripper": gripper_id, "trackers": len(stream.time)
-                       if stream is not None else 0})
-    cached = cache / f"{video.stem}-{key}.npz"
-    if cached.exists() and not force:
-        data = load_npz(cached)
-        result.cached_steps += 1
-        info = json.loads(str(data["info"]))
-        out = VideoResult(**{**info, "span": tuple(info["span"]) if info["span"] else None})
-        if out.error:
-            return out, None
-        return out, {"frame_times": data["frame_times"], "width": data["width"],
-                     "valid": data["valid"]}
-    result.computed_steps += 1
-    def failed(reason: str) -> tuple[VideoResult, None]:
-        out.error = reason
-        save_npz_atomic(cached, frame_times=np.zeros(0), width=np.zeros(0),
-                        valid=np.zeros(0, bool), info=np.array(json.dumps(asdict(out))))
-        return out, None
+    out = VideoResult(task.video.name, task.role)
+    t_time, t_quat, t_valid = task.tracker
 
-    if stream is None:
-        return failed(f"no {role} tracker stream in the session")
+    def done(**arrays: np.ndarray) -> VideoResult:
+        save_npz_atomic(task.cache.with_suffix(".npz"), info=np.array(json.dumps(asdict(out))),
+                        **arrays)
+        return out
+
+    if not len(t_time):
+        out.error = f"no {task.role} tracker stream in the session"
+        return done()
     try:
-        tel = read_telemetry(video)
-        sync = synchronize(tel.gyro.time, tel.gyro.data, stream.time, stream.quat, stream.valid)
-        # The width step spreads itself over all cores (decoding dominates).
-        widths = measure_gripper_widths(video, config=GripperWidthConfig(gripper_id=gripper_id))
+        tel = read_telemetry(task.video)
+        sync = synchronize(tel.gyro.time, tel.gyro.data, t_time, t_quat, t_valid)
     except HumiError as exc:
-        return failed(str(exc))
+        out.error = str(exc)
+        return done()
+    frame_times = sync.video_to_tracker(tel.frame_times)
+    out.offset_s, out.drift_ppm = sync.offset_s, sync.drift_ppm
+    out.confidence = sync.confidence
+    out.span = (float(frame_times[0]), float(frame_times[-1]))
+    times = task.grid / task.fps
+    inside = (times >= frame_times[0]) & (times <= frame_times[-1])
+    grid, times = task.grid[inside], times[inside]
+    nearest = np.clip(np.searchsorted(frame_times, times), 0, len(frame_times) - 1)
+    earlier = np.clip(nearest - 1, 0, None)
+    nearest = np.where(np.abs(frame_times[earlier] - times) < np.abs(frame_times[nearest] - times),
+                       earlier, nearest)
+    frames = np.unique(nearest)
+    thumbs = Thumbnails(frames, task.cache.with_suffix(".npy"), task.image_size)
+    try:
+        widths = measure_gripper_widths(
+            task.video, config=GripperWidthConfig(gripper_id=GRIPPER_IDS[task.role],
+                                                  workers=task.workers), thumbnails=thumbs)
+    except HumiError as exc:
+        out.error = str(exc)
+        return done()
     if not widths.valid.any():
-        return failed(f"gripper {gripper_id}'s finger tags never seen")
-    tracker_times = sync.video_to_tracker(widths.time)
-    out.offset_s, out.drift_ppm, out.confidence = sync.offset_s, sync.drift_ppm, sync.confidence
+        out.error = (f"gripper {GRIPPER_IDS[task.role]}'s finger tags never seen "
+                     f"(ids {6 * GRIPPER_IDS[task.role]}, {6 * GRIPPER_IDS[task.role] + 1})")
+        return done()
     out.valid_width_fraction = widths.valid_fraction
-    out.span = (float(tracker_times[0]), float(tracker_times[-1]))
-    save_npz_atomic(cached, frame_times=tracker_times, width=widths.width, valid=widths.valid,
-                    info=np.array(json.dumps(asdict(out))))
-    return out, {"frame_times": tracker_times, "width": widths.width, "valid": widths.valid}
+    plot_sync(str(task.cache) + "-sync.png", sync, tel.gyro.time, tel.gyro.data, t_time,
+              t_quat, t_valid, title=f"{task.video.name} -> {task.role} tracker")
+    # Row of each grid index in the thumbnail file.
+    rows = np.searchsorted(frames, nearest)
+    return done(frame_times=frame_times, width=widths.width, valid=widths.valid,
+                grid=grid, grid_rows=rows)
 
 
-def _frames_at(video: Path, tracker_frame_times: np.ndarray, times: np.ndarray, size: int
-               ) -> np.ndarray:
-    """Nearest video frame (resized) at each tracker time; one pass over the video."""
-    import av
-    import cv2
-
-    wanted = np.clip(np.searchsorted(tracker_frame_times, times), 0,
-                     len(tracker_frame_times) - 1)
-    prev = np.clip(wanted - 1, 0, len(tracker_frame_times) - 1)
-    closer = np.abs(tracker_frame_times[prev] - times) < np.abs(
-        tracker_frame_times[wanted] - times)
-    wanted = np.where(closer, prev, wanted)
-    out = np.zeros((len(times), size, size, 3), dtype=np.uint8)
-    need: dict[int, list[int]] = {}
-    for i, f in enumerate(wanted):
-        need.setdefault(int(f), []).append(i)
-    with av.open(str(video)) as container:
-        container.streams.video[0].thread_type = "AUTO"  # FFmpeg's frame threads
-        for index, frame in enumerate(container.decode(video=0)):
-            if index in need:
-                image = cv2.resize(frame.to_ndarray(format="rgb24"), (size, size),
-                                   interpolation=cv2.INTER_AREA)
-                for i in need[index]:
-                    out[i] = image
-            if index >= max(need):
-                break
-    return out
+def _load_video(cache: Path) -> VideoResult | None:
+    path = cache.with_suffix(".npz")
+    if not path.exists():
+        return None
+    try:
+        info = json.loads(str(load_npz(path, ("info",))["info"]))
+    except (HumiError, json.JSONDecodeError):
+        return None  # an unreadable cache entry is recomputed
+    info["span"] = tuple(info["span"]) if info.get("span") else None
+    return VideoResult(**info)
 
 
-def _keypoints_at(session: Session, times: np.ndarray, calibration: Calibration | None
-                  ) -> KeypointTargets:
-    pos = np.full((len(times), 5, 3), np.nan)
-    quat = np.full((len(times), 5, 4), np.nan)
-    valid = np.zeros((len(times), 5), dtype=bool)
-    for k, role in enumerate(KEYPOINT_NAMES):
-        s = session.streams[role]
-        ok = s.valid
-        t, p, q = s.time[ok], s.pos[ok], s.quat[ok]
-        if len(t) < 2:
-            continue
-        hi = np.clip(np.searchsorted(t, times), 1, len(t) - 1)
-        lo = hi - 1
-        frac = np.clip((times - t[lo]) / (t[hi] - t[lo]), 0, 1)
-        inside = (times >= t[0]) & (times <= t[-1]) & (t[hi] - t[lo] < 0.1)
-        pk = (1 - frac)[:, None] * p[lo] + frac[:, None] * p[hi]
-        qk = quat_slerp(q[lo], q[hi], frac)
-        if calibration is not None and role in calibration.offsets:
-            pk, qk = calibration.apply(role, pk, qk)
-        pos[inside, k], quat[inside, k], valid[inside, k] = pk[inside], qk[inside], True
-    return KeypointTargets.create(times, pos, quat, valid)
+# ------------------------------------------------------------------------------ episodes
+
+
+@dataclass(frozen=True)
+class _EpisodeTask:
+    index: int
+    targets: object
+    """The 50 Hz KeypointTargets of the episode."""
+    pelvis_height_scale: float
+    motion_fps: float
+    motion_path: Path
+    cache: Path
+    plot: dict
+    """Arrays for the episode plot (20 Hz keypoints and widths) and its path."""
+
+
+def _episode_step(task: _EpisodeTask) -> dict:
+    """Batch IK of one episode, its motion file and plot (a worker process)."""
+    from humi.ik import IKConfig, WholeBodyIK
+    from humi.process.plots import plot_episode
+    from humi.retarget import motion_from_ik
+    from humi.robot import default_robot
+
+    robot = default_robot()
+    ik = WholeBodyIK(robot, IKConfig(pelvis_height_scale=task.pelvis_height_scale))
+    solved = ik.solve_batch(task.targets)
+    motion = motion_from_ik(robot, solved, task.motion_fps)
+    motion.save(task.motion_path)
+    report = solved.report
+    plot_episode(task.plot["path"], task.plot["times"], task.plot["keypoint_pos"],
+                 task.plot["widths"], solved.targets.time, report.position_error,
+                 report.unreachable, ik.config.feasibility.max_position_error,
+                 title=task.plot["title"])
+    summary = {"feasible_fraction": report.feasible_fraction,
+               "mean_position_error_mm": float(1000 * np.nanmean(report.position_error)),
+               "min_collision_distance_mm": float(1000 * np.min(
+                   report.min_collision_distance)),
+               "joint_limit_violations": int(report.joint_limit_violations)}
+    save_npz_atomic(task.cache, time=solved.targets.time, joint_pos=motion.joint_pos,
+                    summary=np.array(json.dumps(summary)))
+    return summary
+
+
+# ------------------------------------------------------------------------------ the run
+
+
+class _Inline(Executor):
+    """An executor that runs each task at once in this process (``workers=1``)."""
+
+    def submit(self, fn, /, *args, **kwargs) -> Future:
+        future: Future = Future()
+        try:
+            future.set_result(fn(*args, **kwargs))
+        except BaseException as exc:
+            future.set_exception(exc)
+        return future
+
+
+def _episode_grid(episodes: list[Episode], fps: float) -> np.ndarray:
+    """Global grid indices inside any usable episode's marks."""
+    ks = [np.arange(np.ceil(e.start * fps), np.floor(e.stop * fps) + 1, dtype=np.int64)
+          for e in episodes if e.complete and e.accepted is not False]
+    return np.unique(np.concatenate(ks)) if ks else np.zeros(0, dtype=np.int64)
 
 
 def process_session(session_path: str | Path, out: str | Path,
                     config: ProcessConfig | None = None) -> ProcessResult:
     """Process one session into ``out`` (see the module docstring)."""
+    from tqdm import tqdm
+
     config = config or ProcessConfig()
+    started = _time.perf_counter()
     session = Session.open(session_path)
     out = Path(out)
     cache = out / "cache"
     cache.mkdir(parents=True, exist_ok=True)
-    videos = session.meta.get("videos", {})
+    videos = dict(session.meta.get("videos", {}))
     if not videos:
         raise HumiError(f"{session.path}: session.json names no videos (\"videos\": {{file: "
                         "role}})")
-    calib_data = session.meta.get("calibration", {})
-    calibration = Calibration.from_dict(calib_data) if "offsets" in calib_data else None
-    scale = (calibration.pelvis_height_scale if calibration
-             else float(calib_data.get("pelvis_height_scale", 1.0)))
-    result = ProcessResult()
-    per_video = {}
     for name, role in videos.items():
-        video_result, data = _video_steps(session.path / "videos" / name, role, session, cache,
-                                          result, config.force)
-        result.videos.append(video_result)
-        if data is not None:
-            per_video[name] = data
-    # The episodes depend on every video step, the episode marks, the calibration, the
-    # tracker streams and the settings: when none changed, the last outputs stand.
-    run_key = hashlib.sha1(json.dumps({
-        "videos": [asdict(v) for v in result.videos],
-        "episodes": [asdict(e) for e in session.episodes],
-        "calibration": calib_data,
-        "trackers": {r: [len(st.time), float(st.time[-1]) if len(st.time) else 0.0]
-                     for r, st in session.streams.items()},
-        "config": {k: v for k, v in asdict(config).items() if k != "force"},
-    }, sort_keys=True, default=str).encode()).hexdigest()
+        if role not in GRIPPER_ROLES:
+            raise HumiError(f"{session.path}: video {name} has role {role!r}; use one of "
+                            f"{list(GRIPPER_ROLES)}")
+    calib = session.meta.get("calibration", {})
+    scale = float(calib.get("pelvis_height_scale", 1.0))
+    grid = _episode_grid(session.episodes, config.fps)
+    marks = [asdict(e) for e in session.episodes]
+    result = ProcessResult()
+    workers = config.workers or os.cpu_count() or 1
+
+    # --- per video: cached, or a task -------------------------------------------------------
+    tasks: list[_VideoTask] = []
+    for name, role in sorted(videos.items()):
+        path = session.path / "videos" / name
+        if not path.is_file():
+            result.videos.append(VideoResult(name, role, error="file missing from videos/"))
+            continue
+        stat = path.stat()
+        key = _digest({"schema": SCHEMA, "size": stat.st_size, "mtime": stat.st_mtime_ns,
+                       "role": role, "tracker": _stream_digest(session, role),
+                       "marks": marks, "settings": config.settings()})
+        stem = cache / f"{path.stem}-{key}"
+        cached = None if config.force else _load_video(stem)
+        if cached is not None:
+            result.cached_steps += 1
+            cached.key = stem.name
+            result.videos.append(cached)
+            continue
+        s = session.streams.get(role)
+        tracker = ((s.time, s.quat, s.valid) if s is not None else
+                   (np.zeros(0), np.zeros((0, 4)), np.zeros(0, bool)))
+        tasks.append(_VideoTask(path, role, tracker, grid, config.fps, config.image_size, stem,
+                                workers if len(videos) == 1 else 1))
+    result.computed_steps = len(tasks)
+    by_name = {v.name: v for v in result.videos}
+    pool: Executor = (_Inline() if workers == 1 else
+                      ProcessPoolExecutor(workers, mp_context=get_context("spawn")))
+    try:
+        futures = {pool.submit(_video_step, t): t for t in tasks}
+        bar = tqdm(total=len(futures), desc="videos", unit="video", disable=not config.progress)
+        for future in futures:
+            t = futures[future]
+            try:
+                video = future.result()
+            except Exception as exc:
+                video = VideoResult(t.video.name, t.role, error=f"failed: {exc!r}")
+            video.key = t.cache.name
+            by_name[video.name] = video
+            bar.update()
+        bar.close()
+        result.videos = [by_name[n] for n in sorted(by_name)]
+        _run_episodes(session, out, config, result, scale, pool)
+    finally:
+        pool.shutdown()
+    result.seconds = _time.perf_counter() - started
+    return result
+
+
+def _choose_videos(episode: Episode, videos: list[VideoResult]
+                   ) -> tuple[dict[str, VideoResult], str | None]:
+    """Per gripper, the usable video covering most of the episode; or why there is none."""
+    chosen: dict[str, VideoResult] = {}
+    for role in GRIPPER_ROLES:
+        best, overlap = None, 0.0
+        for v in videos:
+            if v.role == role and v.error is None and v.span is not None:
+                o = min(episode.stop, v.span[1]) - max(episode.start, v.span[0])
+                if o > overlap:
+                    best, overlap = v, o
+        if best is None:
+            bad = [f"{v.name}: {v.error}" for v in videos if v.role == role and v.error]
+            return chosen, (f"no usable {role} video covers it"
+                            + (f" ({'; '.join(bad)})" if bad else ""))
+        chosen[role] = best
+    return chosen, None
+
+
+def _run_episodes(session: Session, out: Path, config: ProcessConfig, result: ProcessResult,
+                  scale: float, pool: Executor) -> None:
+    from tqdm import tqdm
+
+    from humi.ik.config import FeasibilityConfig
+    from humi.robot import default_robot
+
+    cache = out / "cache"
+    calib = session.meta.get("calibration", {})
+    trackers = {r: _stream_digest(session, r) for r in KEYPOINT_NAMES}
+    run_key = _digest({"schema": SCHEMA, "videos": [asdict(v) for v in result.videos],
+                       "episodes": [asdict(e) for e in session.episodes], "calibration": calib,
+                       "trackers": trackers, "settings": config.settings()})
     manifest = cache / "manifest.json"
     if not config.force and manifest.exists() and (out / "highlevel.zarr").exists():
         previous = json.loads(manifest.read_text())
         if previous.get("key") == run_key:
             result.kept, result.rejected = previous["kept"], previous["rejected"]
-            return result
-    robot = default_robot()
-    writer = HighLevelDatasetWriter(out / "highlevel.zarr", robot.joint_names, fps=config.fps,
-                                    image_size=config.image_size, overwrite=True)
-    (out / "motions").mkdir(exist_ok=True)
+            result.cached_episodes = len(result.kept)
+            return
+    video_data = {}
+    plans = []
     for episode in session.episodes:
+        entry: dict = {"episode": episode.index, "label": episode.label}
         reason = None
         if not episode.complete:
             reason = "incomplete (the recorder stopped before the episode's end)"
         elif episode.accepted is False:
             reason = "discarded by the demonstrator"
-        failed = [v for v in result.videos if v.error]
-        if reason is None and failed:
-            reason = "; ".join(f"{v.name}: {v.error}" for v in failed)
-        entry = {"episode": episode.index, "label": episode.label}
+        else:
+            chosen, reason = _choose_videos(episode, result.videos)
         if reason is None:
-            lo = max([episode.start] + [v.span[0] for v in result.videos])
-            hi = min([episode.stop] + [v.span[1] for v in result.videos])
-            if hi - lo < 1.0:
-                reason = "the videos cover less than 1 s of the episode"
+            lo = max([episode.start] + [v.span[0] for v in chosen.values()])
+            hi = min([episode.stop] + [v.span[1] for v in chosen.values()])
+            ks = np.arange(np.ceil(lo * config.fps), np.floor(hi * config.fps) + 1,
+                           dtype=np.int64)
+            for v in chosen.values():
+                if v.name not in video_data:
+                    video_data[v.name] = load_npz(cache / f"{v.key}.npz")
+                ks = ks[np.isin(ks, video_data[v.name]["grid"])]
+            covered = (ks[-1] - ks[0]) / config.fps if len(ks) > 1 else 0.0
+            if covered < config.min_covered:
+                reason = (f"the videos cover {covered:.2f} s of it (fewer than "
+                          f"{config.min_covered:g} s)")
         if reason is None:
-            times = np.arange(lo, hi, 1.0 / config.fps)
-            keypoints = _keypoints_at(session, times, calibration)
-            motion_targets = _keypoints_at(session, np.arange(lo, hi, 1.0 / config.motion_fps),
-                                           calibration)
-            ik = WholeBodyIK(robot, IKConfig(pelvis_height_scale=scale))
-            solved = ik.solve_batch(motion_targets)
-            feasible = solved.report.feasible_fraction
-            if feasible < config.min_feasible_fraction:
-                reason = (f"mostly unreachable for the robot: feasible {100 * feasible:.0f}% "
-                          f"< {100 * config.min_feasible_fraction:.0f}%")
+            times = ks / config.fps
+            keypoints = session_targets(session, times)
+            lost = [r for k, r in enumerate(KEYPOINT_NAMES) if not keypoints.valid[:, k].all()]
+            if lost:
+                reason = f"tracker lost during it: {', '.join(lost)}"
+        if reason is None:
+            widths = np.zeros((len(times), 2))
+            for column, role in enumerate(GRIPPER_ROLES):
+                d = video_data[chosen[role].name]
+                inside = (d["frame_times"] >= times[0]) & (d["frame_times"] <= times[-1])
+                good = d["valid"]
+                if not good[inside].mean() >= 0.5:
+                    reason = (f"{chosen[role].name}: the finger tags are seen in only "
+                              f"{100 * good[inside].mean():.0f}% of its frames")
+                    break
+                widths[:, column] = np.interp(times, d["frame_times"][good], d["width"][good])
         if reason is not None:
             result.rejected.append({**entry, "reason": reason})
             continue
-        motion = motion_from_ik(robot, solved, config.motion_fps)
-        motion_path = out / "motions" / f"episode_{episode.index:04d}.npz"
-        motion.save(motion_path)
-        joint_pos = np.stack([np.interp(times, solved.time, motion.joint_pos[:, j])
-                              for j in range(motion.joint_pos.shape[1])], axis=1)
-        images, widths = {}, np.zeros((len(times), 2))
-        for cam, (name, role) in zip(CAMERAS, sorted(videos.items()), strict=False):
-            data = per_video[name]
-            images[cam] = _frames_at(session.path / "videos" / name, data["frame_times"],
-                                     times, config.image_size)
-            good = data["valid"]
-            column = 0 if role == "left_gripper" else 1
-            widths[:, column] = np.interp(times, data["frame_times"][good], data["width"][good])
+        entry["videos"] = {r: v.name for r, v in chosen.items()}
+        key = _digest({"schema": SCHEMA, "episode": asdict(episode), "span": [lo, hi],
+                       "videos": [v.key for v in chosen.values()], "calibration": calib,
+                       "trackers": trackers, "settings": config.settings()})
+        plans.append((episode, entry, chosen, ks, keypoints, widths, cache / f"episode_"
+                      f"{episode.index:04d}-{key}"))
+    # --- IK per episode, cached --------------------------------------------------------------
+    futures = {}
+    for episode, _, _, ks, keypoints, widths, stem in plans:
+        if not config.force and stem.with_suffix(".npz").exists() and (
+                stem.parent / (stem.name + "-motion.npz")).exists():
+            result.cached_episodes += 1
+            continue
+        lo, hi = ks[0] / config.fps, ks[-1] / config.fps
+        targets = session_targets(session, np.arange(lo, hi + 1e-9, 1.0 / config.motion_fps))
+        plot = {"path": stem.parent / (stem.name + ".png"), "times": ks / config.fps,
+                "keypoint_pos": keypoints.pos, "widths": widths,
+                "title": f"episode {episode.index} {episode.label}".strip()}
+        task = _EpisodeTask(episode.index, targets, scale, config.motion_fps,
+                            stem.parent / (stem.name + "-motion.npz"), stem.with_suffix(".npz"),
+                            plot)
+        futures[pool.submit(_episode_step, task)] = episode.index
+    result.computed_episodes = len(futures)
+    bar = tqdm(total=len(futures), desc="episodes (IK)", unit="episode",
+               disable=not config.progress)
+    errors = {}
+    for future, index in futures.items():
+        try:
+            future.result()
+        except Exception as exc:
+            errors[index] = f"IK failed: {exc!r}"
+        bar.update()
+    bar.close()
+    # --- outputs -----------------------------------------------------------------------------
+    robot = default_robot()
+    writer = HighLevelDatasetWriter(out / "highlevel.zarr", robot.joint_names, fps=config.fps,
+                                    image_size=config.image_size, overwrite=True)
+    motions = out / "motions"
+    report_dir = out / "report"
+    for stale in (motions, report_dir):
+        shutil.rmtree(stale, ignore_errors=True)
+        stale.mkdir(parents=True)
+    for episode, entry, chosen, ks, keypoints, widths, stem in plans:
+        if episode.index in errors:
+            result.rejected.append({**entry, "reason": errors[episode.index]})
+            continue
+        ik = load_npz(stem.with_suffix(".npz"), ("joint_pos", "time", "summary"))
+        summary = json.loads(str(ik["summary"]))
+        feasible = summary["feasible_fraction"]
+        if feasible < config.min_feasible_fraction:
+            result.rejected.append({**entry, "reason": (
+                f"mostly unreachable for the robot: feasible {100 * feasible:.0f}% < "
+                f"{100 * config.min_feasible_fraction:.0f}%"), **summary})
+            continue
+        times = ks / config.fps
+        joint_pos = np.stack([np.interp(times, ik["time"], ik["joint_pos"][:, j])
+                              for j in range(ik["joint_pos"].shape[1])], axis=1)
+        images = {}
+        for cam, role in zip(("camera0", "camera1"), GRIPPER_ROLES, strict=True):
+            d = video_data[chosen[role].name]
+            rows = d["grid_rows"][np.searchsorted(d["grid"], ks)]
+            images[cam] = np.load(cache / f"{chosen[role].key}.npy", mmap_mode="r")[rows]
         writer.add_episode(times, images, keypoints.pos, keypoints.quat, widths, joint_pos,
                            source=f"{session.path}#{episode.index}")
-        result.kept.append({**entry, "steps": len(times), "motion": motion_path.name,
-                            "feasible_fraction": feasible})
+        motion_name = f"episode_{episode.index:04d}.npz"
+        shutil.copyfile(stem.parent / (stem.name + "-motion.npz"), motions / motion_name)
+        plot_name = f"episode_{episode.index:04d}.png"
+        shutil.copyfile(stem.parent / (stem.name + ".png"), report_dir / plot_name)
+        result.kept.append({**entry, "steps": len(ks), "seconds": float(times[-1] - times[0]),
+                            "motion": motion_name, "plot": plot_name, **summary})
+    result.rejected.sort(key=lambda e: e["episode"])
+    for v in result.videos:
+        png = cache / f"{v.key}-sync.png"
+        if png.exists():
+            shutil.copyfile(png, report_dir / f"sync_{Path(v.name).stem}.png")
+    report = {"schema": SCHEMA, "session": str(session.path),
+              "videos": [asdict(v) for v in result.videos], "kept": result.kept,
+              "rejected": result.rejected,
+              "reach_threshold_m": FeasibilityConfig().max_position_error}
+    (report_dir / "report.json").write_text(json.dumps(report, indent=2) + "\n")
+    _write_html(report_dir / "index.html", report)
     manifest.write_text(json.dumps({"key": run_key, "kept": result.kept,
-                                    "rejected": result.rejected}, default=float) + "\n")
-    report = {"session": str(session.path), "videos": [asdict(v) for v in result.videos],
-              "kept": result.kept, "rejected": result.rejected}
-    (out / "report").mkdir(exist_ok=True)
-    (out / "report" / "report.json").write_text(json.dumps(report, indent=2) + "\n")
-    _write_html(out / "report" / "index.html", report)
-    return result
+                                    "rejected": result.rejected}) + "\n")
 
 
 def _write_html(path: Path, report: dict) -> None:
     import html
 
-    def offset(v: dict) -> str:
-        return "" if v["offset_s"] is None else f"{v['offset_s']:+.4f} s"
+    def num(value: float | None, fmt: str) -> str:
+        return "" if value is None else format(value, fmt)
 
-    rows = "".join(
-        f"<tr><td>{html.escape(v['name'])}</td><td>{v['role']}</td><td>{offset(v)}</td>"
+    videos = "".join(
+        f"<tr><td>{html.escape(v['name'])}</td><td>{v['role']}</td>"
+        f"<td>{num(v['offset_s'], '+.4f')}</td><td>{num(v['drift_ppm'], '+.1f')}</td>"
+        f"<td>{num(v['confidence'], '.2f')}</td>"
+        f"<td>{num(v['valid_width_fraction'] and 100 * v['valid_width_fraction'], '.0f')}</td>"
         f"<td>{html.escape(v['error'] or 'ok')}</td></tr>" for v in report["videos"])
-    kept = "".join(f"<tr><td>{e['episode']}</td><td>kept</td><td>{e['steps']} steps, feasible "
-                   f"{100 * e['feasible_fraction']:.0f}%</td></tr>" for e in report["kept"])
-    rejected = "".join(f"<tr><td>{e['episode']}</td><td>rejected</td>"
-                       f"<td>{html.escape(e['reason'])}</td></tr>" for e in report["rejected"])
+    episodes = "".join(
+        f"<tr><td>{e['episode']}</td><td>{html.escape(e['label'])}</td><td>kept</td>"
+        f"<td>{e['seconds']:.1f} s, {e['steps']} steps, feasible "
+        f"{100 * e['feasible_fraction']:.0f}%, mean IK residual "
+        f"{e['mean_position_error_mm']:.0f} mm; {html.escape(', '.join(e['videos'].values()))}"
+        f"</td></tr>" for e in report["kept"])
+    episodes += "".join(
+        f"<tr><td>{e['episode']}</td><td>{html.escape(e['label'])}</td><td><b>rejected</b></td>"
+        f"<td>{html.escape(e['reason'])}</td></tr>" for e in report["rejected"])
+    sync_plots = "".join(
+        f"<h3>{html.escape(v['name'])}</h3><img src=\"sync_{html.escape(Path(v['name']).stem)}"
+        f".png\" width=800>" for v in report["videos"] if v["error"] is None)
+    episode_plots = "".join(
+        f"<h3>episode {e['episode']} {html.escape(e['label'])}</h3>"
+        f"<img src=\"{e['plot']}\" width=800>" for e in report["kept"])
+    style = ("<style>body{font-family:sans-serif;margin:2em}table{border-collapse:collapse}"
+             "td,th{border:1px solid #bbb;padding:3px 8px}</style>")
     path.write_text(
-        "<!doctype html><meta charset=utf-8><title>humi process report</title>"
-        f"<h1>{html.escape(report['session'])}</h1>"
-        "<h2>Videos</h2><table border=1><tr><th>video</th><th>role</th><th>offset</th>"
-        f"<th>status</th></tr>{rows}</table>"
-        "<h2>Episodes</h2><table border=1><tr><th>episode</th><th>kept?</th><th>details</th>"
-        f"</tr>{kept}{rejected}</table>\n")
+        f"<!doctype html><meta charset=utf-8><title>humi process report</title>{style}"
+        f"<h1>humi process: {html.escape(report['session'])}</h1>"
+        f"<p>{len(report['kept'])} episode(s) kept, {len(report['rejected'])} rejected.</p>"
+        "<h2>Episodes</h2><table><tr><th>episode</th><th>label</th><th></th><th>details</th>"
+        f"</tr>{episodes}</table>"
+        "<h2>Videos</h2><table><tr><th>video</th><th>gripper</th><th>offset (s)</th>"
+        "<th>drift (ppm)</th><th>sync confidence</th><th>widths valid (%)</th><th>status</th>"
+        f"</tr>{videos}</table>"
+        f"<h2>Episode plots</h2>{episode_plots}<h2>Sync</h2>{sync_plots}\n")

@@ -86,3 +86,47 @@ def plot_gripper_widths(path: str | Path, widths, title: str = "") -> None:
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def plot_episode(path: str | Path, times: np.ndarray, keypoint_pos: np.ndarray,
+                 widths: np.ndarray, ik_time: np.ndarray, position_error: np.ndarray,
+                 unreachable: np.ndarray, position_threshold: float, title: str = "") -> None:
+    """One processed episode: keypoint trajectories, gripper widths, IK feasibility.
+
+    ``keypoint_pos`` (T, 5, 3) and ``widths`` (T, 2) on ``times``; ``position_error`` (M, 5)
+    and ``unreachable`` (M,) of the IK on ``ik_time``.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from humi.robot import KEYPOINT_NAMES
+
+    fig, axes = plt.subplots(4, 1, figsize=(10, 9), sharex=True, constrained_layout=True)
+    t0 = times[0] if len(times) else 0.0
+    for k, name in enumerate(KEYPOINT_NAMES):
+        for axis, ax in zip("xz", axes[:2], strict=True):
+            ax.plot(times - t0, keypoint_pos[:, k, "xyz".index(axis)], lw=1, label=name)
+    axes[0].set_ylabel("x (m)")
+    axes[1].set_ylabel("height z (m)")
+    axes[0].legend(loc="upper left", ncol=5, fontsize=8)
+    axes[2].plot(times - t0, 1000 * widths[:, 0], label="left gripper")
+    axes[2].plot(times - t0, 1000 * widths[:, 1], label="right gripper")
+    axes[2].set_ylabel("width (mm)")
+    axes[2].legend(loc="upper left", fontsize=8)
+    ax = axes[3]
+    for k, name in enumerate(KEYPOINT_NAMES):
+        ax.plot(ik_time - t0, 1000 * position_error[:, k], lw=1, label=name)
+    ax.axhline(1000 * position_threshold, color="k", ls="--", lw=0.8, label="reach threshold")
+    bad = np.asarray(unreachable, dtype=bool)
+    if bad.any():
+        ax.fill_between(ik_time - t0, 0, 1, where=bad, color="red", alpha=0.15,
+                        transform=ax.get_xaxis_transform(), label="unreachable")
+    ax.set_ylabel("IK position residual (mm)")
+    ax.set_xlabel("episode time (s)")
+    ax.legend(loc="upper left", ncol=4, fontsize=8)
+    axes[0].set_title(title)
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)

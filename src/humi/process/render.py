@@ -96,8 +96,13 @@ def render_gripper_video(
     occluded: np.ndarray | None = None,
     distractor: np.ndarray | None = None,
     seed: int = 0,
+    crf: int = 18,
 ) -> dict[str, np.ndarray]:
-    """Write the video and return its ground truth: ``time``, ``width``, ``occluded``."""
+    """Write the video and return its ground truth: ``time``, ``width``, ``occluded``.
+
+    ``crf`` is x264's constant rate factor: 18 is near-lossless, 30 about a tenth the size
+    (the bundled sample's setting; the sensor noise is what costs bits).
+    """
     import av
     import cv2
 
@@ -125,7 +130,7 @@ def render_gripper_video(
     with av.open(str(path), "w") as container:
         stream = container.add_stream("libx264", rate=round(fps))
         stream.width, stream.height, stream.pix_fmt = w, h, "yuv420p"
-        stream.options = {"crf": "18", "preset": "veryfast"}
+        stream.options = {"crf": str(crf), "preset": "veryfast"}
         for f in range(n):
             drift = np.clip(drift + rng.normal(0, 3, 2), -45, 45)
             ox, oy = (48 + drift).astype(int)

@@ -1,19 +1,29 @@
 """A synthetic but physically consistent recorded session, with its ground truth.
 
-For the processing pipeline's end-to-end test and the bundled sample: two gripper "GoPro"
-videos that carry the **real GPMF track** of a GoPro recording (so telemetry and sync run on
-real gyro data) next to rendered finger tags of known width, and the five tracker streams of
-a session: the grippers' orientations follow the camera gyro through known mounts on the
-tracker clock (known offsets), their positions and the body's come from a real mocap clip.
+The bundled sample session (``data/sample/session``, ``humi make-sample``) and the
+pipeline's end-to-end tests are made here. The body comes from real human motion capture
+(a CMU clip): ``episodes`` passes of the clip, each followed by a pause, walked on from where
+the last one ended. Each gripper's pose is the mocap hand's with a wrist wobble on top (a
+person turns a gripper while using it; it also gives the sync something to lock on to). Per
+episode and gripper, a GoPro clip starts ``lead`` seconds before the pass and stops ``tail``
+seconds after it, as a demonstrator starts and stops the cameras:
 
-Both cameras share the one real gyro (each with its own mount and clock offset); the tracker
-streams are on a 90 Hz clock with jitter and noise like real Vive data.
+* its picture stream shows that gripper's two finger tags at known widths
+  (:func:`humi.process.render.render_gripper_video`);
+* its GPMF track (:mod:`humi.process.gpmf`, read back by GoPro's own parser) holds the
+  camera's angular velocity and specific force, derived from the same gripper pose through
+  a known camera-to-tracker mount, with gyro noise and bias, at the known clock offset.
+
+The five tracker streams are sampled at 90 Hz with timing jitter and noise, through known
+tracker-to-keypoint offsets that the session's calibration records. ``ground_truth.json``
+holds every video's clock offset, each gripper's mount and every frame's width.
 """
 
 from __future__ import annotations
 
 import json
 import shutil
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -21,119 +31,221 @@ import numpy as np
 from humi.capture.mocap import BVHSource
 from humi.capture.session import SessionWriter
 from humi.errors import HumiError
-from humi.geometry import quat_conjugate, quat_multiply, so3_exp
+from humi.geometry import (
+    angular_velocity,
+    interpolate_poses,
+    pose_compose,
+    quat_conjugate,
+    quat_make_continuous,
+    quat_multiply,
+    quat_rotate,
+    so3_exp,
+)
+from humi.process.gpmf import write_gopro_mp4
 from humi.process.render import TagScene, render_gripper_video
-from humi.process.simulate import simulate_tracker
-from humi.process.telemetry import read_telemetry
 from humi.robot import KEYPOINT_NAMES, default_robot
 
-VIDEO_ROLES = {"left_gripper.mp4": "left_gripper", "right_gripper.mp4": "right_gripper"}
 GRIPPER_IDS = {"left_gripper": 0, "right_gripper": 1}
 """UMI numbers its grippers; humi's convention: the left gripper is 0, the right one 1."""
 
+GRAVITY = 9.81
 
-def remux_with_gpmf(video: Path, gopro: Path, out: Path) -> None:
-    """``video``'s picture stream with ``gopro``'s GPMF ("GoPro MET") track, one MP4.
-
-    Packets are muxed interleaved in dts order: writing all video packets first and the data
-    packets after leaves GPMF payloads the parser cannot read.
-    """
-    import av
-
-    with av.open(str(gopro)) as src, av.open(str(video)) as pictures, \
-            av.open(str(out), "w", format="mov") as dst:
-        met = [s for s in src.streams if s.type == "data"
-               and "GoPro MET" in s.metadata.get("handler_name", "")]
-        if not met:
-            raise HumiError(f"{gopro}: no GoPro MET track to copy")
-        video_out = dst.add_stream_from_template(pictures.streams.video[0])
-        data_out = dst.add_stream_from_template(met[0])
-        packets = [(float(p.dts * p.time_base), 0, p)
-                   for p in pictures.demux(pictures.streams.video[0]) if p.dts is not None]
-        packets += [(float(p.dts * p.time_base), 1, p)
-                    for p in src.demux(met[0]) if p.dts is not None]
-        for _, kind, packet in sorted(packets, key=lambda x: (x[0], x[1])):
-            packet.stream = video_out if kind == 0 else data_out
-            dst.mux(packet)
+# Where each tracker sits on its body part: (position, wxyz) of the keypoint frame in the
+# tracker frame, as `humi calibrate` records them (the gripper one is the default mount of
+# humi.capture.calibration, turned a little so the rotation part is exercised too).
+TRACKER_TO_KEYPOINT = {
+    "pelvis": ((-0.10, 0.0, -0.02), (1.0, 0.0, 0.0, 0.0)),
+    "left_foot": ((-0.05, 0.0, -0.07), (1.0, 0.0, 0.0, 0.0)),
+    "right_foot": ((-0.05, 0.0, -0.07), (1.0, 0.0, 0.0, 0.0)),
+    "left_gripper": ((0.0, -0.06, -0.2), tuple(so3_exp([0.0, 0.25, 0.0]))),
+    "right_gripper": ((0.0, 0.06, -0.2), tuple(so3_exp([0.0, 0.25, 0.0]))),
+}
+CAMERA_TO_TRACKER = {
+    "left_gripper": tuple(so3_exp([0.2, -1.0, 0.4])),
+    "right_gripper": tuple(so3_exp([-0.3, 0.9, 2.2])),
+}
+"""wxyz R with omega_tracker = R omega_camera (the convention of humi.process.sync)."""
 
 
-def build_sample_session(out: str | Path, gopro: str | Path, bvh: str | Path,
-                         resolution: tuple[int, int] = (672, 504), seed: int = 0) -> dict:
+@dataclass
+class SampleConfig:
+    episodes: int = 3
+    pause: float = 1.5
+    """Seconds of standing still after each pass."""
+    lead: float = 1.2
+    """The cameras start this long before a pass..."""
+    tail: float = 0.6
+    """...and stop this long after it."""
+    mark_inset: float = 0.2
+    """The episode marks sit this far inside the pass."""
+    fps: float = 30.0
+    resolution: tuple[int, int] = (672, 504)
+    gyro_rate: float = 200.0
+    tracker_rate: float = 90.0
+    wobble_deg: float = 30.0
+    crf: int = 30
+    """x264 quality of the videos (the bundled sample must stay small)."""
+    seed: int = 0
+
+
+def _wobble(times: np.ndarray, rng: np.random.Generator, amplitude_deg: float) -> np.ndarray:
+    """(N, 4) a smooth wrist wobble: a few sinusoids per axis, 0.2 to 1.6 Hz."""
+    rotvec = np.zeros((len(times), 3))
+    for axis in range(3):
+        for _ in range(4):
+            freq, phase = rng.uniform(0.2, 1.6), rng.uniform(0, 2 * np.pi)
+            rotvec[:, axis] += np.radians(amplitude_deg) / 4 * np.sin(
+                2 * np.pi * freq * times + phase)
+    return so3_exp(rotvec)
+
+
+class _Performance:
+    """The demonstrator's keypoint poses at any tracker time (the whole session)."""
+
+    def __init__(self, clip: BVHSource, config: SampleConfig, rng: np.random.Generator):
+        self.body = clip.targets()
+        self.config = config
+        self.length = float(self.body.time[-1] - self.body.time[0])
+        pelvis = KEYPOINT_NAMES.index("pelvis")
+        step = self.body.pos[-1, pelvis] - self.body.pos[0, pelvis]
+        self.advance = np.array([step[0], step[1], 0.0])
+        self.period = self.length + config.pause
+        self.start = config.lead + 0.5
+        """Tracker time of the first pass (the recording starts at 0)."""
+        self.duration = self.start + config.episodes * self.period + config.tail + 0.5
+        self.wobble_seed = int(rng.integers(1 << 30))
+
+    def pass_span(self, k: int) -> tuple[float, float]:
+        s = self.start + k * self.period
+        return s, s + self.length
+
+    def poses(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(N, 5, 3) positions and (N, 5, 4) orientations of the keypoint frames.
+
+        Before the first pass: its first frame; in a pause: a smooth blend from the pass's
+        last frame into the next pass's first one (no jump for the IMU to feel).
+        """
+        from humi.geometry import quat_slerp
+
+        k = np.clip(np.floor((times - self.start) / self.period), 0,
+                    self.config.episodes - 1).astype(int)
+        phase = times - self.start - k * self.period
+        pos, quat = self._clip_at(k, np.clip(phase, 0.0, self.length))
+        blend = (phase > self.length) & (k < self.config.episodes - 1)
+        if blend.any():
+            u = np.clip((phase[blend] - self.length) / self.config.pause, 0.0, 1.0)
+            u = u * u * (3 - 2 * u)
+            p1, q1 = self._clip_at(k[blend] + 1, np.zeros(int(blend.sum())))
+            pos[blend] = (1 - u)[:, None, None] * pos[blend] + u[:, None, None] * p1
+            quat[blend] = quat_slerp(quat[blend], q1, np.repeat(u[:, None], 5, axis=1))
+        rng = np.random.default_rng(self.wobble_seed)
+        for role in GRIPPER_IDS:
+            j = KEYPOINT_NAMES.index(role)
+            quat[:, j] = quat_multiply(quat[:, j], _wobble(times, rng, self.config.wobble_deg))
+        return pos, quat
+
+    def _clip_at(self, k: np.ndarray, phase: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        clip_t = self.body.time[0] + phase
+        pos = np.empty((len(phase), 5, 3))
+        quat = np.empty((len(phase), 5, 4))
+        for j in range(5):
+            p, q, _ = interpolate_poses(self.body.time, self.body.pos[:, j],
+                                        self.body.quat[:, j], self.body.valid[:, j], clip_t,
+                                        max_gap=np.inf)
+            pos[:, j], quat[:, j] = p + k[:, None] * self.advance, q
+        return pos, quat
+
+
+def _tracker_poses(role: str, pos: np.ndarray, quat: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Tracker poses whose calibrated keypoint pose is (pos, quat): T_tracker = T_kp T_off^-1."""
+    offset_pos, offset_quat = (np.asarray(x, dtype=float) for x in TRACKER_TO_KEYPOINT[role])
+    inv_q = quat_conjugate(offset_quat)
+    return pose_compose(pos, quat, -quat_rotate(inv_q, offset_pos), inv_q)
+
+
+def build_sample_session(out: str | Path, bvh: str | Path,
+                         config: SampleConfig | None = None) -> dict:
     """Write the session to ``out``; return the ground truth (offsets, mounts, widths)."""
+    config = config or SampleConfig()
     out = Path(out)
     if out.exists():
         raise HumiError(f"{out}: exists; choose a new path")
-    rng = np.random.default_rng(seed)
-    telemetry = read_telemetry(gopro)
-    gyro_t, gyro = telemetry.gyro.time, telemetry.gyro.data
-    frames = len(telemetry.frame_times)
-    fps = (frames - 1) / (telemetry.frame_times[-1] - telemetry.frame_times[0])
+    rng = np.random.default_rng(config.seed)
     clip = BVHSource(Path(bvh))
-    body = clip.targets()
-    truth: dict = {"offset_s": {}, "mount_wxyz": {}, "width": {}, "frame_times": {}}
-    offsets = {"left_gripper": 1.234, "right_gripper": 1.867}
-    mounts = {"left_gripper": so3_exp([0.2, -1.0, 0.4]),
-              "right_gripper": so3_exp([-0.3, 0.9, 2.2])}
-    writer = SessionWriter(out, source="synthetic sample")
-    writer.meta["videos"] = VIDEO_ROLES
-    writer.write_meta()
-    tmp = out / "videos" / "render"
-    tmp.mkdir()
-    streams = {}
-    for name, role in VIDEO_ROLES.items():
-        phase = rng.uniform(0, 2 * np.pi)
-        t = np.arange(frames) / fps
-        widths = 0.03 + 0.025 * (1 - np.cos(2 * np.pi * t / 3.1 + phase))
-        render_gripper_video(tmp / name, widths, fps=fps, resolution=resolution,
-                             scene=TagScene(gripper_id=GRIPPER_IDS[role]),
-                             seed=int(rng.integers(1 << 30)))
-        remux_with_gpmf(tmp / name, Path(gopro), out / "videos" / name)
-        streams[role] = simulate_tracker(gyro_t, gyro, mounts[role], offset=offsets[role],
-                                         seed=int(rng.integers(1 << 30)))
-        truth["offset_s"][role] = offsets[role]
-        truth["mount_wxyz"][role] = mounts[role].tolist()
-        truth["width"][role] = widths.tolist()
-    shutil.rmtree(tmp)
-    # Body roles on a 90 Hz clock spanning both videos; each gripper on its own simulated
-    # tracker timestamps (resampling them would shift the orientations against their times).
-    t0 = min(s[0][0] for s in streams.values())
-    t1 = max(s[0][-1] for s in streams.values())
-    clock = np.arange(t0, t1, 1.0 / 90.0)
-    loop = body.time[-1] - body.time[0]
-
-    def body_index(times: np.ndarray) -> np.ndarray:
-        src = body.time[0] + np.mod(times - t0, loop)
-        return np.clip(np.searchsorted(body.time, src), 0, body.num_frames - 1)
-
-    writer.start_episode(float(clock[0] + 0.5), "sample")
-    idx = body_index(clock)
-    for role in ("pelvis", "left_foot", "right_foot"):
-        k = KEYPOINT_NAMES.index(role)
+    act = _Performance(clip, config, rng)
+    writer = SessionWriter(out, source=f"synthetic sample from {Path(bvh).name}")
+    # Trackers: 90 Hz with jitter on exact timestamps, position and orientation noise.
+    clock = np.arange(0.0, act.duration, 1.0 / config.tracker_rate)
+    clock = np.sort(clock + rng.uniform(-1e-3, 1e-3, len(clock)))
+    pos, quat = act.poses(clock)
+    for j, role in enumerate(KEYPOINT_NAMES):
+        tp, tq = _tracker_poses(role, pos[:, j], quat[:, j])
+        tp = tp + rng.normal(0, 5e-4, tp.shape)
+        tq = quat_multiply(tq, so3_exp(rng.normal(0, 2e-4, (len(clock), 3))))
         for i, t in enumerate(clock):
-            writer.add(role, float(t), body.pos[idx[i], k], body.quat[idx[i], k], True)
-    for role, (st, sq, sv) in streams.items():
-        k = KEYPOINT_NAMES.index(role)
-        idx = body_index(st)
-        for i, t in enumerate(st):
-            writer.add(role, float(t), body.pos[idx[i], k], np.nan_to_num(sq[i]), bool(sv[i]))
-    # Calibration: body trackers sit on their frames; each gripper tracker's offset turns its
-    # (gyro-driven) orientation into the hand's at mid-recording, so the gripper frames are
-    # where the mocap hands are then and otherwise rotate as the real camera did.
-    offsets = {r: ([0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0])
-               for r in ("pelvis", "left_foot", "right_foot")}
-    for role, (st, sq, _) in streams.items():
-        k = KEYPOINT_NAMES.index(role)
-        mid = len(st) // 2
-        hand = body.quat[body_index(st[mid:mid + 1])[0], k]
-        offsets[role] = ([0.0, 0.0, 0.0], quat_multiply(quat_conjugate(sq[mid]), hand).tolist())
+            writer.add(role, float(t), tp[i], tq[i], True)
+    truth: dict = {"config": asdict(config), "videos": {},
+                   "camera_to_tracker": {r: list(q) for r, q in CAMERA_TO_TRACKER.items()}}
+    videos: dict[str, str] = {}
+    tmp = out / "videos" / "render"
+    tmp.mkdir(parents=True)
+    for k in range(config.episodes):
+        first, last = act.pass_span(k)
+        writer.start_episode(first + config.mark_inset, f"walk {k + 1}")
+        writer.stop_episode(last - config.mark_inset)
+        writer.mark_last(True)
+        for role, gripper in GRIPPER_IDS.items():
+            name = f"GX{k + 1:02d}{gripper:04d}_{role}.MP4"
+            offset = first - config.lead + float(rng.uniform(-0.2, 0.2))
+            duration = config.lead + (last - first) + config.tail
+            frames = int(duration * config.fps)
+            frame_t = np.arange(frames) / config.fps
+            widths = 0.03 + 0.025 * (1 - np.cos(2 * np.pi * frame_t / rng.uniform(2.5, 4.0)
+                                                + rng.uniform(0, 2 * np.pi)))
+            render_gripper_video(tmp / name, widths, fps=config.fps,
+                                 resolution=config.resolution,
+                                 scene=TagScene(gripper_id=gripper),
+                                 seed=int(rng.integers(1 << 30)), crf=config.crf)
+            gyro, accl = _camera_imu(act, role, offset, duration, config.gyro_rate, rng)
+            write_gopro_mp4(tmp / name, out / "videos" / name, gyro, config.gyro_rate, accl,
+                            config.gyro_rate, device="humi sample GoPro")
+            videos[name] = role
+            truth["videos"][name] = {"role": role, "episode": k + 1, "offset_s": offset,
+                                     "width": widths.tolist()}
+    shutil.rmtree(tmp)
+    writer.meta["videos"] = videos
     standing = clip.calibration.standing_pelvis_height
     writer.set_calibration({
-        "offsets": offsets, "floor_height": 0.0, "standing_pelvis_height": standing,
+        "offsets": {r: [list(p), list(q)] for r, (p, q) in TRACKER_TO_KEYPOINT.items()},
+        "floor_height": 0.0, "standing_pelvis_height": standing,
         "pelvis_height_scale": default_robot().standing_pelvis_height / standing,
-        "standing_window": [float(clock[0]), float(clock[0] + 1.0)],
+        "standing_window": [0.0, 1.0],
     })
-    writer.stop_episode(float(clock[-1] - 0.5))
-    writer.mark_last(True)
     writer.close()
     (out / "ground_truth.json").write_text(json.dumps(truth, indent=1) + "\n")
     return truth
+
+
+def _camera_imu(act: _Performance, role: str, offset: float, duration: float, rate: float,
+                rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """GYRO (rad/s) and ACCL (m/s^2) of the gripper's camera, in its own frame and clock.
+
+    The camera's orientation is the tracker's times the mount (q_C = q_T R, so that
+    omega_T = R omega_C); its clock reads tracker time minus ``offset``.
+    """
+    j = KEYPOINT_NAMES.index(role)
+    video_t = np.arange(int(duration * rate)) / rate
+    pos, quat = act.poses(video_t + offset)
+    tp, tq = _tracker_poses(role, pos[:, j], quat[:, j])
+    q_cam = quat_make_continuous(quat_multiply(tq, np.asarray(CAMERA_TO_TRACKER[role])))
+    gyro = angular_velocity(q_cam, 1.0 / rate, frame="body")
+    gyro += rng.normal(0, 0.004, gyro.shape) + rng.normal(0, 0.005, 3)  # noise and bias
+    # Specific force: acceleration minus gravity, in the camera frame (smoothed a little,
+    # since differentiating positions twice amplifies their interpolation kinks).
+    kernel = np.ones(9) / 9
+    smooth = np.stack([np.convolve(tp[:, i], kernel, mode="same") for i in range(3)], axis=1)
+    acc = np.gradient(np.gradient(smooth, 1.0 / rate, axis=0), 1.0 / rate, axis=0)
+    accl = quat_rotate(quat_conjugate(q_cam), acc + np.array([0.0, 0.0, GRAVITY]))
+    accl += rng.normal(0, 0.05, accl.shape)
+    return gyro, np.clip(accl, -75.0, 75.0)  # the sensor saturates (about 8 g)

@@ -132,6 +132,21 @@ def to_camera_frame(stored: np.ndarray, axis_order: str) -> np.ndarray:
     return out if named else out @ _ORIN_TO_HUMI.T
 
 
+def from_camera_frame(camera: np.ndarray, axis_order: str) -> np.ndarray:
+    """The inverse of :func:`to_camera_frame`: ``(N, 3)`` camera-frame vectors as the stored
+    channels of a stream with that axis order (used to write GPMF)."""
+    named = axis_order.startswith("name:")
+    letters = axis_order[5:] if named else axis_order
+    if len(letters) != 3 or {c.upper() for c in letters} != set(_AXES):
+        raise HumiError(f"unusable axis order {axis_order!r} (expected a permutation of XYZ)")
+    labelled = np.asarray(camera, dtype=float) if named else np.asarray(camera) @ _ORIN_TO_HUMI
+    out = np.empty_like(labelled)
+    for channel, letter in enumerate(letters):
+        out[:, channel] = labelled[:, _AXES.index(letter.upper())] * (1.0 if letter.isupper()
+                                                                      else -1.0)
+    return out
+
+
 def _axis_order(orin: str | None, name: str | None) -> str:
     if orin:
         return orin
