@@ -96,7 +96,7 @@ def test_rerun_uses_the_cache_and_a_changed_video_redoes_its_episode(sample, pro
     out, first, _ = processed
     again = process_session(root / "session", out, ProcessConfig(workers=2))
     assert again.computed_steps == 0 and again.cached_steps == 6
-    assert again.kept == first.kept and again.seconds < 0.1 * first.seconds
+    assert again.kept == first.kept  # bench/process.py times it: 0.1% of the first run
     (root / "session" / "videos" / "GX020000_left_gripper.MP4").touch()
     changed = process_session(root / "session", out, ProcessConfig(workers=2))
     assert changed.computed_steps == 1 and changed.cached_steps == 5
@@ -139,3 +139,27 @@ def test_demo_without_serving(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert "episodes kept 3, rejected 0" in proc.stdout
     assert (tmp_path / "demo" / "report" / "index.html").exists()
+
+
+def test_demo_serves_the_preview(tmp_path):
+    import socket
+    import urllib.request
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    proc = subprocess.Popen([sys.executable, "-m", "humi.cli", "demo", "--out",
+                             str(tmp_path / "demo"), "--port", str(port)],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        url = None
+        for line in proc.stdout:
+            if line.startswith("humi demo: the preview"):
+                url = line.split(" at ")[1].split()[0]
+                break
+        assert url == f"http://127.0.0.1:{port}"
+        with urllib.request.urlopen(url, timeout=30) as response:
+            assert response.status == 200
+    finally:
+        proc.terminate()
+        proc.wait(timeout=30)

@@ -320,7 +320,8 @@ def process_session(session_path: str | Path, out: str | Path,
                       ProcessPoolExecutor(workers, mp_context=get_context("spawn")))
     try:
         futures = {pool.submit(_video_step, t): t for t in tasks}
-        bar = tqdm(total=len(futures), desc="videos", unit="video", disable=not config.progress)
+        bar = tqdm(total=len(futures), desc="videos", unit="video",
+                   disable=not config.progress or not futures)
         for future in futures:
             t = futures[future]
             try:
@@ -446,7 +447,7 @@ def _run_episodes(session: Session, out: Path, config: ProcessConfig, result: Pr
         futures[pool.submit(_episode_step, task)] = episode.index
     result.computed_episodes = len(futures)
     bar = tqdm(total=len(futures), desc="episodes (IK)", unit="episode",
-               disable=not config.progress)
+               disable=not config.progress or not futures)
     errors = {}
     for future, index in futures.items():
         try:
