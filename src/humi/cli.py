@@ -12,6 +12,7 @@ from pathlib import Path
 
 from humi import __version__
 from humi.errors import HumiError
+from humi.highlevel import commands as highlevel_commands
 from humi.process import commands as process_commands
 
 
@@ -501,6 +502,12 @@ def build_parser() -> argparse.ArgumentParser:
     _add_capture(sub)
     _add_preview(sub)
     _add_calibrate(sub)
+    train = sub.add_parser("train", help="train a policy (highlevel)")
+    train_sub = train.add_subparsers(dest="train_command", metavar="POLICY")
+    highlevel_commands.add_train(train_sub)
+    evaluate = sub.add_parser("eval", help="evaluate a trained policy (highlevel)")
+    eval_sub = evaluate.add_subparsers(dest="eval_command", metavar="POLICY")
+    highlevel_commands.add_eval(eval_sub)
     return parser
 
 

@@ -12,9 +12,10 @@ One group::
 attributes: ``schema``, ``fps`` (20 Hz default, the policy's rate), ``keypoints``, ``cameras``,
 ``joint_names``, ``sources`` (one entry per episode).
 
-:class:`HighLevelDataset` yields training windows without loading the arrays: each key is read
-over ``[t + start, t + start + length)`` for a sample at step ``t`` of an episode, clamped to
-the episode (edge frames repeated, as Diffusion Policy's sampler pads).
+:class:`HighLevelDataset` yields training windows without loading the images (the small
+per-step arrays are read into memory once): each key is read over
+``[t + start, t + start + length)`` for a sample at step ``t`` of an episode, clamped to the
+episode (edge frames repeated, as Diffusion Policy's sampler pads).
 """
 
 from __future__ import annotations
@@ -28,6 +29,8 @@ from humi.errors import HumiError
 from humi.robot import KEYPOINT_NAMES
 
 SCHEMA = "humi.highlevel/1"
+LOWDIM_BYTES = 4096
+"""Arrays with at most this many bytes per step are held in memory by the reader."""
 CAMERAS = ("camera0", "camera1")
 GRIPPERS = ("left_gripper", "right_gripper")
 
@@ -148,7 +151,13 @@ class HighLevelDataset:
                                for t in range(self.episode_starts[e], self.episode_ends[e])],
                               dtype=np.int64).reshape(-1, 2)
         self.fps = float(self.group.attrs["fps"])
-        self._arrays = {k: self.group[f"data/{k}"] for k in self.windows}
+        # Low-dimensional arrays (keypoints, widths, joints: bytes per step) are read into
+        # memory once; images stay on disk and are read per window.
+        self._arrays = {}
+        for k in self.windows:
+            array = self.group[f"data/{k}"]
+            per_step = int(np.prod(array.shape[1:])) * array.dtype.itemsize
+            self._arrays[k] = array[:] if per_step <= LOWDIM_BYTES else array
 
     @property
     def num_episodes(self) -> int:
