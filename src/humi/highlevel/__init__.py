@@ -1,6 +1,7 @@
 """The high-level policy: keypoint action chunks from two wrist cameras (flow matching).
 
 Names load on first use, so the command line does not import torch to print its help.
+Training: :func:`humi.highlevel.train.train` (the submodule shares the name).
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ _EXPORTS = {
     "decode_chunk": "actions", "encode_chunk": "actions",
     "Policy": "inference", "evaluate": "inference",
     "FlowMatchingPolicy": "policy", "PolicyConfig": "policy",
-    "TrainConfig": "train", "train": "train",
+    "TrainConfig": "train",
 }
 __all__ = sorted(_EXPORTS)
 
