@@ -13,6 +13,7 @@ from pathlib import Path
 from humi import __version__
 from humi.errors import HumiError
 from humi.highlevel import commands as highlevel_commands
+from humi.lowlevel import commands as lowlevel_commands
 from humi.process import commands as process_commands
 
 
@@ -502,12 +503,14 @@ def build_parser() -> argparse.ArgumentParser:
     _add_capture(sub)
     _add_preview(sub)
     _add_calibrate(sub)
-    train = sub.add_parser("train", help="train a policy (highlevel)")
+    train = sub.add_parser("train", help="train a policy (highlevel, lowlevel)")
     train_sub = train.add_subparsers(dest="train_command", metavar="POLICY")
     highlevel_commands.add_train(train_sub)
-    evaluate = sub.add_parser("eval", help="evaluate a trained policy (highlevel)")
+    lowlevel_commands.add_train(train_sub)
+    evaluate = sub.add_parser("eval", help="evaluate a trained policy (highlevel, lowlevel)")
     eval_sub = evaluate.add_subparsers(dest="eval_command", metavar="POLICY")
     highlevel_commands.add_eval(eval_sub)
+    lowlevel_commands.add_eval(eval_sub)
     return parser
 
 

@@ -1,3 +1,13 @@
-"""The low-level whole-body controller (issue 7, in progress): reward terms, schedules,
-variable-speed reference playback and domain randomisation, as tested building blocks of the
-``Humi-Tracking-G1`` mjlab task (not registered yet)."""
+"""The low-level whole-body controller: the ``Humi-Tracking-G1`` mjlab task (teacher).
+
+Importing :mod:`humi.lowlevel.task` (or ``humi.lowlevel.register()``) registers
+``Humi-Tracking-G1`` and ``Humi-Tracking-G1-Play`` with mjlab's task registry. The formulas
+(:mod:`~humi.lowlevel.rewards`, :mod:`~humi.lowlevel.schedules`, :mod:`~humi.lowlevel.speed`,
+:mod:`~humi.lowlevel.randomization`) import without mjlab.
+"""
+
+
+def register() -> None:
+    from humi.lowlevel.task import register as _register
+
+    _register()

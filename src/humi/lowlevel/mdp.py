@@ -1,0 +1,155 @@
+"""The task's observation, reward and curriculum terms on a running mjlab environment.
+
+Thin adapters: they read the environment (the motion command, the robot, a contact sensor)
+and call the batched formulas of :mod:`humi.lowlevel.rewards`.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import torch
+from mjlab.utils.lab_api.math import (
+    matrix_from_quat,
+    quat_apply,
+    quat_apply_inverse,
+    quat_inv,
+    quat_mul,
+)
+
+from humi.lowlevel import rewards as r
+from humi.lowlevel.schedules import Curriculum, iteration
+
+if TYPE_CHECKING:
+    from mjlab.envs import ManagerBasedRlEnv
+
+    from humi.lowlevel.command import HumiMotionCommand
+
+END_EFFECTORS = ("left_wrist_yaw_link", "right_wrist_yaw_link")
+TCP_OFFSET = (0.15, 0.0, 0.0)
+"""The gripper TCP in ``*_wrist_yaw_link`` (humi.robot's sites)."""
+
+
+def _command(env: ManagerBasedRlEnv, name: str = "motion") -> HumiMotionCommand:
+    return env.command_manager.get_term(name)
+
+
+def _ee_index(cmd: HumiMotionCommand) -> list[int]:
+    return [cmd.cfg.body_names.index(b) for b in END_EFFECTORS]
+
+
+def _tcp(pos: torch.Tensor, quat: torch.Tensor) -> torch.Tensor:
+    offset = torch.tensor(TCP_OFFSET, device=pos.device).expand_as(pos)
+    return pos + quat_apply(quat, offset)
+
+
+# ------------------------------------------------------------------------- observations
+
+
+def _to_anchor(cmd: HumiMotionCommand, vec_w: torch.Tensor) -> torch.Tensor:
+    q = cmd.robot_anchor_quat_w[:, None, :].expand(-1, vec_w.shape[1], -1)
+    return quat_apply_inverse(q, vec_w)
+
+
+def reference_body_pos_b(env: ManagerBasedRlEnv, command_name: str = "motion"
+                         ) -> torch.Tensor:
+    """Reference link positions relative to the robot's anchor, in its frame, flattened."""
+    cmd = _command(env, command_name)
+    rel = cmd.body_pos_relative_w - cmd.robot_anchor_pos_w[:, None, :]
+    return _to_anchor(cmd, rel).flatten(1)
+
+
+def reference_body_ori_b(env: ManagerBasedRlEnv, command_name: str = "motion"
+                         ) -> torch.Tensor:
+    """Reference link orientations in the robot anchor's frame (first two matrix columns)."""
+    cmd = _command(env, command_name)
+    q_anchor = cmd.robot_anchor_quat_w[:, None, :].expand(-1, cmd.body_quat_relative_w.shape[1],
+                                                          -1)
+    m = matrix_from_quat(quat_mul(quat_inv(q_anchor), cmd.body_quat_relative_w))
+    return m[..., :2].flatten(1)
+
+
+def body_pos_error_b(env: ManagerBasedRlEnv, command_name: str = "motion") -> torch.Tensor:
+    """Reference minus current link positions, in the robot anchor's frame."""
+    cmd = _command(env, command_name)
+    return _to_anchor(cmd, cmd.body_pos_relative_w - cmd.robot_body_pos_w).flatten(1)
+
+
+def body_ori_error(env: ManagerBasedRlEnv, command_name: str = "motion") -> torch.Tensor:
+    """Reference ⊖ current link orientations as rotation vectors (world axes)."""
+    cmd = _command(env, command_name)
+    delta = quat_mul(cmd.body_quat_relative_w, quat_inv(cmd.robot_body_quat_w))
+    delta = torch.where(delta[..., :1] < 0, -delta, delta)
+    angle = 2.0 * torch.atan2(delta[..., 1:].norm(dim=-1, keepdim=True), delta[..., :1])
+    axis = delta[..., 1:] / delta[..., 1:].norm(dim=-1, keepdim=True).clamp(min=1e-9)
+    return (axis * angle).flatten(1)
+
+
+# ------------------------------------------------------------------------- rewards
+
+
+def _ee_state(cmd: HumiMotionCommand) -> dict[str, torch.Tensor]:
+    idx = _ee_index(cmd)
+    ref_q = cmd.body_quat_relative_w[:, idx]
+    q = cmd.robot_body_quat_w[:, idx]
+    ref_p = _tcp(cmd.body_pos_relative_w[:, idx], ref_q)
+    p = _tcp(cmd.robot_body_pos_w[:, idx], q)
+    lin, ang = cmd.body_lin_vel_w[:, idx], cmd.body_ang_vel_w[:, idx]
+    lever = quat_apply(cmd.body_quat_w[:, idx],
+                       torch.tensor(TCP_OFFSET, device=lin.device).expand_as(lin))
+    return {"ref_p": ref_p, "p": p, "ref_q": ref_q, "q": q,
+            "v_ee": lin + torch.cross(ang, lever, dim=-1),
+            "v_base": cmd.body_lin_vel_w[:, cmd.cfg.body_names.index("pelvis")]}
+
+
+def adaptive_ee_position(env: ManagerBasedRlEnv, command_name: str = "motion",
+                         sigma_min: float = 0.01) -> torch.Tensor:
+    s = _ee_state(_command(env, command_name))
+    return r.adaptive_ee_position(s["ref_p"], s["p"], s["v_ee"], s["v_base"],
+                                  r.AdaptiveTolerance(), sigma_min=sigma_min)
+
+
+def adaptive_ee_rotation(env: ManagerBasedRlEnv, command_name: str = "motion") -> torch.Tensor:
+    s = _ee_state(_command(env, command_name))
+    return r.adaptive_ee_rotation(s["ref_q"], s["q"], s["v_ee"], s["v_base"],
+                                  r.AdaptiveTolerance())
+
+
+def joint_limit_count(env: ManagerBasedRlEnv) -> torch.Tensor:
+    robot = env.scene["robot"]
+    limits = robot.data.soft_joint_pos_limits
+    return r.joint_limit_violations(robot.data.joint_pos, limits[..., 0], limits[..., 1])
+
+
+def undesired_contact_count(env: ManagerBasedRlEnv, sensor_name: str,
+                            threshold: float = 1.0) -> torch.Tensor:
+    """Bodies (the sensor's primaries: all but ankles, knees, hips) pushing over 1 N."""
+    data = env.scene[sensor_name].data
+    force = data.force.view(env.num_envs, -1, 3)
+    return (force.norm(dim=-1) > threshold).float().sum(-1)
+
+
+def ee_tracking_error(env: ManagerBasedRlEnv, command_name: str = "motion"
+                      ) -> tuple[torch.Tensor, torch.Tensor]:
+    """(N, 2) TCP position error (m) and rotation error (rad): the evaluation's figures."""
+    s = _ee_state(_command(env, command_name))
+    return (s["ref_p"] - s["p"]).norm(dim=-1), r.quat_error_angle(s["ref_q"], s["q"])
+
+
+# ------------------------------------------------------------------------- curriculum
+
+
+def humi_curriculum(env: ManagerBasedRlEnv, env_ids: torch.Tensor, curriculum: Curriculum,
+                    steps_per_env: int = 24, command_name: str = "motion"
+                    ) -> dict[str, torch.Tensor]:
+    """The paper's schedules at the current PPO iteration: the adaptive end-effector
+    rewards' weight and position tolerance floor, and the speed augmentation's sigma."""
+    del env_ids
+    it = iteration(env.common_step_counter, steps_per_env)
+    weight = curriculum.ee_reward_weight(it)
+    for name in ("ee_position", "ee_rotation"):
+        env.reward_manager.get_term_cfg(name).weight = weight
+    env.reward_manager.get_term_cfg("ee_position").params["sigma_min"] = curriculum.sigma_p_min(it)
+    _command(env, command_name).speed_sigma = curriculum.speed_std(it)
+    return {"iteration": torch.tensor(float(it)), "ee_weight": torch.tensor(weight),
+            "speed_sigma": torch.tensor(curriculum.speed_std(it))}

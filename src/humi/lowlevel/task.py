@@ -1,0 +1,192 @@
+"""The ``Humi-Tracking-G1`` task: mjlab's G1 tracking task with the paper's changes.
+
+Kept from mjlab's ``Mjlab-Tracking-Flat-Unitree-G1`` (BeyondMimic): the G1 entity and its PD
+actuators, the 200 Hz simulation with decimation 4 (50 Hz control), the 14 tracked bodies and
+the torso anchor, the terminations (anchor height, anchor orientation, end-effector height),
+the PPO runner. Changed, after the paper's appendix:
+
+* the command: :class:`~humi.lowlevel.command.HumiMotionCommand` (a motion library, variable
+  speed, the reset pose shift; reset perturbations of the table);
+* the actions: every joint but the two wrist-yaw joints, which drive HuMI's grippers and hold
+  the commanded gripper angle (zero: the motion files carry no gripper command yet);
+* the teacher observation, actor and critic alike: joint positions and velocities, base
+  angular velocity, projected gravity, last action, reference joint positions and
+  velocities, reference link positions and orientations and their deviations from the
+  current links;
+* the rewards of the paper's table, term by term (:mod:`humi.lowlevel.rewards`), the adaptive
+  end-effector terms on the gripper TCPs, with the curriculum (:mod:`humi.lowlevel.schedules`);
+* the domain randomisation of the paper's table (:mod:`humi.lowlevel.randomization`).
+  MuJoCo has one sliding friction coefficient per geom, not a static and a dynamic one, and
+  no restitution coefficient: the sliding friction is drawn from the static range; the
+  dynamic range and the restitution are kept in the configuration but have no MuJoCo field.
+"""
+
+from __future__ import annotations
+
+from dataclasses import fields
+
+from mjlab.envs import mdp as envs_mdp
+from mjlab.envs.mdp import dr
+from mjlab.envs.mdp.actions import JointPositionActionCfg
+from mjlab.managers.curriculum_manager import CurriculumTermCfg
+from mjlab.managers.event_manager import EventTermCfg
+from mjlab.managers.observation_manager import ObservationGroupCfg, ObservationTermCfg
+from mjlab.managers.reward_manager import RewardTermCfg
+from mjlab.managers.scene_entity_config import SceneEntityCfg
+from mjlab.sensor import ContactMatch, ContactSensorCfg
+from mjlab.tasks.tracking import mdp as tracking_mdp
+from mjlab.tasks.tracking.config.g1.env_cfgs import unitree_g1_flat_tracking_env_cfg
+from mjlab.tasks.tracking.config.g1.rl_cfg import unitree_g1_tracking_ppo_runner_cfg
+
+from humi.lowlevel import mdp
+from humi.lowlevel.command import HumiMotionCommandCfg
+from humi.lowlevel.randomization import DomainRandomization
+from humi.lowlevel.rewards import WHOLE_BODY_SIGMA
+from humi.lowlevel.schedules import Curriculum
+
+TASK_ID = "Humi-Tracking-G1"
+PLAY_TASK_ID = "Humi-Tracking-G1-Play"
+POLICY_JOINTS = r"^(?!.*wrist_yaw).*$"
+"""Every actuator except the wrist-yaw ones (the grippers)."""
+CONTACT_PENALISED = r"^(?!.*(ankle|knee|hip)).*_link$|^pelvis$"
+
+
+def humi_tracking_env_cfg(motions: str = "", play: bool = False,
+                          randomization: DomainRandomization | None = None,
+                          curriculum: Curriculum | None = None):
+    dr_cfg = randomization or DomainRandomization()
+    curriculum = curriculum or Curriculum()
+    cfg = unitree_g1_flat_tracking_env_cfg(play=play)
+    base = cfg.commands["motion"]
+    command = HumiMotionCommandCfg(**{f.name: getattr(base, f.name) for f in fields(base)
+                                      if f.init and f.name != "class_type"},
+                                   motions=motions)
+    command.pose_range = dict(dr_cfg.reset_pose) if not play else {}
+    command.velocity_range = dict(dr_cfg.reset_velocity) if not play else {}
+    command.joint_position_range = dr_cfg.reset_joint_position
+    command.reset_shift = not play
+    cfg.commands["motion"] = command
+
+    action = cfg.actions["joint_pos"]
+    assert isinstance(action, JointPositionActionCfg)
+    action.actuator_names = (POLICY_JOINTS,)
+    if isinstance(action.scale, dict):  # mjlab's per-joint scales name the wrist yaw too
+        action.scale = {k: v for k, v in action.scale.items() if "wrist_yaw" not in k}
+
+    # Teacher observation (the appendix), for the actor and the critic.
+    def teacher_terms(noisy: bool) -> dict[str, ObservationTermCfg]:
+        del noisy  # the teacher is privileged; corruption is off for both groups
+        return {
+            "joint_pos": ObservationTermCfg(func=envs_mdp.joint_pos_rel),
+            "joint_vel": ObservationTermCfg(func=envs_mdp.joint_vel_rel),
+            "base_ang_vel": ObservationTermCfg(func=envs_mdp.builtin_sensor,
+                                               params={"sensor_name": "robot/imu_ang_vel"}),
+            "projected_gravity": ObservationTermCfg(func=envs_mdp.projected_gravity),
+            "actions": ObservationTermCfg(func=envs_mdp.last_action),
+            "reference_joints": ObservationTermCfg(func=envs_mdp.generated_commands,
+                                                   params={"command_name": "motion"}),
+            "reference_body_pos": ObservationTermCfg(func=mdp.reference_body_pos_b),
+            "reference_body_ori": ObservationTermCfg(func=mdp.reference_body_ori_b),
+            "body_pos_error": ObservationTermCfg(func=mdp.body_pos_error_b),
+            "body_ori_error": ObservationTermCfg(func=mdp.body_ori_error),
+        }
+
+    cfg.observations = {
+        "actor": ObservationGroupCfg(terms=teacher_terms(True), concatenate_terms=True,
+                                     enable_corruption=False),
+        "critic": ObservationGroupCfg(terms=teacher_terms(False), concatenate_terms=True,
+                                      enable_corruption=False),
+    }
+
+    contacts = ContactSensorCfg(
+        name="undesired_contact",
+        primary=ContactMatch(mode="body", pattern=CONTACT_PENALISED, entity="robot"),
+        fields=("found", "force"), reduce="netforce", num_slots=1)
+    cfg.scene.sensors = (*cfg.scene.sensors, contacts)
+
+    sig = WHOLE_BODY_SIGMA
+    cfg.rewards = {
+        "body_pos": RewardTermCfg(func=tracking_mdp.motion_relative_body_position_error_exp,
+                                  weight=1.0, params={"command_name": "motion",
+                                                      "std": sig["position"]}),
+        "body_ori": RewardTermCfg(func=tracking_mdp.motion_relative_body_orientation_error_exp,
+                                  weight=1.0, params={"command_name": "motion",
+                                                      "std": sig["rotation"]}),
+        "body_lin_vel": RewardTermCfg(
+            func=tracking_mdp.motion_global_body_linear_velocity_error_exp, weight=1.0,
+            params={"command_name": "motion", "std": sig["linear_velocity"]}),
+        "body_ang_vel": RewardTermCfg(
+            func=tracking_mdp.motion_global_body_angular_velocity_error_exp, weight=1.0,
+            params={"command_name": "motion", "std": sig["angular_velocity"]}),
+        "ee_position": RewardTermCfg(func=mdp.adaptive_ee_position,
+                                     weight=curriculum.ee_weight[0],
+                                     params={"sigma_min": curriculum.ee_sigma_p_min[0]}),
+        "ee_rotation": RewardTermCfg(func=mdp.adaptive_ee_rotation,
+                                     weight=curriculum.ee_weight[0]),
+        "action_rate": RewardTermCfg(func=envs_mdp.action_rate_l2, weight=-5e-2),
+        "joint_limit": RewardTermCfg(func=mdp.joint_limit_count, weight=-10.0),
+        "undesired_contact": RewardTermCfg(func=mdp.undesired_contact_count, weight=-0.1,
+                                           params={"sensor_name": "undesired_contact",
+                                                   "threshold": 1.0}),
+    }
+    cfg.curriculum = {"humi": CurriculumTermCfg(func=mdp.humi_curriculum,
+                                                params={"curriculum": curriculum})}
+
+    robot = SceneEntityCfg("robot")
+    events = {
+        "foot_friction": EventTermCfg(
+            mode="startup", func=dr.geom_friction,
+            params={"asset_cfg": SceneEntityCfg("robot", geom_names=(".*",)),
+                    "operation": "abs", "ranges": dr_cfg.static_friction}),
+        "default_joint_pos": EventTermCfg(
+            mode="startup", func=dr.joint_default_pos,
+            params={"asset_cfg": SceneEntityCfg("robot", joint_names=(".*",)),
+                    "operation": "add", "ranges": dr_cfg.default_joint_offset}),
+        "base_com": EventTermCfg(
+            mode="startup", func=dr.body_com_offset,
+            params={"asset_cfg": SceneEntityCfg("robot", body_names=("torso_link",)),
+                    "operation": "add",
+                    "ranges": {i: dr_cfg.torso_com_offset[a] for i, a in enumerate("xyz")}}),
+        "ee_mass": EventTermCfg(
+            mode="startup", func=dr.pseudo_inertia,
+            params={"asset_cfg": SceneEntityCfg("robot", body_names=(
+                "left_wrist_yaw_link", "right_wrist_yaw_link")),
+                "alpha_range": _mass_scale_to_alpha(dr_cfg.end_effector_mass_scale)}),
+    }
+    if not play:
+        events["push_robot"] = EventTermCfg(
+            func=envs_mdp.push_by_setting_velocity, mode="interval",
+            interval_range_s=dr_cfg.push_interval_s,
+            params={"velocity_range": dict(dr_cfg.push_velocity), "asset_cfg": robot})
+    cfg.events = events
+    return cfg
+
+
+def _mass_scale_to_alpha(scale: tuple[float, float]) -> tuple[float, float]:
+    """mjlab's pseudo-inertia alpha scales mass by exp(2 alpha)."""
+    import math
+
+    return 0.5 * math.log(scale[0]), 0.5 * math.log(scale[1])
+
+
+def humi_tracking_rl_cfg():
+    cfg = unitree_g1_tracking_ppo_runner_cfg()
+    cfg.experiment_name = "humi_tracking"
+    return cfg
+
+
+def register() -> None:
+    """Register both variants with mjlab's task registry (once)."""
+    from mjlab.tasks.registry import list_tasks, register_mjlab_task
+    from mjlab.tasks.tracking.rl import MotionTrackingOnPolicyRunner
+
+    if TASK_ID in list_tasks():
+        return
+    register_mjlab_task(task_id=TASK_ID, env_cfg=humi_tracking_env_cfg(),
+                        play_env_cfg=humi_tracking_env_cfg(play=True),
+                        rl_cfg=humi_tracking_rl_cfg(),
+                        runner_cls=MotionTrackingOnPolicyRunner)
+    register_mjlab_task(task_id=PLAY_TASK_ID, env_cfg=humi_tracking_env_cfg(play=True),
+                        play_env_cfg=humi_tracking_env_cfg(play=True),
+                        rl_cfg=humi_tracking_rl_cfg(),
+                        runner_cls=MotionTrackingOnPolicyRunner)

@@ -1,0 +1,164 @@
+"""Teacher training (rsl-rl PPO through mjlab's runner) and its evaluation.
+
+``humi train lowlevel`` builds ``Humi-Tracking-G1`` on a directory of motion files, wraps it
+for rsl-rl (:class:`mjlab.rl.RslRlVecEnvWrapper`) and runs mjlab's on-policy runner (PPO,
+512-256-128 ELU actor and critic, 24 steps per environment and iteration: mjlab's G1 tracking
+settings). TensorBoard logs and ``model_<iteration>.pt`` checkpoints go to ``RUN_DIR``;
+``resume`` continues the latest one, curricula included (the runner restores the environment
+step counter). Multi-GPU training is mjlab's own (``mjlab.scripts.train`` with
+``--gpu-ids``; this command drives one device).
+
+``humi eval lowlevel`` runs a checkpoint's policy deterministically in the play variant
+(no pushes, no reset noise, every motion from its first frame, speed 1) and reports the
+gripper TCP position and rotation errors, the whole-body MPJPE and the fraction of motions
+tracked to their end without a termination.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import sys
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from humi.errors import HumiError
+
+
+@dataclass
+class LowLevelTrainConfig:
+    motions: str
+    out: str = "runs/lowlevel"
+    num_envs: int = 4096
+    max_iterations: int = 30_000
+    device: str = "auto"
+    seed: int = 42
+    resume: bool = False
+    save_interval: int = 500
+
+
+def _device(name: str) -> str:
+    if name == "auto":
+        return "cuda:0" if torch.cuda.is_available() else "cpu"
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        raise HumiError("--device cuda: no CUDA device here")
+    return name
+
+
+def _make_env(motions: str, num_envs: int, device: str, play: bool = False, seed: int = 42):
+    from mjlab.envs import ManagerBasedRlEnv
+
+    from humi.lowlevel.task import humi_tracking_env_cfg
+
+    if not Path(motions).exists():
+        raise HumiError(f"{motions}: no such motion directory or file")
+    cfg = humi_tracking_env_cfg(motions=str(motions), play=play)
+    cfg.scene.num_envs = num_envs
+    cfg.seed = seed
+    return ManagerBasedRlEnv(cfg=cfg, device=device), cfg
+
+
+def train_lowlevel(config: LowLevelTrainConfig) -> Path:
+    """Train the teacher; returns the last checkpoint."""
+    from mjlab.rl import MjlabOnPolicyRunner, RslRlVecEnvWrapper
+
+    from humi.lowlevel.task import humi_tracking_rl_cfg
+
+    device = _device(config.device)
+    env, _ = _make_env(config.motions, config.num_envs, device, seed=config.seed)
+    agent = humi_tracking_rl_cfg()
+    agent.seed = config.seed
+    agent.max_iterations = config.max_iterations
+    agent.save_interval = config.save_interval
+    agent.logger = "tensorboard"
+    out = Path(config.out)
+    out.mkdir(parents=True, exist_ok=True)
+    wrapped = RslRlVecEnvWrapper(env, clip_actions=agent.clip_actions)
+    runner = MjlabOnPolicyRunner(wrapped, asdict(agent), str(out), device)
+    if config.resume:
+        latest = latest_checkpoint(out)
+        if latest is None:
+            raise HumiError(f"--resume: no checkpoint in {out}")
+        runner.load(str(latest))
+    runner.learn(num_learning_iterations=config.max_iterations, init_at_random_ep_len=True)
+    last = out / f"model_{runner.current_learning_iteration}.pt"
+    runner.save(str(last))
+    env.close()
+    return last
+
+
+def latest_checkpoint(run_dir: Path) -> Path | None:
+    found = sorted(run_dir.glob("model_*.pt"), key=lambda p: int(p.stem.split("_")[1]))
+    return found[-1] if found else None
+
+
+def evaluate_lowlevel(checkpoint: str | Path, motions: str, device: str = "cpu",
+                      num_envs: int | None = None, max_steps: int | None = None) -> dict:
+    """Track every motion once from its first frame with the deterministic policy."""
+    from mjlab.rl import MjlabOnPolicyRunner, RslRlVecEnvWrapper
+
+    from humi.datasets import MotionLibrary
+    from humi.lowlevel import mdp
+    from humi.lowlevel.task import humi_tracking_rl_cfg
+
+    checkpoint = Path(checkpoint)
+    if not checkpoint.is_file():
+        raise HumiError(f"{checkpoint}: no such checkpoint")
+    library = MotionLibrary(motions) if Path(motions).is_dir() else None
+    count = len(library) if library is not None else 1
+    device = _device(device)
+    with contextlib.redirect_stdout(sys.stderr):
+        env, _ = _make_env(motions, num_envs or count, device, play=True)
+    agent = humi_tracking_rl_cfg()
+    agent.logger = "tensorboard"
+    wrapped = RslRlVecEnvWrapper(env, clip_actions=agent.clip_actions)
+    # rsl-rl prints the networks on stdout; keep stdout for the result (--json).
+    with contextlib.redirect_stdout(sys.stderr):
+        runner = MjlabOnPolicyRunner(wrapped, asdict(agent), None, device)
+        try:
+            runner.load(str(checkpoint), map_location=device)
+        except Exception as exc:  # torch/rsl-rl raise many types for a wrong file
+            raise HumiError(f"{checkpoint}: not a Humi-Tracking-G1 checkpoint ({exc})"
+                            ) from None
+    policy = runner.get_inference_policy(device=device)
+    cmd = env.command_manager.get_term("motion")
+    # Environment i tracks motion i % count from its first frame.
+    cmd = env.command_manager.get_term("motion")
+    n = env.num_envs
+    ids = torch.arange(n, device=cmd.device)
+    first = cmd.motion_starts[ids % count]
+    env.reset()
+    cmd.start_at(ids, first)
+    env.sim.forward()
+    cmd.update_relative_body_poses()
+    cmd.completions.zero_()
+    horizon = int((cmd.motion_end(first) - first).max()) if max_steps is None else max_steps
+    pos_err, rot_err, mpjpe = [], [], []
+    failed = torch.zeros(n, dtype=torch.bool, device=cmd.device)
+    obs = wrapped.get_observations()
+    with torch.inference_mode():
+        for _ in range(horizon + 1):
+            obs, _, dones, _ = wrapped.step(policy(obs))
+            done_tracking = cmd.completions > 0
+            failed |= dones.bool() & ~done_tracking
+            live = ~failed & ~done_tracking
+            if not live.any():
+                break
+            p, q = mdp.ee_tracking_error(env)
+            pos_err.append(p[live].flatten().cpu().numpy())
+            rot_err.append(q[live].flatten().cpu().numpy())
+            mpjpe.append((cmd.body_pos_relative_w - cmd.robot_body_pos_w).norm(dim=-1)
+                         .mean(-1)[live].cpu().numpy())
+    tracked = ((cmd.completions > 0) & ~failed)[:count].float().mean().item()
+    env.close()
+    pe = np.concatenate(pos_err) if pos_err else np.zeros(1)
+    re = np.degrees(np.concatenate(rot_err)) if rot_err else np.zeros(1)
+    mp = np.concatenate(mpjpe) if mpjpe else np.zeros(1)
+    return {"checkpoint": str(checkpoint), "motions": count,
+            "ee_position_mean_mm": float(1000 * pe.mean()),
+            "ee_position_p95_mm": float(1000 * np.percentile(pe, 95)),
+            "ee_rotation_mean_deg": float(re.mean()),
+            "ee_rotation_p95_deg": float(np.percentile(re, 95)),
+            "mpjpe_mm": float(1000 * mp.mean()), "tracked_to_end": tracked}

@@ -1,0 +1,98 @@
+"""Humi-Tracking-G1 in mjlab: registration, configuration, a CPU smoke run."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from humi.lowlevel.randomization import DomainRandomization
+from tests.conftest import MOCAP, require_shared
+
+
+def test_task_registered_with_the_paper_terms():
+    from mjlab.tasks.registry import list_tasks, load_env_cfg
+
+    from humi.lowlevel import register
+    from humi.lowlevel.command import HumiMotionCommandCfg
+    from humi.lowlevel.task import PLAY_TASK_ID, TASK_ID
+
+    register()
+    register()  # idempotent
+    assert TASK_ID in list_tasks() and PLAY_TASK_ID in list_tasks()
+    cfg = load_env_cfg(TASK_ID)
+    assert isinstance(cfg.commands["motion"], HumiMotionCommandCfg)
+    weights = {k: v.weight for k, v in cfg.rewards.items()}
+    assert weights == {"body_pos": 1.0, "body_ori": 1.0, "body_lin_vel": 1.0,
+                       "body_ang_vel": 1.0, "ee_position": 0.0, "ee_rotation": 0.0,
+                       "action_rate": -5e-2, "joint_limit": -10.0, "undesired_contact": -0.1}
+    stds = {k: cfg.rewards[k].params["std"] for k in ("body_pos", "body_ori", "body_lin_vel",
+                                                       "body_ang_vel")}
+    assert stds == pytest.approx({"body_pos": 0.3, "body_ori": 0.4, "body_lin_vel": 1.0,
+                                  "body_ang_vel": 3.14159265})
+    dr = DomainRandomization()
+    assert cfg.events["foot_friction"].params["ranges"] == dr.static_friction
+    assert cfg.events["default_joint_pos"].params["ranges"] == dr.default_joint_offset
+    assert cfg.events["push_robot"].interval_range_s == dr.push_interval_s
+    assert cfg.events["push_robot"].params["velocity_range"] == dr.push_velocity
+    assert cfg.commands["motion"].pose_range == dr.reset_pose
+    assert cfg.commands["motion"].velocity_range == dr.reset_velocity
+    assert cfg.commands["motion"].reset_shift
+    assert cfg.actions["joint_pos"].actuator_names == (r"^(?!.*wrist_yaw).*$",)
+    play = load_env_cfg(TASK_ID, play=True)
+    assert "push_robot" not in play.events and not play.commands["motion"].reset_shift
+
+
+@pytest.fixture(scope="module")
+def motions(tmp_path_factory):
+    clip = require_shared(MOCAP / "cmu_12_01_walk.bvh")
+    out = tmp_path_factory.mktemp("motions")
+    proc = subprocess.run([sys.executable, "-m", "humi.cli", "retarget", str(clip), "--out",
+                           str(out / "walk.npz")], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    return out
+
+
+def test_env_steps_with_variable_speed_and_teacher_observation(motions):
+    import torch
+    from mjlab.envs import ManagerBasedRlEnv
+
+    from humi.lowlevel.task import humi_tracking_env_cfg
+
+    cfg = humi_tracking_env_cfg(motions=str(motions))
+    cfg.scene.num_envs = 4
+    env = ManagerBasedRlEnv(cfg=cfg, device="cpu")
+    obs, _ = env.reset()
+    # 27 policy joints; the teacher sees joints (2 x 29), base rate, gravity, last action
+    # (27), reference joints (2 x 29) and the 14 links' reference pose and deviation.
+    assert obs["actor"].shape == (4, 29 * 4 + 3 + 3 + 27 + 14 * (3 + 6 + 3 + 3))
+    cmd = env.command_manager.get_term("motion")
+    cmd.speed_sigma = 1.0
+    action = torch.zeros(4, env.action_manager.total_action_dim)
+    phase = cmd.phase.clone()
+    for _ in range(5):
+        env.step(action)
+    assert torch.all((cmd.speed >= 0.25) & (cmd.speed <= 1.25))
+    assert torch.all(cmd.phase != phase)
+    env.close()
+
+
+def test_cpu_smoke_training_and_evaluation(motions, tmp_path):
+    run = tmp_path / "run"
+    proc = subprocess.run([sys.executable, "-m", "humi.cli", "train", "lowlevel", "--motions",
+                           str(motions), "--num-envs", "16", "--max-iterations", "2",
+                           "--device", "cpu", "--out", str(run)], capture_output=True,
+                          text=True, timeout=900)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    checkpoints = sorted(run.glob("model_*.pt"))
+    assert checkpoints and any(run.glob("events.out.tfevents.*"))
+    proc = subprocess.run([sys.executable, "-m", "humi.cli", "eval", "lowlevel", "--checkpoint",
+                           str(checkpoints[-1]), "--motions", str(motions), "--max-steps", "25",
+                           "--json"], capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    result = json.loads(proc.stdout)
+    assert result["motions"] == 1
+    for key in ("ee_position_mean_mm", "ee_position_p95_mm", "ee_rotation_mean_deg",
+                "mpjpe_mm", "tracked_to_end"):
+        assert key in result
+    assert 0.0 <= result["tracked_to_end"] <= 1.0
