@@ -36,6 +36,8 @@ bench: $(STAMP)
 	$(BIN)/python bench/preview_latency.py
 	$(BIN)/python bench/gripper.py --frames 480
 	$(BIN)/python bench/process.py
+	$(BIN)/python bench/highlevel_latency.py
+	$(BIN)/python bench/lowlevel_env.py
 
 clean:
 	rm -rf demo_out .pytest_cache

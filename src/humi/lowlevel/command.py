@@ -137,6 +137,15 @@ class HumiMotionCommand(MotionCommand):
     def anchor_ang_vel_w(self) -> torch.Tensor:
         return self._ref["body_ang_vel_w"][:, self.motion_anchor_body_index]
 
+    def _update_metrics(self) -> None:
+        from humi.lowlevel.mdp import ee_tracking_error
+
+        super()._update_metrics()
+        if "motion" in getattr(self._env.command_manager, "active_terms", ["motion"]):
+            pos, rot = ee_tracking_error(self._env)
+            self.metrics["error_ee_pos"] = pos.mean(-1)
+            self.metrics["error_ee_rot"] = rot.mean(-1)
+
     def motion_end(self, frames: torch.Tensor) -> torch.Tensor:
         """Last frame of the motion each frame index belongs to."""
         k = torch.searchsorted(self.motion_starts, frames, right=True) - 1
