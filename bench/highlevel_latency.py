@@ -20,8 +20,8 @@ import time
 import numpy as np
 import torch
 
+from humi.devices import pick_device
 from humi.highlevel.policy import FlowMatchingPolicy, PolicyConfig
-from humi.highlevel.train import pick_device
 
 BACKBONES = {"vit_b14_dinov2": ("vit_base_patch14_dinov2.lvd142m", {}),
              "vit_tiny": ("vit_tiny_patch16_224", {})}

@@ -359,23 +359,14 @@ def _add_preview(sub: argparse._SubParsersAction) -> None:
 
 
 def _run_preview(args: argparse.Namespace) -> int:
-    import time
-
     from humi.capture.sources import make_source
     from humi.preview import PreviewApp
 
     source = make_source(args.source, speed=args.speed)
     app = PreviewApp(source, args.session, port=args.port, host=args.host,
                      source_name=args.source)
-    app.start()
     print(f"humi preview: open {app.url}", flush=True)
-    try:
-        while app.running:
-            time.sleep(0.2)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        app.stop()
+    app.serve_until_interrupted()
     return 0
 
 

@@ -16,11 +16,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from humi.devices import pick_device
 from humi.errors import HumiError
 from humi.highlevel.actions import ActionConfig, Chunk, chunk_times, decode_chunk
 from humi.highlevel.data import LOWER_BODY, Normalizer
 from humi.highlevel.policy import FlowMatchingPolicy, PolicyConfig
-from humi.highlevel.train import configs_from_state, load_checkpoint, pick_device, prepare_images
+from humi.highlevel.train import configs_from_state, load_checkpoint, prepare_images
 
 
 class Policy:

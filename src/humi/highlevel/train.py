@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from humi.devices import pick_device
 from humi.errors import HumiError
 from humi.highlevel.actions import ActionConfig
 from humi.highlevel.data import Normalizer, PolicyDataset
@@ -58,14 +59,6 @@ def seed_everything(seed: int) -> None:
     random.seed(seed)
     np.random.seed(seed)
     torch.manual_seed(seed)
-
-
-def pick_device(name: str) -> torch.device:
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if name.startswith("cuda") and not torch.cuda.is_available():
-        raise HumiError("--device cuda: no CUDA device here")
-    return torch.device(name)
 
 
 def split_episodes(count: int, val_fraction: float, seed: int) -> tuple[list[int], list[int]]:

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from humi.devices import pick_device
 from humi.errors import HumiError
 
 
@@ -37,14 +38,6 @@ class LowLevelTrainConfig:
     seed: int = 42
     resume: bool = False
     save_interval: int = 500
-
-
-def _device(name: str) -> str:
-    if name == "auto":
-        return "cuda:0" if torch.cuda.is_available() else "cpu"
-    if name.startswith("cuda") and not torch.cuda.is_available():
-        raise HumiError("--device cuda: no CUDA device here")
-    return name
 
 
 def _make_env(motions: str, num_envs: int, device: str, play: bool = False, seed: int = 42):
@@ -66,7 +59,7 @@ def train_lowlevel(config: LowLevelTrainConfig) -> Path:
 
     from humi.lowlevel.task import humi_tracking_rl_cfg
 
-    device = _device(config.device)
+    device = str(pick_device(config.device))
     env, _ = _make_env(config.motions, config.num_envs, device, seed=config.seed)
     agent = humi_tracking_rl_cfg()
     agent.seed = config.seed
@@ -108,7 +101,7 @@ def evaluate_lowlevel(checkpoint: str | Path, motions: str, device: str = "cpu",
         raise HumiError(f"{checkpoint}: no such checkpoint")
     library = MotionLibrary(motions) if Path(motions).is_dir() else None
     count = len(library) if library is not None else 1
-    device = _device(device)
+    device = str(pick_device(device))
     with contextlib.redirect_stdout(sys.stderr):
         env, _ = _make_env(motions, num_envs or count, device, play=True)
     agent = humi_tracking_rl_cfg()

@@ -192,6 +192,19 @@ class PreviewApp:
             self._ensure_writer()
         self._thread.start()
 
+    def serve_until_interrupted(self) -> None:
+        """Start, block while the source delivers frames or until Ctrl-C, then stop."""
+        import time
+
+        self.start()
+        try:
+            while self.running:
+                time.sleep(0.2)
+        except KeyboardInterrupt:
+            pass
+        finally:
+            self.stop()
+
     def stop(self) -> None:
         self._stop.set()
         stopper = getattr(self.source, "stop", None)

@@ -137,8 +137,6 @@ def _run_demo(args: argparse.Namespace) -> int:
 
 def _serve_episodes(args: argparse.Namespace, result) -> int:
     """The preview replaying every kept episode's keypoint targets, in a loop."""
-    import time
-
     import numpy as np
 
     from humi.capture.sources import PacedSource
@@ -157,14 +155,7 @@ def _serve_episodes(args: argparse.Namespace, result) -> int:
     source = PacedSource(targets, loop=True, name="processed episodes", pelvis_height_scale=1.0)
     app = PreviewApp(source, None, port=args.port, host=args.host,
                      source_name=f"{len(result.kept)} processed episode(s)")
-    app.start()
     print(f"humi demo: the preview replays the processed episodes at {app.url} (Ctrl-C ends)",
           flush=True)
-    try:
-        while app.running:
-            time.sleep(0.2)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        app.stop()
+    app.serve_until_interrupted()
     return 0
