@@ -7,7 +7,13 @@ import sys
 import pytest
 
 from humi.lowlevel.randomization import DomainRandomization
+from humi.robot import GRIPPER_JOINT_NAMES, GripperTransmission
 from tests.conftest import MOCAP, require_shared
+
+
+def test_gripper_transmission():
+    t = GripperTransmission(max_width=0.1, closed_angle=0.0, open_angle=1.5)
+    assert t.angle(0.05) == 0.75 and t.angle(0.2) == 1.5 and t.angle(-0.01) == 0.0
 
 
 def test_task_registered_with_the_paper_terms():
@@ -53,13 +59,19 @@ def motions(tmp_path_factory):
     return out
 
 
-def test_env_steps_with_variable_speed_and_teacher_observation(motions):
+def test_env_steps_with_variable_speed_and_teacher_observation(motions, tmp_path):
+    import numpy as np
     import torch
     from mjlab.envs import ManagerBasedRlEnv
 
+    from humi.datasets import Motion
     from humi.lowlevel.task import humi_tracking_env_cfg
 
-    cfg = humi_tracking_env_cfg(motions=str(motions))
+    motion = Motion.load(motions / "walk.npz")
+    ramp = np.linspace(0.02, 0.08, motion.num_frames)
+    motion.gripper_width = np.stack([ramp, ramp[::-1]], axis=1)
+    motion.save(tmp_path / "walk_with_gripper.npz")
+    cfg = humi_tracking_env_cfg(motions=str(tmp_path))
     cfg.scene.num_envs = 4
     env = ManagerBasedRlEnv(cfg=cfg, device="cpu")
     obs, _ = env.reset()
@@ -74,6 +86,18 @@ def test_env_steps_with_variable_speed_and_teacher_observation(motions):
         env.step(action)
     assert torch.all((cmd.speed >= 0.25) & (cmd.speed <= 1.25))
     assert torch.all(cmd.phase != phase)
+    # The wrist-yaw drives follow the commanded gripper width (the command as it stood when
+    # the step began), not the policy.
+    robot = env.scene["robot"]
+    wrist = [robot.joint_names.index(n) for n in GRIPPER_JOINT_NAMES]
+    width = cmd.gripper_width.clone()
+    _, _, terminated, truncated, _ = env.step(action)
+    kept = ~(terminated | truncated)  # a reset in this step clears the targets
+    expected = GripperTransmission().angle(width)
+    assert float(width.min()) >= 0.02 and float(width.max()) > 0.03
+    assert kept.any()
+    assert torch.allclose(robot.data.joint_pos_target[kept][:, wrist], expected[kept],
+                          atol=1e-6)
     env.close()
 
 

@@ -26,13 +26,14 @@ from pathlib import Path
 import numpy as np
 
 from humi.errors import HumiError
-from humi.robot import KEYPOINT_NAMES
+from humi.robot import KEYPOINT_NAMES, SIGHTED_KEYPOINTS
 
 SCHEMA = "humi.highlevel/1"
 LOWDIM_BYTES = 4096
 """Arrays with at most this many bytes per step are held in memory by the reader."""
 CAMERAS = ("camera0", "camera1")
-GRIPPERS = ("left_gripper", "right_gripper")
+GRIPPERS = SIGHTED_KEYPOINTS
+"""The grippers, in the order of the width columns."""
 
 
 class HighLevelDatasetWriter:

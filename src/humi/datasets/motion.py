@@ -67,6 +67,8 @@ class Motion:
     keypoint_quat_w: np.ndarray | None = None
     keypoint_valid: np.ndarray | None = None
     unreachable: np.ndarray | None = None
+    gripper_width: np.ndarray | None = None
+    """(T, 2) left and right gripper widths, m (the command the wrist-yaw drives follow)."""
 
     @property
     def num_frames(self) -> int:
@@ -98,6 +100,8 @@ class Motion:
             arrays["keypoint_valid"] = self.keypoint_valid
         if self.unreachable is not None:
             arrays["unreachable"] = self.unreachable
+        if self.gripper_width is not None:
+            arrays["gripper_width"] = np.asarray(self.gripper_width, dtype=np.float32)
         save_npz_atomic(path, **arrays)
 
     @classmethod
@@ -122,6 +126,7 @@ class Motion:
             keypoint_quat_w=d.get("keypoint_quat_w"),
             keypoint_valid=d.get("keypoint_valid"),
             unreachable=d.get("unreachable"),
+            gripper_width=d.get("gripper_width"),
         )
 
 

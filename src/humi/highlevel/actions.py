@@ -31,11 +31,10 @@ import numpy as np
 
 from humi.errors import HumiError
 from humi.geometry import matrix_to_quat, quat_to_matrix
+from humi.robot import BLIND_KEYPOINTS as BLIND
 from humi.robot import KEYPOINT_NAMES
+from humi.robot import SIGHTED_KEYPOINTS as GRIPPERS
 
-SIGHTED = ("left_gripper", "right_gripper")
-BLIND = ("pelvis", "left_foot", "right_foot")
-GRIPPERS = ("left_gripper", "right_gripper")
 INTERFACES = {
     "ee": ("left_gripper", "right_gripper"),
     "ee_pelvis": ("pelvis", "left_gripper", "right_gripper"),

@@ -40,12 +40,16 @@ def concatenate_motions(directory: str | Path, out: Path) -> tuple[np.ndarray, f
 
     library = MotionLibrary(directory)
     starts, arrays = [], {k: [] for k in MJLAB_KEYS if k != "fps"}
+    arrays["gripper_width"] = []
     count = 0
     for m in library.motions:
         starts.append(count)
         count += m.num_frames
         for k in arrays:
-            arrays[k].append(getattr(m, k))
+            value = getattr(m, k)
+            if k == "gripper_width" and value is None:
+                value = np.zeros((m.num_frames, 2), np.float32)  # no command: held closed
+            arrays[k].append(value)
     np.savez(out, fps=np.array([library.fps]), **{k: np.concatenate(v) for k, v in
                                                   arrays.items()})
     return np.asarray([*starts, count]), library.fps
@@ -77,6 +81,8 @@ class HumiMotionCommand(MotionCommand):
             starts, fps = concatenate_motions(source, merged)
         else:
             m = Motion.load(source)
+            if m.gripper_width is None:
+                m.gripper_width = np.zeros((m.num_frames, 2), np.float32)
             m.save(merged)
             starts, fps = np.array([0, m.num_frames]), m.fps
         if abs(fps * env.step_dt - 1.0) > 1e-6:
@@ -91,10 +97,19 @@ class HumiMotionCommand(MotionCommand):
         self.speed_sigma = cfg.speed_sigma
         self._frames = {k: getattr(self.motion, k) for k in ("joint_pos", "joint_vel")}
         self._frames.update({k: getattr(self.motion, k) for k in _BODY_KEYS})
+        with np.load(merged) as data:
+            widths = data["gripper_width"] if "gripper_width" in data else np.zeros(
+                (self.motion.time_step_total, 2), np.float32)
+        self._frames["gripper_width"] = torch.as_tensor(widths, device=self.device)
         self._ref = reference_at(self._frames, self.phase, self.fps)
         self.metrics["speed"] = torch.ones(self.num_envs, device=self.device)
         self.completions = torch.zeros(self.num_envs, dtype=torch.long, device=self.device)
         """Motions each environment has tracked to their end."""
+
+    @property
+    def gripper_width(self) -> torch.Tensor:
+        """(N, 2) the commanded left and right gripper widths, m."""
+        return self._ref["gripper_width"]
 
     # The reference at the fractional phase, computed once per step.
     @property

@@ -7,8 +7,8 @@ the PPO runner. Changed, after the paper's appendix:
 
 * the command: :class:`~humi.lowlevel.command.HumiMotionCommand` (a motion library, variable
   speed, the reset pose shift; reset perturbations of the table);
-* the actions: every joint but the two wrist-yaw joints, which drive HuMI's grippers and hold
-  the commanded gripper angle (zero: the motion files carry no gripper command yet);
+* the actions: every joint but the two wrist-yaw joints, which drive HuMI's grippers and
+  follow the motion's gripper width through the transmission (:mod:`humi.lowlevel.gripper`);
 * the teacher observation, actor and critic alike: joint positions and velocities, base
   angular velocity, projected gravity, last action, reference joint positions and
   velocities, reference link positions and orientations and their deviations from the
@@ -40,6 +40,7 @@ from mjlab.tasks.tracking.config.g1.rl_cfg import unitree_g1_tracking_ppo_runner
 
 from humi.lowlevel import mdp
 from humi.lowlevel.command import HumiMotionCommandCfg
+from humi.lowlevel.gripper import GripperActionCfg
 from humi.lowlevel.randomization import DomainRandomization
 from humi.lowlevel.rewards import WHOLE_BODY_SIGMA
 from humi.lowlevel.schedules import Curriculum
@@ -72,6 +73,7 @@ def humi_tracking_env_cfg(motions: str = "", play: bool = False,
     action.actuator_names = (POLICY_JOINTS,)
     if isinstance(action.scale, dict):  # mjlab's per-joint scales name the wrist yaw too
         action.scale = {k: v for k, v in action.scale.items() if "wrist_yaw" not in k}
+    cfg.actions["gripper"] = GripperActionCfg(entity_name="robot")
 
     # Teacher observation (the appendix), for the actor and the critic.
     def teacher_terms(noisy: bool) -> dict[str, ObservationTermCfg]:

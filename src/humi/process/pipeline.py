@@ -47,7 +47,7 @@ from humi.io import load_npz, save_npz_atomic
 from humi.process.sample import GRIPPER_IDS
 from humi.robot import KEYPOINT_NAMES
 
-SCHEMA = "humi.process/2"
+SCHEMA = "humi.process/3"
 GRIPPER_ROLES = tuple(GRIPPER_IDS)
 
 
@@ -227,6 +227,9 @@ def _episode_step(task: _EpisodeTask) -> dict:
     ik = WholeBodyIK(robot, IKConfig(pelvis_height_scale=task.pelvis_height_scale))
     solved = ik.solve_batch(task.targets)
     motion = motion_from_ik(robot, solved, task.motion_fps)
+    # The gripper command at the motion's rate, for the low-level controller's grippers.
+    motion.gripper_width = np.stack([np.interp(solved.targets.time, task.plot["times"],
+                                               task.plot["widths"][:, c]) for c in (0, 1)], 1)
     motion.save(task.motion_path)
     report = solved.report
     plot_episode(task.plot["path"], task.plot["times"], task.plot["keypoint_pos"],
