@@ -120,3 +120,14 @@ def test_cpu_smoke_training_and_evaluation(motions, tmp_path):
                 "mpjpe_mm", "tracked_to_end"):
         assert key in result
     assert 0.0 <= result["tracked_to_end"] <= 1.0
+
+
+def test_multi_gpu_without_gpus_is_a_clear_error(tmp_path):
+    import torch
+
+    if torch.cuda.device_count() >= 2:
+        pytest.skip("this machine has GPUs")
+    proc = subprocess.run([sys.executable, "-m", "humi.cli", "train", "lowlevel", "--motions",
+                           str(tmp_path), "--gpus", "2"], capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == 2 and "--gpus 2: only" in proc.stderr

@@ -29,6 +29,8 @@ def add_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--save-interval", type=int, default=500, metavar="ITERATIONS")
     p.add_argument("--seed", type=int, default=42)
     p.add_argument("--resume", action="store_true", help="continue RUN_DIR's latest checkpoint")
+    p.add_argument("--gpus", type=int, default=1,
+                   help="GPUs on this host (one worker each, torchrunx as mjlab does)")
     p.set_defaults(func=_run_train)
 
 
@@ -57,7 +59,7 @@ def _run_train(args: argparse.Namespace) -> int:
     last = train_lowlevel(LowLevelTrainConfig(
         motions=str(args.motions), out=str(args.out), num_envs=args.num_envs,
         max_iterations=args.max_iterations, device=args.device, seed=args.seed,
-        resume=args.resume, save_interval=args.save_interval))
+        resume=args.resume, save_interval=args.save_interval, gpus=args.gpus))
     print(f"trained; checkpoint {last}")
     return 0
 

@@ -5,8 +5,8 @@ for rsl-rl (:class:`mjlab.rl.RslRlVecEnvWrapper`) and runs mjlab's on-policy run
 512-256-128 ELU actor and critic, 24 steps per environment and iteration: mjlab's G1 tracking
 settings). TensorBoard logs and ``model_<iteration>.pt`` checkpoints go to ``RUN_DIR``;
 ``resume`` continues the latest one, curricula included (the runner restores the environment
-step counter). Multi-GPU training is mjlab's own (``mjlab.scripts.train`` with
-``--gpu-ids``; this command drives one device).
+step counter). ``gpus > 1`` launches one worker per GPU the way mjlab's own launcher does
+(torchrunx; rsl-rl's runner does the all-reduce).
 
 ``humi eval lowlevel`` runs a checkpoint's policy deterministically in the play variant
 (no pushes, no reset noise, every motion from its first frame, speed 1) and reports the
@@ -38,6 +38,8 @@ class LowLevelTrainConfig:
     seed: int = 42
     resume: bool = False
     save_interval: int = 500
+    gpus: int = 1
+    """Above 1: one worker per GPU through torchrunx (mjlab's launcher), rsl-rl's DDP."""
 
 
 def _make_env(motions: str, num_envs: int, device: str, play: bool = False, seed: int = 42):
@@ -55,6 +57,41 @@ def _make_env(motions: str, num_envs: int, device: str, play: bool = False, seed
 
 def train_lowlevel(config: LowLevelTrainConfig) -> Path:
     """Train the teacher; returns the last checkpoint."""
+    if config.gpus > 1:
+        return _launch_multi_gpu(config)
+    return _train_one(config)
+
+
+def _launch_multi_gpu(config: LowLevelTrainConfig) -> Path:
+    """One worker process per GPU, as mjlab's own launcher does (torchrunx, no process group
+    of ours: rsl-rl's runner starts it from WORLD_SIZE/RANK). Not run on this project's
+    CPU-only machine."""
+    import os
+
+    import torchrunx
+
+    if torch.cuda.device_count() < config.gpus:
+        raise HumiError(f"--gpus {config.gpus}: only {torch.cuda.device_count()} CUDA devices")
+    os.environ.setdefault("TORCHRUNX_LOG_DIR", str(Path(config.out) / "torchrunx"))
+    torchrunx.Launcher(hostnames=["localhost"], workers_per_host=config.gpus, backend=None,
+                       copy_env_vars=(*torchrunx.DEFAULT_ENV_VARS_FOR_COPY, "MUJOCO*")
+                       ).run(_worker, config)
+    last = latest_checkpoint(Path(config.out))
+    if last is None:
+        raise HumiError(f"{config.out}: the workers wrote no checkpoint")
+    return last
+
+
+def _worker(config: LowLevelTrainConfig) -> None:
+    import os
+    from dataclasses import replace
+
+    rank = int(os.environ.get("RANK", "0"))
+    local = int(os.environ.get("LOCAL_RANK", "0"))
+    _train_one(replace(config, device=f"cuda:{local}", seed=config.seed + rank, gpus=1))
+
+
+def _train_one(config: LowLevelTrainConfig) -> Path:
     from mjlab.rl import MjlabOnPolicyRunner, RslRlVecEnvWrapper
 
     from humi.lowlevel.task import humi_tracking_rl_cfg
