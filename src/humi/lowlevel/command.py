@@ -104,6 +104,8 @@ class HumiMotionCommand(MotionCommand):
         self._ref = reference_at(self._frames, self.phase, self.fps)
         self.metrics["speed"] = torch.ones(self.num_envs, device=self.device)
         self.completions = torch.zeros(self.num_envs, dtype=torch.long, device=self.device)
+        self._ee_sum = torch.zeros(self.num_envs, 2, device=self.device)
+        self._ee_count = torch.zeros(self.num_envs, device=self.device)
         """Motions each environment has tracked to their end."""
 
     @property
@@ -157,9 +159,20 @@ class HumiMotionCommand(MotionCommand):
 
         super()._update_metrics()
         if "motion" in getattr(self._env.command_manager, "active_terms", ["motion"]):
+            # Running means over the episode (mjlab logs a metric's value at reset, which
+            # for an instantaneous error is the moment of the fall).
             pos, rot = ee_tracking_error(self._env)
-            self.metrics["error_ee_pos"] = pos.mean(-1)
-            self.metrics["error_ee_rot"] = rot.mean(-1)
+            self._ee_count += 1
+            self._ee_sum[:, 0] += pos.mean(-1)
+            self._ee_sum[:, 1] += rot.mean(-1)
+            self.metrics["error_ee_pos"] = self._ee_sum[:, 0] / self._ee_count
+            self.metrics["error_ee_rot"] = self._ee_sum[:, 1] / self._ee_count
+
+    def reset(self, env_ids: torch.Tensor | slice | None) -> dict[str, float]:
+        extras = super().reset(env_ids)
+        self._ee_sum[env_ids] = 0.0
+        self._ee_count[env_ids] = 0
+        return extras
 
     def motion_end(self, frames: torch.Tensor) -> torch.Tensor:
         """Last frame of the motion each frame index belongs to."""

@@ -6,8 +6,10 @@ and call the batched formulas of :mod:`humi.lowlevel.rewards`.
 
 from __future__ import annotations
 
+import functools
 from typing import TYPE_CHECKING
 
+import numpy as np
 import torch
 from mjlab.utils.lab_api.math import (
     matrix_from_quat,
@@ -25,9 +27,25 @@ if TYPE_CHECKING:
 
     from humi.lowlevel.command import HumiMotionCommand
 
-END_EFFECTORS = ("left_wrist_yaw_link", "right_wrist_yaw_link")
-TCP_OFFSET = (0.15, 0.0, 0.0)
-"""The gripper TCP in ``*_wrist_yaw_link`` (humi.robot's sites)."""
+END_EFFECTORS = ("left_wrist_pitch_link", "right_wrist_pitch_link")
+"""The links the gripper TCPs are measured from. Not the wrist-yaw links: their yaw is the
+gripper drive (it follows the commanded width, while the IK's reference holds it at zero), so
+a TCP on them would turn with every opening of the gripper."""
+
+
+@functools.cache
+def tcp_in_wrist_pitch() -> tuple[float, float, float]:
+    """The gripper TCP in ``*_wrist_pitch_link`` at wrist yaw zero: the yaw link's fixed
+    offset plus humi.robot's TCP offset in the yaw link (the model has no rotation between
+    the two links)."""
+    from humi.robot import default_robot
+
+    robot = default_robot()
+    body = robot.model.body("left_wrist_yaw_link")
+    if not np.allclose(body.quat, [1, 0, 0, 0]):
+        raise RuntimeError("the wrist-yaw link is rotated in its parent; update tcp_in_wrist_pitch")
+    offset = np.asarray(body.pos) + np.asarray(robot.config.gripper_tcp_offset)
+    return tuple(float(x) for x in offset)
 
 
 def _command(env: ManagerBasedRlEnv, name: str = "motion") -> HumiMotionCommand:
@@ -39,7 +57,7 @@ def _ee_index(cmd: HumiMotionCommand) -> list[int]:
 
 
 def _tcp(pos: torch.Tensor, quat: torch.Tensor) -> torch.Tensor:
-    offset = torch.tensor(TCP_OFFSET, device=pos.device).expand_as(pos)
+    offset = torch.tensor(tcp_in_wrist_pitch(), device=pos.device).expand_as(pos)
     return pos + quat_apply(quat, offset)
 
 
@@ -96,7 +114,7 @@ def _ee_state(cmd: HumiMotionCommand) -> dict[str, torch.Tensor]:
     p = _tcp(cmd.robot_body_pos_w[:, idx], q)
     lin, ang = cmd.body_lin_vel_w[:, idx], cmd.body_ang_vel_w[:, idx]
     lever = quat_apply(cmd.body_quat_w[:, idx],
-                       torch.tensor(TCP_OFFSET, device=lin.device).expand_as(lin))
+                       torch.tensor(tcp_in_wrist_pitch(), device=lin.device).expand_as(lin))
     return {"ref_p": ref_p, "p": p, "ref_q": ref_q, "q": q,
             "v_ee": lin + torch.cross(ang, lever, dim=-1),
             "v_base": cmd.body_lin_vel_w[:, cmd.cfg.body_names.index("pelvis")]}

@@ -66,7 +66,13 @@ def humi_tracking_env_cfg(motions: str = "", play: bool = False,
     command.velocity_range = dict(dr_cfg.reset_velocity) if not play else {}
     command.joint_position_range = dr_cfg.reset_joint_position
     command.reset_shift = not play
+    # Track the wrist-pitch links, not the wrist-yaw ones: the yaw joint is the gripper drive,
+    # so the yaw link's orientation would count every gripper opening as a tracking error.
+    command.body_names = tuple(n.replace("wrist_yaw", "wrist_pitch") for n in command.body_names)
     cfg.commands["motion"] = command
+    ee_term = cfg.terminations["ee_body_pos"]
+    ee_term.params["body_names"] = tuple(n.replace("wrist_yaw", "wrist_pitch")
+                                         for n in ee_term.params["body_names"])
 
     action = cfg.actions["joint_pos"]
     assert isinstance(action, JointPositionActionCfg)
@@ -149,7 +155,7 @@ def humi_tracking_env_cfg(motions: str = "", play: bool = False,
             params={"asset_cfg": SceneEntityCfg("robot", body_names=("torso_link",)),
                     "operation": "add",
                     "ranges": {i: dr_cfg.torso_com_offset[a] for i, a in enumerate("xyz")}}),
-        "ee_mass": EventTermCfg(
+        "ee_mass": EventTermCfg(  # the gripper: everything past the wrist-yaw joint
             mode="startup", func=dr.pseudo_inertia,
             params={"asset_cfg": SceneEntityCfg("robot", body_names=(
                 "left_wrist_yaw_link", "right_wrist_yaw_link")),
