@@ -1,0 +1,179 @@
+"""The capture subcommands: ``humi record``, ``humi session info``, ``humi preview``,
+``humi calibrate``."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from humi.cliutil import positive_float
+from humi.errors import HumiError
+
+
+def _add_capture(sub: argparse._SubParsersAction) -> None:
+    r = sub.add_parser(
+        "record",
+        help="record a session headless from a source",
+        description="Record every role of SOURCE (openvr[:MAP.json], bvh:FILE played at real "
+        "time, replay:SESSION) into a new session directory, as one episode. Writes are "
+        "append-only: a crash or kill -9 loses at most the last quarter second and leaves the "
+        "episode marked incomplete.",
+    )
+    r.add_argument("--source", required=True, metavar="SRC")
+    r.add_argument("--out", type=Path, required=True, metavar="SESSION")
+    r.add_argument("--duration", type=positive_float, required=True, metavar="SECONDS")
+    r.add_argument("--label", default="", help="task label of the episode")
+    r.set_defaults(func=_run_record)
+    s = sub.add_parser("session", help="inspect a recorded session")
+    ssub = s.add_subparsers(dest="session_command", metavar="COMMAND")
+    info = ssub.add_parser("info", help="samples, rates, validity and episodes of a session")
+    info.add_argument("session", type=Path, metavar="SESSION")
+    info.add_argument("--json", action="store_true")
+    info.set_defaults(func=_run_session_info)
+
+
+def _add_preview(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "preview",
+        help="live IK preview in the browser: the G1 following the demonstrator",
+        description="Stream SOURCE through the whole-body IK and show the G1, the tracker "
+        "targets (red: unreachable, grey: tracking lost) and warnings in a browser (viser). "
+        "Record / stop marks episodes in the session; accept or discard the last one.",
+    )
+    p.add_argument("--source", required=True, metavar="SRC",
+                   help="openvr[:MAP.json], bvh:FILE or replay:SESSION")
+    p.add_argument("--session", type=Path, default=None, metavar="OUT",
+                   help="session directory to record into (default: sessions/<time> on the "
+                   "first Record)")
+    p.add_argument("--port", type=int, default=8080)
+    p.add_argument("--host", default="127.0.0.1",
+                   help="address to serve on (0.0.0.0 to reach it from another device)")
+    p.add_argument("--speed", type=positive_float, default=1.0,
+                   help="replay/BVH playback speed (default real time)")
+    p.set_defaults(func=_run_preview)
+
+
+def _run_preview(args: argparse.Namespace) -> int:
+    from humi.capture.sources import make_source
+    from humi.preview import PreviewApp
+
+    source = make_source(args.source, speed=args.speed)
+    app = PreviewApp(source, args.session, port=args.port, host=args.host,
+                     source_name=args.source)
+    print(f"humi preview: open {app.url}", flush=True)
+    app.serve_until_interrupted()
+    return 0
+
+
+def _add_calibrate(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "calibrate",
+        help="tracker-to-frame offsets, floor and standing height from a session's standing "
+        "pose",
+        description="Find the calmest second of SESSION (or --standing), where the "
+        "demonstrator stands upright with the feet apart, and derive the floor height, the "
+        "waist-to-pelvis and foot-to-sole offsets, the standing pelvis height and the "
+        "pelvis-height scale; check which tracker is on which limb; store it all in "
+        "session.json.",
+    )
+    p.add_argument("session", type=Path, metavar="SESSION")
+    p.add_argument("--standing", default=None, metavar="START:END",
+                   help="seconds from the start of the session where the demonstrator stands "
+                   "still (default: the calmest second)")
+    p.add_argument("--foot-tracker-height", type=float, default=0.07,
+                   help="foot tracker height above the sole, m (default 0.07)")
+    p.add_argument("--floor-height", type=float, default=None,
+                   help="floor height on the tracker clock's z axis, if known (else from "
+                   "the feet)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=_run_calibrate)
+
+
+def _run_calibrate(args: argparse.Namespace) -> int:
+    import json
+
+    from humi.capture.calibration import CalibrationConfig, calibrate
+    from humi.capture.session import Session
+
+    standing = None
+    if args.standing:
+        try:
+            a, b = (float(x) for x in args.standing.split(":"))
+        except ValueError:
+            raise HumiError(
+                f"--standing must be START:END in seconds, got {args.standing!r}") from None
+        standing = (a, b)
+    session = Session.open(args.session)
+    first = session.streams["pelvis"].time[0] if len(session.streams["pelvis"].time) else 0.0
+    if standing is not None:
+        standing = (first + standing[0], first + standing[1])
+    calibration = calibrate(session, CalibrationConfig(
+        foot_tracker_height=args.foot_tracker_height, floor_height=args.floor_height,
+        standing=standing))
+    meta = dict(session.meta)
+    meta["calibration"] = calibration.to_dict()
+    tmp = args.session / "session.json.tmp"
+    tmp.write_text(json.dumps(meta, indent=2) + "\n")
+    tmp.replace(args.session / "session.json")
+    if args.json:
+        print(json.dumps(calibration.to_dict(), indent=2))
+    else:
+        lo, hi = (t - first for t in calibration.standing_window)
+        print(f"standing pose {lo:.2f}-{hi:.2f} s into the session: "
+              f"floor {calibration.floor_height:+.3f} m, "
+              f"standing pelvis height {calibration.standing_pelvis_height:.3f} m, pelvis "
+              f"scale {calibration.pelvis_height_scale:.3f}; written to "
+              f"{args.session / 'session.json'}")
+    return 0
+
+
+def _run_record(args: argparse.Namespace) -> int:
+    import time
+
+    from humi.capture.session import SessionWriter
+    from humi.capture.sources import make_source
+
+    source = make_source(args.source)
+    writer = SessionWriter(args.out, source=args.source,
+                           serial_to_role=getattr(source, "serial_to_role", None))
+    end = None
+    try:
+        for frame in source.frames():
+            if end is None:
+                writer.start_episode(frame.time, args.label)
+                end = time.monotonic() + args.duration
+            writer.add_frame(frame.time, frame.pos, frame.quat, frame.valid)
+            if time.monotonic() >= end:
+                writer.stop_episode(frame.time)
+                break
+    finally:
+        writer.close()
+        source.close()
+    print(f"recorded {args.duration:g} s from {args.source} into {args.out}")
+    return 0
+
+
+def _run_session_info(args: argparse.Namespace) -> int:
+    import json
+
+    from humi.capture.session import Session
+
+    info = Session.open(args.session).info()
+    if args.json:
+        print(json.dumps(info, indent=2))
+        return 0
+    print(f"{info['path']} ({info['source']}, created {info['created']})")
+    for role, r in info["roles"].items():
+        print(f"  {role:<14} {r['samples']:>7} samples {r['rate_hz']:7.1f} Hz "
+              f"{100 * r['valid_fraction']:6.1f}% valid {r['duration_s']:8.2f} s")
+    for e in info["episodes"]:
+        state = "complete" if e["complete"] else "INCOMPLETE"
+        verdict = {True: "accepted", False: "discarded", None: "undecided"}[e["accepted"]]
+        print(f"  episode {e['episode']}: {state}, {verdict}, label {e['label']!r}")
+    return 0
+
+
+def add_commands(sub: argparse._SubParsersAction) -> None:
+    _add_capture(sub)
+    _add_preview(sub)
+    _add_calibrate(sub)
