@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from humi.lowlevel.randomization import DomainRandomization
+from humi.lowlevel.randomization import TABLE_DEFAULT_JOINT_OFFSET, DomainRandomization
 from humi.lowlevel.rewards import (
     WHOLE_BODY_SIGMA,
     AdaptiveTolerance,
@@ -153,7 +153,10 @@ def test_reset_shift_range():
 def test_randomisation_ranges_are_the_table():
     dr = DomainRandomization()
     assert dr.static_friction == (0.3, 1.6) and dr.dynamic_friction == (0.3, 1.2)
-    assert dr.restitution == (0.3, 1.2) and dr.default_joint_offset == (0.0, 0.5)
+    assert dr.restitution == (0.3, 1.2)
+    # The table's q0 + U[0, 0.5] collapses the robot (see TABLE_DEFAULT_JOINT_OFFSET); the
+    # task uses BeyondMimic's +-0.01 rad and keeps the table's value on record.
+    assert TABLE_DEFAULT_JOINT_OFFSET == (0.0, 0.5) and dr.default_joint_offset == (-0.01, 0.01)
     assert dr.torso_com_offset == {"x": (-0.025, 0.025), "y": (-0.05, 0.05),
                                    "z": (-0.05, 0.05)}
     assert dr.end_effector_mass_scale == (0.75, 1.25)

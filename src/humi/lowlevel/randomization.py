@@ -2,12 +2,18 @@
 
 Ranges are (low, high) for uniform draws; mjlab's event terms are configured from these
 values (the task configuration reads them from here, the tests check them against the
-table).
+table). One deliberate deviation: the default-joint offset (:data:`TABLE_DEFAULT_JOINT_OFFSET`).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+
+TABLE_DEFAULT_JOINT_OFFSET = (0.0, 0.5)
+"""What the paper's table prints for the default joint positions: q0 + U[0.0, 0.5]. Applied
+to every joint it collapses the robot within a few control steps (measured: zero-action
+gripper-TCP error right after reset 0.38 m instead of 0.08 m, teacher episodes of 5 to 10
+steps, no learning); read as a typo. The task uses BeyondMimic's +-0.01 rad instead."""
 
 
 @dataclass(frozen=True)
@@ -15,8 +21,9 @@ class DomainRandomization:
     static_friction: tuple[float, float] = (0.3, 1.6)
     dynamic_friction: tuple[float, float] = (0.3, 1.2)
     restitution: tuple[float, float] = (0.3, 1.2)
-    default_joint_offset: tuple[float, float] = (0.0, 0.5)
-    """Added to the default joint positions, rad, as the paper's table states it."""
+    default_joint_offset: tuple[float, float] = (-0.01, 0.01)
+    """Added to the default joint positions, rad: BeyondMimic's range, not the table's
+    (:data:`TABLE_DEFAULT_JOINT_OFFSET`, see there why)."""
     torso_com_offset: dict[str, tuple[float, float]] = field(default_factory=lambda: {
         "x": (-0.025, 0.025), "y": (-0.05, 0.05), "z": (-0.05, 0.05)})
     end_effector_mass_scale: tuple[float, float] = (0.75, 1.25)
