@@ -79,6 +79,9 @@ def test_env_steps_with_variable_speed_and_teacher_observation(motions, tmp_path
     # (27), reference joints (2 x 29) and the 14 links' reference pose and deviation.
     assert obs["actor"].shape == (4, 29 * 4 + 3 + 3 + 27 + 14 * (3 + 6 + 3 + 3))
     cmd = env.command_manager.get_term("motion")
+    # Start every robot 1 s into the walk: no motion ends within this test's few steps.
+    cmd.start_at(torch.arange(4), torch.full((4,), 50, dtype=torch.long))
+    env.sim.forward()
     cmd.speed_sigma = 1.0
     action = torch.zeros(4, env.action_manager.total_action_dim)
     phase = cmd.phase.clone()
@@ -91,8 +94,11 @@ def test_env_steps_with_variable_speed_and_teacher_observation(motions, tmp_path
     robot = env.scene["robot"]
     wrist = [robot.joint_names.index(n) for n in GRIPPER_JOINT_NAMES]
     width = cmd.gripper_width.clone()
+    completions = cmd.completions.clone()
     _, _, terminated, truncated, _ = env.step(action)
-    kept = ~(terminated | truncated)  # a reset in this step clears the targets
+    # A reset in this step (a termination, a time-out, or the motion's end and a resample)
+    # clears that robot's targets.
+    kept = ~(terminated | truncated) & (cmd.completions == completions)
     expected = GripperTransmission().angle(width)
     assert float(width.min()) >= 0.02 and float(width.max()) > 0.03
     assert kept.any()
