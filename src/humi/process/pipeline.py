@@ -43,6 +43,7 @@ from humi.capture.session import Episode, Session
 from humi.capture.sources import session_targets
 from humi.datasets.highlevel import HighLevelDatasetWriter
 from humi.errors import HumiError
+from humi.ik.targets import KeypointTargets
 from humi.io import load_npz, save_npz_atomic
 from humi.process.sample import GRIPPER_IDS
 from humi.robot import KEYPOINT_NAMES
@@ -205,15 +206,18 @@ def _load_video(cache: Path) -> VideoResult | None:
 
 @dataclass(frozen=True)
 class _EpisodeTask:
-    index: int
-    targets: object
-    """The 50 Hz KeypointTargets of the episode."""
+    targets: KeypointTargets
+    """The 50 Hz keypoint targets of the episode."""
     pelvis_height_scale: float
     motion_fps: float
     motion_path: Path
     cache: Path
-    plot: dict
-    """Arrays for the episode plot (20 Hz keypoints and widths) and its path."""
+    times: np.ndarray
+    """(T,) the 20 Hz grid of the episode, with its keypoint positions and widths."""
+    keypoint_pos: np.ndarray
+    widths: np.ndarray
+    plot_path: Path
+    title: str
 
 
 def _episode_step(task: _EpisodeTask) -> dict:
@@ -228,14 +232,13 @@ def _episode_step(task: _EpisodeTask) -> dict:
     solved = ik.solve_batch(task.targets)
     motion = motion_from_ik(robot, solved, task.motion_fps)
     # The gripper command at the motion's rate, for the low-level controller's grippers.
-    motion.gripper_width = np.stack([np.interp(solved.targets.time, task.plot["times"],
-                                               task.plot["widths"][:, c]) for c in (0, 1)], 1)
+    motion.gripper_width = np.stack([np.interp(solved.targets.time, task.times,
+                                               task.widths[:, c]) for c in (0, 1)], 1)
     motion.save(task.motion_path)
     report = solved.report
-    plot_episode(task.plot["path"], task.plot["times"], task.plot["keypoint_pos"],
-                 task.plot["widths"], solved.targets.time, report.position_error,
-                 report.unreachable, ik.config.feasibility.max_position_error,
-                 title=task.plot["title"])
+    plot_episode(task.plot_path, task.times, task.keypoint_pos, task.widths,
+                 solved.targets.time, report.position_error, report.unreachable,
+                 ik.config.feasibility.max_position_error, title=task.title)
     summary = {"feasible_fraction": report.feasible_fraction,
                "mean_position_error_mm": float(1000 * np.nanmean(report.position_error)),
                "min_collision_distance_mm": float(1000 * np.min(
@@ -441,12 +444,11 @@ def _run_episodes(session: Session, out: Path, config: ProcessConfig, result: Pr
             continue
         lo, hi = ks[0] / config.fps, ks[-1] / config.fps
         targets = session_targets(session, np.arange(lo, hi + 1e-9, 1.0 / config.motion_fps))
-        plot = {"path": stem.parent / (stem.name + ".png"), "times": ks / config.fps,
-                "keypoint_pos": keypoints.pos, "widths": widths,
-                "title": f"episode {episode.index} {episode.label}".strip()}
-        task = _EpisodeTask(episode.index, targets, scale, config.motion_fps,
+        task = _EpisodeTask(targets, scale, config.motion_fps,
                             stem.parent / (stem.name + "-motion.npz"), stem.with_suffix(".npz"),
-                            plot)
+                            ks / config.fps, keypoints.pos, widths,
+                            stem.parent / (stem.name + ".png"),
+                            f"episode {episode.index} {episode.label}".strip())
         futures[pool.submit(_episode_step, task)] = episode.index
     result.computed_episodes = len(futures)
     bar = tqdm(total=len(futures), desc="episodes (IK)", unit="episode",

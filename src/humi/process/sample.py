@@ -39,6 +39,7 @@ from humi.geometry import (
     quat_make_continuous,
     quat_multiply,
     quat_rotate,
+    quat_slerp,
     so3_exp,
 )
 from humi.process.gpmf import write_gopro_mp4
@@ -125,8 +126,6 @@ class _Performance:
         Before the first pass: its first frame; in a pause: a smooth blend from the pass's
         last frame into the next pass's first one (no jump for the IMU to feel).
         """
-        from humi.geometry import quat_slerp
-
         k = np.clip(np.floor((times - self.start) / self.period), 0,
                     self.config.episodes - 1).astype(int)
         phase = times - self.start - k * self.period
