@@ -27,3 +27,44 @@ def robot():
 @pytest.fixture(scope="session")
 def mocap_dir() -> Path:
     return require_shared(MOCAP)
+
+
+SAMPLE_WALK = REPO / "data" / "sample" / "cmu_12_01_walk.bvh"
+
+
+def run_cli(*args: str, timeout: float = 900):
+    """``humi ARGS`` in a subprocess; asserts success and returns the CompletedProcess."""
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, "-m", "humi.cli", *args], capture_output=True,
+                          text=True, timeout=timeout)
+    assert proc.returncode == 0, f"humi {' '.join(args)} failed:\n{proc.stderr[-3000:]}"
+    return proc
+
+
+@pytest.fixture(scope="session")
+def walk_motions(tmp_path_factory) -> Path:
+    """The bundled CMU walk retargeted: a motion directory for the low-level tests."""
+    out = tmp_path_factory.mktemp("motions")
+    run_cli("retarget", str(SAMPLE_WALK), "--out", str(out / "walk.npz"), timeout=600)
+    return out
+
+
+@pytest.fixture(scope="session")
+def lowlevel_chain(walk_motions, tmp_path_factory) -> dict[str, Path]:
+    """The low-level chain on the CPU, through the CLI: a 2-iteration teacher, a 2-iteration
+    student distilled from it, and the student exported to ONNX."""
+    root = tmp_path_factory.mktemp("lowlevel")
+    run_cli("train", "lowlevel", "--motions", str(walk_motions), "--num-envs", "16",
+            "--max-iterations", "2", "--device", "cpu", "--out", str(root / "teacher"))
+    teacher = sorted((root / "teacher").glob("model_*.pt"))[-1]
+    run_cli("train", "lowlevel-student", "--teacher", str(teacher), "--motions",
+            str(walk_motions), "--num-envs", "16", "--max-iterations", "2", "--device", "cpu",
+            "--out", str(root / "student"))
+    student = sorted((root / "student").glob("model_*.pt"))[-1]
+    export = run_cli("export", "lowlevel", "--checkpoint", str(student), "--out",
+                     str(root / "policy.onnx"))
+    return {"motions": walk_motions, "teacher": teacher, "teacher_run": root / "teacher",
+            "student": student, "student_run": root / "student",
+            "policy": root / "policy.onnx", "export_stdout": export.stdout}

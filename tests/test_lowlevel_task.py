@@ -8,7 +8,7 @@ import pytest
 
 from humi.lowlevel.randomization import DomainRandomization
 from humi.robot import GRIPPER_JOINT_NAMES, GripperTransmission
-from tests.conftest import MOCAP, require_shared
+from tests.conftest import run_cli
 
 
 def test_gripper_transmission():
@@ -50,13 +50,8 @@ def test_task_registered_with_the_paper_terms():
 
 
 @pytest.fixture(scope="module")
-def motions(tmp_path_factory):
-    clip = require_shared(MOCAP / "cmu_12_01_walk.bvh")
-    out = tmp_path_factory.mktemp("motions")
-    proc = subprocess.run([sys.executable, "-m", "humi.cli", "retarget", str(clip), "--out",
-                           str(out / "walk.npz")], capture_output=True, text=True, timeout=600)
-    assert proc.returncode == 0, proc.stderr
-    return out
+def motions(walk_motions):
+    return walk_motions
 
 
 def test_env_steps_with_variable_speed_and_teacher_observation(motions, tmp_path):
@@ -107,19 +102,11 @@ def test_env_steps_with_variable_speed_and_teacher_observation(motions, tmp_path
     env.close()
 
 
-def test_cpu_smoke_training_and_evaluation(motions, tmp_path):
-    run = tmp_path / "run"
-    proc = subprocess.run([sys.executable, "-m", "humi.cli", "train", "lowlevel", "--motions",
-                           str(motions), "--num-envs", "16", "--max-iterations", "2",
-                           "--device", "cpu", "--out", str(run)], capture_output=True,
-                          text=True, timeout=900)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    checkpoints = sorted(run.glob("model_*.pt"))
-    assert checkpoints and any(run.glob("events.out.tfevents.*"))
-    proc = subprocess.run([sys.executable, "-m", "humi.cli", "eval", "lowlevel", "--checkpoint",
-                           str(checkpoints[-1]), "--motions", str(motions), "--max-steps", "25",
-                           "--json"], capture_output=True, text=True, timeout=900)
-    assert proc.returncode == 0, proc.stderr[-3000:]
+def test_cpu_smoke_training_and_evaluation(lowlevel_chain):
+    run = lowlevel_chain["teacher_run"]
+    assert sorted(run.glob("model_*.pt")) and any(run.glob("events.out.tfevents.*"))
+    proc = run_cli("eval", "lowlevel", "--checkpoint", str(lowlevel_chain["teacher"]),
+                   "--motions", str(lowlevel_chain["motions"]), "--max-steps", "25", "--json")
     result = json.loads(proc.stdout)
     assert result["motions"] == 1
     for key in ("ee_position_mean_mm", "ee_position_p95_mm", "ee_rotation_mean_deg",

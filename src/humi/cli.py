@@ -116,10 +116,14 @@ def build_parser() -> argparse.ArgumentParser:
     train_sub = train.add_subparsers(dest="train_command", metavar="POLICY")
     highlevel_commands.add_train(train_sub)
     lowlevel_commands.add_train(train_sub)
-    evaluate = sub.add_parser("eval", help="evaluate a trained policy (highlevel, lowlevel)")
+    evaluate = sub.add_parser("eval", help="evaluate a trained policy (highlevel, lowlevel, "
+                              "sim2sim)")
     eval_sub = evaluate.add_subparsers(dest="eval_command", metavar="POLICY")
     highlevel_commands.add_eval(eval_sub)
     lowlevel_commands.add_eval(eval_sub)
+    export = sub.add_parser("export", help="export a trained policy for deployment (lowlevel)")
+    export_sub = export.add_subparsers(dest="export_command", metavar="POLICY")
+    lowlevel_commands.add_export(export_sub)
     return parser
 
 

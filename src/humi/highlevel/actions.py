@@ -32,15 +32,10 @@ import numpy as np
 from humi.errors import HumiError
 from humi.geometry import matrix_to_quat, quat_to_matrix
 from humi.robot import BLIND_KEYPOINTS as BLIND
-from humi.robot import KEYPOINT_NAMES
+from humi.robot import INTERFACES, KEYPOINT_NAMES
 from humi.robot import SIGHTED_KEYPOINTS as GRIPPERS
 
-INTERFACES = {
-    "ee": ("left_gripper", "right_gripper"),
-    "ee_pelvis": ("pelvis", "left_gripper", "right_gripper"),
-    "ee_pelvis_feet": KEYPOINT_NAMES,
-}
-"""Keypoint sets the policy can command; the paper's default is grippers + base."""
+__all__ = ["INTERFACES", "ActionConfig", "Chunk", "ChunkReference"]
 
 
 @dataclass(frozen=True)
@@ -156,6 +151,24 @@ class Chunk:
         p = (1 - frac)[:, None, None] * pos[lo] + frac[:, None, None] * pos[hi]
         q = quat_slerp(quat[lo], quat[hi], np.repeat(frac[:, None], len(self.keypoints), 1))
         return p, q
+
+
+    def widths_at(self, t: float | np.ndarray) -> np.ndarray:
+        """Gripper widths ``(n, 2)`` at time(s) ``t``, linear between steps, held outside."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        return np.stack([np.interp(t, self.time, self.widths[:, i])
+                         for i in range(self.widths.shape[1])], axis=-1)
+
+    def select(self, keypoints: tuple[str, ...]) -> Chunk:
+        """The same chunk restricted to (and ordered as) ``keypoints``."""
+        missing = [k for k in keypoints if k not in self.keypoints]
+        if missing:
+            raise HumiError(f"the chunk has no {missing} (it carries {list(self.keypoints)})")
+        idx = [self.keypoints.index(k) for k in keypoints]
+        blind = self.blind[idx] if len(self.blind) else self.blind
+        return Chunk(self.time, tuple(keypoints), self.pos[:, idx], self.quat[:, idx],
+                     self.widths, self.reference_pos[idx], self.reference_quat[idx], blind,
+                     self.start)
 
 
 class ChunkReference:

@@ -102,6 +102,7 @@ class HumiMotionCommand(MotionCommand):
                 (self.motion.time_step_total, 2), np.float32)
         self._frames["gripper_width"] = torch.as_tensor(widths, device=self.device)
         self._ref = reference_at(self._frames, self.phase, self.fps)
+        self._keypoint_frames: dict[tuple[int, ...], dict[str, torch.Tensor]] = {}
         self.metrics["speed"] = torch.ones(self.num_envs, device=self.device)
         self.completions = torch.zeros(self.num_envs, dtype=torch.long, device=self.device)
         self._ee_sum = torch.zeros(self.num_envs, 2, device=self.device)
@@ -173,6 +174,26 @@ class HumiMotionCommand(MotionCommand):
         self._ee_sum[env_ids] = 0.0
         self._ee_count[env_ids] = 0
         return extras
+
+    def keypoint_reference(self, body_index: tuple[int, ...], offset_pos: torch.Tensor,
+                           offset_quat: torch.Tensor, delays_s: torch.Tensor
+                           ) -> tuple[torch.Tensor, torch.Tensor]:
+        """World poses ``(N, W, M, 3|4)`` of keypoint frames (``offset_*`` on the tracked
+        bodies ``body_index``) in the reference ``delays_s`` (W,) seconds of motion time
+        ahead, held at the last frame of each environment's motion."""
+        from humi.geometry_torch import frame_points
+
+        frames = self._keypoint_frames.get(body_index)
+        if frames is None:
+            idx = list(body_index)
+            frames = {k: self._frames[k][:, idx] for k in ("body_pos_w", "body_quat_w")}
+            self._keypoint_frames[body_index] = frames
+        end = self.motion_end(self.time_steps).float() / self.fps
+        phase = torch.minimum(self.phase[:, None] + delays_s[None, :], end[:, None])
+        n, w = phase.shape
+        ref = reference_at(frames, phase.reshape(-1), self.fps)
+        pos = ref["body_pos_w"].view(n, w, -1, 3) + self._env.scene.env_origins[:, None, None]
+        return frame_points(pos, ref["body_quat_w"].view(n, w, -1, 4), offset_pos, offset_quat)
 
     def motion_end(self, frames: torch.Tensor) -> torch.Tensor:
         """Last frame of the motion each frame index belongs to."""

@@ -1,4 +1,5 @@
-"""``humi train lowlevel`` and ``humi eval lowlevel``."""
+"""``humi train lowlevel``, ``humi train lowlevel-student``, ``humi export lowlevel``,
+``humi eval lowlevel`` and ``humi eval sim2sim``."""
 
 from __future__ import annotations
 
@@ -8,7 +9,9 @@ import json
 import sys
 from pathlib import Path
 
+from humi.cliutil import positive_float
 from humi.errors import HumiError
+from humi.robot import INTERFACES
 
 
 def add_train(sub: argparse._SubParsersAction) -> None:
@@ -33,6 +36,47 @@ def add_train(sub: argparse._SubParsersAction) -> None:
                    help="GPUs on this host (one worker each, torchrunx as mjlab does)")
     p.set_defaults(func=_run_train)
 
+    p = sub.add_parser(
+        "lowlevel-student",
+        help="distil a teacher checkpoint into the deployable keypoint student (DAgger)",
+        description="rsl-rl Distillation (DAgger: the student acts, the teacher labels) on "
+        "Humi-Tracking-G1 with the teacher's randomisation and variable speed. The student "
+        "sees 25 steps of joint positions, base velocities, projected gravity and actions, "
+        "and 10 keypoint waypoints over the next 2 s of the chosen interface (sighted "
+        "grippers: localized reference and deltas; blind pelvis/feet: displacement within "
+        "the chunk). Checkpoints model_<iteration>.pt in RUN_DIR carry the deployment "
+        "metadata; `humi export lowlevel` turns one into ONNX.",
+    )
+    p.add_argument("--teacher", type=Path, required=True, metavar="CKPT",
+                   help="a `humi train lowlevel` checkpoint (model_<iteration>.pt)")
+    p.add_argument("--motions", type=Path, required=True, metavar="DIR")
+    p.add_argument("--interface", choices=sorted(INTERFACES), default="ee_pelvis",
+                   help="keypoints the command carries (default: grippers and pelvis)")
+    p.add_argument("--num-envs", type=int, default=4096)
+    p.add_argument("--max-iterations", type=int, default=5_000)
+    p.add_argument("--device", default="auto", help="auto, cpu, cuda, cuda:1, ...")
+    p.add_argument("--out", type=Path, default=Path("runs/lowlevel_student"), metavar="RUN_DIR")
+    p.add_argument("--save-interval", type=int, default=500, metavar="ITERATIONS")
+    p.add_argument("--seed", type=int, default=42)
+    p.set_defaults(func=_run_train_student)
+
+
+def add_export(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "lowlevel",
+        help="export a student checkpoint to ONNX with its deployment metadata",
+        description="Writes the deterministic student (normaliser, MLP, mean action) as ONNX "
+        "(opset 18, batch 1). Metadata: joint_names, joint_stiffness, joint_damping, "
+        "default_joint_pos, action_scale (comma-separated, as mjlab's exporter records them) "
+        "and `humi` (JSON: observation layout and interface, action joints, gripper "
+        "transmission, keypoint offsets). Checks onnxruntime against torch on random "
+        "observations before it reports success.",
+    )
+    p.add_argument("--checkpoint", type=Path, required=True,
+                   help="a `humi train lowlevel-student` checkpoint")
+    p.add_argument("--out", type=Path, default=Path("policy.onnx"))
+    p.set_defaults(func=_run_export)
+
 
 def add_eval(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -49,6 +93,28 @@ def add_eval(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--max-steps", type=int, default=None, help="stop after N control steps")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_run_eval)
+
+    p = sub.add_parser(
+        "sim2sim",
+        help="run an exported student in plain MuJoCo (CPU) on motion files",
+        description="The G1 in plain MuJoCo on the CPU (not Warp): 200 Hz physics, the "
+        "policy's PD gains, 50 Hz control. An oracle high level publishes the motion's "
+        "keypoints as 5 Hz chunks; the deployment controller builds the student's "
+        "observation from the simulated sensors and those chunks. Reports the gripper TCP "
+        "error (mean, p95, mm; rotation, deg), pelvis drift and success without a fall.",
+    )
+    p.add_argument("--policy", type=Path, required=True, help="`humi export lowlevel`'s .onnx")
+    p.add_argument("--motions", type=Path, required=True, metavar="DIR",
+                   help="a directory of motion files, or one file")
+    p.add_argument("--max-seconds", type=positive_float, default=None,
+                   help="stop each motion after this long")
+    p.add_argument("--reference", choices=("target", "executed"), default="target",
+                   help="chunks relative to the previous chunk's target (the paper) or to "
+                   "the executed pose")
+    p.add_argument("--video", type=Path, default=None,
+                   help="also write an MP4 (needs an OpenGL backend, e.g. MUJOCO_GL=egl)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=_run_sim2sim)
 
 
 def _run_train(args: argparse.Namespace) -> int:
@@ -78,4 +144,51 @@ def _run_eval(args: argparse.Namespace) -> int:
               f"(p95 {result['ee_position_p95_mm']:.1f}), {result['ee_rotation_mean_deg']:.1f} "
               f"deg; MPJPE {result['mpjpe_mm']:.1f} mm; tracked to the end "
               f"{100 * result['tracked_to_end']:.0f}%")
+    return 0
+
+
+def _run_train_student(args: argparse.Namespace) -> int:
+    from humi.lowlevel.distill import StudentTrainConfig, train_student
+    from humi.lowlevel.student import StudentObservationConfig
+
+    if args.num_envs < 1 or args.max_iterations < 1:
+        raise HumiError("--num-envs and --max-iterations must be at least 1")
+    last = train_student(StudentTrainConfig(
+        teacher=str(args.teacher), motions=str(args.motions), out=str(args.out),
+        student=StudentObservationConfig(interface=args.interface), num_envs=args.num_envs,
+        max_iterations=args.max_iterations, device=args.device, seed=args.seed,
+        save_interval=args.save_interval))
+    print(f"distilled; checkpoint {last}")
+    return 0
+
+
+def _run_export(args: argparse.Namespace) -> int:
+    from humi.lowlevel.export import check_export, export_lowlevel
+
+    with contextlib.redirect_stdout(sys.stderr):
+        out = export_lowlevel(args.checkpoint, args.out)
+        worst = check_export(args.checkpoint, out)
+    print(f"wrote {out} (onnxruntime vs torch: max difference {worst:.1e})")
+    return 0
+
+
+def _run_sim2sim(args: argparse.Namespace) -> int:
+    from humi.lowlevel.sim2sim import evaluate_sim2sim
+
+    with contextlib.redirect_stdout(sys.stderr):
+        result = evaluate_sim2sim(args.policy, args.motions, max_seconds=args.max_seconds,
+                                  video=args.video, reference=args.reference)
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        for m in result["per_motion"]:
+            status = "ok" if m["success"] else f"fell at {m['fell_at_s']:.2f} s"
+            print(f"{m['motion']}: {m['seconds']:.1f} s, {status}, gripper TCP "
+                  f"{m['ee_position_mean_mm'] or float('nan'):.0f} mm, pelvis drift "
+                  f"{m['pelvis_drift_mm']:.0f} mm")
+        print(f"{result['motions']} motion(s): success {100 * result['success_rate']:.0f}%, "
+              f"gripper TCP {result['ee_position_mean_mm']:.1f} mm (p95 "
+              f"{result['ee_position_p95_mm']:.1f}), {result['ee_rotation_mean_deg']:.1f} deg")
+        if result["video"]:
+            print(f"video: {result['video']}")
     return 0

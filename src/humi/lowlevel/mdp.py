@@ -9,7 +9,6 @@ from __future__ import annotations
 import functools
 from typing import TYPE_CHECKING
 
-import numpy as np
 import torch
 from mjlab.utils.lab_api.math import (
     matrix_from_quat,
@@ -19,8 +18,10 @@ from mjlab.utils.lab_api.math import (
     quat_mul,
 )
 
+from humi.geometry_torch import frame_points
 from humi.lowlevel import rewards as r
 from humi.lowlevel.schedules import Curriculum, iteration
+from humi.lowlevel.student import StudentObservationConfig, keypoint_command
 
 if TYPE_CHECKING:
     from mjlab.envs import ManagerBasedRlEnv
@@ -35,17 +36,14 @@ a TCP on them would turn with every opening of the gripper."""
 
 @functools.cache
 def tcp_in_wrist_pitch() -> tuple[float, float, float]:
-    """The gripper TCP in ``*_wrist_pitch_link`` at wrist yaw zero: the yaw link's fixed
-    offset plus humi.robot's TCP offset in the yaw link (the model has no rotation between
-    the two links)."""
+    """The gripper TCP in ``*_wrist_pitch_link`` (humi.robot's keypoint link of the gripper;
+    the same on both sides)."""
     from humi.robot import default_robot
 
-    robot = default_robot()
-    body = robot.model.body("left_wrist_yaw_link")
-    if not np.allclose(body.quat, [1, 0, 0, 0]):
-        raise RuntimeError("the wrist-yaw link is rotated in its parent; update tcp_in_wrist_pitch")
-    offset = np.asarray(body.pos) + np.asarray(robot.config.gripper_tcp_offset)
-    return tuple(float(x) for x in offset)
+    links = default_robot().keypoint_links
+    if links["left_gripper"].link != END_EFFECTORS[0]:
+        raise RuntimeError("the gripper keypoint is not on the wrist-pitch link")
+    return links["left_gripper"].pos
 
 
 def _command(env: ManagerBasedRlEnv, name: str = "motion") -> HumiMotionCommand:
@@ -101,6 +99,50 @@ def body_ori_error(env: ManagerBasedRlEnv, command_name: str = "motion") -> torc
     angle = 2.0 * torch.atan2(delta[..., 1:].norm(dim=-1, keepdim=True), delta[..., :1])
     axis = delta[..., 1:] / delta[..., 1:].norm(dim=-1, keepdim=True).clamp(min=1e-9)
     return (axis * angle).flatten(1)
+
+
+@functools.cache
+def _keypoint_links(interface: str, body_names: tuple[str, ...], device: str
+                    ) -> tuple[tuple[int, ...], torch.Tensor, torch.Tensor]:
+    from humi.robot import default_robot
+
+    links = [default_robot().keypoint_links[k] for k in StudentObservationConfig(
+        interface=interface).keypoints]
+    missing = [k.link for k in links if k.link not in body_names]
+    if missing:
+        raise RuntimeError(f"keypoint links {missing} are not tracked by the motion command")
+    return (tuple(body_names.index(k.link) for k in links),
+            torch.tensor([k.pos for k in links], device=device),
+            torch.tensor([k.quat for k in links], device=device))
+
+
+def keypoint_poses(env: ManagerBasedRlEnv, interface: str, command_name: str = "motion"
+                   ) -> tuple[torch.Tensor, torch.Tensor]:
+    """The robot's keypoint poses ``(N, M, 3|4)``: its links (forward kinematics of its
+    joints on the real robot) with the keypoint offsets."""
+    cmd = _command(env, command_name)
+    idx, off_p, off_q = _keypoint_links(interface, tuple(cmd.cfg.body_names), str(cmd.device))
+    return frame_points(cmd.robot_body_pos_w[:, list(idx)], cmd.robot_body_quat_w[:, list(idx)],
+                        off_p, off_q)
+
+
+def student_keypoint_command(env: ManagerBasedRlEnv, interface: str = "ee_pelvis",
+                             waypoints: int = 10, horizon_s: float = 2.0,
+                             command_name: str = "motion") -> torch.Tensor:
+    """The student's command :math:`c_t` (:func:`humi.lowlevel.student.keypoint_command`)
+    from the motion's keypoint frames at the waypoint times of the reference timeline."""
+    config = StudentObservationConfig(interface=interface, waypoints=waypoints,
+                                      horizon_s=horizon_s, control_dt=env.step_dt)
+    cmd = _command(env, command_name)
+    idx, off_p, off_q = _keypoint_links(interface, tuple(cmd.cfg.body_names), str(cmd.device))
+    delays = torch.tensor([0.0, *config.waypoint_offsets_s], device=cmd.device,
+                          dtype=torch.float32)
+    ref_pos, ref_quat = cmd.keypoint_reference(idx, off_p, off_q, delays)
+    kp_pos, kp_quat = keypoint_poses(env, interface, command_name)
+    robot = env.scene["robot"]
+    return keypoint_command(config, ref_pos[:, 1:], ref_quat[:, 1:], ref_pos[:, 0],
+                            ref_quat[:, 0], kp_pos, kp_quat, robot.data.root_link_pos_w,
+                            robot.data.root_link_quat_w)
 
 
 # ------------------------------------------------------------------------- rewards

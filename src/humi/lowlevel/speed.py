@@ -18,6 +18,8 @@ import math
 
 import torch
 
+from humi.geometry_torch import quat_slerp
+
 SPEED_RANGE = (0.25, 1.25)
 RESET_SHIFT_S = 0.05
 
@@ -48,29 +50,15 @@ def reset_shift(n: int, generator: torch.Generator | None = None, device: str = 
     return ((2.0 * u - 1.0) * RESET_SHIFT_S).to(device)
 
 
-def _slerp(a: torch.Tensor, b: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
-    """Batched shortest-path slerp of wxyz quaternions, ``t`` broadcast over the last axis."""
-    dot = (a * b).sum(-1, keepdim=True)
-    b = torch.where(dot < 0, -b, b)
-    dot = dot.abs().clamp(max=1.0)
-    theta = torch.acos(dot)
-    small = theta < 1e-6
-    sin = torch.sin(theta).clamp(min=1e-12)
-    wa = torch.where(small, 1.0 - t, torch.sin((1.0 - t) * theta) / sin)
-    wb = torch.where(small, t, torch.sin(t * theta) / sin)
-    out = wa * a + wb * b
-    return out / out.norm(dim=-1, keepdim=True)
-
-
 def reference_at(motion: dict[str, torch.Tensor], phase: torch.Tensor, fps: float,
                  speed: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
     """The reference of each environment at its fractional ``phase`` (s), ``(N,)``.
 
-    ``motion`` holds one motion's frames: ``joint_pos``, ``joint_vel`` (T, J),
+    ``motion`` holds one motion's frames, any of ``joint_pos``, ``joint_vel`` (T, J),
     ``body_pos_w``, ``body_lin_vel_w``, ``body_ang_vel_w`` (T, B, 3), ``body_quat_w``
     (T, B, 4). Velocities are scaled by ``speed``.
     """
-    frames = motion["joint_pos"].shape[0]
+    frames = next(iter(motion.values())).shape[0]
     x = (phase * fps).clamp(0.0, frames - 1)
     lo = x.floor().long().clamp(max=frames - 1)
     hi = (lo + 1).clamp(max=frames - 1)
@@ -79,7 +67,7 @@ def reference_at(motion: dict[str, torch.Tensor], phase: torch.Tensor, fps: floa
     for key, value in motion.items():
         a, b = value[lo], value[hi]
         w = f.view(-1, *([1] * (a.ndim - 1)))
-        out[key] = _slerp(a, b, w) if key.endswith("quat_w") else (1 - w) * a + w * b
+        out[key] = quat_slerp(a, b, w) if key.endswith("quat_w") else (1 - w) * a + w * b
     if speed is not None:
         for key in ("joint_vel", "body_lin_vel_w", "body_ang_vel_w"):
             if key in out:

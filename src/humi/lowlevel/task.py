@@ -37,6 +37,7 @@ from mjlab.sensor import ContactMatch, ContactSensorCfg
 from mjlab.tasks.tracking import mdp as tracking_mdp
 from mjlab.tasks.tracking.config.g1.env_cfgs import unitree_g1_flat_tracking_env_cfg
 from mjlab.tasks.tracking.config.g1.rl_cfg import unitree_g1_tracking_ppo_runner_cfg
+from mjlab.utils.noise import UniformNoiseCfg as Unoise
 
 from humi.lowlevel import mdp
 from humi.lowlevel.command import HumiMotionCommandCfg
@@ -44,6 +45,8 @@ from humi.lowlevel.gripper import GripperActionCfg
 from humi.lowlevel.randomization import DomainRandomization
 from humi.lowlevel.rewards import WHOLE_BODY_SIGMA
 from humi.lowlevel.schedules import Curriculum
+from humi.lowlevel.student import STATE_TERMS as STUDENT_STATE_TERMS
+from humi.lowlevel.student import StudentObservationConfig
 
 TASK_ID = "Humi-Tracking-G1"
 PLAY_TASK_ID = "Humi-Tracking-G1-Play"
@@ -54,7 +57,10 @@ CONTACT_PENALISED = r"^(?!.*(ankle|knee|hip)).*_link$|^pelvis$"
 
 def humi_tracking_env_cfg(motions: str = "", play: bool = False,
                           randomization: DomainRandomization | None = None,
-                          curriculum: Curriculum | None = None):
+                          curriculum: Curriculum | None = None,
+                          student: StudentObservationConfig | None = None):
+    """The task's configuration; with ``student`` the observation groups are the student's
+    (``student``) and the teacher's (``actor``, as the teacher was trained), for DAgger."""
     dr_cfg = randomization or DomainRandomization()
     curriculum = curriculum or Curriculum()
     cfg = unitree_g1_flat_tracking_env_cfg(play=play)
@@ -105,6 +111,10 @@ def humi_tracking_env_cfg(motions: str = "", play: bool = False,
         "critic": ObservationGroupCfg(terms=teacher_terms(False), concatenate_terms=True,
                                       enable_corruption=False),
     }
+    if student is not None:
+        del cfg.observations["critic"]  # distillation has no value function
+        cfg.observations["student"] = ObservationGroupCfg(
+            terms=student_terms(student), concatenate_terms=True, enable_corruption=not play)
 
     contacts = ContactSensorCfg(
         name="undesired_contact",
@@ -168,6 +178,34 @@ def humi_tracking_env_cfg(motions: str = "", play: bool = False,
             params={"velocity_range": dict(dr_cfg.push_velocity), "asset_cfg": robot})
     cfg.events = events
     return cfg
+
+
+STUDENT_NOISE = {"joint_pos": 0.01, "base_lin_vel": 0.5, "base_ang_vel": 0.2,
+                 "projected_gravity": 0.05}
+"""Uniform noise half-widths on the student's proprioception: mjlab's G1 tracking policy's."""
+
+
+def student_terms(config: StudentObservationConfig) -> dict[str, ObservationTermCfg]:
+    """The student observation (:mod:`humi.lowlevel.student`): proprioception and actions
+    with ``config.history`` steps, then the keypoint command, in that order."""
+    h = config.history
+    sensor = {"base_lin_vel": "robot/imu_lin_vel", "base_ang_vel": "robot/imu_ang_vel"}
+    terms = {}
+    for name in STUDENT_STATE_TERMS:
+        noise = Unoise(n_min=-STUDENT_NOISE[name], n_max=STUDENT_NOISE[name])
+        if name in sensor:
+            terms[name] = ObservationTermCfg(func=envs_mdp.builtin_sensor, noise=noise,
+                                             params={"sensor_name": sensor[name]},
+                                             history_length=h)
+        else:
+            func = envs_mdp.joint_pos_rel if name == "joint_pos" else envs_mdp.projected_gravity
+            terms[name] = ObservationTermCfg(func=func, noise=noise, history_length=h)
+    terms["actions"] = ObservationTermCfg(func=envs_mdp.last_action, history_length=h)
+    terms["keypoint_command"] = ObservationTermCfg(
+        func=mdp.student_keypoint_command,
+        params={"interface": config.interface, "waypoints": config.waypoints,
+                "horizon_s": config.horizon_s})
+    return terms
 
 
 def _mass_scale_to_alpha(scale: tuple[float, float]) -> tuple[float, float]:

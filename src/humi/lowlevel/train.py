@@ -26,6 +26,7 @@ import torch
 
 from humi.devices import pick_device
 from humi.errors import HumiError
+from humi.lowlevel.student import StudentObservationConfig
 
 
 @dataclass
@@ -42,14 +43,16 @@ class LowLevelTrainConfig:
     """Above 1: one worker per GPU through torchrunx (mjlab's launcher), rsl-rl's DDP."""
 
 
-def _make_env(motions: str, num_envs: int, device: str, play: bool = False, seed: int = 42):
+def make_env(motions: str, num_envs: int, device: str, play: bool = False, seed: int = 42,
+             student: StudentObservationConfig | None = None):
+    """``Humi-Tracking-G1`` on ``motions``; with ``student``, the distillation variant."""
     from mjlab.envs import ManagerBasedRlEnv
 
     from humi.lowlevel.task import humi_tracking_env_cfg
 
     if not Path(motions).exists():
         raise HumiError(f"{motions}: no such motion directory or file")
-    cfg = humi_tracking_env_cfg(motions=str(motions), play=play)
+    cfg = humi_tracking_env_cfg(motions=str(motions), play=play, student=student)
     cfg.scene.num_envs = num_envs
     cfg.seed = seed
     return ManagerBasedRlEnv(cfg=cfg, device=device), cfg
@@ -97,7 +100,7 @@ def _train_one(config: LowLevelTrainConfig) -> Path:
     from humi.lowlevel.task import humi_tracking_rl_cfg
 
     device = str(pick_device(config.device))
-    env, _ = _make_env(config.motions, config.num_envs, device, seed=config.seed)
+    env, _ = make_env(config.motions, config.num_envs, device, seed=config.seed)
     agent = humi_tracking_rl_cfg()
     agent.seed = config.seed
     agent.max_iterations = config.max_iterations
@@ -140,7 +143,7 @@ def evaluate_lowlevel(checkpoint: str | Path, motions: str, device: str = "cpu",
     count = len(library) if library is not None else 1
     device = str(pick_device(device))
     with contextlib.redirect_stdout(sys.stderr):
-        env, _ = _make_env(motions, num_envs or count, device, play=True)
+        env, _ = make_env(motions, num_envs or count, device, play=True)
     agent = humi_tracking_rl_cfg()
     agent.logger = "tensorboard"
     wrapped = RslRlVecEnvWrapper(env, clip_actions=agent.clip_actions)

@@ -4,6 +4,7 @@ from humi.robot.g1 import (
     BLIND_KEYPOINTS,
     DEFAULT_GRIPPER_TCP_OFFSET,
     GRIPPER_JOINT_NAMES,
+    INTERFACES,
     KEYPOINT_NAMES,
     NATURAL_POSTURE,
     SIGHTED_KEYPOINTS,
@@ -11,6 +12,7 @@ from humi.robot.g1 import (
     G1Robot,
     GripperTransmission,
     KeypointFrame,
+    KeypointLink,
     default_robot,
     mjlab_g1_xml_path,
 )
@@ -19,6 +21,7 @@ __all__ = [
     "BLIND_KEYPOINTS",
     "DEFAULT_GRIPPER_TCP_OFFSET",
     "GRIPPER_JOINT_NAMES",
+    "INTERFACES",
     "KEYPOINT_NAMES",
     "NATURAL_POSTURE",
     "SIGHTED_KEYPOINTS",
@@ -26,6 +29,7 @@ __all__ = [
     "G1Robot",
     "GripperTransmission",
     "KeypointFrame",
+    "KeypointLink",
     "default_robot",
     "mjlab_g1_xml_path",
 ]

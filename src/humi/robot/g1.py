@@ -35,6 +35,14 @@ BLIND_KEYPOINTS: tuple[str, ...] = ("pelvis", "left_foot", "right_foot")
 
 GRIPPER_JOINT_NAMES: tuple[str, ...] = ("left_wrist_yaw_joint", "right_wrist_yaw_joint")
 
+INTERFACES: dict[str, tuple[str, ...]] = {
+    "ee": ("left_gripper", "right_gripper"),
+    "ee_pelvis": ("pelvis", "left_gripper", "right_gripper"),
+    "ee_pelvis_feet": KEYPOINT_NAMES,
+}
+"""The keypoint sets the hierarchy can command (the paper's interfaces); ``ee_pelvis``, the
+grippers and the base, is the paper's default."""
+
 # Default gripper TCP: 0.15 m along +x of *_wrist_yaw_link. +x is the forearm axis in the G1
 # model (the stock palm site sits at 0.08 m on it). The UMI-style gripper bolts onto the
 # wrist-yaw flange through the original screw interface and keeps UMI's finger geometry, so
@@ -80,6 +88,18 @@ class KeypointFrame:
     name: str
     frame_name: str
     frame_type: str  # "body" or "site", as mink's FrameTask expects
+
+
+@dataclass(frozen=True)
+class KeypointLink:
+    """A keypoint as a rigid offset from a link whose pose does not depend on the grippers:
+    the gripper TCPs hang off ``*_wrist_yaw_link``, whose yaw is the gripper drive, so they
+    are expressed in the wrist-pitch link at yaw zero (what the IK's reference holds)."""
+
+    name: str
+    link: str
+    pos: tuple[float, float, float]
+    quat: tuple[float, float, float, float]
 
 
 @dataclass(frozen=True)
@@ -163,6 +183,33 @@ class G1Robot:
     @property
     def keypoint_names(self) -> tuple[str, ...]:
         return tuple(k.name for k in self.keypoints)
+
+    @functools.cached_property
+    def keypoint_links(self) -> dict[str, KeypointLink]:
+        """Every keypoint as a :class:`KeypointLink`; a frame on a gripper link moves to the
+        link's parent (the gripper joint at zero, whose axis passes through the parent)."""
+        m = self.model
+        gripper_children = {m.body(m.jnt_bodyid[m.joint(j).id]).name for j in
+                            GRIPPER_JOINT_NAMES}
+        out = {}
+        for kp in self.keypoints:
+            if kp.frame_type == "body":
+                body = m.body(kp.frame_name)
+                pos, quat = np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])
+            else:
+                site = m.site(kp.frame_name)
+                body = m.body(site.bodyid[0])
+                pos, quat = np.array(site.pos, float), np.array(site.quat, float)
+            if body.name in gripper_children:
+                rot = np.empty(9)
+                mujoco.mju_quat2Mat(rot, body.quat)
+                pos = np.asarray(body.pos) + rot.reshape(3, 3) @ pos
+                composed = np.empty(4)
+                mujoco.mju_mulQuat(composed, body.quat, quat)
+                quat, body = composed, m.body(body.parentid[0])
+            out[kp.name] = KeypointLink(kp.name, body.name, tuple(float(x) for x in pos),
+                                        tuple(float(x) for x in quat))
+        return out
 
     def joint_pos_to_qpos(
         self, joint_pos: np.ndarray, base_pos: np.ndarray, base_quat: np.ndarray

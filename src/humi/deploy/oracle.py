@@ -1,0 +1,112 @@
+"""The oracle high level: a recorded demonstration's keypoints replayed as action chunks.
+
+A perfect high-level policy would output, at each 5 Hz tick, the demonstration's next
+``H`` keypoint poses *relative to the chunk's reference* (that is what it is trained on:
+:func:`humi.highlevel.actions.encode_chunk` against the demonstration pose at the chunk
+start). :class:`OracleChunker` produces exactly that and decodes it against the deployment
+reference (:class:`humi.highlevel.actions.ChunkReference`: the previous chunk's scheduled
+target, or the executed pose for the ablation), so the whole hierarchy runs, and its
+reference bookkeeping is exercised, without a trained vision policy.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from humi.datasets import Motion
+from humi.errors import HumiError
+from humi.geometry import interpolate_poses, quat_multiply, quat_rotate
+from humi.highlevel.actions import (
+    ActionConfig,
+    Chunk,
+    ChunkReference,
+    chunk_times,
+    decode_chunk,
+    encode_chunk,
+)
+from humi.robot import BLIND_KEYPOINTS, default_robot
+
+
+@dataclass
+class Demonstration:
+    """Keypoint poses and gripper widths of a demonstration on its own clock (0 at start)."""
+
+    time: np.ndarray
+    keypoints: tuple[str, ...]
+    pos: np.ndarray
+    """(T, K, 3)"""
+    quat: np.ndarray
+    """(T, K, 4) wxyz"""
+    widths: np.ndarray
+    """(T, 2) m"""
+
+    @property
+    def duration(self) -> float:
+        return float(self.time[-1] - self.time[0])
+
+    @classmethod
+    def from_motion(cls, motion: Motion, keypoints: tuple[str, ...]) -> Demonstration:
+        """The keypoint frames of a low-level motion's reference robot (its links with the
+        keypoint offsets), as training's command sees them."""
+        links = default_robot().keypoint_links
+        pos, quat = [], []
+        for k in keypoints:
+            link = links[k]
+            b = motion.body_names.index(link.link)
+            p, q = motion.body_pos_w[:, b], motion.body_quat_w[:, b]
+            pos.append(p + quat_rotate(q, np.asarray(link.pos)))
+            quat.append(quat_multiply(q, np.asarray(link.quat)))
+        widths = (motion.gripper_width if motion.gripper_width is not None
+                  else np.zeros((motion.num_frames, 2)))
+        return cls(motion.time, tuple(keypoints), np.stack(pos, 1), np.stack(quat, 1),
+                   np.asarray(widths, float))
+
+    def sample(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Poses ``(n, K, 3|4)`` and widths ``(n, 2)`` at times ``t``, held at the ends."""
+        t = np.clip(np.atleast_1d(np.asarray(t, float)), self.time[0], self.time[-1])
+        valid = np.ones(len(self.time), bool)
+        pos = np.empty((len(t), len(self.keypoints), 3))
+        quat = np.empty((len(t), len(self.keypoints), 4))
+        for k in range(len(self.keypoints)):
+            pos[:, k], quat[:, k], ok = interpolate_poses(
+                self.time, self.pos[:, k], self.quat[:, k], valid, t, max_gap=np.inf)
+            if not ok.all():
+                raise HumiError("demonstration interpolation failed")
+        widths = np.stack([np.interp(t, self.time, self.widths[:, i]) for i in range(2)], -1)
+        return pos, quat, widths
+
+
+class OracleChunker:
+    """Chunks a perfect high-level policy would publish at time ``t`` (demonstration clock)."""
+
+    def __init__(self, demo: Demonstration, config: ActionConfig | None = None,
+                 reference: str = "target") -> None:
+        self.config = config or ActionConfig(keypoints=demo.keypoints)
+        missing = [k for k in self.config.keypoints if k not in demo.keypoints]
+        if missing:
+            raise HumiError(f"the demonstration has no {missing}")
+        self.index = [demo.keypoints.index(k) for k in self.config.keypoints]
+        self.demo = demo
+        self.reference = ChunkReference(reference)
+
+    def chunk(self, t: float, executed_pos: np.ndarray, executed_quat: np.ndarray,
+              clock_offset: float = 0.0) -> Chunk:
+        """The chunk due at ``t``; ``executed_*`` ``(K, 3|4)`` the robot's keypoints now;
+        ``clock_offset`` maps demonstration time to the shared clock."""
+        times = chunk_times(t, self.config)
+        now_pos, now_quat, _ = self.demo.sample([t])
+        pos, quat, widths = self.demo.sample(times)
+        k = self.index
+        actions = encode_chunk(pos[:, k], quat[:, k], widths, now_pos[0, k], now_quat[0, k])
+        ref_pos, ref_quat = self.reference.reference(t + clock_offset, executed_pos,
+                                                     executed_quat)
+        abs_pos, abs_quat, abs_widths = decode_chunk(actions, ref_pos, ref_quat)
+        chunk = Chunk(time=times + clock_offset, keypoints=self.config.keypoints, pos=abs_pos,
+                      quat=abs_quat, widths=abs_widths, reference_pos=np.asarray(ref_pos),
+                      reference_quat=np.asarray(ref_quat),
+                      blind=np.array([kp in BLIND_KEYPOINTS for kp in self.config.keypoints]),
+                      start=t + clock_offset)
+        self.reference.update(chunk)
+        return chunk

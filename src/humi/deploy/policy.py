@@ -1,0 +1,42 @@
+"""The exported low-level student on onnxruntime, with its deployment metadata."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from humi.errors import HumiError
+from humi.lowlevel.export import read_onnx_metadata
+
+
+class OnnxPolicy:
+    """``actions = policy(observation)`` for one robot, single-threaded (the 50 Hz loop
+    must not compete with the rest of the robot computer for cores)."""
+
+    def __init__(self, path: str | Path, threads: int = 1) -> None:
+        import onnxruntime as ort
+
+        self.path = Path(path)
+        self.metadata = read_onnx_metadata(self.path)
+        options = ort.SessionOptions()
+        options.intra_op_num_threads = threads
+        options.inter_op_num_threads = 1
+        try:
+            self.session = ort.InferenceSession(str(self.path), options,
+                                                providers=["CPUExecutionProvider"])
+        except Exception as exc:  # onnxruntime raises its own exception types
+            raise HumiError(f"{self.path}: onnxruntime cannot load it ({exc})") from None
+        inputs = self.session.get_inputs()
+        self.input_name = inputs[0].name
+        self.obs_dim = int(self.metadata["observation"]["dim"])
+        if int(inputs[0].shape[-1]) != self.obs_dim:
+            raise HumiError(f"{self.path}: the graph takes {inputs[0].shape[-1]} numbers, the "
+                            f"metadata says {self.obs_dim}")
+        self.num_actions = len(self.metadata["action_joint_names"])
+
+    def __call__(self, observation: np.ndarray) -> np.ndarray:
+        obs = np.asarray(observation, np.float32).reshape(1, self.obs_dim)
+        if not np.all(np.isfinite(obs)):
+            raise HumiError("non-finite observation; refusing to run the policy on it")
+        return self.session.run(None, {self.input_name: obs})[0][0]

@@ -1,0 +1,123 @@
+"""A simulated G1 in plain MuJoCo on the CPU (not MuJoCo Warp): the sim-to-sim check and
+the deployment runtime's ``sim`` backend.
+
+The model is the one training simulates, compiled by mjlab's scene builder from the task's
+own scene (robot, flat terrain) and solver options (200 Hz, implicit-fast, Newton), then
+stepped with ``mujoco.mj_step``. The joints are driven by MuJoCo position actuators whose
+gains are set from the policy's metadata (stiffness, damping), as the real robot's built-in
+PD is: :math:`\\tau = k_p (q^* - q) - k_d \\dot q`, clipped to the actuators' force range.
+One control step holds the targets for ``decimation`` physics steps (4: 50 Hz control).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import sys
+
+import mujoco
+import numpy as np
+
+from humi.deploy.controller import RobotState
+from humi.errors import HumiError
+
+PREFIX = "robot/"
+
+
+def compile_task_model() -> tuple[mujoco.MjModel, int]:
+    """The training scene (one robot on flat ground) as a CPU ``MjModel``, and the
+    decimation."""
+    from mjlab.scene import Scene
+
+    from humi.lowlevel.task import humi_tracking_env_cfg
+
+    cfg = humi_tracking_env_cfg(play=True)
+    cfg.scene.num_envs = 1
+    cfg.scene.sensors = ()  # contact sensors are for rewards, not for control
+    with contextlib.redirect_stdout(sys.stderr):
+        model = Scene(cfg.scene, "cpu").compile()
+    cfg.sim.mujoco.apply(model)
+    return model, cfg.decimation
+
+
+class SimulatedG1:
+    """One G1, stepped at the physics rate, read as the real robot is (:class:`RobotState`)."""
+
+    def __init__(self, joint_names: list[str], stiffness: np.ndarray | None = None,
+                 damping: np.ndarray | None = None) -> None:
+        self.model, self.decimation = compile_task_model()
+        m = self.model
+        self.data = mujoco.MjData(m)
+        self.joint_names = list(joint_names)
+        try:
+            joints = [m.joint(PREFIX + n) for n in self.joint_names]
+        except KeyError as exc:
+            raise HumiError(f"the simulated G1 has no joint {exc}") from None
+        self.qpos_adr = np.array([j.qposadr[0] for j in joints])
+        self.dof_adr = np.array([j.dofadr[0] for j in joints])
+        by_joint = {int(m.actuator_trnid[a, 0]): a for a in range(m.nu)}
+        self.actuator = np.array([by_joint[j.id] for j in joints])
+        if stiffness is not None:
+            self.set_gains(np.asarray(stiffness, float), np.asarray(damping, float))
+        self.pelvis = m.body(PREFIX + "pelvis").id
+        self._imu_lin = m.sensor(PREFIX + "imu_lin_vel")
+        self._imu_ang = m.sensor(PREFIX + "imu_ang_vel")
+        self.physics_dt = float(m.opt.timestep)
+        self.control_dt = self.physics_dt * self.decimation
+        self._renderer = None
+
+    def set_gains(self, stiffness: np.ndarray, damping: np.ndarray) -> None:
+        """Position actuators with :math:`k_p`, :math:`k_d` per joint."""
+        m = self.model
+        for i, a in enumerate(self.actuator):
+            m.actuator_gainprm[a, 0] = stiffness[i]
+            m.actuator_biasprm[a, 1] = -stiffness[i]
+            m.actuator_biasprm[a, 2] = -damping[i]
+
+    def reset(self, joint_pos: np.ndarray, base_pos: np.ndarray, base_quat: np.ndarray,
+              joint_vel: np.ndarray | None = None) -> None:
+        d = self.data
+        mujoco.mj_resetData(self.model, d)
+        d.qpos[:3] = base_pos
+        d.qpos[3:7] = base_quat
+        d.qpos[self.qpos_adr] = joint_pos
+        if joint_vel is not None:
+            d.qvel[self.dof_adr] = joint_vel
+        d.ctrl[self.actuator] = joint_pos
+        mujoco.mj_forward(self.model, d)
+
+    def step(self, joint_targets: np.ndarray) -> None:
+        """Hold ``joint_targets`` for one control step."""
+        self.data.ctrl[self.actuator] = joint_targets
+        for _ in range(self.decimation):
+            mujoco.mj_step(self.model, self.data)
+
+    @property
+    def time(self) -> float:
+        return float(self.data.time)
+
+    def state(self, time: float | None = None) -> RobotState:
+        d = self.data
+        return RobotState(
+            time=self.time if time is None else time,
+            joint_pos=d.qpos[self.qpos_adr].copy(), joint_vel=d.qvel[self.dof_adr].copy(),
+            imu_lin_vel=d.sensordata[self._imu_lin.adr[0]:self._imu_lin.adr[0] + 3].copy(),
+            imu_ang_vel=d.sensordata[self._imu_ang.adr[0]:self._imu_ang.adr[0] + 3].copy(),
+            base_pos=d.xpos[self.pelvis].copy(), base_quat=d.xquat[self.pelvis].copy())
+
+    def render(self, width: int = 640, height: int = 480) -> np.ndarray | None:
+        """An RGB frame following the pelvis, or None where no GL backend works."""
+        if self._renderer is False:
+            return None
+        if self._renderer is None:
+            try:
+                self._renderer = mujoco.Renderer(self.model, height, width)
+            except Exception as exc:  # no EGL/OSMesa/GLFW: MuJoCo raises various errors
+                print(f"humi: no GL backend for video ({exc}); rendering skipped",
+                      file=sys.stderr)
+                self._renderer = False
+                return None
+            self._camera = mujoco.MjvCamera()
+            self._camera.distance, self._camera.elevation, self._camera.azimuth = 3.0, -15, 135
+        self._camera.lookat[:] = self.data.xpos[self.pelvis]
+        self._renderer.update_scene(self.data, self._camera)
+        return self._renderer.render()

@@ -1,0 +1,134 @@
+"""``humi export lowlevel``: the distilled student as an ONNX file the robot runs.
+
+The graph is rsl-rl's deterministic student (observation normaliser, MLP, mean action),
+exported with torch's TorchScript-based exporter at opset 18 as mjlab does, with a batch
+axis of 1 (the robot runs one). Its metadata holds, as mjlab's exporter records them,
+``joint_names``, ``joint_stiffness``, ``joint_damping``, ``default_joint_pos`` and
+``action_scale`` (comma-separated), and under ``humi`` the whole deployment description as
+JSON (:func:`humi.lowlevel.distill.deployment_metadata`): the observation layout and
+interface, the action joints, the gripper transmission, the keypoint offsets.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import json
+import sys
+from pathlib import Path
+
+import torch
+
+from humi.errors import HumiError
+from humi.lowlevel.distill import POLICY_SCHEMA
+
+MJLAB_KEYS = ("joint_names", "joint_stiffness", "joint_damping", "default_joint_pos",
+              "action_scale")
+
+
+def load_student(checkpoint: str | Path):
+    """The student ``MLPModel`` of a distillation checkpoint (CPU, eval mode) and its
+    deployment metadata."""
+    from rsl_rl.models import MLPModel
+    from tensordict import TensorDict
+
+    path = Path(checkpoint)
+    if not path.is_file():
+        raise HumiError(f"{path}: no such checkpoint")
+    try:
+        saved = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as exc:  # torch raises many types for a file that is not a checkpoint
+        raise HumiError(f"{path}: not a torch checkpoint ({exc})") from None
+    meta = (saved.get("infos") or {}).get("humi") if isinstance(saved, dict) else None
+    if not meta or "student_state_dict" not in saved:
+        raise HumiError(f"{path}: not a humi student checkpoint (train one with `humi train "
+                        "lowlevel-student`; a teacher checkpoint has no student)")
+    if meta.get("schema") != POLICY_SCHEMA:
+        raise HumiError(f"{path}: metadata schema {meta.get('schema')!r}, expected "
+                        f"{POLICY_SCHEMA!r}")
+    cfg = copy.deepcopy(meta["model"])
+    cfg.pop("class_name", None)
+    cfg["hidden_dims"] = tuple(cfg["hidden_dims"])
+    obs = TensorDict({"student": torch.zeros(1, meta["observation"]["dim"])}, batch_size=[1])
+    with contextlib.redirect_stdout(sys.stderr):
+        model = MLPModel(obs, {"student": ["student"]}, "student",
+                         len(meta["action_joint_names"]), **cfg)
+    model.load_state_dict(saved["student_state_dict"])
+    model.eval()
+    return model, meta
+
+
+def export_lowlevel(checkpoint: str | Path, out: str | Path) -> Path:
+    """Write the student of ``checkpoint`` to ``out`` (.onnx) with its metadata."""
+    import onnx
+
+    model, meta = load_student(checkpoint)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    graph = model.as_onnx(verbose=False).to("cpu").eval()
+    tmp = out.with_name(out.name + ".tmp")
+    torch.onnx.export(graph, graph.get_dummy_inputs(), str(tmp), export_params=True,
+                      opset_version=18, input_names=["obs"], output_names=["actions"],
+                      dynamic_axes={}, dynamo=False)
+    proto = onnx.load(str(tmp))
+    for key, value in onnx_metadata_entries(meta).items():
+        entry = proto.metadata_props.add()
+        entry.key, entry.value = key, value
+    onnx.save(proto, str(tmp))
+    tmp.replace(out)
+    return out
+
+
+def onnx_metadata_entries(meta: dict) -> dict[str, str]:
+    """mjlab's comma-separated keys (full precision here) and humi's JSON."""
+    entries = {}
+    for key in MJLAB_KEYS:
+        value = meta[key]
+        entries[key] = ",".join(v if isinstance(v, str) else repr(float(v)) for v in value)
+    entries["humi"] = json.dumps(meta)
+    return entries
+
+
+def read_onnx_metadata(path: str | Path) -> dict:
+    """The ``humi`` metadata of an exported policy."""
+    import onnx
+
+    path = Path(path)
+    if not path.is_file():
+        raise HumiError(f"{path}: no such policy file")
+    try:
+        proto = onnx.load(str(path), load_external_data=False)
+    except Exception as exc:  # protobuf's DecodeError and friends
+        raise HumiError(f"{path}: not an ONNX model ({exc})") from None
+    props = {p.key: p.value for p in proto.metadata_props}
+    if "humi" not in props:
+        raise HumiError(f"{path}: an ONNX model without humi metadata (export it with "
+                        "`humi export lowlevel`)")
+    meta = json.loads(props["humi"])
+    if meta.get("schema") != POLICY_SCHEMA:
+        raise HumiError(f"{path}: metadata schema {meta.get('schema')!r}, expected "
+                        f"{POLICY_SCHEMA!r}")
+    return meta
+
+
+def check_export(checkpoint: str | Path, onnx_path: str | Path, samples: int = 8,
+                 seed: int = 0) -> float:
+    """Largest difference between onnxruntime and the torch student on random observations
+    (normal, scaled like the normaliser's inputs); raises above 1e-5."""
+    import numpy as np
+    import onnxruntime as ort
+    from tensordict import TensorDict
+
+    model, meta = load_student(checkpoint)
+    session = ort.InferenceSession(str(onnx_path), providers=["CPUExecutionProvider"])
+    rng = np.random.default_rng(seed)
+    worst = 0.0
+    for _ in range(samples):
+        x = rng.normal(size=(1, meta["observation"]["dim"])).astype(np.float32)
+        a = session.run(None, {session.get_inputs()[0].name: x})[0]
+        with torch.no_grad():
+            b = model(TensorDict({"student": torch.from_numpy(x)}, batch_size=[1])).numpy()
+        worst = max(worst, float(np.abs(a - b).max()))
+    if worst > 1e-5:
+        raise HumiError(f"{onnx_path}: onnxruntime differs from torch by {worst:.2e} (> 1e-5)")
+    return worst

@@ -1,0 +1,166 @@
+r"""The student's observation (paper appendix, "Observation"): the same numbers in training
+(mjlab, batched), in sim-to-sim evaluation and on the robot.
+
+.. math:: O^{stu}_t = [\,s_{t-24:t},\; a_{t-25:t-1},\; c_t\,],\qquad
+          s = [\,q - q_0,\; v,\; \omega,\; g\,]
+
+a 25-step history (oldest first) of joint positions relative to the default pose, base
+linear and angular velocity (the pelvis IMU site, its own frame) and gravity projected into
+the pelvis frame, and of the last 25 actions. The command :math:`c_t` holds 10 waypoints
+:math:`t_k = t + k\,\Delta t`, :math:`\Delta t = \lfloor 2 / (10\,\delta t) \rfloor\,\delta t`
+= 0.2 s at :math:`\delta t` = 0.02 s, for each keypoint of the interface, waypoint-major:
+
+* **sighted** (grippers), 15 numbers: the localized reference
+  :math:`R_b^\top (p^{ref}_{t_k} - p_b)` and the first two columns of
+  :math:`R_b^\top R^{ref}_{t_k}`, then the deltas to the current pose
+  :math:`R_b^\top (p^{ref}_{t_k} - p_t)` and :math:`R_b^\top \log(R^{ref}_{t_k} R_t^\top)`;
+  :math:`(p_b, R_b)` is the robot's pelvis, which the robot knows from its pelvis tracker.
+* **blind** (pelvis, feet), 6 numbers: the displacement from the keypoint's *reference* at
+  :math:`t`, in that reference's frame, :math:`R^{ref\top}_t (p^{ref}_{t_k} - p^{ref}_t)`
+  and :math:`\log(R^{ref\top}_t R^{ref}_{t_k})`: relative within each chunk, independent
+  of where the chunk is in the world.
+
+Nothing here reads privileged state: the inputs are the robot's proprioception, its pelvis
+pose and keypoint poses (forward kinematics of its joint angles), and the keypoint reference
+(the high-level chunk at deployment, the motion's keypoint frames in training).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from humi.errors import HumiError
+from humi.geometry_torch import (
+    quat_conj,
+    quat_mul,
+    quat_rotate_inverse,
+    quat_to_matrix,
+    quat_to_rotvec,
+)
+from humi.robot import INTERFACES, SIGHTED_KEYPOINTS
+
+SIGHTED_DIM = 15
+BLIND_DIM = 6
+STATE_TERMS: tuple[str, ...] = ("joint_pos", "base_lin_vel", "base_ang_vel",
+                                "projected_gravity")
+"""The state terms of the history, in observation order (then ``actions``, then
+``keypoint_command``)."""
+
+
+@dataclass(frozen=True)
+class StudentObservationConfig:
+    interface: str = "ee_pelvis"
+    """Which keypoints the command carries: ``ee``, ``ee_pelvis`` (default), ``ee_pelvis_feet``."""
+    history: int = 25
+    waypoints: int = 10
+    horizon_s: float = 2.0
+    control_dt: float = 0.02
+
+    def __post_init__(self) -> None:
+        if self.interface not in INTERFACES:
+            raise HumiError(f"unknown interface {self.interface!r}; use one of "
+                            f"{sorted(INTERFACES)}")
+        if self.history < 1 or self.waypoints < 1:
+            raise HumiError("history and waypoints must be at least 1")
+
+    @property
+    def keypoints(self) -> tuple[str, ...]:
+        return INTERFACES[self.interface]
+
+    @property
+    def sighted(self) -> tuple[bool, ...]:
+        return tuple(k in SIGHTED_KEYPOINTS for k in self.keypoints)
+
+    @property
+    def waypoint_step_s(self) -> float:
+        """:math:`\\Delta t`, a whole number of control steps."""
+        steps = math.floor(self.horizon_s / (self.waypoints * self.control_dt) + 1e-9)
+        return max(steps, 1) * self.control_dt
+
+    @property
+    def waypoint_offsets_s(self) -> np.ndarray:
+        """:math:`t_k - t`, k = 1..waypoints."""
+        return np.arange(1, self.waypoints + 1) * self.waypoint_step_s
+
+    @property
+    def command_dim(self) -> int:
+        per = sum(SIGHTED_DIM if s else BLIND_DIM for s in self.sighted)
+        return self.waypoints * per
+
+    def layout(self, num_joints: int, num_actions: int) -> list[tuple[str, int]]:
+        """``(term, size)`` in observation order; history terms include all their steps."""
+        state = {"joint_pos": num_joints, "base_lin_vel": 3, "base_ang_vel": 3,
+                 "projected_gravity": 3}
+        terms = [(name, self.history * state[name]) for name in STATE_TERMS]
+        terms.append(("actions", self.history * num_actions))
+        terms.append(("keypoint_command", self.command_dim))
+        return terms
+
+
+def keypoint_command(config: StudentObservationConfig, ref_pos: torch.Tensor,
+                     ref_quat: torch.Tensor, ref_now_pos: torch.Tensor,
+                     ref_now_quat: torch.Tensor, kp_pos: torch.Tensor, kp_quat: torch.Tensor,
+                     base_pos: torch.Tensor, base_quat: torch.Tensor) -> torch.Tensor:
+    """The command :math:`c_t`, ``(N, command_dim)``.
+
+    Args:
+        ref_pos, ref_quat: ``(N, W, M, 3|4)`` the reference keypoint poses at the W
+            waypoint times, keypoints in ``config.keypoints`` order.
+        ref_now_pos, ref_now_quat: ``(N, M, 3|4)`` the reference at the current time.
+        kp_pos, kp_quat: ``(N, M, 3|4)`` the robot's keypoint poses now.
+        base_pos, base_quat: ``(N, 3|4)`` the robot's pelvis pose.
+    """
+    n, w, m = ref_pos.shape[:3]
+    if m != len(config.keypoints) or w != config.waypoints:
+        raise HumiError(f"reference has {w} waypoints x {m} keypoints; the config wants "
+                        f"{config.waypoints} x {len(config.keypoints)}")
+    qb = base_quat[:, None, None, :].expand(n, w, m, 4)
+    local_pos = quat_rotate_inverse(qb, ref_pos - base_pos[:, None, None, :])
+    local_rot = quat_to_matrix(quat_mul(quat_conj(qb), ref_quat))[..., :2].flatten(-2)
+    delta_pos = quat_rotate_inverse(qb, ref_pos - kp_pos[:, None])
+    delta_rot = quat_rotate_inverse(
+        qb, quat_to_rotvec(quat_mul(ref_quat, quat_conj(kp_quat[:, None].expand_as(ref_quat)))))
+    sighted = torch.cat([local_pos, local_rot, delta_pos, delta_rot], dim=-1)  # (N, W, M, 15)
+
+    q_now = ref_now_quat[:, None].expand_as(ref_quat)
+    blind_pos = quat_rotate_inverse(q_now, ref_pos - ref_now_pos[:, None])
+    blind_rot = quat_to_rotvec(quat_mul(quat_conj(q_now), ref_quat))
+    blind = torch.cat([blind_pos, blind_rot], dim=-1)  # (N, W, M, 6)
+
+    parts = [sighted[:, :, i] if s else blind[:, :, i] for i, s in enumerate(config.sighted)]
+    return torch.cat(parts, dim=-1).reshape(n, -1)
+
+
+class ObservationHistory:
+    """Per-term histories in mjlab's order: each term's steps oldest first, terms one after
+    another; the first push after a reset fills every step with that value (mjlab's
+    ``CircularBuffer`` backfill)."""
+
+    def __init__(self, sizes: dict[str, int], length: int) -> None:
+        self.sizes = dict(sizes)
+        self.length = length
+        self._buffers: dict[str, np.ndarray] | None = None
+
+    def reset(self) -> None:
+        self._buffers = None
+
+    def push(self, values: dict[str, np.ndarray]) -> None:
+        if set(values) != set(self.sizes):
+            raise HumiError(f"history terms {sorted(values)}; expected {sorted(self.sizes)}")
+        arrays = {k: np.asarray(values[k], np.float32).reshape(self.sizes[k]) for k in values}
+        if self._buffers is None:
+            self._buffers = {k: np.repeat(v[None], self.length, 0) for k, v in arrays.items()}
+            return
+        for k, v in arrays.items():
+            buf = self._buffers[k]
+            buf[:-1] = buf[1:]
+            buf[-1] = v
+
+    def flat(self, order: tuple[str, ...]) -> np.ndarray:
+        if self._buffers is None:
+            raise HumiError("the observation history is empty: push a state first")
+        return np.concatenate([self._buffers[k].reshape(-1) for k in order])
