@@ -81,7 +81,7 @@ def add_export(sub: argparse._SubParsersAction) -> None:
 def add_eval(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "lowlevel",
-        help="tracking error of a teacher checkpoint on motion files",
+        help="tracking error of a teacher or student checkpoint on motion files (mjlab)",
         description="Each motion tracked once from its first frame by the deterministic "
         "policy in the play variant (no pushes or reset noise, speed 1): gripper TCP "
         "position (mm) and rotation (deg) error, mean and p95, whole-body MPJPE (mm) and the "

@@ -8,7 +8,8 @@ settings). TensorBoard logs and ``model_<iteration>.pt`` checkpoints go to ``RUN
 step counter). ``gpus > 1`` launches one worker per GPU the way mjlab's own launcher does
 (torchrunx; rsl-rl's runner does the all-reduce).
 
-``humi eval lowlevel`` runs a checkpoint's policy deterministically in the play variant
+``humi eval lowlevel`` runs a checkpoint's policy (the teacher's, or a distilled student's on
+its own observation) deterministically in the play variant
 (no pushes, no reset noise, every motion from its first frame, speed 1) and reports the
 gripper TCP position and rotation errors, the whole-body MPJPE and the fraction of motions
 tracked to their end without a termination.
@@ -122,6 +123,17 @@ def _train_one(config: LowLevelTrainConfig) -> Path:
     return last
 
 
+def _student_metadata(checkpoint: Path) -> dict | None:
+    """A student checkpoint's deployment metadata; None for a teacher checkpoint."""
+    try:
+        saved = torch.load(checkpoint, map_location="cpu", weights_only=False)
+    except Exception as exc:  # torch raises many types for a file that is not a checkpoint
+        raise HumiError(f"{checkpoint}: not a torch checkpoint ({exc})") from None
+    if isinstance(saved, dict) and "student_state_dict" in saved:
+        return (saved.get("infos") or {}).get("humi")
+    return None
+
+
 def latest_checkpoint(run_dir: Path) -> Path | None:
     found = sorted(run_dir.glob("model_*.pt"), key=lambda p: int(p.stem.split("_")[1]))
     return found[-1] if found else None
@@ -142,20 +154,33 @@ def evaluate_lowlevel(checkpoint: str | Path, motions: str, device: str = "cpu",
     library = MotionLibrary(motions) if Path(motions).is_dir() else None
     count = len(library) if library is not None else 1
     device = str(pick_device(device))
+    student_meta = _student_metadata(checkpoint)
+    student = None
+    if student_meta is not None:
+        obs = student_meta["observation"]
+        student = StudentObservationConfig(
+            interface=obs["interface"], history=obs["history"], waypoints=obs["waypoints"],
+            horizon_s=obs["horizon_s"], control_dt=obs["control_dt"])
     with contextlib.redirect_stdout(sys.stderr):
-        env, _ = make_env(motions, num_envs or count, device, play=True)
+        env, _ = make_env(motions, num_envs or count, device, play=True, student=student)
     agent = humi_tracking_rl_cfg()
     agent.logger = "tensorboard"
     wrapped = RslRlVecEnvWrapper(env, clip_actions=agent.clip_actions)
-    # rsl-rl prints the networks on stdout; keep stdout for the result (--json).
-    with contextlib.redirect_stdout(sys.stderr):
-        runner = MjlabOnPolicyRunner(wrapped, asdict(agent), None, device)
-        try:
-            runner.load(str(checkpoint), map_location=device)
-        except Exception as exc:  # torch/rsl-rl raise many types for a wrong file
-            raise HumiError(f"{checkpoint}: not a Humi-Tracking-G1 checkpoint ({exc})"
-                            ) from None
-    policy = runner.get_inference_policy(device=device)
+    if student is not None:
+        from humi.lowlevel.export import load_student
+
+        model, _ = load_student(checkpoint)
+        policy = model.to(device)
+    else:
+        # rsl-rl prints the networks on stdout; keep stdout for the result (--json).
+        with contextlib.redirect_stdout(sys.stderr):
+            runner = MjlabOnPolicyRunner(wrapped, asdict(agent), None, device)
+            try:
+                runner.load(str(checkpoint), map_location=device)
+            except Exception as exc:  # torch/rsl-rl raise many types for a wrong file
+                raise HumiError(f"{checkpoint}: not a Humi-Tracking-G1 checkpoint ({exc})"
+                                ) from None
+        policy = runner.get_inference_policy(device=device)
     cmd = env.command_manager.get_term("motion")
     # Environment i tracks motion i % count from its first frame.
     cmd = env.command_manager.get_term("motion")
@@ -189,7 +214,8 @@ def evaluate_lowlevel(checkpoint: str | Path, motions: str, device: str = "cpu",
     pe = np.concatenate(pos_err) if pos_err else np.zeros(1)
     re = np.degrees(np.concatenate(rot_err)) if rot_err else np.zeros(1)
     mp = np.concatenate(mpjpe) if mpjpe else np.zeros(1)
-    return {"checkpoint": str(checkpoint), "motions": count,
+    return {"checkpoint": str(checkpoint), "policy": "student" if student else "teacher",
+            "motions": count,
             "ee_position_mean_mm": float(1000 * pe.mean()),
             "ee_position_p95_mm": float(1000 * np.percentile(pe, 95)),
             "ee_rotation_mean_deg": float(re.mean()),
