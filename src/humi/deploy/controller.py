@@ -72,6 +72,36 @@ class ControlOutput:
     observation: np.ndarray
 
 
+class KeypointKinematics:
+    """The robot's keypoint poses from its joint angles at its pelvis pose: MuJoCo forward
+    kinematics of the G1 model and the keypoints' link offsets."""
+
+    def __init__(self, keypoints: tuple[str, ...], links: dict[str, dict] | None = None,
+                 robot: G1Robot | None = None) -> None:
+        self.robot = robot or default_robot()
+        if links is None:
+            from dataclasses import asdict
+
+            links = {k: asdict(v) for k, v in self.robot.keypoint_links.items()}
+        chosen = [links[k] for k in keypoints]
+        self.keypoints = tuple(keypoints)
+        self._link_ids = [self.robot.model.body(k["link"]).id for k in chosen]
+        self._offset_pos = torch.tensor([k["pos"] for k in chosen], dtype=torch.float64)
+        self._offset_quat = torch.tensor([k["quat"] for k in chosen], dtype=torch.float64)
+        self._data = mujoco.MjData(self.robot.model)
+
+    def poses(self, state: RobotState) -> tuple[np.ndarray, np.ndarray]:
+        """``(M, 3)`` positions and ``(M, 4)`` wxyz rotations in the world."""
+        d = self._data
+        d.qpos[:] = self.robot.joint_pos_to_qpos(state.joint_pos, state.base_pos,
+                                                 state.base_quat)
+        mujoco.mj_kinematics(self.robot.model, d)
+        pos, quat = frame_points(torch.from_numpy(d.xpos[self._link_ids].copy()),
+                                 torch.from_numpy(d.xquat[self._link_ids].copy()),
+                                 self._offset_pos, self._offset_quat)
+        return pos.numpy(), quat.numpy()
+
+
 class LowLevelController:
     """One robot's student policy and observation state."""
 
@@ -108,11 +138,8 @@ class LowLevelController:
                  "projected_gravity": 3, "actions": len(self.action_index)}
         self.history = ObservationHistory(sizes, self.config.history)
         self._order = (*STATE_TERMS, "actions")
-        links = [meta["keypoint_links"][k] for k in self.config.keypoints]
-        self._link_ids = [self.robot.model.body(k["link"]).id for k in links]
-        self._offset_pos = torch.tensor([k["pos"] for k in links], dtype=torch.float64)
-        self._offset_quat = torch.tensor([k["quat"] for k in links], dtype=torch.float64)
-        self._data = mujoco.MjData(self.robot.model)
+        self.kinematics = KeypointKinematics(self.config.keypoints, meta["keypoint_links"],
+                                             self.robot)
         self._offsets = np.concatenate([[0.0], self.config.waypoint_offsets_s])
         self.last_action = np.zeros(len(self.action_index))
 
@@ -121,15 +148,8 @@ class LowLevelController:
         self.last_action = np.zeros(len(self.action_index))
 
     def keypoint_poses(self, state: RobotState) -> tuple[np.ndarray, np.ndarray]:
-        """The robot's ``(M, 3)``/``(M, 4)`` keypoints: forward kinematics at its pelvis."""
-        d = self._data
-        d.qpos[:] = self.robot.joint_pos_to_qpos(state.joint_pos, state.base_pos,
-                                                 state.base_quat)
-        mujoco.mj_kinematics(self.robot.model, d)
-        pos, quat = frame_points(torch.from_numpy(d.xpos[self._link_ids].copy()),
-                                 torch.from_numpy(d.xquat[self._link_ids].copy()),
-                                 self._offset_pos, self._offset_quat)
-        return pos.numpy(), quat.numpy()
+        """The robot's ``(M, 3)``/``(M, 4)`` keypoints of the policy's interface."""
+        return self.kinematics.poses(state)
 
     def observation(self, state: RobotState, chunk: Chunk) -> np.ndarray:
         """Push the state into the history and return the full observation."""

@@ -47,17 +47,31 @@ class Demonstration:
         return float(self.time[-1] - self.time[0])
 
     @classmethod
-    def from_motion(cls, motion: Motion, keypoints: tuple[str, ...]) -> Demonstration:
-        """The keypoint frames of a low-level motion's reference robot (its links with the
-        keypoint offsets), as training's command sees them."""
+    def from_motion(cls, motion: Motion, keypoints: tuple[str, ...],
+                    source: str = "reference") -> Demonstration:
+        """A motion's keypoints: with ``source="reference"`` the keypoint frames of its
+        reference robot (links with the keypoint offsets, as training's command sees them);
+        with ``"targets"`` the demonstrator's calibrated keypoints the IK was given (what a
+        high-level policy learns to predict), the reference where a target is invalid."""
+        if source not in ("reference", "targets"):
+            raise HumiError(f"keypoint source {source!r}: use 'reference' or 'targets'")
         links = default_robot().keypoint_links
         pos, quat = [], []
         for k in keypoints:
             link = links[k]
             b = motion.body_names.index(link.link)
             p, q = motion.body_pos_w[:, b], motion.body_quat_w[:, b]
-            pos.append(p + quat_rotate(q, np.asarray(link.pos)))
-            quat.append(quat_multiply(q, np.asarray(link.quat)))
+            p, q = p + quat_rotate(q, np.asarray(link.pos)), quat_multiply(q, np.asarray(
+                link.quat))
+            if source == "targets" and motion.keypoint_pos_w is not None and \
+                    k in motion.keypoint_names:
+                i = motion.keypoint_names.index(k)
+                ok = (np.ones(motion.num_frames, bool) if motion.keypoint_valid is None
+                      else np.asarray(motion.keypoint_valid[:, i], bool))
+                p, q = p.copy(), q.copy()
+                p[ok], q[ok] = motion.keypoint_pos_w[ok, i], motion.keypoint_quat_w[ok, i]
+            pos.append(p)
+            quat.append(q)
         widths = (motion.gripper_width if motion.gripper_width is not None
                   else np.zeros((motion.num_frames, 2)))
         return cls(motion.time, tuple(keypoints), np.stack(pos, 1), np.stack(quat, 1),
@@ -82,7 +96,11 @@ class OracleChunker:
     """Chunks a perfect high-level policy would publish at time ``t`` (demonstration clock)."""
 
     def __init__(self, demo: Demonstration, config: ActionConfig | None = None,
-                 reference: str = "target") -> None:
+                 reference: str = "target", blind_drift: tuple[float, float, float] = (0, 0, 0)
+                 ) -> None:
+        """``blind_drift`` (m/s) emulates a policy's open-loop drift on the blind keypoints:
+        their predicted positions wander by ``blind_drift * t`` (the paper's pelvis-height
+        drift); the sighted ones stay anchored, as cameras keep them."""
         self.config = config or ActionConfig(keypoints=demo.keypoints)
         missing = [k for k in self.config.keypoints if k not in demo.keypoints]
         if missing:
@@ -90,6 +108,8 @@ class OracleChunker:
         self.index = [demo.keypoints.index(k) for k in self.config.keypoints]
         self.demo = demo
         self.reference = ChunkReference(reference)
+        self.blind = np.array([kp in BLIND_KEYPOINTS for kp in self.config.keypoints])
+        self.blind_drift = np.asarray(blind_drift, float)
 
     def chunk(self, t: float, executed_pos: np.ndarray, executed_quat: np.ndarray,
               clock_offset: float = 0.0) -> Chunk:
@@ -99,6 +119,11 @@ class OracleChunker:
         now_pos, now_quat, _ = self.demo.sample([t])
         pos, quat, widths = self.demo.sample(times)
         k = self.index
+        if np.any(self.blind_drift):
+            pos, now_pos = pos.copy(), now_pos.copy()
+            drifting = np.asarray(k)[self.blind]
+            pos[:, drifting] += times[:, None, None] * self.blind_drift
+            now_pos[:, drifting] += t * self.blind_drift
         actions = encode_chunk(pos[:, k], quat[:, k], widths, now_pos[0, k], now_quat[0, k])
         ref_pos, ref_quat = self.reference.reference(t + clock_offset, executed_pos,
                                                      executed_quat)
@@ -106,7 +131,7 @@ class OracleChunker:
         chunk = Chunk(time=times + clock_offset, keypoints=self.config.keypoints, pos=abs_pos,
                       quat=abs_quat, widths=abs_widths, reference_pos=np.asarray(ref_pos),
                       reference_quat=np.asarray(ref_quat),
-                      blind=np.array([kp in BLIND_KEYPOINTS for kp in self.config.keypoints]),
+                      blind=self.blind,
                       start=t + clock_offset)
         self.reference.update(chunk)
         return chunk

@@ -1,0 +1,156 @@
+"""What the 50 Hz loop drives: a simulated G1 or the real one, behind one interface.
+
+A backend ``read(now)`` returns the :class:`~humi.deploy.controller.RobotState` and
+``send(targets, kp, kd)`` commands joint position targets with PD gains for the next control
+period. ``sim`` advances the plain-MuJoCo G1 by one control period per ``send`` (the loop
+paces it to the wall clock); ``unitree`` publishes ``rt/lowcmd`` and reads ``rt/lowstate``
+through Unitree's SDK (PyPI ``unitree-sdk2``, the ``unitree`` extra).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from typing import Protocol
+
+import numpy as np
+
+from humi.deploy.controller import RobotState
+from humi.errors import HumiError
+
+
+class Backend(Protocol):
+    joint_names: list[str]
+
+    def read(self, now: float) -> RobotState: ...
+
+    def send(self, targets: np.ndarray, kp: np.ndarray, kd: np.ndarray) -> None: ...
+
+    def close(self) -> None: ...
+
+
+class SimBackend:
+    """The plain-MuJoCo G1 (:class:`humi.deploy.sim.SimulatedG1`), gains as commanded."""
+
+    def __init__(self, sim, joint_pos: np.ndarray, base_pos: np.ndarray,
+                 base_quat: np.ndarray) -> None:
+        self.sim = sim
+        self.joint_names = sim.joint_names
+        sim.reset(joint_pos, base_pos, base_quat)
+        self._gains: tuple[np.ndarray, np.ndarray] | None = None
+
+    def read(self, now: float) -> RobotState:
+        return self.sim.state(time=now)
+
+    def send(self, targets: np.ndarray, kp: np.ndarray, kd: np.ndarray) -> None:
+        if self._gains is None or not (np.array_equal(self._gains[0], kp)
+                                       and np.array_equal(self._gains[1], kd)):
+            self.sim.set_gains(kp, kd)
+            self._gains = (np.array(kp), np.array(kd))
+        self.sim.step(targets)
+
+    def close(self) -> None:
+        pass
+
+
+PoseSource = Callable[[], tuple[np.ndarray, np.ndarray]]
+"""Returns the pelvis position (3,) and wxyz orientation (4,) in the world (the pelvis
+tracker, in the floor tracker's z = 0 frame)."""
+
+
+class UnitreeBackend:
+    """The real G1 over DDS: Unitree's motion mode released first, then ``rt/lowcmd``
+    (PR mode, every motor enabled, CRC) and ``rt/lowstate`` (motors and the pelvis IMU).
+
+    The student also needs the pelvis pose in the world, which the robot does not know: the
+    pelvis tracker provides it (``pose_source``), and its finite difference, smoothed and
+    rotated into the pelvis frame, is the base linear velocity. Not run in this project (no
+    robot, no SDK in the test environment).
+    """
+
+    def __init__(self, joint_names: list[str], network_interface: str,
+                 pose_source: PoseSource, velocity_smoothing: float = 0.2) -> None:
+        try:
+            from unitree_sdk2py.comm.motion_switcher.motion_switcher_client import (
+                MotionSwitcherClient,
+            )
+            from unitree_sdk2py.core.channel import (
+                ChannelFactoryInitialize,
+                ChannelPublisher,
+                ChannelSubscriber,
+            )
+            from unitree_sdk2py.idl.default import unitree_hg_msg_dds__LowCmd_
+            from unitree_sdk2py.idl.unitree_hg.msg.dds_ import LowCmd_, LowState_
+            from unitree_sdk2py.utils.crc import CRC
+        except ImportError as exc:
+            raise HumiError(f"the unitree backend needs Unitree's SDK: pip install "
+                            f"'humi[unitree]' ({exc})") from None
+        self.joint_names = list(joint_names)
+        self.pose_source = pose_source
+        self.alpha = velocity_smoothing
+        ChannelFactoryInitialize(0, network_interface)
+        switcher = MotionSwitcherClient()
+        switcher.SetTimeout(5.0)
+        switcher.Init()
+        for _ in range(20):  # release Unitree's locomotion so low-level commands take effect
+            _, result = switcher.CheckMode()
+            if not result or not result.get("name"):
+                break
+            switcher.ReleaseMode()
+            time.sleep(0.5)
+        else:
+            raise HumiError("Unitree's motion mode did not release; stop it from the app")
+        self._crc = CRC()
+        self._cmd = unitree_hg_msg_dds__LowCmd_()
+        self._lock = threading.Lock()
+        self._low_state = None
+        self._publisher = ChannelPublisher("rt/lowcmd", LowCmd_)
+        self._publisher.Init()
+        self._subscriber = ChannelSubscriber("rt/lowstate", LowState_)
+        self._subscriber.Init(self._on_state, 10)
+        deadline = time.monotonic() + 3.0
+        while self._low_state is None:
+            if time.monotonic() > deadline:
+                raise HumiError("no rt/lowstate from the robot in 3 s (network interface?)")
+            time.sleep(0.01)
+        self._last_pose: tuple[float, np.ndarray] | None = None
+        self._velocity = np.zeros(3)
+
+    def _on_state(self, message) -> None:
+        with self._lock:
+            self._low_state = message
+
+    def read(self, now: float) -> RobotState:
+        from humi.geometry import quat_conjugate, quat_rotate
+
+        with self._lock:
+            low = self._low_state
+        n = len(self.joint_names)
+        q = np.array([low.motor_state[i].q for i in range(n)])
+        dq = np.array([low.motor_state[i].dq for i in range(n)])
+        gyro = np.array(low.imu_state.gyroscope, float)
+        pos, quat = self.pose_source()
+        if self._last_pose is not None and now > self._last_pose[0]:
+            raw = (pos - self._last_pose[1]) / (now - self._last_pose[0])
+            self._velocity = (1 - self.alpha) * self._velocity + self.alpha * raw
+        self._last_pose = (now, np.array(pos, float))
+        return RobotState(time=now, joint_pos=q, joint_vel=dq,
+                          imu_lin_vel=quat_rotate(quat_conjugate(quat), self._velocity),
+                          imu_ang_vel=gyro, base_pos=np.asarray(pos, float),
+                          base_quat=np.asarray(quat, float))
+
+    def send(self, targets: np.ndarray, kp: np.ndarray, kd: np.ndarray) -> None:
+        cmd = self._cmd
+        with self._lock:
+            cmd.mode_machine = self._low_state.mode_machine
+        cmd.mode_pr = 0  # pitch/roll ankle mode, the order of the MJCF joints
+        for i in range(len(self.joint_names)):
+            m = cmd.motor_cmd[i]
+            m.mode, m.q, m.dq, m.tau = 1, float(targets[i]), 0.0, 0.0
+            m.kp, m.kd = float(kp[i]), float(kd[i])
+        cmd.crc = self._crc.Crc(cmd)
+        self._publisher.Write(cmd)
+
+    def close(self) -> None:
+        pass
