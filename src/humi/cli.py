@@ -13,6 +13,7 @@ from pathlib import Path
 from humi import __version__
 from humi.capture import commands as capture_commands
 from humi.cliutil import positive_float
+from humi.deploy import commands as deploy_commands
 from humi.errors import HumiError
 from humi.highlevel import commands as highlevel_commands
 from humi.lowlevel import commands as lowlevel_commands
@@ -117,10 +118,12 @@ def build_parser() -> argparse.ArgumentParser:
     highlevel_commands.add_train(train_sub)
     lowlevel_commands.add_train(train_sub)
     evaluate = sub.add_parser("eval", help="evaluate a trained policy (highlevel, lowlevel, "
-                              "sim2sim)")
+                              "sim2sim, hierarchy)")
     eval_sub = evaluate.add_subparsers(dest="eval_command", metavar="POLICY")
     highlevel_commands.add_eval(eval_sub)
     lowlevel_commands.add_eval(eval_sub)
+    deploy_commands.add_eval(eval_sub)
+    deploy_commands.add_commands(sub)
     export = sub.add_parser("export", help="export a trained policy for deployment (lowlevel)")
     export_sub = export.add_subparsers(dest="export_command", metavar="POLICY")
     lowlevel_commands.add_export(export_sub)

@@ -43,6 +43,10 @@ class SimBackend:
     def read(self, now: float) -> RobotState:
         return self.sim.state(time=now)
 
+    def idle(self) -> None:
+        """Before the first resume the simulated robot hangs still (no physics step), as a
+        real one waits on its gantry."""
+
     def send(self, targets: np.ndarray, kp: np.ndarray, kd: np.ndarray) -> None:
         if self._gains is None or not (np.array_equal(self._gains[0], kp)
                                        and np.array_equal(self._gains[1], kd)):

@@ -111,9 +111,7 @@ class LowLevelController:
         self.policy = policy
         meta = policy.metadata
         obs = meta["observation"]
-        self.config = StudentObservationConfig(
-            interface=obs["interface"], history=obs["history"], waypoints=obs["waypoints"],
-            horizon_s=obs["horizon_s"], control_dt=obs["control_dt"])
+        self.config = StudentObservationConfig.from_metadata(obs)
         self.robot = robot or default_robot()
         names = list(meta["joint_names"])
         if names != list(self.robot.joint_names):

@@ -10,12 +10,20 @@ is dropped and counted (a stale chunk is worth less than a late control step).
 inbox (every message schema-checked by :func:`humi.deploy.protocol.decode` and sequence-
 gated; rejects are logged, never executed), reads the backend, checks safety, runs the
 controller on the latest chunk and sends the targets with the policy's PD gains. It starts
-in ``waiting`` (holding its posture) and runs only after a ``resume`` command with a fresh
-chunk and heartbeat. Any of these puts it in ``hold`` and logs why: no heartbeat for
-``heartbeat_timeout_s`` (0.25 s), the chunk's start older than ``max_chunk_age_s`` (1 s), a
-joint past its limits, a non-finite action. Hold is a damped posture: the joint targets blend
-from where the robot is to the policy's default stance over ``hold_blend_s`` with the
-damping raised ``hold_damping_scale`` times. Only a new ``resume`` leaves it.
+in ``waiting`` and runs only after a ``resume`` command with a fresh chunk and heartbeat.
+Any of these puts it in ``hold`` and logs why: no heartbeat for ``heartbeat_timeout_s``
+(0.2 s), the chunk's start older than ``max_chunk_age_s`` (1 s), a joint past its limits, a
+non-finite action. Only a new ``resume`` leaves the hold.
+
+The hold is the student standing still: it keeps balancing on a stationary command (every
+keypoint held where the robot has it at that moment, zero displacement for the blind ones),
+because a humanoid on joint PD alone falls over (measured: the G1 in the default stance
+collapses within 3 s even with 8 times the policy's gains). Only when the policy itself is
+the fault (a non-finite action, a joint past its limits) does the node fall back to a
+damped posture: targets blended from where the robot is to the default stance over
+``hold_blend_s``, damping raised ``hold_damping_scale`` times. While ``waiting`` for the
+first resume the robot holds its posture on PD (the simulated one hangs still, as on a
+gantry).
 
 **High-level node** (:class:`HighLevelNode`, on the workstation, 5 Hz): a clock handshake
 (the robot's clock is the shared clock), then heartbeats at 20 Hz and a chunk every 0.2 s
@@ -96,6 +104,10 @@ class RobotLink:
             except self._zmq.Again:
                 return out
 
+    def wait(self, timeout_s: float) -> bool:
+        """Block until a message is waiting or ``timeout_s`` passes."""
+        return bool(self.inbox.poll(max(0, int(timeout_s * 1000))))
+
     def send(self, data: bytes) -> None:
         try:
             self.outbox.send(data, self._zmq.NOBLOCK)
@@ -156,7 +168,7 @@ class EventLog:
         self._file = open(self.path, "w", buffering=1) if self.path else None  # noqa: SIM115
 
     def write(self, record: dict) -> None:
-        if record.get("event") not in (None, "tick"):
+        if record.get("event") not in (None, "tick", "overrun"):
             print(f"humi deploy: {record['event']}: {record.get('reason', '')}".rstrip(": "),
                   file=sys.stderr)
         if self._file is not None and (self.ticks or record.get("event") != "tick"):
@@ -169,7 +181,8 @@ class EventLog:
 
 @dataclass
 class SafetyConfig:
-    heartbeat_timeout_s: float = 0.25
+    heartbeat_timeout_s: float = 0.2
+    """Four missed heartbeats at 20 Hz: a hold within 0.22 s of the last one."""
     max_chunk_age_s: float = 1.0
     """A chunk made longer ago than this is stale (its source has stopped)."""
     joint_limit_margin: float = 0.02
@@ -181,15 +194,21 @@ class SafetyConfig:
 @dataclass
 class LoopStats:
     periods: list[float] = field(default_factory=list)
+    """Tick start to tick start, s (one fewer than the ticks)."""
     compute: list[float] = field(default_factory=list)
+    modes: list[str] = field(default_factory=list)
+    """The mode each period ended in."""
 
-    def summary(self, rate: float) -> dict:
-        p = np.asarray(self.periods) * 1e3
-        c = np.asarray(self.compute) * 1e3
+    def summary(self, rate: float, mode: str | None = None) -> dict:
+        """Period jitter (|period - 1/rate|) and compute time, of the periods that ended in
+        ``mode`` (all by default)."""
+        keep = np.array([mode is None or m == mode for m in self.modes], bool)
+        p = np.asarray(self.periods)[keep[:len(self.periods)]] * 1e3
+        c = np.asarray(self.compute)[keep[:len(self.compute)]] * 1e3
         if len(p) == 0:
             return {"ticks": 0}
         jitter = np.abs(p - 1e3 / rate)
-        return {"ticks": len(p) + 1, "period_mean_ms": float(p.mean()),
+        return {"periods": len(p), "period_mean_ms": float(p.mean()),
                 "jitter_p50_ms": float(np.percentile(jitter, 50)),
                 "jitter_p99_ms": float(np.percentile(jitter, 99)),
                 "jitter_max_ms": float(jitter.max()),
@@ -210,6 +229,9 @@ class LowLevelNode:
         self.log = log or EventLog(None)
         self.clock = clock
         self.mode, self.reason = "waiting", "no resume command yet"
+        self.hold_kind = ""
+        """``stand`` (the policy on a stationary command) or ``posture`` (damped PD)."""
+        self._stand_chunk: Chunk | None = None
         self.chunk: Chunk | None = None
         self.session: int | None = None
         self.gate = SequenceGate()
@@ -274,13 +296,7 @@ class LowLevelNode:
         start = self.chunk.start if self.chunk.start is not None else self.chunk.time[0]
         if now - start > s.max_chunk_age_s:
             return f"stale chunk ({now - start:.2f} s old)"
-        c = self.controller
-        over = (state.joint_pos < c.lower - s.joint_limit_margin) | (
-            state.joint_pos > c.upper + s.joint_limit_margin)
-        if over.any():
-            names = [c.joint_names[i] for i in np.flatnonzero(over)]
-            return f"joint limit excursion: {', '.join(names)}"
-        return None
+        return self._excursion(state)
 
     def resume(self, now: float) -> None:
         state = self._last_state
@@ -292,13 +308,27 @@ class LowLevelNode:
         self.mode, self.reason = "run", ""
         self.log.write({"t": now, "event": "resume", "reason": "resume commanded"})
 
-    def hold(self, now: float, reason: str) -> None:
-        if self.mode == "hold":
+    def hold(self, now: float, reason: str, kind: str = "stand") -> None:
+        """Enter (or, for ``posture``, escalate) the safe hold."""
+        if self.mode == "hold" and (self.hold_kind == "posture" or kind == "stand"):
             return
-        self.mode, self.reason = "hold", reason
+        self.mode, self.reason, self.hold_kind = "hold", reason, kind
         self._hold_from = None
         self._hold_since = now
-        self.log.write({"t": now, "event": "hold", "reason": reason})
+        self._stand_chunk = None
+        self.log.write({"t": now, "event": "hold", "reason": reason, "kind": kind})
+
+    def _stand(self, now: float, state: RobotState) -> Chunk:
+        """A chunk that holds every keypoint where the robot has it now, forever."""
+        if self._stand_chunk is None:
+            pos, quat = self.controller.keypoint_poses(state)
+            widths = (self.chunk.widths_at(now) if self.chunk is not None
+                      else np.zeros((1, 2)))
+            self._stand_chunk = Chunk(
+                time=np.array([now + 0.05]), keypoints=self.controller.config.keypoints,
+                pos=pos[None], quat=quat[None], widths=widths, reference_pos=pos,
+                reference_quat=quat, start=now)
+        return self._stand_chunk
 
     def _hold_targets(self, now: float, state: RobotState) -> tuple[np.ndarray, np.ndarray]:
         c = self.controller
@@ -324,21 +354,52 @@ class LowLevelNode:
         if self.mode == "run":
             why = self.fault(now, state)
             if why is None:
-                out = c.step(state, self.chunk)
-                if np.all(np.isfinite(out.joint_targets)):
-                    self.backend.send(out.joint_targets, c.stiffness, c.damping)
-                else:
-                    why = "non-finite action"
-            if why is not None:
-                self.hold(now, why)
-        if self.mode != "run":
+                if self._drive(state, self.chunk):
+                    return self._report(now, state)
+            else:  # the robot's own state at fault: no stand-in-place on it
+                self.hold(now, why, "stand" if self._excursion(state) is None else "posture")
+        if self.mode == "hold" and self.hold_kind == "stand":
+            excursion = self._excursion(state)
+            if excursion is None and self._drive(state, self._stand(now, state)):
+                return self._report(now, state)
+            self.hold(now, excursion or "non-finite action", "posture")
+        if self.mode == "waiting" and hasattr(self.backend, "idle"):
+            self.backend.idle()
+        else:
             targets, damping = self._hold_targets(now, state)
             self.backend.send(targets, c.stiffness, damping)
+        self._report(now, state)
+
+    def _drive(self, state: RobotState, chunk: Chunk) -> bool:
+        """One policy step on ``chunk``; False (nothing sent) for a non-finite action."""
+        c = self.controller
+        out = c.step(state, chunk)
+        if not np.all(np.isfinite(out.joint_targets)):
+            if self.mode == "run":
+                self.hold(state.time, "non-finite action", "posture")
+            return False
+        self.backend.send(out.joint_targets, c.stiffness, c.damping)
+        return True
+
+    def _excursion(self, state: RobotState) -> str | None:
+        """A fault of the robot's own state (no stand-in-place on it)."""
+        if not (np.all(np.isfinite(state.base_pos)) and np.all(np.isfinite(state.base_quat))):
+            return "pelvis tracking lost"
+        if not np.all(np.isfinite(state.joint_pos)):
+            return "non-finite joint state"
+        c, margin = self.controller, self.safety.joint_limit_margin
+        over = (state.joint_pos < c.lower - margin) | (state.joint_pos > c.upper + margin)
+        if over.any():
+            return "joint limit excursion: " + ", ".join(c.joint_names[i] for i in
+                                                          np.flatnonzero(over))
+        return None
+
+    def _report(self, now: float, state: RobotState) -> None:
         self._seq += 1
         if self.link is not None:
             self.link.send(encode(StateMessage(self._seq, self.clock(), state, self.mode,
                                                self.reason, session=self.session or 0)))
-        self.log.write({"t": now, "event": "tick", "mode": self.mode,
+        self.log.write({"t": now, "event": "tick", "mode": self.mode, "hold": self.hold_kind,
                         "pelvis": [round(float(x), 4) for x in state.base_pos]})
 
     def run(self, duration_s: float | None = None, rate: float = 50.0,
@@ -350,13 +411,20 @@ class LowLevelNode:
         while duration_s is None or self.clock() - start < duration_s:
             if stop is not None and stop():
                 break
-            # Sleep most of the wait, then spin the last half millisecond (sleep overshoots).
+            # Wait on the inbox for most of the period (messages are handled on arrival, so
+            # clock replies carry their true times); the last 2 ms only sleep, then spin the
+            # last millisecond, so no message handling or oversleep delays the tick.
             while (remaining := next_tick - self.clock()) > 0:
-                if remaining > 6e-4:
-                    time.sleep(remaining - 5e-4)
+                if remaining > 2e-3 and self.link is not None:
+                    if self.link.wait(remaining - 2e-3):
+                        for data in self.link.receive():
+                            self.receive(data, self.clock())
+                elif remaining > 1e-3:
+                    time.sleep(remaining - 1e-3)
             now = self.clock()
             if last is not None:
                 self.stats.periods.append(now - last)
+                self.stats.modes.append(self.mode)
             last = now
             self.tick(now)
             self.stats.compute.append(self.clock() - now)

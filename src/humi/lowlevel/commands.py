@@ -52,6 +52,9 @@ def add_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--motions", type=Path, required=True, metavar="DIR")
     p.add_argument("--interface", choices=sorted(INTERFACES), default="ee_pelvis",
                    help="keypoints the command carries (default: grippers and pelvis)")
+    p.add_argument("--absolute-blind", action="store_true",
+                   help="the paper's ablation: blind keypoints tracked in the world frame "
+                   "instead of relative within the chunk")
     p.add_argument("--num-envs", type=int, default=4096)
     p.add_argument("--max-iterations", type=int, default=5_000)
     p.add_argument("--device", default="auto", help="auto, cpu, cuda, cuda:1, ...")
@@ -155,7 +158,10 @@ def _run_train_student(args: argparse.Namespace) -> int:
         raise HumiError("--num-envs and --max-iterations must be at least 1")
     last = train_student(StudentTrainConfig(
         teacher=str(args.teacher), motions=str(args.motions), out=str(args.out),
-        student=StudentObservationConfig(interface=args.interface), num_envs=args.num_envs,
+        student=StudentObservationConfig(
+            interface=args.interface,
+            blind_mode="absolute" if args.absolute_blind else "relative"),
+        num_envs=args.num_envs,
         max_iterations=args.max_iterations, device=args.device, seed=args.seed,
         save_interval=args.save_interval))
     print(f"distilled; checkpoint {last}")

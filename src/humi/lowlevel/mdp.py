@@ -128,11 +128,13 @@ def keypoint_poses(env: ManagerBasedRlEnv, interface: str, command_name: str = "
 
 def student_keypoint_command(env: ManagerBasedRlEnv, interface: str = "ee_pelvis",
                              waypoints: int = 10, horizon_s: float = 2.0,
-                             command_name: str = "motion") -> torch.Tensor:
+                             blind_mode: str = "relative", command_name: str = "motion"
+                             ) -> torch.Tensor:
     """The student's command :math:`c_t` (:func:`humi.lowlevel.student.keypoint_command`)
     from the motion's keypoint frames at the waypoint times of the reference timeline."""
     config = StudentObservationConfig(interface=interface, waypoints=waypoints,
-                                      horizon_s=horizon_s, control_dt=env.step_dt)
+                                      horizon_s=horizon_s, control_dt=env.step_dt,
+                                      blind_mode=blind_mode)
     cmd = _command(env, command_name)
     idx, off_p, off_q = _keypoint_links(interface, tuple(cmd.cfg.body_names), str(cmd.device))
     delays = torch.tensor([0.0, *config.waypoint_offsets_s], device=cmd.device,

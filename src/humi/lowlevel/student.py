@@ -59,13 +59,24 @@ class StudentObservationConfig:
     waypoints: int = 10
     horizon_s: float = 2.0
     control_dt: float = 0.02
+    blind_mode: str = "relative"
+    """``relative`` (the paper): blind keypoints as displacements within the chunk;
+    ``absolute`` (the paper's ablation): tracked in the world like the sighted ones."""
 
     def __post_init__(self) -> None:
+        if self.blind_mode not in ("relative", "absolute"):
+            raise HumiError(f"blind_mode {self.blind_mode!r}: use 'relative' or 'absolute'")
         if self.interface not in INTERFACES:
             raise HumiError(f"unknown interface {self.interface!r}; use one of "
                             f"{sorted(INTERFACES)}")
         if self.history < 1 or self.waypoints < 1:
             raise HumiError("history and waypoints must be at least 1")
+
+    @classmethod
+    def from_metadata(cls, observation: dict) -> StudentObservationConfig:
+        """The configuration an exported policy or checkpoint records (``observation``)."""
+        names = ("interface", "history", "waypoints", "horizon_s", "control_dt", "blind_mode")
+        return cls(**{k: observation[k] for k in names if k in observation})
 
     @property
     def keypoints(self) -> tuple[str, ...]:
@@ -74,6 +85,13 @@ class StudentObservationConfig:
     @property
     def sighted(self) -> tuple[bool, ...]:
         return tuple(k in SIGHTED_KEYPOINTS for k in self.keypoints)
+
+    @property
+    def tracked_absolute(self) -> tuple[bool, ...]:
+        """Which keypoints get the world-frame (sighted) encoding."""
+        if self.blind_mode == "absolute":
+            return tuple(True for _ in self.keypoints)
+        return self.sighted
 
     @property
     def waypoint_step_s(self) -> float:
@@ -88,7 +106,7 @@ class StudentObservationConfig:
 
     @property
     def command_dim(self) -> int:
-        per = sum(SIGHTED_DIM if s else BLIND_DIM for s in self.sighted)
+        per = sum(SIGHTED_DIM if s else BLIND_DIM for s in self.tracked_absolute)
         return self.waypoints * per
 
     def layout(self, num_joints: int, num_actions: int) -> list[tuple[str, int]]:
@@ -131,7 +149,8 @@ def keypoint_command(config: StudentObservationConfig, ref_pos: torch.Tensor,
     blind_rot = quat_to_rotvec(quat_mul(quat_conj(q_now), ref_quat))
     blind = torch.cat([blind_pos, blind_rot], dim=-1)  # (N, W, M, 6)
 
-    parts = [sighted[:, :, i] if s else blind[:, :, i] for i, s in enumerate(config.sighted)]
+    parts = [sighted[:, :, i] if s else blind[:, :, i]
+             for i, s in enumerate(config.tracked_absolute)]
     return torch.cat(parts, dim=-1).reshape(n, -1)
 
 

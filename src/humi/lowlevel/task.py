@@ -204,7 +204,7 @@ def student_terms(config: StudentObservationConfig) -> dict[str, ObservationTerm
     terms["keypoint_command"] = ObservationTermCfg(
         func=mdp.student_keypoint_command,
         params={"interface": config.interface, "waypoints": config.waypoints,
-                "horizon_s": config.horizon_s})
+                "horizon_s": config.horizon_s, "blind_mode": config.blind_mode})
     return terms
 
 

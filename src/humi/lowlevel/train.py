@@ -158,9 +158,7 @@ def evaluate_lowlevel(checkpoint: str | Path, motions: str, device: str = "cpu",
     student = None
     if student_meta is not None:
         obs = student_meta["observation"]
-        student = StudentObservationConfig(
-            interface=obs["interface"], history=obs["history"], waypoints=obs["waypoints"],
-            horizon_s=obs["horizon_s"], control_dt=obs["control_dt"])
+        student = StudentObservationConfig.from_metadata(obs)
     with contextlib.redirect_stdout(sys.stderr):
         env, _ = make_env(motions, num_envs or count, device, play=True, student=student)
     agent = humi_tracking_rl_cfg()

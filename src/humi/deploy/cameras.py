@@ -1,0 +1,70 @@
+"""The high-level node's cameras: the two gripper GoPros through their UVC capture cards."""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+
+from humi.errors import HumiError
+
+IMAGE_SIZE = 224
+
+
+class UvcCameras:
+    """Two UVC devices (OpenCV), each read in its own thread so the 5 Hz loop always gets
+    the newest frame, centre-cropped to square and resized to 224 x 224 RGB (the dataset's
+    frames). ``read`` raises if a camera has delivered nothing for ``max_age_s``."""
+
+    def __init__(self, indices: list[int], max_age_s: float = 0.5) -> None:
+        import cv2
+
+        if len(indices) != 2:
+            raise HumiError(f"two cameras (left, right gripper), not {len(indices)}")
+        self._cv2 = cv2
+        self.max_age_s = max_age_s
+        self._captures = []
+        for i in indices:
+            cap = cv2.VideoCapture(i)
+            if not cap.isOpened():
+                raise HumiError(f"camera {i}: cannot open the UVC device")
+            cap.set(cv2.CAP_PROP_BUFFERSIZE, 1)
+            self._captures.append(cap)
+        self._frames: list[tuple[float, np.ndarray] | None] = [None, None]
+        self._stop = False
+        self._threads = [threading.Thread(target=self._reader, args=(k,), daemon=True)
+                         for k in range(2)]
+        for t in self._threads:
+            t.start()
+
+    def _reader(self, k: int) -> None:
+        import time
+
+        cv2 = self._cv2
+        while not self._stop:
+            ok, bgr = self._captures[k].read()
+            if not ok:
+                time.sleep(0.01)
+                continue
+            h, w = bgr.shape[:2]
+            s = min(h, w)
+            crop = bgr[(h - s) // 2:(h + s) // 2, (w - s) // 2:(w + s) // 2]
+            rgb = cv2.cvtColor(cv2.resize(crop, (IMAGE_SIZE, IMAGE_SIZE),
+                                          interpolation=cv2.INTER_AREA), cv2.COLOR_BGR2RGB)
+            self._frames[k] = (time.monotonic(), rgb)
+
+    def read(self, t: float | None = None) -> list[np.ndarray]:
+        import time
+
+        now = time.monotonic()
+        out = []
+        for k, frame in enumerate(self._frames):
+            if frame is None or now - frame[0] > self.max_age_s:
+                raise HumiError(f"camera {k}: no frame for {self.max_age_s} s")
+            out.append(frame[1])
+        return out
+
+    def close(self) -> None:
+        self._stop = True
+        for cap in self._captures:
+            cap.release()

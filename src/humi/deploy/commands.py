@@ -1,0 +1,248 @@
+"""``humi deploy lowlevel``, ``humi deploy highlevel`` and ``humi eval hierarchy``."""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import sys
+from pathlib import Path
+
+from humi.cliutil import positive_float
+from humi.errors import HumiError
+
+DEFAULT_PORT = 5555
+
+
+def add_commands(sub: argparse._SubParsersAction) -> None:
+    deploy = sub.add_parser("deploy", help="run the 5 Hz / 50 Hz hierarchy (highlevel, "
+                            "lowlevel)")
+    deploy_sub = deploy.add_subparsers(dest="deploy_command", metavar="NODE")
+
+    p = deploy_sub.add_parser(
+        "lowlevel",
+        help="the robot's 50 Hz controller: ONNX student, safety hold, sim or real G1",
+        description="Listens on tcp://*:PORT (chunks, heartbeats, commands, clock requests) "
+        "and publishes the robot state on PORT+1. Each 20 ms: check the messages (malformed "
+        "or out-of-order ones are logged and dropped), read the robot, check safety, run the "
+        "student on the latest chunk, send joint targets with the policy's PD gains. Starts "
+        "waiting; runs after a resume command with a fresh chunk and heartbeat; a lost "
+        "heartbeat (0.2 s), a stale chunk (1 s), a joint-limit excursion or a non-finite "
+        "action holds it (logged with the reason) until the next resume.",
+    )
+    p.add_argument("--policy", type=Path, required=True, help="`humi export lowlevel`'s .onnx")
+    p.add_argument("--backend", choices=("sim", "unitree"), default="sim")
+    p.add_argument("--port", type=int, default=DEFAULT_PORT)
+    p.add_argument("--start", type=Path, default=None, metavar="MOTION",
+                   help="sim: start in this motion file's first pose (default: the policy's "
+                   "default stance)")
+    p.add_argument("--duration", type=positive_float, default=None, metavar="SECONDS",
+                   help="stop after this long (default: until Ctrl-C)")
+    p.add_argument("--log", type=Path, default=None, metavar="JSONL",
+                   help="write every event and control step here")
+    p.add_argument("--network-interface", default="eth0",
+                   help="unitree: the interface on the robot's network")
+    p.add_argument("--pelvis-tracker", default=None, metavar="SERIAL",
+                   help="unitree: the Vive tracker on the pelvis (global localisation)")
+    p.add_argument("--heartbeat-timeout", type=positive_float, default=0.2, metavar="S")
+    p.add_argument("--realtime", action="store_true",
+                   help="run the loop under SCHED_FIFO (needs root or CAP_SYS_NICE)")
+    p.set_defaults(func=_run_lowlevel)
+
+    p = deploy_sub.add_parser(
+        "highlevel",
+        help="the workstation's 5 Hz policy node (or the oracle replaying a demonstration)",
+        description="Synchronises its clock with the robot, then sends heartbeats at 20 Hz "
+        "and a chunk every 0.2 s, referenced to the previous chunk's target: from the "
+        "trained policy on the two cameras (--checkpoint), or, in oracle mode (--oracle), "
+        "from a recorded demonstration's keypoints, so the hierarchy runs without a vision "
+        "policy. Sends resume with its first chunk.",
+    )
+    p.add_argument("--robot", default=f"tcp://127.0.0.1:{DEFAULT_PORT}",
+                   help="the low-level node, tcp://HOST:PORT")
+    source = p.add_mutually_exclusive_group(required=True)
+    source.add_argument("--checkpoint", type=Path, help="a `humi train highlevel` checkpoint")
+    source.add_argument("--oracle", type=Path, metavar="MOTION",
+                        help="replay this recorded episode (humi process's motions/*.npz)")
+    p.add_argument("--cameras", default="0,1", metavar="LEFT,RIGHT",
+                   help="UVC device indices of the left and right gripper cameras")
+    p.add_argument("--interface", choices=("ee", "ee_pelvis", "ee_pelvis_feet"),
+                   default="ee_pelvis", help="oracle: the keypoints its chunks carry")
+    p.add_argument("--reference", choices=("target", "executed"), default="target")
+    p.add_argument("--duration", type=positive_float, default=None, metavar="SECONDS")
+    p.add_argument("--log", type=Path, default=None, metavar="JSONL")
+    p.set_defaults(func=_run_highlevel)
+
+
+def add_eval(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "hierarchy",
+        help="the oracle hierarchy over recorded episodes in simulation, with the ablations",
+        description="Each episode's demonstrator keypoints replayed as 5 Hz chunks to the "
+        "low-level node (safety included) on the plain-MuJoCo G1, in lock step. For each "
+        "policy (its metadata says relative or absolute blind keypoints) and each chunk "
+        "reference (target: the previous chunk's schedule; executed: the robot's pose): "
+        "gripper TCP error, chunk-boundary jump, direction reversals and peak jerk, pelvis "
+        "drift, success. --blind-drift makes the oracle's blind keypoints wander as an "
+        "open-loop policy's do.",
+    )
+    p.add_argument("--policy", type=Path, action="append", required=True,
+                   help="an exported student (repeat to compare, e.g. relative vs absolute "
+                   "blind keypoints)")
+    p.add_argument("--episodes", type=Path, required=True, metavar="DIR",
+                   help="humi process's dataset (or its motions/), or one motion file")
+    p.add_argument("--reference", choices=("target", "executed", "both"), default="both")
+    p.add_argument("--max-seconds", type=positive_float, default=None)
+    p.add_argument("--blind-drift", type=float, default=-0.02, metavar="M_PER_S",
+                   help="vertical drift of the oracle's blind keypoints (default -0.02 m/s)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=_run_eval)
+
+
+def _controller(policy_path: Path):
+    from humi.deploy.controller import LowLevelController
+    from humi.deploy.policy import OnnxPolicy
+
+    policy = OnnxPolicy(policy_path)
+    return policy, LowLevelController(policy)
+
+
+def _run_lowlevel(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from humi.deploy.backends import SimBackend, UnitreeBackend
+    from humi.deploy.nodes import EventLog, LowLevelNode, RobotLink, SafetyConfig
+
+    policy, controller = _controller(args.policy)
+    meta = policy.metadata
+    if args.backend == "sim":
+        from humi.datasets import Motion
+        from humi.deploy.sim import SimulatedG1
+
+        with contextlib.redirect_stdout(sys.stderr):
+            sim = SimulatedG1(meta["joint_names"], meta["joint_stiffness"],
+                              meta["joint_damping"])
+        if args.start is not None:
+            m = Motion.load(args.start)
+            pose = (m.joint_pos[0], m.body_pos_w[0, 0], m.body_quat_w[0, 0])
+        else:
+            pose = (controller.default_joint_pos, np.array([0.0, 0.0, 0.8]),
+                    np.array([1.0, 0.0, 0.0, 0.0]))
+        backend = SimBackend(sim, *pose)
+    else:
+        if args.pelvis_tracker is None:
+            raise HumiError("--backend unitree needs --pelvis-tracker SERIAL: the student "
+                            "needs the pelvis pose in the world")
+        backend = UnitreeBackend(meta["joint_names"], args.network_interface,
+                                 _pelvis_pose_source(args.pelvis_tracker))
+    link = RobotLink(args.port)
+    log = EventLog(args.log)
+    node = LowLevelNode(controller, backend, link,
+                        SafetyConfig(heartbeat_timeout_s=args.heartbeat_timeout), log)
+    if args.realtime:
+        import os
+
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(50))
+        except (PermissionError, OSError) as exc:
+            raise HumiError(f"--realtime: cannot switch to SCHED_FIFO ({exc})") from None
+    print(f"humi deploy lowlevel: listening on tcp://*:{args.port} (state on "
+          f"{args.port + 1}), backend {args.backend}", file=sys.stderr)
+    try:
+        stats = node.run(args.duration, rate=1.0 / controller.control_dt)
+    except KeyboardInterrupt:
+        stats = node.stats
+    finally:
+        link.close()
+        log.close()
+        backend.close()
+    rate = 1.0 / controller.control_dt
+    print(json.dumps({"mode": node.mode, "reason": node.reason, "rejected": node.rejected,
+                      "all": stats.summary(rate), "running": stats.summary(rate, "run")}))
+    return 0
+
+
+def _pelvis_pose_source(serial: str):
+    """The pelvis tracker's latest pose (humi's OpenVR source, polled in a thread); NaN
+    while it is not tracking, which holds the robot."""
+    import threading
+
+    import numpy as np
+
+    from humi.capture.openvr import OpenVRSource
+    from humi.robot import KEYPOINT_NAMES
+
+    source = OpenVRSource({serial: "pelvis"})
+    k = KEYPOINT_NAMES.index("pelvis")
+    latest = {"pos": np.full(3, np.nan), "quat": np.full(4, np.nan)}
+
+    def poll() -> None:
+        for frame in source.frames():
+            ok = bool(frame.valid[k])
+            latest["pos"] = frame.pos[k] if ok else np.full(3, np.nan)
+            latest["quat"] = frame.quat[k] if ok else np.full(4, np.nan)
+
+    threading.Thread(target=poll, daemon=True, name="pelvis-tracker").start()
+    return lambda: (latest["pos"].copy(), latest["quat"].copy())
+
+
+def _run_highlevel(args: argparse.Namespace) -> int:
+    from humi.deploy.nodes import EventLog, HighLevelNode, OracleSource, WorkstationLink
+
+    if args.oracle is not None:
+        from humi.datasets import Motion
+        from humi.deploy.oracle import Demonstration, OracleChunker
+        from humi.highlevel.actions import ActionConfig
+        from humi.robot import INTERFACES
+
+        keypoints = INTERFACES[args.interface]
+        demo = Demonstration.from_motion(Motion.load(args.oracle), keypoints,
+                                         source="targets")
+        source = OracleSource(OracleChunker(demo, ActionConfig(keypoints=keypoints),
+                                            reference=args.reference))
+    else:
+        from humi.deploy.cameras import UvcCameras
+        from humi.deploy.nodes import PolicySource
+        from humi.highlevel.inference import Policy
+
+        indices = [int(i) for i in args.cameras.split(",")]
+        source = PolicySource(Policy.load(args.checkpoint), UvcCameras(indices),
+                              reference=args.reference)
+    link = WorkstationLink(args.robot)
+    log = EventLog(args.log)
+    node = HighLevelNode(source, link, log=log)
+    try:
+        sent = node.run(args.duration)
+    except KeyboardInterrupt:
+        sent = node.chunks_sent
+    finally:
+        link.close()
+        log.close()
+    print(json.dumps({"chunks_sent": sent, "clock_offset_ms": 1e3 * (node.offset or 0.0),
+                      "robot_mode": node.robot_mode}))
+    return 0
+
+
+def _run_eval(args: argparse.Namespace) -> int:
+    from humi.deploy.evaluate import evaluate_hierarchy
+
+    references = ("target", "executed") if args.reference == "both" else (args.reference,)
+    with contextlib.redirect_stdout(sys.stderr):
+        result = evaluate_hierarchy(args.policy, args.episodes, references,
+                                    max_seconds=args.max_seconds,
+                                    blind_drift=(0.0, 0.0, args.blind_drift))
+    if args.json:
+        print(json.dumps(result, indent=2))
+        return 0
+    print(f"{result['episodes']} episode(s), blind drift {args.blind_drift} m/s")
+    print(f"{'blind':>9} {'reference':>9} {'success':>8} {'TCP mm':>8} {'p95':>7} "
+          f"{'jump mm':>8} {'reversals':>10} {'jerk':>9} {'drift mm':>9}")
+    for r in result["runs"]:
+        def f(x, spec=".1f"):
+            return "-" if x is None else format(x, spec)
+        print(f"{r['blind']:>9} {r['reference']:>9} {100 * r['success_rate']:>7.0f}% "
+              f"{f(r['ee_position_mean_mm']):>8} {f(r['ee_position_p95_mm']):>7} "
+              f"{f(r['boundary_jump_mean_mm']):>8} "
+              f"{r['direction_reversals']:>4}/{r['boundaries_while_moving']:<5} "
+              f"{f(r['boundary_peak_jerk_m_s3'], '.0f'):>9} {f(r['pelvis_drift_mm']):>9}")
+    return 0

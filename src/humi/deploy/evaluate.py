@@ -1,0 +1,205 @@
+"""``humi eval hierarchy``: the oracle hierarchy over recorded episodes in simulation, and
+the paper's two interface ablations.
+
+Every episode (a ``humi process`` motion file: the demonstrator's calibrated keypoints, the
+gripper widths, the IK's robot motion for the start pose) runs through the deployment
+pieces in lock step with simulated time: the oracle high level publishes the demonstrator's
+keypoints as 5 Hz chunks (encoded, sent and checked as protocol messages), the low-level
+node (safety included) runs the student at 50 Hz on the plain-MuJoCo G1.
+
+Per policy (its metadata says whether it tracks the blind keypoints relative within the
+chunk or absolute in the world) and per chunk reference (``target``: the previous chunk's
+scheduled target, the paper's; ``executed``: the robot's executed pose, the ablation):
+
+* gripper TCP error against the demonstrator's keypoints (mean, p95, mm);
+* chunk-boundary discontinuity of the commanded gripper trajectory: the jump at each chunk
+  switch beyond the motion's own step (the change of the per-step displacement, mm),
+  direction reversals (the step across the boundary against the motion just
+  before it), and the peak jerk within 0.1 s of a boundary (third differences, m/s³);
+* pelvis drift: the pelvis's horizontal distance from the demonstrator's at the end (mm);
+* success: no fall (:func:`fell`) and no safety hold.
+
+``blind_drift`` (m/s) makes the oracle's blind keypoints wander as an open-loop policy's do
+(the paper saw the pelvis height drift over 5 cm): that is what separates relative from
+absolute blind tracking, since the oracle itself never drifts.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from humi.errors import HumiError
+from humi.geometry import quat_rotate
+
+FALL_HEIGHT_M = 0.25
+FALL_TILT_RAD = 0.8
+BOUNDARY_WINDOW_S = 0.1
+MOVING_M_PER_STEP = 2e-4
+"""Below this commanded speed (1 cm/s at 50 Hz) a boundary step is not a reversal."""
+
+
+def fell(base_pos: np.ndarray, base_quat: np.ndarray, demo_pos: np.ndarray,
+         demo_quat: np.ndarray) -> bool:
+    """The pelvis more than 0.25 m above or below the demonstration's, or its up axis more
+    than 0.8 rad from the demonstration's (mjlab's anchor termination thresholds)."""
+    up, demo_up = quat_rotate(base_quat, [0.0, 0.0, 1.0]), quat_rotate(demo_quat, [0, 0, 1.0])
+    tilt = np.arccos(np.clip(up @ demo_up, -1.0, 1.0))
+    return bool(abs(base_pos[2] - demo_pos[2]) > FALL_HEIGHT_M or tilt > FALL_TILT_RAD)
+
+
+def episode_files(path: Path) -> list[Path]:
+    """Motion files of a ``humi process`` dataset (its ``motions/``), a directory, or one."""
+    if path.is_file():
+        return [path]
+    if (path / "motions").is_dir():
+        path = path / "motions"
+    files = sorted(path.glob("*.npz"))
+    if not files:
+        raise HumiError(f"{path}: no motion files (pass humi process's dataset or its "
+                        "motions/ directory)")
+    return files
+
+
+def boundary_metrics(targets: np.ndarray, chunk_ids: np.ndarray, dt: float) -> dict:
+    """Discontinuity of a commanded ``(T, G, 3)`` trajectory at the steps where the chunk
+    changes (``chunk_ids`` (T,))."""
+    boundaries = [k for k in range(2, len(chunk_ids) - 1) if chunk_ids[k] != chunk_ids[k - 1]]
+    jumps, reversals, checked = [], 0, 0
+    jerk = np.linalg.norm(np.diff(targets, n=3, axis=0), axis=-1) / dt ** 3  # (T-3, G)
+    window = max(1, round(BOUNDARY_WINDOW_S / dt))
+    peak = []
+    for k in boundaries:
+        step = targets[k] - targets[k - 1]
+        before = targets[k - 1] - targets[k - 2]
+        jumps.append(np.linalg.norm(step - before, axis=-1))  # beyond the motion's own step
+        for g in range(targets.shape[1]):
+            if np.linalg.norm(before[g]) > MOVING_M_PER_STEP:
+                checked += 1
+                reversals += int(step[g] @ before[g] < 0)
+        lo, hi = max(0, k - window - 3), min(len(jerk), k + window)
+        if hi > lo:
+            peak.append(jerk[lo:hi].max())
+    j = np.concatenate(jumps) if jumps else np.zeros(1)
+    return {"boundaries": len(boundaries), "boundary_jump_mean_mm": float(1000 * j.mean()),
+            "boundary_jump_max_mm": float(1000 * j.max()),
+            "direction_reversals": reversals, "boundaries_while_moving": checked,
+            "boundary_peak_jerk_m_s3": float(np.max(peak)) if peak else 0.0}
+
+
+def run_episode(controller, sim, motion, reference: str, max_seconds: float | None,
+                blind_drift: tuple[float, float, float], chunk_hz: float = 5.0) -> dict:
+    from humi.deploy.backends import SimBackend
+    from humi.deploy.nodes import LowLevelNode, OracleSource
+    from humi.deploy.oracle import Demonstration, OracleChunker
+    from humi.deploy.protocol import ChunkMessage, Command, Heartbeat, SyncRequest, encode
+    from humi.highlevel.actions import ActionConfig
+
+    keypoints = controller.config.keypoints
+    demo = Demonstration.from_motion(motion, tuple(dict.fromkeys((*keypoints, "pelvis"))),
+                                     source="targets")
+    chunker = OracleChunker(demo, ActionConfig(keypoints=keypoints), reference=reference,
+                            blind_drift=blind_drift)
+    source = OracleSource(chunker, controller.kinematics)
+    backend = SimBackend(sim, motion.joint_pos[0], motion.body_pos_w[0, 0],
+                         motion.body_quat_w[0, 0])
+    node = LowLevelNode(controller, backend)
+    dt = sim.control_dt
+    session, seq = 1, 0
+    node.receive(encode(SyncRequest(0, 0.0, 0.0, session=session)), 0.0)
+    duration = demo.duration if max_seconds is None else min(demo.duration, max_seconds)
+    every = max(1, round(1.0 / (chunk_hz * dt)))
+    grippers = [i for i, k in enumerate(keypoints) if k.endswith("gripper")]
+    demo_g = [demo.keypoints.index(keypoints[i]) for i in grippers]
+    pelvis = demo.keypoints.index("pelvis")
+    targets, chunk_ids, errors = [], [], []
+    fell_at, held_at = None, None
+    for step in range(round(duration / dt)):
+        t = step * dt
+        state = backend.read(t)
+        seq += 1
+        node.receive(encode(Heartbeat(seq, t, session=session)), t)
+        if step % every == 0:
+            seq += 1
+            node.receive(encode(ChunkMessage(seq, t, source.chunk(t, state), session=session)),
+                         t)
+        if step == 1:  # the node has a state, a chunk and a heartbeat: resume
+            seq += 1
+            node.receive(encode(Command(seq, t, "resume", session=session)), t)
+        demo_pos, demo_quat, _ = demo.sample([t])
+        if fell(state.base_pos, state.base_quat, demo_pos[0, pelvis], demo_quat[0, pelvis]):
+            fell_at = t
+            break
+        if node.mode == "run":
+            pos, _ = controller.kinematics.poses(state)
+            errors.append(np.linalg.norm(pos[grippers] - demo_pos[0, demo_g], axis=-1))
+            commanded, _ = node.chunk.at(t)
+            targets.append(commanded[0, grippers])
+            chunk_ids.append(id(node.chunk))
+        node.tick(t)
+        if node.mode == "hold" and held_at is None:
+            held_at = t
+    e = np.concatenate(errors) if errors else np.full(1, np.nan)
+    final = backend.read(duration)
+    demo_end, _, _ = demo.sample([min(sim.time, demo.duration)])
+    result = {"seconds": duration, "success": fell_at is None and held_at is None,
+              "fell_at_s": fell_at, "hold_at_s": held_at, "hold_reason": node.reason or None,
+              "ee_errors_m": e,
+              "pelvis_drift_mm": float(1000 * np.linalg.norm(
+                  final.base_pos[:2] - demo_end[0, pelvis, :2])),
+              "rejected_messages": node.rejected}
+    if len(targets) > 3:
+        result.update(boundary_metrics(np.asarray(targets), np.asarray(chunk_ids), dt))
+    return result
+
+
+def evaluate_hierarchy(policies: list[str | Path], episodes: str | Path,
+                       references: tuple[str, ...] = ("target", "executed"),
+                       max_seconds: float | None = None,
+                       blind_drift: tuple[float, float, float] = (0.0, 0.0, -0.02)) -> dict:
+    """Every policy x reference over every episode; see the module docstring."""
+    from humi.datasets import Motion
+    from humi.deploy.controller import LowLevelController
+    from humi.deploy.policy import OnnxPolicy
+    from humi.deploy.sim import SimulatedG1
+
+    files = episode_files(Path(episodes))
+    motions = [(f.stem, Motion.load(f)) for f in files]
+    runs = []
+    for path in policies:
+        policy = OnnxPolicy(path)
+        meta = policy.metadata
+        controller = LowLevelController(policy)
+        with contextlib.redirect_stdout(sys.stderr):
+            sim = SimulatedG1(meta["joint_names"], meta["joint_stiffness"],
+                              meta["joint_damping"])
+        for reference in references:
+            per_episode = []
+            for name, motion in motions:
+                r = run_episode(controller, sim, motion, reference, max_seconds, blind_drift)
+                per_episode.append({"episode": name, **r})
+            errors = np.concatenate([r.pop("ee_errors_m") for r in per_episode])
+            errors = errors[np.isfinite(errors)]
+            summary = {"policy": str(path), "blind": controller.config.blind_mode,
+                       "reference": reference,
+                       "success_rate": float(np.mean([r["success"] for r in per_episode])),
+                       "ee_position_mean_mm": float(1000 * errors.mean()) if len(errors)
+                       else None,
+                       "ee_position_p95_mm": float(1000 * np.percentile(errors, 95))
+                       if len(errors) else None,
+                       "pelvis_drift_mm": float(np.mean([r["pelvis_drift_mm"]
+                                                         for r in per_episode]))}
+            for key in ("boundary_jump_mean_mm", "boundary_jump_max_mm",
+                        "boundary_peak_jerk_m_s3"):
+                values = [r[key] for r in per_episode if key in r]
+                summary[key] = float(np.mean(values)) if values else None
+            summary["direction_reversals"] = int(sum(r.get("direction_reversals", 0)
+                                                     for r in per_episode))
+            summary["boundaries_while_moving"] = int(sum(r.get("boundaries_while_moving", 0)
+                                                         for r in per_episode))
+            summary["episodes"] = per_episode
+            runs.append(summary)
+    return {"episodes": len(motions), "blind_drift_m_s": list(blind_drift), "runs": runs}

@@ -1,0 +1,320 @@
+"""The deployment runtime: protocol, low-level node safety, the hierarchy over ZeroMQ."""
+
+import json
+import signal
+import subprocess
+import sys
+import time
+
+import msgpack
+import numpy as np
+import pytest
+
+from humi.deploy.protocol import (
+    ChunkMessage,
+    Command,
+    Heartbeat,
+    ProtocolError,
+    StateMessage,
+    SyncReply,
+    SyncRequest,
+    clock_offset,
+    decode,
+    encode,
+)
+from humi.highlevel.actions import Chunk
+from tests.conftest import REPO, run_cli
+
+SAMPLE = REPO / "data" / "sample" / "session"
+
+
+def _chunk(start=0.0, steps=4, keypoints=("pelvis", "left_gripper", "right_gripper")):
+    k = len(keypoints)
+    return Chunk(time=start + np.arange(1, steps + 1) * 0.05, keypoints=keypoints,
+                 pos=np.zeros((steps, k, 3)), quat=np.tile([1.0, 0, 0, 0], (steps, k, 1)),
+                 widths=np.full((steps, 2), 0.05), reference_pos=np.zeros((k, 3)),
+                 reference_quat=np.tile([1.0, 0, 0, 0], (k, 1)), start=start)
+
+
+def _state():
+    from humi.deploy.controller import RobotState
+
+    return RobotState(time=1.5, joint_pos=np.arange(29) * 0.01, joint_vel=np.zeros(29),
+                      imu_lin_vel=np.ones(3), imu_ang_vel=np.zeros(3),
+                      base_pos=np.array([0, 0, 0.8]), base_quat=np.array([1.0, 0, 0, 0]))
+
+
+def test_every_message_round_trips():
+    c = decode(encode(ChunkMessage(7, 1.0, _chunk(2.0), session=3)))
+    assert (c.seq, c.session) == (7, 3)
+    np.testing.assert_allclose(c.chunk.time, _chunk(2.0).time)
+    assert list(c.chunk.blind) == [True, False, False] and c.chunk.start == 2.0
+    s = decode(encode(StateMessage(2, 1.0, _state(), "run", "")))
+    np.testing.assert_allclose(s.state.joint_pos, np.arange(29) * 0.01)
+    assert s.mode == "run"
+    assert isinstance(decode(encode(Heartbeat(1, 0.5))), Heartbeat)
+    assert decode(encode(Command(1, 0.5, "resume"))).action == "resume"
+    assert decode(encode(SyncRequest(1, 0.5, 0.25))).t0 == 0.25
+    r = decode(encode(SyncReply(1, 0.5, 0.25, 10.0, 10.001)))
+    assert (r.t1, r.t2) == (10.0, 10.001)
+
+
+def _raw(**changes):
+    raw = msgpack.unpackb(encode(ChunkMessage(1, 0.0, _chunk())), raw=False)
+    raw.update(changes)
+    return msgpack.packb(raw, use_bin_type=True)
+
+
+def _array(a):
+    a = np.asarray(a, "<f8")
+    return {"shape": list(a.shape), "data": a.tobytes()}
+
+
+@pytest.mark.parametrize("data, reason", [
+    (b"\xc1garbage", "not msgpack"),
+    (msgpack.packb([1, 2]), "not a message map"),
+    (_raw(v=2), "protocol version 2"),
+    (_raw(type="launch"), "unknown message type"),
+    (_raw(seq="1"), "chunk.seq"),
+    (_raw(keypoints=["pelvis", "head", "left_gripper"]), "chunk.keypoints"),
+    (_raw(time=_array([0.1, 0.1, 0.2, 0.3])), "do not increase"),
+    (_raw(pos=_array(np.zeros((4, 2, 3)))), "chunk.pos: shape"),
+    (_raw(pos=_array(np.full((4, 3, 3), np.nan))), "non-finite"),
+    (_raw(quat=_array(np.full((4, 3, 4), 0.9))), "not unit quaternions"),
+    (_raw(start=5.0), "after the first due time"),
+    (_raw(blind=[1, 0, 0]), "one boolean per keypoint"),
+])
+def test_malformed_messages_are_rejected_with_the_reason(data, reason):
+    with pytest.raises(ProtocolError, match=reason):
+        decode(data)
+
+
+def test_clock_offset_takes_the_fastest_exchange():
+    # Robot clock = ours + 100 s; one exchange queued 20 ms on the way in.
+    exchanges = [(0.0, 100.0201, 100.0202, 0.0205), (1.0, 101.0001, 101.0002, 1.0004)]
+    offset, rtt = clock_offset(exchanges)
+    assert offset == pytest.approx(100.0, abs=1e-4) and rtt == pytest.approx(3e-4)
+
+
+@pytest.fixture(scope="module")
+def node_parts(lowlevel_chain):
+    from humi.datasets import MotionLibrary
+    from humi.deploy.controller import LowLevelController
+    from humi.deploy.policy import OnnxPolicy
+    from humi.deploy.sim import SimulatedG1
+
+    policy = OnnxPolicy(lowlevel_chain["policy"])
+    meta = policy.metadata
+    sim = SimulatedG1(meta["joint_names"], meta["joint_stiffness"], meta["joint_damping"])
+    motion = MotionLibrary(lowlevel_chain["motions"]).motions[0]
+    return LowLevelController(policy), sim, motion
+
+
+def _node(node_parts, tmp_path, backend_wrapper=None):
+    from humi.deploy.backends import SimBackend
+    from humi.deploy.nodes import EventLog, LowLevelNode
+
+    controller, sim, motion = node_parts
+    backend = SimBackend(sim, motion.joint_pos[0], motion.body_pos_w[0, 0],
+                         motion.body_quat_w[0, 0])
+    if backend_wrapper is not None:
+        backend = backend_wrapper(backend)
+    log = EventLog(tmp_path / "events.jsonl", ticks=False)
+    node = LowLevelNode(controller, backend, log=log)
+    node.receive(encode(SyncRequest(0, 0.0, 0.0, session=5)), 0.0)
+    return node, log
+
+
+def _events(tmp_path):
+    return [json.loads(line) for line in (tmp_path / "events.jsonl").read_text().splitlines()]
+
+
+def _demo_chunk(node_parts, node, t):
+    from humi.deploy.oracle import Demonstration, OracleChunker
+    from humi.highlevel.actions import ActionConfig
+
+    controller, _, motion = node_parts
+    demo = Demonstration.from_motion(motion, controller.config.keypoints)
+    chunker = OracleChunker(demo, ActionConfig(keypoints=controller.config.keypoints))
+    pos, quat = controller.keypoint_poses(node.backend.read(t))
+    return chunker.chunk(t, pos, quat)
+
+
+def test_node_runs_only_on_command_and_holds_on_a_lost_heartbeat(node_parts, tmp_path):
+    node, log = _node(node_parts, tmp_path)
+    dt = 0.02
+    node.tick(0.0)
+    node.receive(encode(Command(1, 0.0, "resume", session=5)), 0.0)
+    assert node.mode == "waiting"  # no chunk, no heartbeat: resume refused
+    node.receive(encode(ChunkMessage(2, 0.0, _demo_chunk(node_parts, node, 0.0), session=5)),
+                 0.0)
+    node.receive(encode(Heartbeat(3, 0.0, session=5)), 0.0)
+    node.receive(encode(Command(4, 0.0, "resume", session=5)), 0.0)
+    assert node.mode == "run"
+    seq, t = 4, 0.0
+    for step in range(1, 11):  # heartbeats for 0.2 s
+        t = step * dt
+        seq += 1
+        node.receive(encode(Heartbeat(seq, t, session=5)), t)
+        node.tick(t)
+    assert node.mode == "run"
+    last_beat = t
+    while node.mode == "run":  # the high level goes silent
+        t += dt
+        node.tick(t)
+    assert node.reason == "heartbeat lost" and node.hold_kind == "stand"
+    assert t - last_beat <= node.safety.heartbeat_timeout_s + dt + 1e-9
+    # Heartbeats and chunks come back; the robot stays in the hold until told.
+    for _ in range(3):
+        t += dt
+        seq += 1
+        node.receive(encode(Heartbeat(seq, t, session=5)), t)
+        seq += 1
+        node.receive(encode(ChunkMessage(seq, t, _demo_chunk(node_parts, node, t),
+                                         session=5)), t)
+        node.tick(t)
+    assert node.mode == "hold"
+    seq += 1
+    node.receive(encode(Command(seq, t, "resume", session=5)), t)
+    assert node.mode == "run"
+    log.close()
+    events = [e["event"] for e in _events(tmp_path)]
+    assert events.count("resume") == 2 and "hold" in events and "resume refused" in events
+
+
+def test_bad_messages_are_logged_and_never_executed(node_parts, tmp_path):
+    node, log = _node(node_parts, tmp_path)
+    good = _demo_chunk(node_parts, node, 0.0)
+    node.receive(encode(ChunkMessage(10, 0.0, good, session=5)), 0.0)
+    assert node.chunk is not None
+    before = node.chunk
+    node.receive(encode(ChunkMessage(9, 0.0, _chunk(), session=5)), 0.0)  # out of order
+    node.receive(encode(ChunkMessage(11, 0.0, _chunk(), session=99)), 0.0)  # no handshake
+    node.receive(b"\x00\x01 not a message", 0.0)
+    node.receive(encode(ChunkMessage(12, 0.0, _chunk(keypoints=("left_gripper",)),
+                                     session=5)), 0.0)  # lacks the interface's pelvis
+    assert node.chunk is before and node.rejected == 4
+    log.close()
+    reasons = [e["reason"] for e in _events(tmp_path) if e["event"] == "rejected"]
+    assert any("out of order" in r for r in reasons)
+    assert any("session 99" in r for r in reasons)
+    assert any("not msgpack" in r for r in reasons)
+    assert any("has no ['pelvis', 'right_gripper']" in r for r in reasons)
+
+
+def test_stale_chunk_and_joint_excursion_hold_the_robot(node_parts, tmp_path):
+    class Bent:  # a backend whose knee reads past its limit after 0.1 s
+        def __init__(self, inner):
+            self.inner, self.joint_names = inner, inner.joint_names
+
+        def read(self, now):
+            state = self.inner.read(now)
+            if now > 0.1:
+                state.joint_pos[3] = 5.0
+            return state
+
+        def send(self, *args):
+            self.inner.send(*args)
+
+    node, _ = _node(node_parts, tmp_path)
+    node.tick(0.0)
+    node.receive(encode(ChunkMessage(1, 0.0, _demo_chunk(node_parts, node, 0.0), session=5)),
+                 0.0)
+    node.receive(encode(Command(2, 0.0, "resume", session=5)), 0.0)
+    seq = 2
+    t = 0.0
+    while node.mode == "run" and t < 2.0:
+        t += 0.02
+        seq += 1
+        node.receive(encode(Heartbeat(seq, t, session=5)), t)
+        node.tick(t)
+    assert node.reason.startswith("stale chunk") and 1.0 < t <= 1.05
+
+    node, _ = _node(node_parts, tmp_path, Bent)
+    node.tick(0.0)
+    node.receive(encode(ChunkMessage(1, 0.0, _demo_chunk(node_parts, node, 0.0), session=5)),
+                 0.0)
+    node.receive(encode(Command(2, 0.0, "resume", session=5)), 0.0)
+    for step in range(1, 10):
+        node.receive(encode(Heartbeat(2 + step, step * 0.02, session=5)), step * 0.02)
+        node.tick(step * 0.02)
+    assert node.mode == "hold" and node.hold_kind == "posture"
+    assert node.reason.startswith("joint limit excursion: left_knee_joint")
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    return port if port % 2 == 0 else port + 2
+
+
+def _wait_for(predicate, timeout):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.02)
+    return False
+
+
+def test_killing_the_high_level_holds_the_robot_within_300_ms(lowlevel_chain, tmp_path):
+    port = _free_port()
+    log = tmp_path / "ll.jsonl"
+    motion = sorted(lowlevel_chain["motions"].glob("*.npz"))[0]
+    ll = subprocess.Popen([sys.executable, "-m", "humi.cli", "deploy", "lowlevel", "--policy",
+                           str(lowlevel_chain["policy"]), "--start", str(motion), "--port",
+                           str(port), "--duration", "60", "--log", str(log)],
+                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    hl = None
+    try:
+        assert _wait_for(lambda: log.exists() and log.stat().st_size > 0, 120), \
+            "the low-level node did not start"
+        hl = subprocess.Popen([sys.executable, "-m", "humi.cli", "deploy", "highlevel",
+                               "--oracle", str(motion), "--robot", f"tcp://127.0.0.1:{port}"],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        assert _wait_for(lambda: '"event": "resume"' in log.read_text(), 120), \
+            "the hierarchy never started"
+        time.sleep(0.4)
+        killed_at = time.monotonic()
+        hl.send_signal(signal.SIGKILL)
+        hl.wait()
+        assert _wait_for(lambda: '"event": "hold"' in log.read_text(), 5)
+        time.sleep(0.3)
+    finally:
+        ll.send_signal(signal.SIGINT)
+        out, _ = ll.communicate(timeout=60)
+        if hl is not None and hl.poll() is None:
+            hl.kill()
+    records = [json.loads(line) for line in log.read_text().splitlines()]
+    hold = next(r for r in records if r["event"] == "hold")
+    assert hold["reason"] == "heartbeat lost" and hold["kind"] == "stand"
+    assert 0.0 < hold["t"] - killed_at < 0.3
+    # It stays in the hold (no resume without a command).
+    assert all(r["mode"] == "hold" for r in records if r["event"] == "tick"
+               and r["t"] > hold["t"])
+    summary = json.loads(out.strip().splitlines()[-1])
+    assert summary["mode"] == "hold" and summary["rejected"] == 0
+    assert summary["running"]["periods"] > 10
+
+
+def test_oracle_hierarchy_on_the_bundled_sample(lowlevel_chain, tmp_path):
+    from humi.process.pipeline import ProcessConfig, process_session
+
+    if not SAMPLE.is_dir():
+        pytest.skip("the bundled sample session is missing")
+    dataset = tmp_path / "dataset"
+    process_session(SAMPLE, dataset, ProcessConfig(min_feasible_fraction=0.3))
+    assert sorted((dataset / "motions").glob("*.npz")), "the sample produced no episode"
+    proc = run_cli("eval", "hierarchy", "--policy", str(lowlevel_chain["policy"]),
+                   "--episodes", str(dataset), "--max-seconds", "1.0", "--json")
+    result = json.loads(proc.stdout)
+    assert result["episodes"] >= 1 and len(result["runs"]) == 2
+    assert {r["reference"] for r in result["runs"]} == {"target", "executed"}
+    for run in result["runs"]:
+        assert run["blind"] == "relative"
+        episode = run["episodes"][0]
+        assert episode["rejected_messages"] == 0
+        assert np.isfinite(run["pelvis_drift_mm"])
