@@ -45,6 +45,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--pelvis-tracker", default=None, metavar="SERIAL",
                    help="unitree: the Vive tracker on the pelvis (global localisation)")
     p.add_argument("--heartbeat-timeout", type=positive_float, default=0.2, metavar="S")
+    p.add_argument("--no-spin", action="store_true",
+                   help="sleep between ticks instead of busy-waiting (frees the core; "
+                   "wake-ups then add milliseconds of latency and jitter)")
     p.add_argument("--realtime", action="store_true",
                    help="run the loop under SCHED_FIFO (needs root or CAP_SYS_NICE)")
     p.set_defaults(func=_run_lowlevel)
@@ -149,7 +152,8 @@ def _run_lowlevel(args: argparse.Namespace) -> int:
     print(f"humi deploy lowlevel: listening on tcp://*:{args.port} (state on "
           f"{args.port + 1}), backend {args.backend}", file=sys.stderr)
     try:
-        stats = node.run(args.duration, rate=1.0 / controller.control_dt)
+        stats = node.run(args.duration, rate=1.0 / controller.control_dt,
+                         spin=not args.no_spin)
     except KeyboardInterrupt:
         stats = node.stats
     finally:

@@ -197,18 +197,25 @@ class LoopStats:
     """Tick start to tick start, s (one fewer than the ticks)."""
     compute: list[float] = field(default_factory=list)
     modes: list[str] = field(default_factory=list)
-    """The mode each period ended in."""
+    """The mode after each tick."""
+    chunk_latency: list[float] = field(default_factory=list)
+    """Arrival minus the ``sent`` stamp (the high level stamps chunks on the robot's clock)
+    of every accepted chunk, s."""
 
     def summary(self, rate: float, mode: str | None = None) -> dict:
         """Period jitter (|period - 1/rate|) and compute time, of the periods that ended in
         ``mode`` (all by default)."""
         keep = np.array([mode is None or m == mode for m in self.modes], bool)
-        p = np.asarray(self.periods)[keep[:len(self.periods)]] * 1e3
+        p = np.asarray(self.periods)[keep[1:len(self.periods) + 1]] * 1e3  # ending in mode
         c = np.asarray(self.compute)[keep[:len(self.compute)]] * 1e3
         if len(p) == 0:
             return {"ticks": 0}
         jitter = np.abs(p - 1e3 / rate)
-        return {"periods": len(p), "period_mean_ms": float(p.mean()),
+        lat = np.asarray(self.chunk_latency) * 1e3
+        latency = {} if len(lat) == 0 else {
+            "chunks": len(lat), "chunk_latency_p50_ms": float(np.percentile(lat, 50)),
+            "chunk_latency_p99_ms": float(np.percentile(lat, 99))}
+        return {**latency,"periods": len(p), "period_mean_ms": float(p.mean()),
                 "jitter_p50_ms": float(np.percentile(jitter, 50)),
                 "jitter_p99_ms": float(np.percentile(jitter, 99)),
                 "jitter_max_ms": float(jitter.max()),
@@ -272,6 +279,7 @@ class LowLevelNode:
                     raise ProtocolError("chunk made before the current one")
                 self.chunk = chunk
                 self.last_heartbeat = now  # a chunk is a sign of life too
+                self.stats.chunk_latency.append(now - message.sent)  # sent on our clock
             elif isinstance(message, Heartbeat):
                 self.last_heartbeat = now
             elif isinstance(message, Command):
@@ -403,19 +411,29 @@ class LowLevelNode:
                         "pelvis": [round(float(x), 4) for x in state.base_pos]})
 
     def run(self, duration_s: float | None = None, rate: float = 50.0,
-            stop: Callable[[], bool] | None = None) -> LoopStats:
-        """Tick at ``rate`` on the wall clock until ``duration_s`` or ``stop()``."""
+            stop: Callable[[], bool] | None = None, spin: bool = True) -> LoopStats:
+        """Tick at ``rate`` on the wall clock until ``duration_s`` or ``stop()``; ``spin``
+        busy-waits between ticks (one core, as real-time loops do)."""
         period = 1.0 / rate
         start = self.clock()
         next_tick, last = start, None
         while duration_s is None or self.clock() - start < duration_s:
             if stop is not None and stop():
                 break
-            # Wait on the inbox for most of the period (messages are handled on arrival, so
-            # clock replies carry their true times); the last 2 ms only sleep, then spin the
-            # last millisecond, so no message handling or oversleep delays the tick.
+            # Messages are handled on arrival, between ticks (clock replies carry their true
+            # times, chunks are ready for the next tick); none in the last 0.5 ms, so that
+            # handling never delays a tick. Spinning keeps the wake-up latency of a sleeping
+            # thread (milliseconds in a VM) out of both; without it the loop waits on the
+            # socket and sleeps, and spins only the last millisecond.
             while (remaining := next_tick - self.clock()) > 0:
-                if remaining > 2e-3 and self.link is not None:
+                if self.link is None:
+                    if remaining > 1e-3:
+                        time.sleep(remaining - 1e-3)
+                elif spin:
+                    if remaining > 5e-4:
+                        for data in self.link.receive():
+                            self.receive(data, self.clock())
+                elif remaining > 2e-3:
                     if self.link.wait(remaining - 2e-3):
                         for data in self.link.receive():
                             self.receive(data, self.clock())
@@ -424,10 +442,10 @@ class LowLevelNode:
             now = self.clock()
             if last is not None:
                 self.stats.periods.append(now - last)
-                self.stats.modes.append(self.mode)
             last = now
             self.tick(now)
             self.stats.compute.append(self.clock() - now)
+            self.stats.modes.append(self.mode)
             next_tick += period
             if self.clock() > next_tick + period:  # fell behind: skip, do not burst
                 self.log.write({"t": now, "event": "overrun",
@@ -584,7 +602,8 @@ class HighLevelNode:
                     break
                 chunk = self.source.chunk(t, self.state)
                 if chunk is not None:
-                    self.link.send(encode(ChunkMessage(self._next(), now, chunk,
+                    # Stamped on the robot's clock, so the robot can measure the latency.
+                    self.link.send(encode(ChunkMessage(self._next(), self.robot_time(), chunk,
                                                        session=self.session)))
                     self.chunks_sent += 1
                     if not resumed:

@@ -2,7 +2,8 @@
 schema-checked on arrival.
 
 Every message is a msgpack map with ``v`` (:data:`PROTOCOL_VERSION`), ``type``, ``seq`` (a
-per-sender counter), ``sent`` (the sender's clock) and ``session`` (a high-level node's run:
+per-sender counter), ``sent`` (the sender's clock; chunks: the robot's, as the high level
+estimates it, so the robot can measure their latency) and ``session`` (a high-level node's run:
 the robot adopts a new session only through a clock handshake, then ignores the old one).
 Arrays travel as ``{"shape": [...], "data": <float64 little-endian bytes>}``. Types:
 
