@@ -38,6 +38,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/process.py
 	$(BIN)/python bench/highlevel_latency.py
 	$(BIN)/python bench/lowlevel_env.py
+	$(BIN)/python bench/deploy_latency.py
 
 clean:
 	rm -rf demo_out .pytest_cache

@@ -1,15 +1,15 @@
 """Deployment timing on this machine: chunk latency over loopback ZeroMQ, and the 50 Hz
 loop's period jitter with the high-level node running beside it.
 
-    .venv/bin/python bench/deploy_latency.py [--policy policy.onnx] [--seconds 15]
+    .venv/bin/python bench/deploy_latency.py [--policy policy.onnx] [--seconds 40]
 
 1. The protocol's cost: encode and decode (with its schema checks) of a 48-step chunk.
 2. ``humi deploy lowlevel`` (sim backend) for ``--seconds`` while ``humi deploy highlevel
    --oracle`` runs beside it on the same two cores: the node's own statistics of the periods
-   it spent running the student (jitter, compute) and of the chunks it accepted (arrival
-   minus the high level's send stamp, on the robot's clock: loopback ZeroMQ plus the wait
-   for the loop to pick the message up). Once spinning between ticks (the default), once
-   sleeping (the baseline), and the node alone and idle.
+   it spent running the student (following chunks or standing in the hold; jitter, compute)
+   and of the chunks it accepted (arrival minus the high level's send stamp, on the robot's
+   clock: loopback ZeroMQ plus the wait for the loop to pick the message up). Once spinning
+   between ticks (the default), once sleeping (the baseline), and the node alone and idle.
 
 Without ``--policy`` it first builds a smoke student (1 teacher and 1 student iteration on
 the bundled walk): untrained, so the simulated robot falls, but the loop's timing is the
@@ -76,6 +76,9 @@ def run_lowlevel(policy: Path, motion: Path | None, port: int, seconds: float,
            "--duration", str(seconds), "--log", str(log)]
     if not spin:
         cmd.append("--no-spin")
+    # The smoke student falls and its joints leave their limits; keep it running anyway (the
+    # timing of the policy-running loop is what is measured, not its posture).
+    cmd += ["--joint-limit-margin", "10"]
     if motion is not None:
         cmd += ["--start", str(motion)]
     ll = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -84,8 +87,9 @@ def run_lowlevel(policy: Path, motion: Path | None, port: int, seconds: float,
         deadline = time.monotonic() + 120
         while not (log.exists() and log.stat().st_size) and time.monotonic() < deadline:
             time.sleep(0.05)
-        hl = subprocess.Popen([*HUMI, "deploy", "highlevel", "--oracle", str(motion),
-                               "--robot", f"tcp://127.0.0.1:{port}"],
+        # The oracle on a loop at 10 Hz: enough chunks in --seconds for a p99.
+        hl = subprocess.Popen([*HUMI, "deploy", "highlevel", "--oracle", str(motion), "--loop",
+                               "--rate", "10", "--robot", f"tcp://127.0.0.1:{port}"],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     out, err = ll.communicate(timeout=seconds + 180)
     if hl is not None:
@@ -101,7 +105,7 @@ def main() -> None:
     parser.add_argument("--policy", type=Path, default=None)
     parser.add_argument("--motion", type=Path, default=None,
                         help="oracle demonstration (default: the bundled walk, retargeted)")
-    parser.add_argument("--seconds", type=float, default=15.0)
+    parser.add_argument("--seconds", type=float, default=40.0)
     parser.add_argument("--port", type=int, default=6400)
     args = parser.parse_args()
 

@@ -172,3 +172,29 @@ def test_cli_train_resume_and_eval(tmp_path):
                            "--checkpoint", str(tmp_path / "nope.pt"), "--dataset",
                            str(tmp_path / "d.zarr")], capture_output=True, text=True)
     assert proc.returncode == 2 and "no such checkpoint" in proc.stderr
+
+
+def test_policy_source_publishes_chunks_referenced_to_the_previous_target(trained):
+    """The deployment's high-level source: recorded frames and the robot's joints in, chunks
+    on the robot's clock out, the second referenced to the first one's schedule."""
+    from humi.deploy.cameras import RecordedCameras
+    from humi.deploy.controller import RobotState
+    from humi.deploy.nodes import PolicySource
+    from humi.robot import default_robot
+
+    root, _, summary = trained
+    policy = Policy.load(summary["checkpoint"], device="cpu")
+    source = PolicySource(policy, RecordedCameras(str(root / "d.zarr"), 0))
+    robot = default_robot()
+    q = robot.natural_qpos
+
+    def state(t):
+        return RobotState(time=t, joint_pos=q[7:], joint_vel=np.zeros(29),
+                          imu_lin_vel=np.zeros(3), imu_ang_vel=np.zeros(3), base_pos=q[:3],
+                          base_quat=q[3:7])
+
+    first = source.chunk(100.0, state(100.0))
+    assert np.allclose(first.time, 100.0 + np.arange(1, 9) / 20.0)
+    second = source.chunk(100.2, state(100.2))
+    target_pos, _ = first.at(100.2)
+    np.testing.assert_allclose(second.reference_pos, target_pos[0], atol=1e-9)

@@ -45,6 +45,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--pelvis-tracker", default=None, metavar="SERIAL",
                    help="unitree: the Vive tracker on the pelvis (global localisation)")
     p.add_argument("--heartbeat-timeout", type=positive_float, default=0.2, metavar="S")
+    p.add_argument("--joint-limit-margin", type=positive_float, default=0.02, metavar="RAD",
+                   help="how far past a joint limit counts as an excursion")
     p.add_argument("--no-spin", action="store_true",
                    help="sleep between ticks instead of busy-waiting (frees the core; "
                    "wake-ups then add milliseconds of latency and jitter)")
@@ -72,6 +74,10 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--interface", choices=("ee", "ee_pelvis", "ee_pelvis_feet"),
                    default="ee_pelvis", help="oracle: the keypoints its chunks carry")
     p.add_argument("--reference", choices=("target", "executed"), default="target")
+    p.add_argument("--rate", type=positive_float, default=5.0, metavar="HZ",
+                   help="chunks per second (the paper: 5)")
+    p.add_argument("--loop", action="store_true",
+                   help="oracle: replay the episode again and again (soak tests)")
     p.add_argument("--duration", type=positive_float, default=None, metavar="SECONDS")
     p.add_argument("--log", type=Path, default=None, metavar="JSONL")
     p.set_defaults(func=_run_highlevel)
@@ -141,7 +147,8 @@ def _run_lowlevel(args: argparse.Namespace) -> int:
     link = RobotLink(args.port)
     log = EventLog(args.log)
     node = LowLevelNode(controller, backend, link,
-                        SafetyConfig(heartbeat_timeout_s=args.heartbeat_timeout), log)
+                        SafetyConfig(heartbeat_timeout_s=args.heartbeat_timeout,
+                                     joint_limit_margin=args.joint_limit_margin), log)
     if args.realtime:
         import os
 
@@ -161,8 +168,10 @@ def _run_lowlevel(args: argparse.Namespace) -> int:
         log.close()
         backend.close()
     rate = 1.0 / controller.control_dt
+    # "running": the periods in which the student ran (the stand hold runs it too).
     print(json.dumps({"mode": node.mode, "reason": node.reason, "rejected": node.rejected,
-                      "all": stats.summary(rate), "running": stats.summary(rate, "run")}))
+                      "all": stats.summary(rate),
+                      "running": stats.summary(rate, ("run", "hold-stand"))}))
     return 0
 
 
@@ -203,7 +212,7 @@ def _run_highlevel(args: argparse.Namespace) -> int:
         demo = Demonstration.from_motion(Motion.load(args.oracle), keypoints,
                                          source="targets")
         source = OracleSource(OracleChunker(demo, ActionConfig(keypoints=keypoints),
-                                            reference=args.reference))
+                                            reference=args.reference), loop=args.loop)
     else:
         from humi.deploy.cameras import UvcCameras
         from humi.deploy.nodes import PolicySource
@@ -214,7 +223,7 @@ def _run_highlevel(args: argparse.Namespace) -> int:
                               reference=args.reference)
     link = WorkstationLink(args.robot)
     log = EventLog(args.log)
-    node = HighLevelNode(source, link, log=log)
+    node = HighLevelNode(source, link, rate=args.rate, log=log)
     try:
         sent = node.run(args.duration)
     except KeyboardInterrupt:

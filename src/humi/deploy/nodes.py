@@ -197,15 +197,15 @@ class LoopStats:
     """Tick start to tick start, s (one fewer than the ticks)."""
     compute: list[float] = field(default_factory=list)
     modes: list[str] = field(default_factory=list)
-    """The mode after each tick."""
+    """The mode after each tick (``hold-stand``, ``hold-posture`` for the holds)."""
     chunk_latency: list[float] = field(default_factory=list)
     """Arrival minus the ``sent`` stamp (the high level stamps chunks on the robot's clock)
     of every accepted chunk, s."""
 
-    def summary(self, rate: float, mode: str | None = None) -> dict:
+    def summary(self, rate: float, modes: tuple[str, ...] | None = None) -> dict:
         """Period jitter (|period - 1/rate|) and compute time, of the periods that ended in
-        ``mode`` (all by default)."""
-        keep = np.array([mode is None or m == mode for m in self.modes], bool)
+        one of ``modes`` (all by default)."""
+        keep = np.array([modes is None or m in modes for m in self.modes], bool)
         p = np.asarray(self.periods)[keep[1:len(self.periods) + 1]] * 1e3  # ending in mode
         c = np.asarray(self.compute)[keep[:len(self.compute)]] * 1e3
         if len(p) == 0:
@@ -445,7 +445,8 @@ class LowLevelNode:
             last = now
             self.tick(now)
             self.stats.compute.append(self.clock() - now)
-            self.stats.modes.append(self.mode)
+            self.stats.modes.append(self.mode if self.mode != "hold" else
+                                    f"hold-{self.hold_kind}")
             next_tick += period
             if self.clock() > next_tick + period:  # fell behind: skip, do not burst
                 self.log.write({"t": now, "event": "overrun",
@@ -469,20 +470,26 @@ class OracleSource:
     """A recorded demonstration replayed as chunks from the first call on (its clock starts
     then), referenced like a trained policy's (:class:`humi.deploy.oracle.OracleChunker`)."""
 
-    def __init__(self, chunker, kinematics: KeypointKinematics | None = None) -> None:
+    def __init__(self, chunker, kinematics: KeypointKinematics | None = None,
+                 loop: bool = False) -> None:
+        """``loop`` replays the demonstration again and again (for soak tests)."""
         self.chunker = chunker
         self.keypoints = chunker.config.keypoints
         self.kinematics = kinematics or KeypointKinematics(self.keypoints)
         self.t_start: float | None = None
+        self.loop = loop
 
     def chunk(self, t: float, state: RobotState) -> Chunk:
         if self.t_start is None:
             self.t_start = t
+        while self.loop and t - self.t_start > self.chunker.demo.duration:
+            self.t_start += self.chunker.demo.duration
         pos, quat = self.kinematics.poses(state)
         return self.chunker.chunk(t - self.t_start, pos, quat, clock_offset=self.t_start)
 
     def done(self, t: float) -> bool:
-        return self.t_start is not None and t - self.t_start > self.chunker.demo.duration
+        return (not self.loop and self.t_start is not None
+                and t - self.t_start > self.chunker.demo.duration)
 
 
 class PolicySource:
