@@ -318,3 +318,16 @@ def test_oracle_hierarchy_on_the_bundled_sample(lowlevel_chain, tmp_path):
         episode = run["episodes"][0]
         assert episode["rejected_messages"] == 0
         assert np.isfinite(run["pelvis_drift_mm"])
+
+
+def test_unitree_backend_says_what_it_needs(lowlevel_chain):
+    import importlib.util
+
+    base = [sys.executable, "-m", "humi.cli", "deploy", "lowlevel", "--policy",
+            str(lowlevel_chain["policy"]), "--backend", "unitree"]
+    proc = subprocess.run(base, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2 and "--pelvis-tracker" in proc.stderr
+    if importlib.util.find_spec("unitree_sdk2py") is None:
+        proc = subprocess.run([*base, "--pelvis-tracker", "LHR-0"], capture_output=True,
+                              text=True, timeout=300)
+        assert proc.returncode == 2 and "humi[unitree]" in proc.stderr

@@ -58,6 +58,43 @@ class SimBackend:
         pass
 
 
+def _motion_switcher():
+    """Unitree's motion-switcher RPC client: the SDK's own where it has one (the GitHub
+    releases), else the same calls on the SDK's RPC base (PyPI's 1.0.1 lacks the module).
+    Service ``motion_switcher``, API 1.0.0.1: 1001 check mode, 1003 release mode, as in
+    Unitree's SDK; not run against a robot here."""
+    try:
+        from unitree_sdk2py.comm.motion_switcher.motion_switcher_client import (
+            MotionSwitcherClient,
+        )
+    except ImportError:
+        import json
+
+        from unitree_sdk2py.rpc.client import Client
+
+        class MotionSwitcherClient(Client):
+            def __init__(self) -> None:
+                super().__init__("motion_switcher", False)
+
+            def Init(self) -> None:  # noqa: N802 (the SDK's naming)
+                self._SetApiVerson("1.0.0.1")
+                self._RegistApi(1001, 0)
+                self._RegistApi(1003, 0)
+
+            def CheckMode(self):  # noqa: N802
+                code, data = self._Call(1001, json.dumps({}))
+                return code, (json.loads(data) if code == 0 and data else None)
+
+            def ReleaseMode(self):  # noqa: N802
+                code, _ = self._Call(1003, json.dumps({}))
+                return code, None
+
+    client = MotionSwitcherClient()
+    client.SetTimeout(5.0)
+    client.Init()
+    return client
+
+
 PoseSource = Callable[[], tuple[np.ndarray, np.ndarray]]
 """Returns the pelvis position (3,) and wxyz orientation (4,) in the world (the pelvis
 tracker, in the floor tracker's z = 0 frame)."""
@@ -76,9 +113,6 @@ class UnitreeBackend:
     def __init__(self, joint_names: list[str], network_interface: str,
                  pose_source: PoseSource, velocity_smoothing: float = 0.2) -> None:
         try:
-            from unitree_sdk2py.comm.motion_switcher.motion_switcher_client import (
-                MotionSwitcherClient,
-            )
             from unitree_sdk2py.core.channel import (
                 ChannelFactoryInitialize,
                 ChannelPublisher,
@@ -94,9 +128,7 @@ class UnitreeBackend:
         self.pose_source = pose_source
         self.alpha = velocity_smoothing
         ChannelFactoryInitialize(0, network_interface)
-        switcher = MotionSwitcherClient()
-        switcher.SetTimeout(5.0)
-        switcher.Init()
+        switcher = _motion_switcher()
         for _ in range(20):  # release Unitree's locomotion so low-level commands take effect
             _, result = switcher.CheckMode()
             if not result or not result.get("name"):

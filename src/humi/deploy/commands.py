@@ -139,9 +139,14 @@ def _run_lowlevel(args: argparse.Namespace) -> int:
                     np.array([1.0, 0.0, 0.0, 0.0]))
         backend = SimBackend(sim, *pose)
     else:
+        import importlib.util
+
         if args.pelvis_tracker is None:
             raise HumiError("--backend unitree needs --pelvis-tracker SERIAL: the student "
                             "needs the pelvis pose in the world")
+        if importlib.util.find_spec("unitree_sdk2py") is None:
+            raise HumiError("the unitree backend needs Unitree's SDK: pip install "
+                            "'humi[unitree]'")
         backend = UnitreeBackend(meta["joint_names"], args.network_interface,
                                  _pelvis_pose_source(args.pelvis_tracker))
     link = RobotLink(args.port)
@@ -158,11 +163,10 @@ def _run_lowlevel(args: argparse.Namespace) -> int:
             raise HumiError(f"--realtime: cannot switch to SCHED_FIFO ({exc})") from None
     print(f"humi deploy lowlevel: listening on tcp://*:{args.port} (state on "
           f"{args.port + 1}), backend {args.backend}", file=sys.stderr)
+    stop = _stop_on_signals()  # never interrupt a tick half-way
     try:
         stats = node.run(args.duration, rate=1.0 / controller.control_dt,
-                         spin=not args.no_spin)
-    except KeyboardInterrupt:
-        stats = node.stats
+                         stop=stop.is_set, spin=not args.no_spin)
     finally:
         link.close()
         log.close()
@@ -173,6 +177,17 @@ def _run_lowlevel(args: argparse.Namespace) -> int:
                       "all": stats.summary(rate),
                       "running": stats.summary(rate, ("run", "hold-stand"))}))
     return 0
+
+
+def _stop_on_signals():
+    """An event set by SIGINT or SIGTERM: the loops finish their step and stop cleanly."""
+    import signal
+    import threading
+
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    return stop
 
 
 def _pelvis_pose_source(serial: str):
@@ -224,10 +239,9 @@ def _run_highlevel(args: argparse.Namespace) -> int:
     link = WorkstationLink(args.robot)
     log = EventLog(args.log)
     node = HighLevelNode(source, link, rate=args.rate, log=log)
+    stop = _stop_on_signals()
     try:
-        sent = node.run(args.duration)
-    except KeyboardInterrupt:
-        sent = node.chunks_sent
+        sent = node.run(args.duration, stop=stop.is_set)
     finally:
         link.close()
         log.close()

@@ -590,14 +590,18 @@ class HighLevelNode:
     def robot_time(self) -> float:
         return self.clock() + (self.offset or 0.0)
 
-    def run(self, duration_s: float | None = None, resume: bool = True) -> int:
-        """Publish until the source is done or ``duration_s``; returns chunks sent."""
+    def run(self, duration_s: float | None = None, resume: bool = True,
+            stop: Callable[[], bool] | None = None) -> int:
+        """Publish until the source is done, ``duration_s`` or ``stop()``; returns chunks
+        sent."""
         if self.offset is None:
             self.sync_clock()
         start = self.clock()
         next_chunk = next_beat = start
         resumed = not resume
         while duration_s is None or self.clock() - start < duration_s:
+            if stop is not None and stop():
+                break
             self._drain(0.005)
             now = self.clock()
             if now >= next_beat:
