@@ -331,3 +331,20 @@ def test_unitree_backend_says_what_it_needs(lowlevel_chain):
         proc = subprocess.run([*base, "--pelvis-tracker", "LHR-0"], capture_output=True,
                               text=True, timeout=300)
         assert proc.returncode == 2 and "humi[unitree]" in proc.stderr
+
+
+def test_simulated_wrist_cameras_ride_on_the_grippers():
+    from humi.deploy.sim import WRIST_CAMERAS, SimulatedG1
+    from humi.errors import HumiError
+    from humi.robot import default_robot
+
+    sim = SimulatedG1(list(default_robot().joint_names))
+    for side, name in zip(("left", "right"), WRIST_CAMERAS, strict=True):
+        body = sim.model.body(int(sim.model.camera(name).bodyid[0])).name
+        assert body == f"robot/{side}_wrist_pitch_link"
+    try:
+        images = sim.wrist_images(32)
+    except HumiError as exc:  # no OpenGL backend on this machine: a clear error
+        assert "OpenGL" in str(exc)
+    else:
+        assert [i.shape for i in images] == [(32, 32, 3)] * 2

@@ -93,3 +93,24 @@ class RecordedCameras:
             self._t0 = now
         i = min(round((now - self._t0) * self.fps), len(self.frames[0]) - 1)
         return [self.frames[0][i], self.frames[1][i]]
+
+
+class SimCameras:
+    """The simulated robot's wrist cameras, for the high-level node in simulation: a local
+    mirror of the plain-MuJoCo G1 posed from the robot state the node receives, rendered
+    from the two wrist cameras (no images cross the network). Needs OpenGL."""
+
+    def __init__(self, latest_state) -> None:
+        """``latest_state()``: the newest robot state (the high-level node's)."""
+        from humi.deploy.sim import SimulatedG1
+        from humi.robot import default_robot
+
+        self.latest_state = latest_state
+        self.sim = SimulatedG1(list(default_robot().joint_names))
+
+    def read(self, t: float | None = None) -> list[np.ndarray]:
+        state = self.latest_state()
+        if state is None:
+            raise HumiError("no robot state yet to render the simulated cameras from")
+        self.sim.set_pose(state)
+        return self.sim.wrist_images(IMAGE_SIZE)

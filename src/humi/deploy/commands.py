@@ -69,8 +69,10 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     source.add_argument("--checkpoint", type=Path, help="a `humi train highlevel` checkpoint")
     source.add_argument("--oracle", type=Path, metavar="MOTION",
                         help="replay this recorded episode (humi process's motions/*.npz)")
-    p.add_argument("--cameras", default="0,1", metavar="LEFT,RIGHT",
-                   help="UVC device indices of the left and right gripper cameras")
+    p.add_argument("--cameras", default="0,1", metavar="LEFT,RIGHT|sim",
+                   help="UVC device indices of the left and right gripper cameras, or `sim`: "
+                   "the simulated robot's wrist cameras (rendered here from its state; needs "
+                   "OpenGL)")
     p.add_argument("--interface", choices=("ee", "ee_pelvis", "ee_pelvis_feet"),
                    default="ee_pelvis", help="oracle: the keypoints its chunks carry")
     p.add_argument("--reference", choices=("target", "executed"), default="target")
@@ -229,12 +231,20 @@ def _run_highlevel(args: argparse.Namespace) -> int:
         source = OracleSource(OracleChunker(demo, ActionConfig(keypoints=keypoints),
                                             reference=args.reference), loop=args.loop)
     else:
-        from humi.deploy.cameras import UvcCameras
+        from humi.deploy.cameras import SimCameras, UvcCameras
         from humi.deploy.nodes import PolicySource
         from humi.highlevel.inference import Policy
 
-        indices = [int(i) for i in args.cameras.split(",")]
-        source = PolicySource(Policy.load(args.checkpoint), UvcCameras(indices),
+        if args.cameras == "sim":
+            cameras = SimCameras(lambda: node.state)
+        else:
+            try:
+                indices = [int(i) for i in args.cameras.split(",")]
+            except ValueError:
+                raise HumiError(f"--cameras {args.cameras!r}: two device indices or sim"
+                                ) from None
+            cameras = UvcCameras(indices)
+        source = PolicySource(Policy.load(args.checkpoint), cameras,
                               reference=args.reference)
     link = WorkstationLink(args.robot)
     log = EventLog(args.log)

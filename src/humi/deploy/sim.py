@@ -21,11 +21,18 @@ from humi.deploy.controller import RobotState
 from humi.errors import HumiError
 
 PREFIX = "robot/"
+WRIST_CAMERAS = ("left_wrist_camera", "right_wrist_camera")
+WRIST_CAMERA_POS = (0.08, 0.0, 0.07)
+"""The GoPro on the gripper, in the wrist-pitch link: behind and above the fingers, looking
+along the gripper (+x), as UMI mounts it. An estimate; the fingers themselves are not in the
+model."""
+WRIST_CAMERA_FOVY = 100.0
+"""Vertical field of view, deg (UMI's fisheye is wider; a pinhole cannot show 155 deg)."""
 
 
 def compile_task_model() -> tuple[mujoco.MjModel, int]:
-    """The training scene (one robot on flat ground) as a CPU ``MjModel``, and the
-    decimation."""
+    """The training scene (one robot on flat ground) as a CPU ``MjModel`` with the two
+    wrist cameras, and the decimation."""
     from mjlab.scene import Scene
 
     from humi.lowlevel.task import humi_tracking_env_cfg
@@ -34,7 +41,13 @@ def compile_task_model() -> tuple[mujoco.MjModel, int]:
     cfg.scene.num_envs = 1
     cfg.scene.sensors = ()  # contact sensors are for rewards, not for control
     with contextlib.redirect_stdout(sys.stderr):
-        model = Scene(cfg.scene, "cpu").compile()
+        spec = Scene(cfg.scene, "cpu").spec
+        for side, name in zip(("left", "right"), WRIST_CAMERAS, strict=True):
+            # MuJoCo cameras look along their -z with +y up: x_cam = -y, y_cam = +z of the link.
+            spec.body(f"{PREFIX}{side}_wrist_pitch_link").add_camera(
+                name=name, pos=list(WRIST_CAMERA_POS), xyaxes=[0, -1, 0, 0, 0, 1],
+                fovy=WRIST_CAMERA_FOVY)
+        model = spec.compile()
     cfg.sim.mujoco.apply(model)
     return model, cfg.decimation
 
@@ -103,6 +116,27 @@ class SimulatedG1:
             imu_lin_vel=d.sensordata[self._imu_lin.adr[0]:self._imu_lin.adr[0] + 3].copy(),
             imu_ang_vel=d.sensordata[self._imu_ang.adr[0]:self._imu_ang.adr[0] + 3].copy(),
             base_pos=d.xpos[self.pelvis].copy(), base_quat=d.xquat[self.pelvis].copy())
+
+    def set_pose(self, state: RobotState) -> None:
+        """Put the model in a reported state (kinematics only): a mirror of another robot."""
+        d = self.data
+        d.qpos[:3], d.qpos[3:7] = state.base_pos, state.base_quat
+        d.qpos[self.qpos_adr] = state.joint_pos
+        mujoco.mj_kinematics(self.model, d)
+
+    def wrist_images(self, size: int = 224) -> list[np.ndarray]:
+        """The two wrist cameras' RGB frames (``size`` square); needs an OpenGL backend."""
+        if getattr(self, "_camera_renderer", None) is None:
+            try:
+                self._camera_renderer = mujoco.Renderer(self.model, size, size)
+            except Exception as exc:  # no EGL/OSMesa/GLFW
+                raise HumiError(f"the simulated wrist cameras need an OpenGL backend (set "
+                                f"MUJOCO_GL=egl or osmesa): {exc}") from None
+        out = []
+        for name in WRIST_CAMERAS:
+            self._camera_renderer.update_scene(self.data, camera=name)
+            out.append(self._camera_renderer.render().copy())
+        return out
 
     def render(self, width: int = 640, height: int = 480) -> np.ndarray | None:
         """An RGB frame following the pelvis, or None where no GL backend works."""
