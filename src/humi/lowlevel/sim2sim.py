@@ -9,9 +9,8 @@ the simulated sensors and that chunk and sends joint targets.
 
 Reported per run: the gripper TCP position error against the demonstration at the same
 instant (mean and p95, mm), the rotation error (deg), the pelvis's horizontal drift at the
-end (mm), and success: the motion played to its end without a fall. A fall is the pelvis
-more than 0.25 m above or below the demonstration's, or its up axis tilted more than
-0.8 rad from the demonstration's (mjlab's anchor termination thresholds).
+end (mm), and success: the motion played to its end without a fall
+(:func:`humi.deploy.evaluate.fell`: mjlab's anchor termination thresholds).
 """
 
 from __future__ import annotations
@@ -23,9 +22,6 @@ from pathlib import Path
 import numpy as np
 
 from humi.errors import HumiError
-
-FALL_HEIGHT_M = 0.25
-FALL_TILT_RAD = 0.8
 
 
 def _motions(path: Path):
@@ -39,12 +35,6 @@ def _motions(path: Path):
     raise HumiError(f"{path}: no such motion directory or file")
 
 
-def _up(quat: np.ndarray) -> np.ndarray:
-    from humi.geometry import quat_rotate
-
-    return quat_rotate(quat, [0.0, 0.0, 1.0])
-
-
 def evaluate_sim2sim(policy_path: str | Path, motions: str | Path, max_seconds: float | None = None,
                      video: str | Path | None = None, chunk_hz: float = 5.0,
                      reference: str = "target") -> dict:
@@ -52,6 +42,7 @@ def evaluate_sim2sim(policy_path: str | Path, motions: str | Path, max_seconds: 
     from tqdm import tqdm
 
     from humi.deploy.controller import LowLevelController
+    from humi.deploy.evaluate import fell
     from humi.deploy.oracle import Demonstration, OracleChunker
     from humi.deploy.policy import OnnxPolicy
     from humi.deploy.sim import SimulatedG1
@@ -90,9 +81,8 @@ def evaluate_sim2sim(policy_path: str | Path, motions: str | Path, max_seconds: 
                 chunk = oracle.chunk(t, kp_pos, kp_quat)
             demo_pos, demo_quat, _ = demo.sample([t])
             d_pelvis = demo.keypoints.index("pelvis")
-            if (abs(state.base_pos[2] - demo_pos[0, d_pelvis, 2]) > FALL_HEIGHT_M
-                    or np.arccos(np.clip(_up(state.base_quat) @ _up(demo_quat[0, d_pelvis]),
-                                         -1, 1)) > FALL_TILT_RAD):
+            if fell(state.base_pos, state.base_quat, demo_pos[0, d_pelvis],
+                    demo_quat[0, d_pelvis]):
                 fell_at = t
                 break
             for g in grippers:
