@@ -268,3 +268,24 @@ def test_bad_policy_files_are_clear_errors(lowlevel_chain, tmp_path):
                            str(tmp_path / "x.onnx")], capture_output=True, text=True,
                           timeout=300)
     assert proc.returncode == 2 and "not a humi student checkpoint" in proc.stderr
+
+
+def test_absolute_blind_ablation_tracks_the_pelvis_in_the_world():
+    rel = StudentObservationConfig(waypoints=1)
+    ab = StudentObservationConfig(waypoints=1, blind_mode="absolute")
+    assert ab.command_dim == 3 * 15 and rel.command_dim == 6 + 2 * 15
+    with pytest.raises(Exception, match="blind_mode"):
+        StudentObservationConfig(blind_mode="world")
+    rng = np.random.default_rng(3)
+    q = rng.normal(size=(1, 1, 3, 4))
+    q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    args = [_t(rng.normal(size=(1, 3, 3)))[0], torch.as_tensor(q)[0],
+            _t(rng.normal(size=(3, 3))), _t(np.tile([1.0, 0, 0, 0], (3, 1))),
+            _t(rng.normal(size=(3, 3))), _t(np.tile([1.0, 0, 0, 0], (3, 1))),
+            _t([0.0, 0, 0.8]), _t([1.0, 0, 0, 0])]
+    args[0], args[1] = args[0][None], args[1][None]
+    absolute = keypoint_command(ab, *args)[0].numpy()
+    relative = keypoint_command(rel, *args)[0].numpy()
+    # The grippers are encoded alike; the pelvis gets the sighted (world) encoding.
+    np.testing.assert_allclose(absolute[15:], relative[6:], atol=1e-12)
+    assert absolute.shape == (45,) and relative.shape == (36,)
