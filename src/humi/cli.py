@@ -113,7 +113,8 @@ def build_parser() -> argparse.ArgumentParser:
     sensor_commands.add_commands(sub)
     process_commands.add_commands(sub)
     capture_commands.add_commands(sub)
-    train = sub.add_parser("train", help="train a policy (highlevel, lowlevel)")
+    train = sub.add_parser("train", help="train a policy (highlevel, lowlevel, "
+                           "lowlevel-student)")
     train_sub = train.add_subparsers(dest="train_command", metavar="POLICY")
     highlevel_commands.add_train(train_sub)
     lowlevel_commands.add_train(train_sub)
