@@ -28,12 +28,13 @@ from __future__ import annotations
 
 import contextlib
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
 from humi.errors import HumiError
-from humi.geometry import quat_rotate
+from humi.geometry import quat_distance, quat_rotate
 
 FALL_HEIGHT_M = 0.25
 FALL_TILT_RAD = 0.8
@@ -90,8 +91,17 @@ def boundary_metrics(targets: np.ndarray, chunk_ids: np.ndarray, dt: float) -> d
             "boundary_peak_jerk_m_s3": float(np.max(peak)) if peak else 0.0}
 
 
-def run_episode(controller, sim, motion, reference: str, max_seconds: float | None,
-                blind_drift: tuple[float, float, float], chunk_hz: float = 5.0) -> dict:
+def run_episode(controller, sim, motion, reference: str = "target",
+                max_seconds: float | None = None,
+                blind_drift: tuple[float, float, float] = (0.0, 0.0, 0.0),
+                chunk_hz: float = 5.0, keypoints_from: str = "targets",
+                frame_sink: Callable[[np.ndarray | None], None] | None = None) -> dict:
+    """One episode through the oracle and the low-level node, in lock step.
+
+    ``keypoints_from``: the demonstrator's ``targets`` (what a high-level policy predicts)
+    or the motion's ``reference`` robot keypoints (training's command: the sim-to-sim check).
+    ``frame_sink`` gets a rendered frame (or None without OpenGL) every control step.
+    """
     from humi.deploy.backends import SimBackend
     from humi.deploy.nodes import LowLevelNode, OracleSource
     from humi.deploy.oracle import Demonstration, OracleChunker
@@ -100,7 +110,7 @@ def run_episode(controller, sim, motion, reference: str, max_seconds: float | No
 
     keypoints = controller.config.keypoints
     demo = Demonstration.from_motion(motion, tuple(dict.fromkeys((*keypoints, "pelvis"))),
-                                     source="targets")
+                                     source=keypoints_from)
     chunker = OracleChunker(demo, ActionConfig(keypoints=keypoints), reference=reference,
                             blind_drift=blind_drift)
     source = OracleSource(chunker, controller.kinematics)
@@ -115,7 +125,7 @@ def run_episode(controller, sim, motion, reference: str, max_seconds: float | No
     grippers = [i for i, k in enumerate(keypoints) if k.endswith("gripper")]
     demo_g = [demo.keypoints.index(keypoints[i]) for i in grippers]
     pelvis = demo.keypoints.index("pelvis")
-    targets, chunk_ids, errors = [], [], []
+    targets, chunk_ids, errors, rot_errors = [], [], [], []
     fell_at, held_at = None, None
     for step in range(round(duration / dt)):
         t = step * dt
@@ -134,20 +144,24 @@ def run_episode(controller, sim, motion, reference: str, max_seconds: float | No
             fell_at = t
             break
         if node.mode == "run":
-            pos, _ = controller.kinematics.poses(state)
+            pos, quat = controller.kinematics.poses(state)
             errors.append(np.linalg.norm(pos[grippers] - demo_pos[0, demo_g], axis=-1))
+            rot_errors.append(quat_distance(quat[grippers], demo_quat[0, demo_g]))
             commanded, _ = node.chunk.at(t)
             targets.append(commanded[0, grippers])
             chunk_ids.append(id(node.chunk))
         node.tick(t)
+        if frame_sink is not None:
+            frame_sink(sim.render())
         if node.mode == "hold" and held_at is None:
             held_at = t
     e = np.concatenate(errors) if errors else np.full(1, np.nan)
+    r = np.concatenate(rot_errors) if rot_errors else np.full(1, np.nan)
     final = backend.read(duration)
     demo_end, _, _ = demo.sample([min(sim.time, demo.duration)])
     result = {"seconds": duration, "success": fell_at is None and held_at is None,
               "fell_at_s": fell_at, "hold_at_s": held_at, "hold_reason": node.reason or None,
-              "ee_errors_m": e,
+              "ee_errors_m": e, "ee_rot_errors_rad": r,
               "pelvis_drift_mm": float(1000 * np.linalg.norm(
                   final.base_pos[:2] - demo_end[0, pelvis, :2])),
               "rejected_messages": node.rejected}
@@ -161,6 +175,8 @@ def evaluate_hierarchy(policies: list[str | Path], episodes: str | Path,
                        max_seconds: float | None = None,
                        blind_drift: tuple[float, float, float] = (0.0, 0.0, -0.02)) -> dict:
     """Every policy x reference over every episode; see the module docstring."""
+    from tqdm import tqdm
+
     from humi.datasets import Motion
     from humi.deploy.controller import LowLevelController
     from humi.deploy.policy import OnnxPolicy
@@ -178,9 +194,12 @@ def evaluate_hierarchy(policies: list[str | Path], episodes: str | Path,
                               meta["joint_damping"])
         for reference in references:
             per_episode = []
-            for name, motion in motions:
+            for name, motion in tqdm(motions, desc=f"{Path(path).name} {reference}",
+                                     unit="episode", disable=not sys.stderr.isatty()):
                 r = run_episode(controller, sim, motion, reference, max_seconds, blind_drift)
                 per_episode.append({"episode": name, **r})
+            for r in per_episode:
+                r.pop("ee_rot_errors_rad")
             errors = np.concatenate([r.pop("ee_errors_m") for r in per_episode])
             errors = errors[np.isfinite(errors)]
             summary = {"policy": str(path), "blind": controller.config.blind_mode,

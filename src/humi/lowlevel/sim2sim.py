@@ -10,7 +10,7 @@ the simulated sensors and that chunk and sends joint targets.
 Reported per run: the gripper TCP position error against the demonstration at the same
 instant (mean and p95, mm), the rotation error (deg), the pelvis's horizontal drift at the
 end (mm), and success: the motion played to its end without a fall
-(:func:`humi.deploy.evaluate.fell`: mjlab's anchor termination thresholds).
+(:func:`humi.deploy.evaluate.fell`: mjlab's anchor termination thresholds) or a hold.
 """
 
 from __future__ import annotations
@@ -42,12 +42,9 @@ def evaluate_sim2sim(policy_path: str | Path, motions: str | Path, max_seconds: 
     from tqdm import tqdm
 
     from humi.deploy.controller import LowLevelController
-    from humi.deploy.evaluate import fell
-    from humi.deploy.oracle import Demonstration, OracleChunker
+    from humi.deploy.evaluate import run_episode
     from humi.deploy.policy import OnnxPolicy
     from humi.deploy.sim import SimulatedG1
-    from humi.geometry import quat_distance
-    from humi.highlevel.actions import ActionConfig
 
     policy = OnnxPolicy(policy_path)
     meta = policy.metadata
@@ -57,54 +54,21 @@ def evaluate_sim2sim(policy_path: str | Path, motions: str | Path, max_seconds: 
     if abs(sim.control_dt - controller.control_dt) > 1e-9:
         raise HumiError(f"the simulator steps control at {sim.control_dt} s, the policy at "
                         f"{controller.control_dt} s")
-    keypoints = controller.config.keypoints
-    grippers = [i for i, k in enumerate(keypoints) if k.endswith("gripper")]
     writer = _VideoWriter(Path(video), round(1 / sim.control_dt)) if video else None
     per_motion, pos_err, rot_err = [], [], []
-    for name, motion in _motions(Path(motions)):
-        demo = Demonstration.from_motion(motion, tuple(dict.fromkeys(
-            (*keypoints, "pelvis"))))
-        oracle = OracleChunker(demo, ActionConfig(keypoints=keypoints), reference=reference)
-        sim.reset(motion.joint_pos[0], motion.body_pos_w[0, 0], motion.body_quat_w[0, 0],
-                  motion.joint_vel[0])
-        controller.reset()
-        duration = demo.duration if max_seconds is None else min(demo.duration, max_seconds)
-        steps = round(duration / sim.control_dt)
-        every = max(1, round(1.0 / (chunk_hz * sim.control_dt)))
-        fell_at, chunk, errors = None, None, []
-        for step in tqdm(range(steps), desc=name, unit="step", leave=False,
-                         disable=not sys.stderr.isatty()):
-            t = step * sim.control_dt
-            state = sim.state(time=t)
-            kp_pos, kp_quat = controller.keypoint_poses(state)
-            if step % every == 0:
-                chunk = oracle.chunk(t, kp_pos, kp_quat)
-            demo_pos, demo_quat, _ = demo.sample([t])
-            d_pelvis = demo.keypoints.index("pelvis")
-            if fell(state.base_pos, state.base_quat, demo_pos[0, d_pelvis],
-                    demo_quat[0, d_pelvis]):
-                fell_at = t
-                break
-            for g in grippers:
-                d = demo.keypoints.index(keypoints[g])
-                errors.append((np.linalg.norm(kp_pos[g] - demo_pos[0, d]),
-                               quat_distance(kp_quat[g], demo_quat[0, d])))
-            out = controller.step(state, chunk)
-            sim.step(out.joint_targets)
-            if writer is not None:
-                writer.add(sim.render())
-        e = np.array(errors).reshape(-1, 2)
-        pos_err.append(e[:, 0])
-        rot_err.append(e[:, 1])
-        final = sim.state()
-        demo_end, _, _ = demo.sample([min(sim.time, demo.duration)])
-        drift = np.linalg.norm(final.base_pos[:2] - demo_end[0, demo.keypoints.index(
-            "pelvis"), :2])
+    for name, motion in tqdm(_motions(Path(motions)), desc="sim2sim", unit="motion",
+                             disable=not sys.stderr.isatty()):
+        r = run_episode(controller, sim, motion, reference, max_seconds, chunk_hz=chunk_hz,
+                        keypoints_from="reference",
+                        frame_sink=writer.add if writer is not None else None)
+        e, q = r["ee_errors_m"], r["ee_rot_errors_rad"]
+        pos_err.append(e[np.isfinite(e)])
+        rot_err.append(q[np.isfinite(q)])
         per_motion.append({
-            "motion": name, "seconds": duration, "success": fell_at is None,
-            "fell_at_s": fell_at,
-            "ee_position_mean_mm": float(1000 * e[:, 0].mean()) if len(e) else None,
-            "pelvis_drift_mm": float(1000 * drift)})
+            "motion": name, "seconds": r["seconds"], "success": r["success"],
+            "fell_at_s": r["fell_at_s"], "hold_at_s": r["hold_at_s"],
+            "ee_position_mean_mm": float(1000 * e.mean()) if np.isfinite(e).any() else None,
+            "pelvis_drift_mm": r["pelvis_drift_mm"]})
     if writer is not None:
         writer.close()
     pe = np.concatenate(pos_err) if pos_err else np.zeros(0)
