@@ -25,12 +25,7 @@ def add_train(sub: argparse._SubParsersAction) -> None:
         "RUN_DIR. On CPU it is a smoke test (about 100 env-steps/s here); train on a GPU.",
     )
     p.add_argument("--motions", type=Path, required=True, metavar="DIR")
-    p.add_argument("--num-envs", type=int, default=4096)
-    p.add_argument("--max-iterations", type=int, default=30_000)
-    p.add_argument("--device", default="auto", help="auto, cpu, cuda, cuda:1, ...")
-    p.add_argument("--out", type=Path, default=Path("runs/lowlevel"), metavar="RUN_DIR")
-    p.add_argument("--save-interval", type=int, default=500, metavar="ITERATIONS")
-    p.add_argument("--seed", type=int, default=42)
+    _add_run_arguments(p, iterations=30_000, out="runs/lowlevel")
     p.add_argument("--resume", action="store_true", help="continue RUN_DIR's latest checkpoint")
     p.add_argument("--gpus", type=int, default=1,
                    help="GPUs on this host (one worker each, torchrunx as mjlab does)")
@@ -55,13 +50,18 @@ def add_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--absolute-blind", action="store_true",
                    help="the paper's ablation: blind keypoints tracked in the world frame "
                    "instead of relative within the chunk")
+    _add_run_arguments(p, iterations=5_000, out="runs/lowlevel_student")
+    p.set_defaults(func=_run_train_student)
+
+
+def _add_run_arguments(p: argparse.ArgumentParser, iterations: int, out: str) -> None:
+    """What both low-level trainings take: environments, iterations, device, run folder."""
     p.add_argument("--num-envs", type=int, default=4096)
-    p.add_argument("--max-iterations", type=int, default=5_000)
+    p.add_argument("--max-iterations", type=int, default=iterations)
     p.add_argument("--device", default="auto", help="auto, cpu, cuda, cuda:1, ...")
-    p.add_argument("--out", type=Path, default=Path("runs/lowlevel_student"), metavar="RUN_DIR")
+    p.add_argument("--out", type=Path, default=Path(out), metavar="RUN_DIR")
     p.add_argument("--save-interval", type=int, default=500, metavar="ITERATIONS")
     p.add_argument("--seed", type=int, default=42)
-    p.set_defaults(func=_run_train_student)
 
 
 def add_export(sub: argparse._SubParsersAction) -> None:
