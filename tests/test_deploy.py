@@ -177,9 +177,15 @@ def test_node_runs_only_on_command_and_holds_on_a_lost_heartbeat(node_parts, tmp
     seq += 1
     node.receive(encode(Command(seq, t, "resume", session=5)), t)
     assert node.mode == "run"
+    # Another high level's handshake takes over only through the hold.
+    node.receive(encode(SyncRequest(0, t, t, session=6)), t)
+    assert node.mode == "hold" and "session 6 took over" in node.reason
+    node.receive(encode(Heartbeat(seq + 1, t, session=5)), t)  # the old one is ignored now
+    assert node.rejected == 1
     log.close()
     events = [e["event"] for e in _events(tmp_path)]
-    assert events.count("resume") == 2 and "hold" in events and "resume refused" in events
+    assert events.count("resume") == 2 and events.count("hold") == 2
+    assert "resume refused" in events
 
 
 def test_bad_messages_are_logged_and_never_executed(node_parts, tmp_path):

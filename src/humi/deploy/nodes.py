@@ -258,6 +258,8 @@ class LowLevelNode:
             message = decode(data)
             if isinstance(message, SyncRequest):
                 if message.session != self.session:  # a (new) high level: adopt it
+                    if self.mode == "run":  # it takes over through the hold, never in motion
+                        self.hold(now, f"high-level session {message.session} took over")
                     self.session = message.session
                     self.gate.reset()
                     self.log.write({"t": now, "event": "session", "reason":
