@@ -130,17 +130,22 @@ def _runtime_inputs(env, t_clock: float):
     return state, chunk
 
 
+def _start(env, frame: int) -> None:
+    """Reset the one environment and put its robot on the motion at ``frame``."""
+    env.reset()
+    cmd = env.command_manager.get_term("motion")
+    cmd.start_at(torch.tensor([0]), torch.tensor([frame]))
+    env.sim.forward()
+    cmd.update_relative_body_poses()
+
+
 def test_student_observation_in_mjlab_equals_the_runtime_one(student_env, tmp_path):
     """The same state and reference give the same vector in training (mjlab) and on the
     robot (humi.deploy.controller), on any shared clock."""
     from humi.deploy.controller import LowLevelController
 
     env = student_env
-    env.reset()
-    cmd = env.command_manager.get_term("motion")
-    cmd.start_at(torch.tensor([0]), torch.tensor([60]))
-    env.sim.forward()
-    cmd.update_relative_body_poses()
+    _start(env, 60)
     obs = env.observation_manager.compute(update_history=True)
     state, chunk = _runtime_inputs(env, t_clock=1234.5)
 
@@ -174,11 +179,8 @@ def test_student_never_reads_privileged_state(student_env):
     """Reference joints, velocities and the non-keypoint links change the teacher's
     observation, never the student's."""
     env = student_env
-    env.reset()
+    _start(env, 40)
     cmd = env.command_manager.get_term("motion")
-    cmd.start_at(torch.tensor([0]), torch.tensor([40]))
-    env.sim.forward()
-    cmd.update_relative_body_poses()
     env.observation_manager.compute(update_history=True)
 
     def observe() -> dict[str, torch.Tensor]:  # without advancing the histories

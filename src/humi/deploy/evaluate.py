@@ -56,6 +56,8 @@ def episode_files(path: Path) -> list[Path]:
     """Motion files of a ``humi process`` dataset (its ``motions/``), a directory, or one."""
     if path.is_file():
         return [path]
+    if not path.is_dir():
+        raise HumiError(f"{path}: no such motion directory or file")
     if (path / "motions").is_dir():
         path = path / "motions"
     files = sorted(path.glob("*.npz"))

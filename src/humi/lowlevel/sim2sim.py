@@ -24,25 +24,15 @@ import numpy as np
 from humi.errors import HumiError
 
 
-def _motions(path: Path):
-    from humi.datasets import Motion, MotionLibrary
-
-    if path.is_dir():
-        library = MotionLibrary(path)
-        return list(zip(library.names, library.motions, strict=True))
-    if path.is_file():
-        return [(path.stem, Motion.load(path))]
-    raise HumiError(f"{path}: no such motion directory or file")
-
-
 def evaluate_sim2sim(policy_path: str | Path, motions: str | Path, max_seconds: float | None = None,
                      video: str | Path | None = None, chunk_hz: float = 5.0,
                      reference: str = "target") -> dict:
     """Run the policy over every motion; returns the figures (see the module docstring)."""
     from tqdm import tqdm
 
+    from humi.datasets import Motion
     from humi.deploy.controller import LowLevelController
-    from humi.deploy.evaluate import run_episode
+    from humi.deploy.evaluate import episode_files, run_episode
     from humi.deploy.policy import OnnxPolicy
     from humi.deploy.sim import SimulatedG1
 
@@ -56,8 +46,9 @@ def evaluate_sim2sim(policy_path: str | Path, motions: str | Path, max_seconds: 
                         f"{controller.control_dt} s")
     writer = _VideoWriter(Path(video), round(1 / sim.control_dt)) if video else None
     per_motion, pos_err, rot_err = [], [], []
-    for name, motion in tqdm(_motions(Path(motions)), desc="sim2sim", unit="motion",
-                             disable=not sys.stderr.isatty()):
+    for path in tqdm(episode_files(Path(motions)), desc="sim2sim", unit="motion",
+                     disable=not sys.stderr.isatty()):
+        name, motion = path.stem, Motion.load(path)
         r = run_episode(controller, sim, motion, reference, max_seconds, chunk_hz=chunk_hz,
                         keypoints_from="reference",
                         frame_sink=writer.add if writer is not None else None)
