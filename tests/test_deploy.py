@@ -248,6 +248,33 @@ def test_stale_chunk_and_joint_excursion_hold_the_robot(node_parts, tmp_path):
     assert node.reason.startswith("joint limit excursion: left_knee_joint")
 
 
+def test_a_non_finite_sensor_reading_holds_the_damped_posture(node_parts, tmp_path):
+    """A NaN gyro makes the policy refuse its observation: the node holds, never crashes."""
+    class BadGyro:
+        def __init__(self, inner):
+            self.inner, self.joint_names = inner, inner.joint_names
+
+        def read(self, now):
+            state = self.inner.read(now)
+            if now > 0.1:
+                state.imu_ang_vel[:] = np.nan
+            return state
+
+        def send(self, *args):
+            self.inner.send(*args)
+
+    node, _ = _node(node_parts, tmp_path, BadGyro)
+    node.tick(0.0)
+    node.receive(encode(ChunkMessage(1, 0.0, _demo_chunk(node_parts, node, 0.0), session=5)),
+                 0.0)
+    node.receive(encode(Command(2, 0.0, "resume", session=5)), 0.0)
+    for step in range(1, 10):
+        node.receive(encode(Heartbeat(2 + step, step * 0.02, session=5)), step * 0.02)
+        node.tick(step * 0.02)
+    assert node.mode == "hold" and node.hold_kind == "posture"
+    assert "non-finite observation" in node.reason
+
+
 def _free_port() -> int:
     import socket
 

@@ -370,9 +370,10 @@ class LowLevelNode:
                 self.hold(now, why, "stand" if self._excursion(state) is None else "posture")
         if self.mode == "hold" and self.hold_kind == "stand":
             excursion = self._excursion(state)
-            if excursion is None and self._drive(state, self._stand(now, state)):
+            if excursion is not None:
+                self.hold(now, excursion, "posture")
+            elif self._drive(state, self._stand(now, state)):
                 return self._report(now, state)
-            self.hold(now, excursion or "non-finite action", "posture")
         if self.mode == "waiting" and hasattr(self.backend, "idle"):
             self.backend.idle()
         else:
@@ -381,12 +382,16 @@ class LowLevelNode:
         self._report(now, state)
 
     def _drive(self, state: RobotState, chunk: Chunk) -> bool:
-        """One policy step on ``chunk``; False (nothing sent) for a non-finite action."""
+        """One policy step on ``chunk``; False (nothing sent, posture hold) where the
+        observation or the action is not finite."""
         c = self.controller
-        out = c.step(state, chunk)
-        if not np.all(np.isfinite(out.joint_targets)):
-            if self.mode == "run":
-                self.hold(state.time, "non-finite action", "posture")
+        try:
+            out = c.step(state, chunk)  # OnnxPolicy refuses a non-finite observation
+            why = None if np.all(np.isfinite(out.joint_targets)) else "non-finite action"
+        except HumiError as exc:
+            why = str(exc)
+        if why is not None:
+            self.hold(state.time, why, "posture")
             return False
         self.backend.send(out.joint_targets, c.stiffness, c.damping)
         return True
