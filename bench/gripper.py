@@ -1,60 +1,122 @@
-"""Gripper-width throughput against UMI's way, on a rendered 2.7k video with known widths.
+"""Gripper-width throughput against a UMI-style extraction, on a rendered 2.7K video.
 
-    .venv/bin/python bench/gripper.py [--frames 240] [--resolution 2704x2028]
+    .venv/bin/python bench/gripper.py [--frames 480] [--resolution 2704x2028] [--fps 60]
 
-Baseline, in the same run: what UMI's detect step does, one process, full-frame ArUco
-detection on every decoded frame, then pose and width (humi's code with the region of
-interest off and one worker). humi: region of interest tracked frame to frame, decoding and
-detection in parallel over all cores. Both are scored against the rendered ground truth.
+Both run as whole processes in the same bench run, timed from launch to exit (imports,
+worker start-up and all), on the same rendered video with known widths:
+
+* **baseline, UMI-style** (what UMI's tag detection does, written plainly and competently):
+  one process; PyAV decode with its frame threads (``thread_type = "AUTO"``); full-frame
+  ``ArucoDetector.detectMarkers`` (subpixel corners) on every frame's grey image; fisheye
+  undistortion of the corners, ``SOLVEPNP_IPPE_SQUARE`` per finger tag, UMI's depth gate;
+  width = x_right - x_left.
+* **humi**: ``humi gripper-width`` (region of interest tracked frame to frame, decoding and
+  detection in parallel over all cores).
+
+Printed: frames per second of each, the ratio (goal: humi at least 3x the baseline), and
+both errors against the rendered ground truth.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-from humi.process.gripper import GripperWidthConfig, measure_gripper_widths
-from humi.process.render import render_gripper_video
+BASELINE = r'''
+import sys, json, time
+import av, cv2, numpy as np
+from humi.process.camera import ArucoConfig, FisheyeIntrinsics, bundled
+
+video, out = sys.argv[1], sys.argv[2]
+aruco = ArucoConfig.from_umi_yaml(bundled("aruco_config.yaml"))
+params = cv2.aruco.DetectorParameters()
+params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+detector = cv2.aruco.ArucoDetector(aruco.dictionary_object(), params)
+widths = []
+with av.open(video) as container:
+    stream = container.streams.video[0]
+    stream.thread_type = "AUTO"
+    cam = FisheyeIntrinsics.from_umi_json(bundled("gopro_intrinsics_2_7k.json")).scaled_to(
+        stream.codec_context.width, stream.codec_context.height)
+    for frame in container.decode(stream):
+        corners, ids, _ = detector.detectMarkers(frame.to_ndarray(format="gray"))
+        xs = {}
+        for c, i in zip(corners, [] if ids is None else ids.ravel()):
+            if int(i) not in (0, 1):
+                continue
+            side = aruco.size(int(i))
+            obj = 0.5 * side * np.array([[-1, 1, 0], [1, 1, 0], [1, -1, 0], [-1, -1, 0]], float)
+            norm = cv2.fisheye.undistortPoints(c.reshape(-1, 1, 2).astype(float), cam.K, cam.D)
+            ok, _, t = cv2.solvePnP(obj, norm, np.eye(3), None, flags=cv2.SOLVEPNP_IPPE_SQUARE)
+            if ok and abs(t[2, 0] - 0.072) <= 0.008:
+                xs[int(i)] = float(t[0, 0])
+        if 0 in xs and 1 in xs:
+            widths.append(xs[1] - xs[0])
+        elif xs:
+            widths.append(2 * abs(next(iter(xs.values()))))
+        else:
+            widths.append(float("nan"))
+json.dump(widths, open(out, "w"))
+'''
+
+
+def _timed(cmd: list[str]) -> float:
+    start = time.perf_counter()
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode:
+        raise SystemExit(f"{cmd[:4]} failed: {proc.stderr[-2000:]}")
+    return time.perf_counter() - start
+
+
+def _report(name: str, frames: int, seconds: float, width: np.ndarray, truth: np.ndarray
+            ) -> float:
+    err = np.abs(width - truth)
+    err = err[np.isfinite(err)]
+    fps = frames / seconds
+    print(f"{name:<46} {fps:6.1f} frames/s ({seconds:5.1f} s), valid "
+          f"{100 * np.isfinite(width).mean():5.1f}%, error median {1000 * np.median(err):.2f} "
+          f"mm, p95 {1000 * np.percentile(err, 95):.2f} mm")
+    return fps
 
 
 def main() -> None:
+    from humi.process.render import render_gripper_video
+
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--frames", type=int, default=240)
+    parser.add_argument("--frames", type=int, default=480)
     parser.add_argument("--resolution", default="2704x2028")
+    parser.add_argument("--fps", type=float, default=60.0)
     args = parser.parse_args()
     w, h = (int(x) for x in args.resolution.split("x"))
-    t = np.arange(args.frames) / 30.0
+    t = np.arange(args.frames) / args.fps
     widths = 0.03 + 0.025 * (1 - np.cos(2 * np.pi * t / 3.0))
     with tempfile.TemporaryDirectory() as tmp:
         video = Path(tmp) / "gripper.mp4"
         start = time.perf_counter()
-        truth = render_gripper_video(video, widths, fps=30.0, resolution=(w, h), seed=1)
-        print(f"rendered {args.frames} frames at {w}x{h} in {time.perf_counter() - start:.1f} s;"
-              f" {os.cpu_count()} cores")
-        runs = {
-            "UMI-style baseline (1 process, full frame)": GripperWidthConfig(use_roi=False,
-                                                                             workers=1),
-            "humi (ROI tracking, all cores)": GripperWidthConfig(),
-        }
-        fps = {}
-        for name, config in runs.items():
-            start = time.perf_counter()
-            result = measure_gripper_widths(video, config=config)
-            elapsed = time.perf_counter() - start
-            fps[name] = args.frames / elapsed
-            err = np.abs(result.width - truth["width"])
-            err = err[np.isfinite(err)]
-            print(f"{name:<44} {fps[name]:6.1f} frames/s, "
-                  f"valid {100 * result.valid_fraction:5.1f}%, "
-                  f"error median {1000 * np.median(err):.2f} mm, "
-                  f"p95 {1000 * np.percentile(err, 95):.2f} mm")
-        base, ours = fps.values()
-        print(f"speed-up over the baseline: {ours / base:.1f}x")
+        truth = render_gripper_video(video, widths, fps=args.fps, resolution=(w, h), seed=1,
+                                     crf=23)
+        print(f"rendered {args.frames} frames at {w}x{h}, {args.fps:g} fps in "
+              f"{time.perf_counter() - start:.1f} s; {os.cpu_count()} cores")
+        script = Path(tmp) / "umi_style.py"
+        script.write_text(BASELINE)
+        base_out = Path(tmp) / "baseline.json"
+        base_s = _timed([sys.executable, str(script), str(video), str(base_out)])
+        humi_out = Path(tmp) / "humi.npz"
+        humi_s = _timed([sys.executable, "-m", "humi.cli", "gripper-width", str(video),
+                         "--out", str(humi_out)])
+        base = _report("UMI-style baseline (1 process, full frame)", args.frames, base_s,
+                       np.array(json.loads(base_out.read_text()), dtype=float), truth["width"])
+        ours = _report("humi gripper-width (ROI, all cores)", args.frames, humi_s,
+                       np.load(humi_out)["width"], truth["width"])
+        print(f"speed-up over the baseline: {ours / base:.2f}x (goal 3x)")
 
 
 if __name__ == "__main__":

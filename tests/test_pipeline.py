@@ -1,4 +1,5 @@
-"""humi process end to end on the bundled sample session (three episodes, six videos)."""
+"""humi process end to end on the bundled sample session (three episodes, six recordings on
+two GoPro cards, one recording in two chapters, tracker clock in Unix seconds)."""
 
 import json
 import shutil
@@ -30,28 +31,47 @@ def processed(sample):
     return out, process_session(root / "session", out, ProcessConfig(workers=2)), truth
 
 
-def test_every_episode_kept_with_synced_videos(processed):
+def test_every_episode_kept_with_synced_recordings(processed):
     _, result, truth = processed
     assert [e["episode"] for e in result.kept] == [1, 2, 3] and not result.rejected
-    assert len(result.videos) == 6
-    for video in result.videos:
-        assert video.error is None
-        assert abs(video.offset_s - truth["videos"][video.name]["offset_s"]) < 1e-3
+    assert len(result.recordings) == 6
+    assert truth["recordings"]["C3441325107001/GX010002"]["chapters"] == [
+        "GX010002.MP4", "GX020002.MP4"]
+    for rec in result.recordings:
+        assert rec.error is None, rec.error
+        # Unix-time offsets (1.8e9 s) to well under a millisecond, chapters joined.
+        assert abs(rec.offset_s - truth["recordings"][rec.name]["offset_s"]) < 1e-3
+        assert rec.offset_s > 1.7e9 and rec.prior is not None
+    sources = {r.camera: r.prior["source"] for r in result.recordings}
+    assert sources == {"C3441325107001": "gps", "C3441325107002": "timecode, zone unknown"}
     for e in result.kept:
-        assert all(truth["videos"][v]["episode"] == e["episode"] for v in e["videos"].values())
+        assert all(truth["recordings"][v]["episode"] == e["episode"]
+                   for v in e["videos"].values())
 
 
-def test_widths_match_the_ground_truth(processed):
+def test_widths_are_calibrated_finger_openings(processed):
     out, result, truth = processed
     ds = HighLevelDataset(out / "highlevel.zarr")
+    assert {c["camera"]: c["clip"] for c in result.gripper_calibrations} == {
+        "C3441325107001": "C3441325107001/GX010001",
+        "C3441325107002": "C3441325107002/GX010001"}
     fps = truth["config"]["fps"]
     for i, e in enumerate(result.kept):
+        assert ds.episode_info(i)["width_calibrated"] == {"left_gripper": True,
+                                                          "right_gripper": True}
         times = ds.episode(i, "timestamp")
         for role, name in e["videos"].items():
-            gt = np.asarray(truth["videos"][name]["width"])
-            frame = np.rint((times - truth["videos"][name]["offset_s"]) * fps).astype(int)
+            gt = np.asarray(truth["recordings"][name]["width"])  # opening: 0 when closed
+            frame = np.rint((times - truth["recordings"][name]["offset_s"]) * fps).astype(int)
             measured = ds.episode(i, f"{role}_width")[:, 0]
             assert np.median(np.abs(measured - gt[np.clip(frame, 0, len(gt) - 1)])) < 2e-3
+
+
+def test_images_are_the_rectified_pinhole_view(processed):
+    out, _, _ = processed
+    ds = HighLevelDataset(out / "highlevel.zarr")
+    assert ds.group.attrs["image"]["model"] == "pinhole"
+    assert ds.group.attrs["image"]["fov_deg"] == 90.0 and ds.group.attrs["tracker_calibrated"]
 
 
 def test_dataset_round_trips(processed):
@@ -88,7 +108,8 @@ def test_report_shows_plots_and_reasons(processed):
     page = (out / "report" / "index.html").read_text()
     for e in report["kept"]:
         assert e["plot"] in page and (out / "report" / e["plot"]).stat().st_size > 10_000
-    assert page.count("sync_GX") == 6
+    assert page.count("sync_C344") == 6
+    assert "C3441325107001/GX010002" in page and "GX020002.MP4" in page  # the chapters
 
 
 def test_rerun_uses_the_cache_and_a_changed_video_redoes_its_episode(sample, processed):
@@ -97,21 +118,17 @@ def test_rerun_uses_the_cache_and_a_changed_video_redoes_its_episode(sample, pro
     again = process_session(root / "session", out, ProcessConfig(workers=2))
     assert again.computed_steps == 0 and again.cached_steps == 6
     assert again.kept == first.kept  # bench/process.py times it: 0.1% of the first run
-    (root / "session" / "videos" / "GX020000_left_gripper.MP4").touch()
+    (root / "session" / "videos" / "C3441325107001" / "GX020002.MP4").touch()
     changed = process_session(root / "session", out, ProcessConfig(workers=2))
     assert changed.computed_steps == 1 and changed.cached_steps == 5
     assert changed.computed_episodes == 1 and changed.cached_episodes == 2
     assert [e["episode"] for e in changed.kept] == [1, 2, 3]
 
 
-def test_video_without_telemetry_rejects_only_its_episode(sample, tmp_path):
+def _strip_telemetry(video, tmp):
     import av
 
-    root, _ = sample
-    broken = tmp_path / "session"
-    shutil.copytree(root / "session", broken)
-    video = broken / "videos" / "GX020000_left_gripper.MP4"
-    stripped = tmp_path / "stripped.mp4"
+    stripped = tmp / "stripped.mp4"
     with av.open(str(video)) as src, av.open(str(stripped), "w") as dst:
         stream = dst.add_stream_from_template(src.streams.video[0])
         for packet in src.demux(src.streams.video[0]):
@@ -119,18 +136,60 @@ def test_video_without_telemetry_rejects_only_its_episode(sample, tmp_path):
                 packet.stream = stream
                 dst.mux(packet)
     stripped.replace(video)
+
+
+def test_bad_clips_reject_only_their_episodes(sample, tmp_path):
+    """A chapter without telemetry and a truncated clip: episodes 2 and 3 go, 1 stays."""
+    root, _ = sample
+    broken = tmp_path / "session"
+    shutil.copytree(root / "session", broken)
+    _strip_telemetry(broken / "videos" / "C3441325107001" / "GX020002.MP4", tmp_path)
+    truncated = broken / "videos" / "C3441325107002" / "GX010003.MP4"
+    truncated.write_bytes(truncated.read_bytes()[: truncated.stat().st_size // 2])
     proc = subprocess.run([sys.executable, "-m", "humi.cli", "process", str(broken), "--out",
                            str(tmp_path / "dataset")], capture_output=True, text=True,
                           timeout=600)
     assert proc.returncode == 0, proc.stderr
     assert "episode 2 rejected" in proc.stdout and "no GPMF telemetry track" in proc.stdout
     report = json.loads((tmp_path / "dataset" / "report" / "report.json").read_text())
-    assert [e["episode"] for e in report["kept"]] == [1, 3]
-    (rejected,) = report["rejected"]
-    assert rejected["episode"] == 2
-    assert "GX020000_left_gripper.MP4" in rejected["reason"]
-    assert "no GPMF telemetry track" in rejected["reason"]
-    assert HighLevelDataset(tmp_path / "dataset" / "highlevel.zarr").num_episodes == 2
+    assert [e["episode"] for e in report["kept"]] == [1]
+    reasons = {e["episode"]: e["reason"] for e in report["rejected"]}
+    assert "GX020002.MP4" in reasons[2] and "no GPMF telemetry track" in reasons[2]
+    assert "GX010003.MP4" in reasons[3] and "truncated" in reasons[3]
+    assert HighLevelDataset(tmp_path / "dataset" / "highlevel.zarr").num_episodes == 1
+    # The same broken session again into the good dataset: nothing kept, nothing lost.
+    good = tmp_path / "dataset"
+    motions = sorted(p.name for p in (good / "motions").iterdir())
+    (broken / "trackers" / "left_gripper.bin").write_bytes(b"")
+    again = subprocess.run([sys.executable, "-m", "humi.cli", "process", str(broken), "--out",
+                            str(good)], capture_output=True, text=True, timeout=600)
+    assert again.returncode == 2 and "no episode was kept" in again.stderr
+    assert "left as they were" in again.stderr
+    assert sorted(p.name for p in (good / "motions").iterdir()) == motions
+    assert HighLevelDataset(good / "highlevel.zarr").num_episodes == 1
+
+
+def test_an_uncalibrated_session_needs_a_flag_and_is_marked(sample, tmp_path):
+    root, _ = sample
+    session = tmp_path / "session"
+    shutil.copytree(root / "session", session)
+    meta = json.loads((session / "session.json").read_text())
+    meta["calibration"] = {}
+    (session / "session.json").write_text(json.dumps(meta))
+    refused = subprocess.run([sys.executable, "-m", "humi.cli", "process", str(session),
+                              "--out", str(tmp_path / "a")], capture_output=True, text=True,
+                             timeout=600)
+    assert refused.returncode == 2 and "humi calibrate" in refused.stderr
+    assert "--uncalibrated" in refused.stderr and not (tmp_path / "a" / "motions").exists()
+    result = process_session(session, tmp_path / "b", ProcessConfig(
+        workers=2, uncalibrated=True, gripper_calibration=False, min_feasible_fraction=0.0))
+    assert result.kept and not result.tracker_calibrated
+    ds = HighLevelDataset(tmp_path / "b" / "highlevel.zarr")
+    assert ds.group.attrs["tracker_calibrated"] is False
+    assert ds.episode_info(0)["width_calibrated"] == {"left_gripper": False,
+                                                      "right_gripper": False}
+    page = (tmp_path / "b" / "report" / "index.html").read_text()
+    assert "uncalibrated" in page and "widths are raw tag separations" in page
 
 
 def test_demo_without_serving(tmp_path):

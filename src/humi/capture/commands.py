@@ -24,12 +24,37 @@ def _add_capture(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--duration", type=positive_float, required=True, metavar="SECONDS")
     r.add_argument("--label", default="", help="task label of the episode")
     r.set_defaults(func=_run_record)
-    s = sub.add_parser("session", help="inspect a recorded session")
+    s = sub.add_parser("session", help="inspect a recorded session, add its GoPro videos")
     ssub = s.add_subparsers(dest="session_command", metavar="COMMAND")
     info = ssub.add_parser("info", help="samples, rates, validity and episodes of a session")
     info.add_argument("session", type=Path, metavar="SESSION")
     info.add_argument("--json", action="store_true")
     info.set_defaults(func=_run_session_info)
+    add = ssub.add_parser(
+        "add-videos", help="add GoPro cards' MP4s to a session (chapters joined, roles from "
+        "the finger tags)",
+        description="For each GoPro card folder: group the chapter files of each recording "
+        "(GX01nnnn, GX02nnnn, ...), read the camera serial, find which gripper the camera "
+        "rides on from the finger tags it sees (under the session's gripper layout), skip "
+        "clips whose clock puts them outside the session's tracker recording, and link (or "
+        "copy) the files into SESSION/videos/<serial>/. Skipped files and the reasons are "
+        "printed and kept in session.json for the processing report.")
+    add.add_argument("session", type=Path, metavar="SESSION")
+    add.add_argument("folders", type=Path, nargs="+", metavar="DIR",
+                     help="a card's folder of MP4s (e.g. DCIM/100GOPRO), or a copy of it")
+    add.add_argument("--role", choices=("left_gripper", "right_gripper"), default=None,
+                     help="every recording in these folders rides on this gripper (default: "
+                     "found from the finger tags)")
+    add.add_argument("--gripper-layout", default=None, metavar="PRESET",
+                     help="which gripper id is which hand: umi (gripper 0 left, humi's "
+                     "default) or humi-openhlm (gripper 0 right, the public HuMI pipeline's); "
+                     "stored in the session")
+    add.add_argument("--camera-utc-offset", default=None, metavar="±HH:MM|ZONE",
+                     help="the GoPro clock's UTC offset, to tell another day's clip from this "
+                     "session's when the camera had no GPS fix")
+    add.add_argument("--copy", action="store_true",
+                     help="copy the files even where a hard link is possible")
+    add.set_defaults(func=_run_add_videos)
 
 
 def _add_preview(sub: argparse._SubParsersAction) -> None:
@@ -150,6 +175,24 @@ def _run_record(args: argparse.Namespace) -> int:
         writer.close()
         source.close()
     print(f"recorded {args.duration:g} s from {args.source} into {args.out}")
+    return 0
+
+
+def _run_add_videos(args: argparse.Namespace) -> int:
+    from humi.process.add_videos import AddVideosConfig, add_videos
+
+    result = add_videos(args.session, args.folders, AddVideosConfig(
+        role=args.role, camera_utc_offset=args.camera_utc_offset,
+        gripper_layout=args.gripper_layout, copy=args.copy))
+    for r in result.added:
+        chapters = ", ".join(Path(c).name for c in r.chapters)
+        print(f"added {r.name} ({r.role}; {r.role_source}): {chapters}")
+    for s in result.skipped:
+        print(f"skipped {s['file']}: {s['reason']}")
+    print(f"{len(result.added)} recording(s) added to {args.session}, "
+          f"{len(result.skipped)} skipped")
+    if not result.added and result.skipped:
+        raise HumiError("no recording was added (see the reasons above)")
     return 0
 
 

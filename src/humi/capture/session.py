@@ -9,7 +9,14 @@
   layout is in ``session.json``;
 * ``episodes.jsonl``: append-only events, one JSON object a line: ``start`` (episode number,
   time, label), ``stop`` (time), ``accept`` / ``discard``;
-* ``videos/``: the GoPro files, copied in after recording.
+* ``videos/``: the GoPro files, added after recording by ``humi session add-videos`` (one
+  folder per camera serial, GoPro's own file names) and listed in ``session.json`` as
+  ``recordings``: each a camera's recording, its chapter files in order on one clock, the
+  gripper role found from its finger tags, and the camera serial. Older sessions listed
+  ``videos`` as ``{file: role}``; they read back as one-chapter recordings.
+
+**Clock.** Tracker times are Unix seconds (``time.time()`` of the recording PC), kept as
+recorded; video clocks are mapped onto them by the sync step.
 
 Writers flush to the operating system at least every ``flush_interval`` seconds (0.25 s) and
 ``fsync`` every second, so a crash or ``kill -9`` loses at most the samples of the last
@@ -48,6 +55,49 @@ class Episode:
     @property
     def complete(self) -> bool:
         return self.stop is not None
+
+
+@dataclass(frozen=True)
+class VideoRecording:
+    """One camera recording: GoPro chapter files that follow each other on one clock."""
+
+    name: str
+    """Unique in the session: ``<camera>/<first chapter's stem>``."""
+    role: str
+    """The gripper it rides on."""
+    chapters: tuple[str, ...]
+    """Paths relative to ``SESSION/videos``, in chapter order."""
+    camera: str | None = None
+    """Camera serial (GPMF ``CASN``), None when the file has none."""
+    role_source: str = ""
+    """How the role was found (the finger tags seen, or given)."""
+
+    def to_dict(self) -> dict:
+        return {"name": self.name, "role": self.role, "chapters": list(self.chapters),
+                "camera": self.camera, "role_source": self.role_source}
+
+    @classmethod
+    def from_dict(cls, data: object, where: str) -> VideoRecording:
+        try:
+            if not isinstance(data, dict):
+                raise TypeError("not an object")
+            chapters = data["chapters"]
+            if not isinstance(chapters, list) or not chapters or not all(
+                    isinstance(c, str) for c in chapters):
+                raise TypeError("chapters must be a non-empty list of file names")
+            return cls(str(data["name"]), str(data["role"]), tuple(chapters),
+                       None if data.get("camera") is None else str(data["camera"]),
+                       str(data.get("role_source", "")))
+        except (KeyError, TypeError) as exc:
+            raise HumiError(f"{where}: a recording entry is malformed ({exc}): {data!r}"
+                            ) from None
+
+
+def write_session_meta(path: Path, meta: dict) -> None:
+    """Rewrite ``session.json`` atomically (a crash leaves the old or the new file)."""
+    tmp = path / "session.json.tmp"
+    tmp.write_text(json.dumps(meta, indent=2) + "\n")
+    tmp.replace(path / "session.json")
 
 
 @dataclass
@@ -99,9 +149,7 @@ class SessionWriter:
         self.episode_start: float | None = None
 
     def write_meta(self) -> None:
-        tmp = self.path / "session.json.tmp"
-        tmp.write_text(json.dumps(self.meta, indent=2) + "\n")
-        tmp.replace(self.path / "session.json")
+        write_session_meta(self.path, self.meta)
 
     def set_calibration(self, calibration: dict) -> None:
         self.meta["calibration"] = calibration
@@ -197,6 +245,29 @@ class Session:
             streams[role] = RoleStream(records["time"].copy(), records["pos"].copy(),
                                        records["quat"].copy(), records["valid"].astype(bool))
         return cls(path, meta, streams, _read_episodes(path / "episodes.jsonl"))
+
+    @property
+    def recordings(self) -> list[VideoRecording]:
+        """The session's video recordings (legacy ``videos`` maps read as one chapter each)."""
+        where = str(self.path / "session.json")
+        raw = self.meta.get("recordings")
+        if raw is not None:
+            if not isinstance(raw, list):
+                raise HumiError(f"{where}: \"recordings\" must be a list")
+            return [VideoRecording.from_dict(r, where) for r in raw]
+        videos = self.meta.get("videos", {})
+        if not isinstance(videos, dict):
+            raise HumiError(f"{where}: \"videos\" must map file names to roles")
+        return [VideoRecording(Path(name).stem, str(role), (name,), None, "session.json")
+                for name, role in sorted(videos.items())]
+
+    @property
+    def tracker_span(self) -> tuple[float, float] | None:
+        """First and last tracker time over all roles (None without samples)."""
+        times = [s.time for s in self.streams.values() if len(s.time)]
+        if not times:
+            return None
+        return float(min(t[0] for t in times)), float(max(t[-1] for t in times))
 
     def info(self) -> dict:
         roles = {}

@@ -10,7 +10,9 @@ One group::
     meta/episode_ends                    (E,) int64, exclusive ends (UMI's convention)
 
 attributes: ``schema``, ``fps`` (20 Hz default, the policy's rate), ``keypoints``, ``cameras``,
-``joint_names``, ``sources`` (one entry per episode).
+``joint_names``, ``sources`` and ``episodes`` (one entry per episode: label, videos, whether
+each gripper's widths are calibrated), and what the producer adds (``humi process``: the
+image model, whether the trackers were calibrated, the gripper layout, the clock).
 
 :class:`HighLevelDataset` yields training windows without loading the images (the small
 per-step arrays are read into memory once): each key is read over
@@ -40,7 +42,8 @@ class HighLevelDatasetWriter:
     """Appends episodes to a new high-level zarr dataset."""
 
     def __init__(self, path: str | Path, joint_names: tuple[str, ...], fps: float = 20.0,
-                 image_size: int = 224, overwrite: bool = False) -> None:
+                 image_size: int = 224, overwrite: bool = False,
+                 attrs: dict | None = None) -> None:
         import zarr
 
         self.path = Path(path)
@@ -65,15 +68,18 @@ class HighLevelDatasetWriter:
                                                     chunks=(1024,), dtype="int64")
         self.image_size = image_size
         self.sources: list[str] = []
+        self.episodes: list[dict] = []
         self.group.attrs.update({
-            "schema": SCHEMA, "fps": fps, "keypoints": list(KEYPOINT_NAMES),
+            **(attrs or {}), "schema": SCHEMA, "fps": fps, "keypoints": list(KEYPOINT_NAMES),
             "cameras": list(CAMERAS), "joint_names": list(joint_names), "sources": [],
+            "episodes": [],
         })
         self._count = 0
 
     def add_episode(self, timestamp: np.ndarray, images: dict[str, np.ndarray],
                     keypoint_pos: np.ndarray, keypoint_quat: np.ndarray,
-                    gripper_widths: np.ndarray, joint_pos: np.ndarray, source: str = "") -> int:
+                    gripper_widths: np.ndarray, joint_pos: np.ndarray, source: str = "",
+                    info: dict | None = None) -> int:
         """Append one episode of T steps; returns its index."""
         t = len(timestamp)
         s = self.image_size
@@ -102,7 +108,8 @@ class HighLevelDatasetWriter:
         self._count += t
         self.episode_ends.append(np.array([self._count], dtype=np.int64))
         self.sources.append(source)
-        self.group.attrs["sources"] = self.sources
+        self.episodes.append(info or {})
+        self.group.attrs.update({"sources": self.sources, "episodes": self.episodes})
         return len(self.sources) - 1
 
 
@@ -178,6 +185,11 @@ class HighLevelDataset:
             block = self._arrays[key][a:b]  # one contiguous read
             out[key] = block[rows - a]
         return out
+
+    def episode_info(self, e: int) -> dict:
+        """What the producer recorded about episode ``e`` (empty for older datasets)."""
+        episodes = self.group.attrs.get("episodes", [])
+        return dict(episodes[e]) if e < len(episodes) else {}
 
     def episode(self, e: int, key: str) -> np.ndarray:
         """All steps of one episode for one key."""

@@ -7,21 +7,40 @@ import threading
 import numpy as np
 
 from humi.errors import HumiError
+from humi.process.camera import (
+    FisheyeIntrinsics,
+    PinholeRectifier,
+    PinholeView,
+    default_intrinsics,
+)
 
-IMAGE_SIZE = 224
+IMAGE_SIZE = PinholeView().size
+
+
+def prepare_frame(rectify: PinholeRectifier, bgr: np.ndarray) -> np.ndarray:
+    """One captured BGR frame (OpenCV's order) as the policy's image: RGB, pinhole view."""
+    import cv2
+
+    return rectify(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
 
 
 class UvcCameras:
     """Two UVC devices (OpenCV), each read in its own thread so the 5 Hz loop always gets
-    the newest frame, centre-cropped to square and resized to 224 x 224 RGB (the dataset's
-    frames). ``read`` raises if a camera has delivered nothing for ``max_age_s``."""
+    the newest frame, rectified to the dataset's pinhole view by the same function as
+    ``humi process`` (:class:`~humi.process.camera.PinholeRectifier`; the intrinsics must
+    describe the capture's frames: UMI's GoPro 2.7K file scaled to the capture size by
+    default, refused for another aspect ratio). ``read`` raises if a camera has delivered
+    nothing for ``max_age_s``."""
 
-    def __init__(self, indices: list[int], max_age_s: float = 0.5) -> None:
+    def __init__(self, indices: list[int], max_age_s: float = 0.5,
+                 intrinsics: FisheyeIntrinsics | None = None,
+                 view: PinholeView | None = None) -> None:
         import cv2
 
         if len(indices) != 2:
             raise HumiError(f"two cameras (left, right gripper), not {len(indices)}")
         self._cv2 = cv2
+        self.rectify = PinholeRectifier(intrinsics or default_intrinsics(), view)
         self.max_age_s = max_age_s
         self._captures = []
         for i in indices:
@@ -32,6 +51,7 @@ class UvcCameras:
             self._captures.append(cap)
         self._frames: list[tuple[float, np.ndarray] | None] = [None, None]
         self._stop = False
+        self.error: str | None = None
         self._threads = [threading.Thread(target=self._reader, args=(k,), daemon=True)
                          for k in range(2)]
         for t in self._threads:
@@ -40,23 +60,28 @@ class UvcCameras:
     def _reader(self, k: int) -> None:
         import time
 
-        cv2 = self._cv2
         while not self._stop:
             ok, bgr = self._captures[k].read()
             if not ok:
                 time.sleep(0.01)
                 continue
-            h, w = bgr.shape[:2]
-            s = min(h, w)
-            crop = bgr[(h - s) // 2:(h + s) // 2, (w - s) // 2:(w + s) // 2]
-            rgb = cv2.cvtColor(cv2.resize(crop, (IMAGE_SIZE, IMAGE_SIZE),
-                                          interpolation=cv2.INTER_AREA), cv2.COLOR_BGR2RGB)
+            try:
+                rgb = self.prepare(bgr)
+            except HumiError as exc:
+                self.error = f"camera {k}: {exc}"
+                self._stop = True
+                return
             self._frames[k] = (time.monotonic(), rgb)
+
+    def prepare(self, bgr: np.ndarray) -> np.ndarray:
+        return prepare_frame(self.rectify, bgr)
 
     def read(self, t: float | None = None) -> list[np.ndarray]:
         import time
 
         now = time.monotonic()
+        if self.error:
+            raise HumiError(self.error)
         out = []
         for k, frame in enumerate(self._frames):
             if frame is None or now - frame[0] > self.max_age_s:

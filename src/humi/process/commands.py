@@ -6,7 +6,9 @@ import argparse
 import sys
 from pathlib import Path
 
+from humi.cliutil import fraction
 from humi.errors import HumiError
+from humi.process.sensor_commands import add_camera_utc_offset
 
 REPO = Path(__file__).resolve().parents[3]
 SAMPLE_SESSION = REPO / "data" / "sample" / "session"
@@ -21,9 +23,13 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "width and the dataset's frames, in one decode. Per episode: the videos that cover it, "
         "keypoints, widths and frames at 20 Hz into DATASET/highlevel.zarr, the batch IK at "
         "50 Hz into DATASET/motions/episode_NNNN.npz. Every step is cached under DATASET/cache, "
-        "so a rerun redoes only what changed. Bad input (a video without telemetry, a failed "
-        "sync, a gripper never seen, an episode the robot cannot follow) rejects the episode, "
-        "with its reason, not the session. Report: DATASET/report/index.html.",
+        "so a rerun redoes only what changed. Tracker times are Unix seconds as recorded; each "
+        "video recording (its chapters joined) is found anywhere in the tracker recording by "
+        "its gyro. Widths are finger openings in metres, calibrated per camera from its first "
+        "clip. Bad input (a video without telemetry, a truncated file, a failed sync, a gripper "
+        "never seen, an episode the robot cannot follow) rejects the episode, with its reason, "
+        "not the session. The session needs `humi calibrate` first (or --uncalibrated) and its "
+        "videos added with `humi session add-videos`. Report: DATASET/report/index.html.",
     )
     p.add_argument("session", type=Path, metavar="SESSION")
     p.add_argument("--out", type=Path, required=True, metavar="DATASET_DIR")
@@ -68,10 +74,22 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
 def _add_process_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=int, default=0,
                    help="worker processes (default: one per core)")
-    p.add_argument("--force", action="store_true", help="ignore the cache, redo everything")
-    p.add_argument("--min-feasible", type=float, default=0.5, metavar="FRACTION",
+    p.add_argument("--force", action="store_true",
+                   help="ignore the cache, redo everything (and replace a dataset even by one "
+                   "with fewer episodes)")
+    p.add_argument("--min-feasible", type=fraction, default=0.5, metavar="FRACTION",
                    help="reject episodes the robot can follow for less than this fraction of "
                    "the frames (default 0.5)")
+    p.add_argument("--uncalibrated", action="store_true",
+                   help="process a session without `humi calibrate` (raw tracker poses); the "
+                   "dataset records that it is uncalibrated")
+    p.add_argument("--no-gripper-calibration", action="store_true",
+                   help="keep raw finger-tag separations instead of calibrating each camera "
+                   "from its first clip (flagged in the report and the dataset)")
+    p.add_argument("--calibration-clip", action="append", default=[], metavar="RECORDING",
+                   help="calibrate this recording's camera from it (a name from the report, "
+                   "e.g. C3353424500199/GX010001) instead of from its first clip; repeatable")
+    add_camera_utc_offset(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
@@ -82,6 +100,10 @@ def _process(args: argparse.Namespace, session: Path, out: Path):
         raise HumiError("--workers must be 0 (all cores) or more")
     config = ProcessConfig(workers=args.workers, force=args.force,
                            min_feasible_fraction=args.min_feasible,
+                           uncalibrated=args.uncalibrated,
+                           gripper_calibration=not args.no_gripper_calibration,
+                           calibration_clips=tuple(args.calibration_clip),
+                           camera_utc_offset=args.camera_utc_offset,
                            progress=not args.no_progress and sys.stderr.isatty())
     result = process_session(session, out, config)
     print_summary(result, out)
@@ -89,20 +111,36 @@ def _process(args: argparse.Namespace, session: Path, out: Path):
 
 
 def print_summary(result, out: Path) -> None:
-    for v in result.videos:
-        state = v.error or (f"offset {v.offset_s:+.4f} s, drift {v.drift_ppm:+.1f} ppm, "
-                            f"confidence {v.confidence:.2f}, widths valid "
-                            f"{100 * v.valid_width_fraction:.0f}%")
-        print(f"{v.name} ({v.role}): {state}")
+    from humi.process.sync import format_time
+
+    for r in result.recordings:
+        state = r.error or (f"starts {format_time(r.offset_s)}, drift {r.drift_ppm:+.1f} ppm, "
+                            f"confidence {r.confidence:.2f}, widths valid "
+                            f"{100 * r.valid_width_fraction:.0f}%")
+        chapters = f", {len(r.chapters)} chapters" if len(r.chapters) > 1 else ""
+        print(f"{r.name} ({r.role}{chapters}): {state}")
+    for c in result.gripper_calibrations:
+        state = (f"closed {1000 * c['closed_raw']:.1f} mm, open {1000 * c['open_raw']:.1f} mm"
+                 if c["calibrated"] else f"UNCALIBRATED ({c.get('reason', '')})")
+        print(f"  gripper calibration, camera {c['camera']} from {c['clip']}: {state}")
+    for s in result.skipped_videos:
+        print(f"  skipped when added: {s['file']}: {s['reason']}")
+    if not result.tracker_calibrated:
+        print("  trackers UNCALIBRATED (--uncalibrated): the dataset records it")
     for e in result.kept:
         print(f"  episode {e['episode']} kept: {e['seconds']:.1f} s, feasible "
               f"{100 * e['feasible_fraction']:.0f}%, mean IK residual "
               f"{e['mean_position_error_mm']:.0f} mm -> motions/{e['motion']}")
     for e in result.rejected:
         print(f"  episode {e['episode']} rejected: {e['reason']}")
+    report = out / ("report-of-failed-run" if result.kept_previous else "report")
     print(f"episodes kept {len(result.kept)}, rejected {len(result.rejected)}; video steps "
           f"{result.computed_steps} computed, {result.cached_steps} from the cache; "
-          f"{result.seconds:.1f} s; report in {out / 'report' / 'index.html'}")
+          f"{result.seconds:.1f} s; report in {report / 'index.html'}")
+    if not result.kept:
+        kept = (f"; the dataset's {result.kept_previous} earlier episode(s) are left as they "
+                "were (--force replaces them)" if result.kept_previous else "")
+        raise HumiError(f"no episode was kept (see the reasons above){kept}")
 
 
 def _run_process(args: argparse.Namespace) -> int:
@@ -117,7 +155,7 @@ def _run_make_sample(args: argparse.Namespace) -> int:
         raise HumiError("--episodes must be at least 1")
     truth = build_sample_session(args.out, args.bvh,
                                  SampleConfig(episodes=args.episodes, seed=args.seed))
-    print(f"wrote {args.out}: {args.episodes} episode(s), {len(truth['videos'])} videos; "
+    print(f"wrote {args.out}: {args.episodes} episode(s), {len(truth['recordings'])} recordings; "
           f"ground truth in {args.out / 'ground_truth.json'}")
     return 0
 
@@ -128,8 +166,6 @@ def _run_demo(args: argparse.Namespace) -> int:
                         "repository's data/sample/session; pass --session, or write one with "
                         "humi make-sample)")
     result = _process(args, args.session, args.out)
-    if not result.kept:
-        raise HumiError("no episode was kept; see the report")
     if args.no_serve:
         return 0
     return _serve_episodes(args, result)

@@ -15,6 +15,12 @@ parser reads them back unchanged (to the int16 quantisation of ``SCAL``).
 handler is "GoPro MET" (FFmpeg's mp4 muxer names it so for a ``bin_data`` stream), with a
 1 ms time base, interleaved with the video packets in decoding order (a track written after
 all video packets leaves payloads the parser cannot read).
+
+**Camera metadata** (:class:`GoProFileInfo`), as a GoPro writes it: ``creation_time`` (the
+camera's local wall clock with a ``Z``), the first frame's ``timecode`` (FFmpeg writes a
+``tmcd`` track for it), a GPS stream per payload (``GPSF`` fix, ``GPSU`` UTC time, ``GPS5``
+samples) and the user-data GPMF block with ``CASN`` (serial) and ``MINF`` (model), added to
+``moov/udta`` after muxing (FFmpeg puts ``moov`` last, so growing it moves no media data).
 """
 
 from __future__ import annotations
@@ -90,9 +96,51 @@ def _stream_entry(stream: SensorStream, first: int, count: int) -> bytes:
     ])
 
 
+@dataclass(frozen=True)
+class GoProFileInfo:
+    """What a GoPro writes about itself besides the sensors."""
+
+    serial: str | None = None
+    """``CASN``, e.g. ``C3441325107001``."""
+    model: str = "HERO11 Black"
+    creation_time: str | None = None
+    """Camera-local wall clock, ISO with a ``Z`` as GoPro writes it (not UTC)."""
+    timecode: str | None = None
+    """First frame's local time of day, ``HH:MM:SS:FF``."""
+    gps_start_utc: float | None = None
+    """Unix time of video time 0 by GPS; None: no fix (``GPSF`` 0)."""
+
+
+def gpsu_text(unix: float) -> str:
+    """``yymmddhhmmss.sss`` (UTC), GPMF's GPSU."""
+    from datetime import UTC, datetime
+
+    stamp = datetime.fromtimestamp(unix, UTC)
+    return stamp.strftime("%y%m%d%H%M%S") + f".{stamp.microsecond // 1000:03d}"
+
+
+def _gps_entry(info: GoProFileInfo, payload_start: float) -> bytes:
+    """A GPS stream (fix, UTC time, five samples at a fixed spot) for one payload."""
+    fix = 3 if info.gps_start_utc is not None else 0
+    when = gpsu_text((info.gps_start_utc or 0.0) + payload_start)
+    sample = struct.pack(">5l", 473_763_000, 85_417_000, 408_000, 0, 0)  # Zurich, 408 m
+    return nest("STRM", [
+        klv("STMP", "J", 8, 1, struct.pack(">Q", round(payload_start * 1e6))),
+        text("STNM", "GPS (Lat., Long., Alt., 2D speed, 3D speed)"),
+        klv("UNIT", "c", 3, 5, b"degdegm\0\0m/sm/s"),
+        klv("SCAL", "l", 4, 5, struct.pack(">5l", 10_000_000, 10_000_000, 1000, 1000, 100)),
+        klv("GPSF", "L", 4, 1, struct.pack(">I", fix)),
+        klv("GPSU", "U", 16, 1, when.encode("latin1")),
+        klv("GPSP", "S", 2, 1, struct.pack(">H", 154 if fix else 9999)),
+        klv("GPS5", "l", 20, 5, sample * 5),
+    ])
+
+
 def encode_payloads(streams: list[SensorStream], device: str = "humi sample",
-                    seconds_per_payload: float = 1.0) -> list[bytes]:
-    """The streams cut into payloads of ``seconds_per_payload`` each, as a camera writes them."""
+                    seconds_per_payload: float = 1.0, info: GoProFileInfo | None = None
+                    ) -> list[bytes]:
+    """The streams cut into payloads of ``seconds_per_payload`` each, as a camera writes them
+    (with a GPS stream in each when ``info`` is given)."""
     duration = max(len(s.data) / s.rate for s in streams)
     payloads = []
     for i in range(int(np.ceil(duration / seconds_per_payload - 1e-9))):
@@ -102,14 +150,54 @@ def encode_payloads(streams: list[SensorStream], device: str = "humi sample",
             stop = min(round((i + 1) * seconds_per_payload * s.rate), len(s.data))
             if stop > first:
                 entries.append(_stream_entry(s, first, stop - first))
+        if info is not None:
+            entries.append(_gps_entry(info, i * seconds_per_payload))
         payloads.append(nest("DEVC", entries))
     return payloads
 
 
+def _udta_gpmf(info: GoProFileInfo) -> bytes:
+    """The ``GPMF`` user-data box: a DEVC with the camera's serial and model."""
+    entries = [klv("DVID", "L", 4, 1, struct.pack(">I", 1)), text("DVNM", "Global Settings")]
+    if info.serial:
+        entries.append(text("CASN", info.serial))
+    entries.append(text("MINF", info.model))
+    body = nest("DEVC", entries)
+    return struct.pack(">I", 8 + len(body)) + b"GPMF" + body
+
+
+def _add_user_data(path: Path, box: bytes) -> None:
+    """Append ``box`` to ``moov/udta`` (creating ``udta``); ``moov`` must be the last box."""
+    data = bytearray(path.read_bytes())
+    pos = moov = 0
+    while pos + 8 <= len(data):
+        size, kind = struct.unpack(">I4s", data[pos:pos + 8])
+        if size < 8:
+            raise HumiError(f"{path.name}: unexpected MP4 box layout")
+        if kind == b"moov":
+            moov = pos
+        pos += size
+    if not moov or moov + struct.unpack(">I", data[moov:moov + 4])[0] != len(data):
+        raise HumiError(f"{path.name}: moov is not the last box; cannot add user data")
+    pos, end = moov + 8, len(data)
+    while pos + 8 <= end:
+        size, kind = struct.unpack(">I4s", data[pos:pos + 8])
+        if kind == b"udta":
+            data[pos + size:pos + size] = box
+            data[pos:pos + 4] = struct.pack(">I", size + len(box))
+            break
+        pos += size
+    else:
+        data += struct.pack(">I", 8 + len(box)) + b"udta" + box
+    data[moov:moov + 4] = struct.pack(">I", len(data) - moov)
+    path.write_bytes(bytes(data))
+
+
 def write_gopro_mp4(pictures: str | Path, out: str | Path, gyro: np.ndarray, gyro_rate: float,
                     accl: np.ndarray | None = None, accl_rate: float | None = None,
-                    device: str = "humi sample") -> None:
-    """``pictures``'s video stream and a GPMF track of ``gyro`` (and ``accl``) into ``out``.
+                    device: str = "humi sample", info: GoProFileInfo | None = None) -> None:
+    """``pictures``'s video stream and a GPMF track of ``gyro`` (and ``accl``) into ``out``,
+    with the camera metadata of ``info`` (see the module docstring).
 
     Sample ``i`` is at ``i / rate`` seconds of the video's presentation clock (the first
     frame's time is 0), one payload per second.
@@ -121,11 +209,15 @@ def write_gopro_mp4(pictures: str | Path, out: str | Path, gyro: np.ndarray, gyr
     if accl is not None:
         streams.append(SensorStream("ACCL", "Accelerometer", "m/s\xb2", ACCL_SCALE,
                                     np.asarray(accl), accl_rate or gyro_rate))
-    payloads = encode_payloads(streams, device)
+    payloads = encode_payloads(streams, device, info=info)
     out = Path(out)
     tmp = out.with_name(out.name + ".partial.mp4")
     with av.open(str(pictures)) as src, av.open(str(tmp), "w", format="mp4") as dst:
         video = dst.add_stream_from_template(src.streams.video[0])
+        if info is not None and info.timecode:
+            video.metadata["timecode"] = info.timecode
+        if info is not None and info.creation_time:
+            dst.metadata["creation_time"] = info.creation_time
         met = dst.add_data_stream(codec_name="bin_data")
         met.time_base = fractions.Fraction(1, 1000)
         packets = [(float(p.dts * p.time_base), 0, p) for p in src.demux(src.streams.video[0])
@@ -142,4 +234,6 @@ def write_gopro_mp4(pictures: str | Path, out: str | Path, gyro: np.ndarray, gyr
         for _, kind, packet in sorted(packets, key=lambda x: (x[0], x[1])):
             packet.stream = video if kind == 0 else met
             dst.mux(packet)
+    if info is not None:
+        _add_user_data(tmp, _udta_gpmf(info))
     tmp.replace(out)

@@ -35,7 +35,14 @@ import numpy as np
 
 from humi.errors import HumiError
 from humi.io import save_npz_atomic
-from humi.process.camera import ArucoConfig, FisheyeIntrinsics, bundled
+from humi.process.camera import (
+    ArucoConfig,
+    FisheyeIntrinsics,
+    PinholeRectifier,
+    PinholeView,
+    bundled,
+)
+from humi.process.gripper_layout import GripperLayout
 
 SCHEMA = "humi.gripper_width/1"
 
@@ -43,6 +50,10 @@ SCHEMA = "humi.gripper_width/1"
 @dataclass
 class GripperWidthConfig:
     gripper_id: int = 0
+    """Finger tags ``tags_per_gripper * gripper_id`` (left) and ``+ 1`` (right)."""
+    tags_per_gripper: int = 6
+    tag_size: float | None = None
+    """Finger-tag side (m); None: the ArUco config's size for each id."""
     nominal_depth: float = 0.072
     depth_tolerance: float = 0.008
     max_gap: float = 0.1
@@ -57,7 +68,15 @@ class GripperWidthConfig:
 
     @property
     def tag_ids(self) -> tuple[int, int]:
-        return 6 * self.gripper_id, 6 * self.gripper_id + 1
+        return (self.tags_per_gripper * self.gripper_id,
+                self.tags_per_gripper * self.gripper_id + 1)
+
+    @classmethod
+    def for_role(cls, layout: GripperLayout, role: str, **settings) -> GripperWidthConfig:
+        """The width settings of one hand's gripper under a layout."""
+        return cls(gripper_id=layout.gripper_id(role), tags_per_gripper=layout.tags_per_gripper,
+                   tag_size=layout.tag_size, nominal_depth=layout.nominal_depth,
+                   depth_tolerance=layout.depth_tolerance, **settings)
 
 
 @dataclass(frozen=True)
@@ -126,21 +145,54 @@ class GripperWidths:
 @dataclass(frozen=True)
 class Thumbnails:
     """Frames to keep while measuring: ``frame_indices`` (sorted, unique, in presentation
-    order) resized to ``size`` x ``size`` RGB into the ``.npy`` file ``path``, row ``i`` for
-    ``frame_indices[i]``."""
+    order) as the policy's pinhole view (:class:`~humi.process.camera.PinholeRectifier`)
+    into the ``.npy`` file ``path``: frame ``frame_indices[i]`` goes to row ``rows[i]``
+    (default ``i``). With ``preallocated`` the file already exists (several chapters of one
+    recording fill one file); otherwise it is created with one row per frame."""
 
     frame_indices: np.ndarray
     path: Path
-    size: int = 224
+    view: PinholeView = field(default_factory=PinholeView)
+    rows: np.ndarray | None = None
+    preallocated: bool = False
+
+    @property
+    def size(self) -> int:
+        return self.view.size
+
+    def row_of(self, i: int) -> int:
+        return int(self.rows[i]) if self.rows is not None else int(i)
 
     def create(self) -> None:
-        out = np.lib.format.open_memmap(self.path, mode="w+", dtype=np.uint8,
-                                        shape=(len(self.frame_indices), self.size, self.size, 3))
-        out.flush()
-        del out
+        if self.preallocated:
+            return
+        allocate_thumbnails(self.path, len(self.frame_indices), self.view.size)
+
+
+def allocate_thumbnails(path: Path, rows: int, size: int) -> None:
+    """A ``(rows, size, size, 3)`` uint8 ``.npy`` file to be filled through memory maps."""
+    out = np.lib.format.open_memmap(path, mode="w+", dtype=np.uint8,
+                                    shape=(rows, size, size, 3))
+    out.flush()
+    del out
 
 
 # ------------------------------------------------------------------------------ per frame
+
+
+def tag_x_depth(intrinsics: FisheyeIntrinsics, side: float, corners: np.ndarray
+                ) -> tuple[float, float] | None:
+    """Camera-frame x and depth (m) of a square tag's centre from its four pixel corners
+    (undistorted through the fisheye model, then ``SOLVEPNP_IPPE_SQUARE``)."""
+    import cv2
+
+    obj = 0.5 * side * np.array([[-1, 1, 0], [1, 1, 0], [1, -1, 0], [-1, -1, 0]],
+                                dtype=np.float64)
+    norm = intrinsics.undistort(corners).reshape(-1, 1, 2)
+    ok, _, tvec = cv2.solvePnP(obj, norm, np.eye(3), None, flags=cv2.SOLVEPNP_IPPE_SQUARE)
+    if not ok:
+        return None
+    return float(tvec[0, 0]), float(tvec[2, 0])
 
 
 class FingerTagMeter:
@@ -156,9 +208,7 @@ class FingerTagMeter:
         params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
         self.detector = cv2.aruco.ArucoDetector(aruco.dictionary_object(), params)
         self.ids = config.tag_ids
-        self.sizes = {i: aruco.size(i) for i in self.ids}
-        self._object = {i: 0.5 * s * np.array([[-1, 1, 0], [1, 1, 0], [1, -1, 0], [-1, -1, 0]],
-                                              dtype=np.float64) for i, s in self.sizes.items()}
+        self.sizes = {i: config.tag_size or aruco.size(i) for i in self.ids}
         self.search_roi = self._search_roi()
         self.tracked: tuple[int, int, int, int] | None = None
 
@@ -191,14 +241,7 @@ class FingerTagMeter:
         return found
 
     def _pose_x(self, marker_id: int, corners: np.ndarray) -> tuple[float, float] | None:
-        import cv2
-
-        norm = self.intrinsics.undistort(corners).reshape(-1, 1, 2)
-        ok, _, tvec = cv2.solvePnP(self._object[marker_id], norm, np.eye(3), None,
-                                   flags=cv2.SOLVEPNP_IPPE_SQUARE)
-        if not ok:
-            return None
-        return float(tvec[0, 0]), float(tvec[2, 0])
+        return tag_x_depth(self.intrinsics, self.sizes[marker_id], corners)
 
     def measure(self, gray: np.ndarray) -> tuple[float, int]:
         """Raw width (NaN if no tag passes the gate) and the number of gated tags."""
@@ -297,9 +340,10 @@ def _measure_segment(args: tuple) -> tuple[int, np.ndarray, np.ndarray]:
     images = None
     if thumbs is not None:
         rows = np.flatnonzero((thumbs.frame_indices >= start) & (thumbs.frame_indices < stop))
-        keep = {int(thumbs.frame_indices[r]) - start: int(r) for r in rows}
+        keep = {int(thumbs.frame_indices[r]) - start: thumbs.row_of(int(r)) for r in rows}
         if keep:
             images = np.load(thumbs.path, mmap_mode="r+")
+            rectify = PinholeRectifier(intrinsics, thumbs.view)
     with av.open(str(path)) as container:
         stream = container.streams.video[0]
         if start > 0:
@@ -312,9 +356,7 @@ def _measure_segment(args: tuple) -> tuple[int, np.ndarray, np.ndarray]:
                 break
             widths[index], seen[index] = meter.measure(_luma(frame))
             if index in keep:
-                images[keep[index]] = cv2.resize(frame.to_ndarray(format="rgb24"),
-                                                 (thumbs.size, thumbs.size),
-                                                 interpolation=cv2.INTER_AREA)
+                images[keep[index]] = rectify(frame.to_ndarray(format="rgb24"))
             index += 1
     if images is not None:
         images.flush()
@@ -407,7 +449,15 @@ def finish_widths(times: np.ndarray, raw: np.ndarray, seen: np.ndarray,
 def calibrate_gripper(widths: GripperWidths, gripper_id: int, closed_width: float = 0.0,
                       open_width: float | None = None) -> GripperCalibration:
     """Closed and open raw widths from a video that closes and fully opens the gripper."""
-    raw = widths.raw_width[np.isfinite(widths.raw_width)]
+    return calibration_from_raw(widths.raw_width, gripper_id, closed_width, open_width)
+
+
+def calibration_from_raw(raw: np.ndarray, gripper_id: int, closed_width: float = 0.0,
+                         open_width: float | None = None) -> GripperCalibration:
+    """The 1st and 99th percentiles of a clip's raw tag separations as closed and open (as
+    UMI's and the public HuMI pipeline's per-camera range calibration)."""
+    raw = np.asarray(raw, dtype=float)
+    raw = raw[np.isfinite(raw)]
     if len(raw) < 10:
         raise HumiError("too few frames with finger tags to calibrate (need at least 10)")
     closed, opened = np.percentile(raw, [1.0, 99.0])

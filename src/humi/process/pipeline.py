@@ -1,28 +1,36 @@
 """``humi process``: a recorded session to the two training datasets.
 
-**Videos.** The session's ``videos`` map names each file's gripper role (a gripper usually
-has one file per episode, GoPro style). Per video, in one worker: GPMF telemetry, sync to
-that gripper's tracker, then **one decode** that measures the gripper width in every frame
-and keeps the frames the dataset needs (the 20 Hz grid points inside the episode marks,
-resized to 224 × 224, into a memory-mapped ``.npy``). Results are cached under
-``DATASET/cache`` keyed by the video's size and modification time, its tracker stream, the
-episode marks and the settings; a failure (no telemetry, a failed sync, no finger tags) is
-cached too, with its reason.
+**Clocks.** The session's clock is the tracker's: Unix seconds, as recorded. Each video
+recording (one camera's chapter files, :class:`~humi.capture.session.VideoRecording`) is put
+on it by its gyro (:mod:`humi.process.sync`), searched over the tracker recording's whole
+span and ranked by the camera's own loose idea of the time (:mod:`humi.process.clock_prior`).
 
-**Episodes.** The dataset clock is the tracker clock, on a global grid ``k / fps``. For each
-complete, accepted episode and each gripper, the usable video that covers most of the
-episode is chosen; the episode is the intersection of its marks with the chosen videos'
-spans. On it: keypoint poses (calibrated tracker poses, interpolated), both widths, both
-cameras' thumbnails (20 Hz, the high-level dataset) and the batch IK at 50 Hz (one low-level
-motion file per episode). IK results are cached per episode. An episode that cannot be made
-(no usable video of a gripper, under ``min_covered`` seconds, a robot that cannot follow
-most of it) is rejected with its reason and the rest goes on.
+**Recordings.** Per recording, in one worker: GPMF telemetry of its chapters joined on one
+clock, sync to its gripper's tracker, then **one decode** per chapter that measures the raw
+finger-tag separation in every frame and keeps the frames the dataset needs (the 20 Hz grid
+points inside the episode marks, as the policy's pinhole view, into one memory-mapped
+``.npy``). Results are cached under ``DATASET/cache`` keyed by the files' sizes and
+modification times, the tracker stream, the episode marks and the settings; a failure (no
+telemetry, a truncated file, a failed sync, no finger tags) is cached too, with its reason,
+and rejects only what needed that recording.
 
-**Parallelism.** Videos and IK episodes are tasks for one pool of ``workers`` spawned
-processes (spawn, not fork: see :mod:`humi.process.gripper`); a session with a single video
-lets that video's width step use the cores instead.
+**Gripper calibration.** Per camera, the raw separations of a calibration clip (by default
+the camera's first recording, or one named in ``calibration_clips``) give the closed and open
+separations (1st and 99th percentiles, as UMI and the public HuMI pipeline do); widths are the
+finger opening in metres, ``raw - closed``, clipped to the range. A camera whose clip cannot
+calibrate (the gripper never closed and opened) keeps raw separations, flagged in the report
+and in the dataset (``width_calibrated`` per episode and gripper).
 
-``DATASET/report/index.html`` (with ``report.json`` and PNG plots) shows it all.
+**Episodes.** The dataset clock is the tracker clock, on a global grid ``k / fps``. Each
+complete, accepted episode is planned in small steps (:func:`_plan_episode`): for each
+gripper the usable recording covering most of it; the intersection of the marks with those
+recordings' spans; keypoint poses (calibrated tracker poses, interpolated); both widths. Then
+the batch IK at 50 Hz (one low-level motion file per episode, cached per episode). An episode
+that cannot be made is rejected with its reason and the rest goes on.
+
+**Outputs** are written beside the dataset and swapped in when complete; a run that keeps no
+episode never replaces a dataset that has some (unless ``force``). ``DATASET/report/index.html``
+(:mod:`humi.process.report`) shows it all.
 """
 
 from __future__ import annotations
@@ -39,17 +47,16 @@ from pathlib import Path
 
 import numpy as np
 
-from humi.capture.session import Episode, Session
+from humi.capture.session import Episode, Session, VideoRecording
 from humi.capture.sources import session_targets
-from humi.datasets.highlevel import HighLevelDatasetWriter
 from humi.errors import HumiError
 from humi.ik.targets import KeypointTargets
 from humi.io import load_npz, save_npz_atomic
-from humi.process.sample import GRIPPER_IDS
+from humi.process.camera import PinholeView
+from humi.process.gripper_layout import GRIPPER_ROLES, GripperLayout
 from humi.robot import KEYPOINT_NAMES
 
-SCHEMA = "humi.process/3"
-GRIPPER_ROLES = tuple(GRIPPER_IDS)
+SCHEMA = "humi.process/4"
 
 
 @dataclass
@@ -59,47 +66,87 @@ class ProcessConfig:
     motion_fps: float = 50.0
     """Rate of the low-level motion files (the controller's)."""
     image_size: int = 224
+    """Side of the dataset's wrist images (pixels)."""
+    image_fov_deg: float = 90.0
+    """Field of view of the pinhole view the fisheye frames are rectified to (degrees)."""
     min_feasible_fraction: float = 0.5
     """Episodes the robot can follow for less than this fraction are rejected."""
     min_covered: float = 1.0
     """Episodes whose videos cover less than this many seconds are rejected."""
+    max_episode_seconds: float = 3600.0
+    """Episode marks further apart than this are refused as implausible."""
+    uncalibrated: bool = False
+    """Process a session that has no tracker calibration (``humi calibrate``); the dataset
+    records that it is uncalibrated."""
+    gripper_calibration: bool = True
+    """Calibrate each camera's widths from its calibration clip; off: raw separations,
+    flagged."""
+    calibration_clips: tuple[str, ...] = ()
+    """Recording names (``camera/GX01nnnn``) whose cameras calibrate from them instead of from
+    their first recording."""
+    camera_utc_offset: str | None = None
+    """The cameras' UTC offset (``±HH:MM`` or an IANA zone) for their clock prior."""
     workers: int = 0
     """Worker processes (0: one per core)."""
     force: bool = False
-    """Recompute everything, ignoring the cache."""
+    """Recompute everything, ignoring the cache; also replace a dataset by an emptier one."""
     progress: bool = False
+
+    @property
+    def view(self) -> PinholeView:
+        return PinholeView(self.image_size, self.image_fov_deg)
 
     def settings(self) -> dict:
         """What the outputs depend on (not how they are computed)."""
         return {k: v for k, v in asdict(self).items()
                 if k not in ("force", "progress", "workers")}
 
+    def check(self) -> None:
+        if not 0.0 <= self.min_feasible_fraction <= 1.0:
+            raise HumiError(f"min feasible fraction {self.min_feasible_fraction} not in [0, 1]")
+        if self.workers < 0:
+            raise HumiError("workers must be 0 (all cores) or more")
+        if not (self.fps > 0 and self.motion_fps > 0 and self.min_covered >= 0):
+            raise HumiError("fps and motion fps must be positive, min covered at least 0")
+        self.view  # noqa: B018 (validates the image settings)
+
 
 @dataclass
-class VideoResult:
+class RecordingResult:
     name: str
     role: str
+    camera: str | None = None
+    chapters: list[str] = field(default_factory=list)
+    role_source: str = ""
     offset_s: float | None = None
+    """Tracker (Unix) time of video time 0."""
     drift_ppm: float | None = None
     confidence: float | None = None
+    prior: dict | None = None
+    sync_note: str = ""
     valid_width_fraction: float | None = None
     span: tuple[float, float] | None = None
-    """The video's span on the tracker clock."""
+    """The recording's span on the tracker clock."""
     error: str | None = None
     key: str = ""
 
 
 @dataclass
 class ProcessResult:
-    videos: list[VideoResult] = field(default_factory=list)
+    recordings: list[RecordingResult] = field(default_factory=list)
     kept: list[dict] = field(default_factory=list)
     rejected: list[dict] = field(default_factory=list)
+    skipped_videos: list[dict] = field(default_factory=list)
+    gripper_calibrations: list[dict] = field(default_factory=list)
+    tracker_calibrated: bool = True
     cached_steps: int = 0
     computed_steps: int = 0
-    """Video steps read from the cache and computed."""
+    """Recording steps read from the cache and computed."""
     cached_episodes: int = 0
     computed_episodes: int = 0
     seconds: float = 0.0
+    kept_previous: int = 0
+    """When no episode was kept: the episodes of the existing dataset left in place."""
 
 
 def _digest(obj: object) -> str:
@@ -114,94 +161,309 @@ def _stream_digest(session: Session, role: str) -> list:
             hashlib.sha1(s.quat.tobytes()).hexdigest()[:12]]
 
 
-# ------------------------------------------------------------------------------ videos
+# ------------------------------------------------------------------------------ recordings
 
 
 @dataclass(frozen=True)
-class _VideoTask:
-    video: Path
-    role: str
+class _RecordingTask:
+    recording: VideoRecording
+    files: tuple[Path, ...]
+    layout: GripperLayout
     tracker: tuple[np.ndarray, np.ndarray, np.ndarray]
     """(time, quat, valid) of the role's tracker."""
     grid: np.ndarray
-    """Grid indices k (times k / fps) the dataset may need from this video."""
+    """Grid indices k (times k / fps) the dataset may need from this recording."""
     fps: float
-    image_size: int
+    view: PinholeView
+    camera_utc_offset: str | None
     cache: Path
     """Cache file stem: ``.npz`` results, ``.npy`` thumbnails, ``-sync.png``."""
     workers: int
 
 
-def _video_step(task: _VideoTask) -> VideoResult:
-    """Telemetry, sync, width and thumbnails of one video (a worker process)."""
-    from humi.process.gripper import GripperWidthConfig, Thumbnails, measure_gripper_widths
+def _nearest_frames(frame_times: np.ndarray, times: np.ndarray) -> np.ndarray:
+    nearest = np.clip(np.searchsorted(frame_times, times), 0, len(frame_times) - 1)
+    earlier = np.clip(nearest - 1, 0, None)
+    closer = np.abs(frame_times[earlier] - times) < np.abs(frame_times[nearest] - times)
+    return np.where(closer, earlier, nearest)
+
+
+def _recording_step(task: _RecordingTask) -> RecordingResult:
+    """Telemetry, sync, raw widths and thumbnails of one recording (a worker process)."""
+    from humi.process.clock_prior import video_start_prior
+    from humi.process.gopro_metadata import read_gopro_metadata
+    from humi.process.gripper import (
+        GripperWidthConfig,
+        Thumbnails,
+        allocate_thumbnails,
+        measure_gripper_widths,
+    )
     from humi.process.plots import plot_sync
     from humi.process.sync import synchronize
-    from humi.process.telemetry import read_telemetry
+    from humi.process.telemetry import join_chapters, read_telemetry
 
-    out = VideoResult(task.video.name, task.role)
+    r = task.recording
+    out = RecordingResult(r.name, r.role, r.camera, list(r.chapters), r.role_source)
     t_time, t_quat, t_valid = task.tracker
 
-    def done(**arrays: np.ndarray) -> VideoResult:
+    def done(**arrays: np.ndarray) -> RecordingResult:
         save_npz_atomic(task.cache.with_suffix(".npz"), info=np.array(json.dumps(asdict(out))),
                         **arrays)
         return out
 
     if not len(t_time):
-        out.error = f"no {task.role} tracker stream in the session"
+        out.error = f"no {r.role} tracker stream in the session"
         return done()
     try:
-        tel = read_telemetry(task.video)
-        sync = synchronize(tel.gyro.time, tel.gyro.data, t_time, t_quat, t_valid)
+        parts = [read_telemetry(f) for f in task.files]
+        tel, chapter_starts = join_chapters(parts)
+        prior = video_start_prior(read_gopro_metadata(task.files[0]), tel.gps_start_utc,
+                                  task.camera_utc_offset)
+        out.prior = None if prior is None else prior.summary()
+        sync = synchronize(tel.gyro.time, tel.gyro.data, t_time, t_quat, t_valid, prior=prior)
     except HumiError as exc:
         out.error = str(exc)
         return done()
     frame_times = sync.video_to_tracker(tel.frame_times)
     out.offset_s, out.drift_ppm = sync.offset_s, sync.drift_ppm
-    out.confidence = sync.confidence
+    out.confidence, out.sync_note = sync.confidence, sync.note
     out.span = (float(frame_times[0]), float(frame_times[-1]))
     times = task.grid / task.fps
     inside = (times >= frame_times[0]) & (times <= frame_times[-1])
-    grid, times = task.grid[inside], times[inside]
-    nearest = np.clip(np.searchsorted(frame_times, times), 0, len(frame_times) - 1)
-    earlier = np.clip(nearest - 1, 0, None)
-    nearest = np.where(np.abs(frame_times[earlier] - times) < np.abs(frame_times[nearest] - times),
-                       earlier, nearest)
+    grid = task.grid[inside]
+    nearest = _nearest_frames(frame_times, times[inside])
     frames = np.unique(nearest)
-    thumbs = Thumbnails(frames, task.cache.with_suffix(".npy"), task.image_size)
-    try:
-        widths = measure_gripper_widths(
-            task.video, config=GripperWidthConfig(gripper_id=GRIPPER_IDS[task.role],
-                                                  workers=task.workers), thumbnails=thumbs)
-    except HumiError as exc:
-        out.error = str(exc)
+    allocate_thumbnails(task.cache.with_suffix(".npy"), len(frames), task.view.size)
+    counts = np.array([len(p.frame_times) for p in parts])
+    first_frame = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    config = GripperWidthConfig.for_role(task.layout, r.role, workers=task.workers)
+    raw, valid = [], []
+    for c, path in enumerate(task.files):
+        mine = (frames >= first_frame[c]) & (frames < first_frame[c] + counts[c])
+        thumbs = Thumbnails(frames[mine] - first_frame[c], task.cache.with_suffix(".npy"),
+                            task.view, rows=np.flatnonzero(mine), preallocated=True)
+        try:
+            widths = measure_gripper_widths(path, config=config, thumbnails=thumbs)
+        except HumiError as exc:
+            out.error = str(exc)
+            return done()
+        if len(widths.time) != counts[c]:
+            out.error = (f"{path.name}: {len(widths.time)} frames decoded, the container "
+                         f"lists {counts[c]} (truncated or corrupt)")
+            return done()
+        raw.append(widths.width)
+        valid.append(widths.valid)
+    raw_width, width_valid = np.concatenate(raw), np.concatenate(valid)
+    if not width_valid.any():
+        left, right = config.tag_ids
+        out.error = (f"gripper {config.gripper_id}'s finger tags (ids {left}, {right}) never "
+                     "seen at the depth gate")
         return done()
-    if not widths.valid.any():
-        out.error = (f"gripper {GRIPPER_IDS[task.role]}'s finger tags never seen "
-                     f"(ids {6 * GRIPPER_IDS[task.role]}, {6 * GRIPPER_IDS[task.role] + 1})")
-        return done()
-    out.valid_width_fraction = widths.valid_fraction
+    out.valid_width_fraction = float(width_valid.mean())
     plot_sync(str(task.cache) + "-sync.png", sync, tel.gyro.time, tel.gyro.data, t_time,
-              t_quat, t_valid, title=f"{task.video.name} -> {task.role} tracker")
-    # Row of each grid index in the thumbnail file.
-    rows = np.searchsorted(frames, nearest)
-    return done(frame_times=frame_times, width=widths.width, valid=widths.valid,
-                grid=grid, grid_rows=rows)
+              t_quat, t_valid, title=f"{r.name} -> {r.role} tracker")
+    return done(frame_times=frame_times, raw_width=raw_width, valid=width_valid, grid=grid,
+                grid_rows=np.searchsorted(frames, nearest), chapter_starts=chapter_starts)
 
 
-def _load_video(cache: Path) -> VideoResult | None:
+def _load_recording(cache: Path) -> RecordingResult | None:
     path = cache.with_suffix(".npz")
     if not path.exists():
         return None
     try:
         info = json.loads(str(load_npz(path, ("info",))["info"]))
-    except (HumiError, json.JSONDecodeError):
-        return None  # an unreadable cache entry is recomputed
-    info["span"] = tuple(info["span"]) if info.get("span") else None
-    return VideoResult(**info)
+        info["span"] = tuple(info["span"]) if info.get("span") else None
+        return RecordingResult(**info)
+    except (HumiError, json.JSONDecodeError, TypeError):
+        return None  # an unreadable or older cache entry is recomputed
+
+
+# ------------------------------------------------------------------------------ calibration
+
+
+def _gripper_calibrations(recordings: list[RecordingResult], data: dict[str, dict],
+                          layout: GripperLayout, config: ProcessConfig) -> dict[str, dict]:
+    """Per camera: the calibration clip and closed/open raw separations, or why none."""
+    from humi.process.gripper import calibration_from_raw
+
+    cameras: dict[str, list[RecordingResult]] = {}
+    for r in recordings:
+        if r.error is None:
+            cameras.setdefault(r.camera or r.name, []).append(r)
+    out = {}
+    for camera, mine in sorted(cameras.items()):
+        mine.sort(key=lambda r: r.span[0] if r.span else 0.0)
+        named = [r for r in mine if r.name in config.calibration_clips]
+        clip = named[0] if named else mine[0]
+        entry = {"camera": camera, "role": clip.role, "clip": clip.name,
+                 "chosen": "named" if named else "the camera's first clip",
+                 "calibrated": False}
+        if not config.gripper_calibration:
+            entry["reason"] = "gripper calibration switched off"
+        else:
+            try:
+                cal = calibration_from_raw(data[clip.name]["raw_width"],
+                                           layout.gripper_id(clip.role))
+                entry.update(calibrated=True, closed_raw=cal.closed_raw, open_raw=cal.open_raw)
+            except HumiError as exc:
+                entry["reason"] = f"{clip.name}: {exc}"
+        out[camera] = entry
+    return out
+
+
+def _widths_m(raw: np.ndarray, calibration: dict | None, gripper_id: int) -> np.ndarray:
+    """Finger opening (m) from raw separations, or the raw separations if uncalibrated."""
+    from humi.process.gripper import GripperCalibration
+
+    if not calibration or not calibration["calibrated"]:
+        return raw
+    return GripperCalibration(gripper_id, calibration["closed_raw"],
+                              calibration["open_raw"]).apply(raw)
 
 
 # ------------------------------------------------------------------------------ episodes
+
+
+@dataclass(frozen=True)
+class EpisodePlan:
+    """Everything an accepted episode needs before its IK."""
+
+    episode: Episode
+    entry: dict
+    """Report fields so far (episode, label, recordings, calibration flags)."""
+    chosen: dict[str, RecordingResult]
+    steps: np.ndarray
+    """Global grid indices k of the episode (times k / fps)."""
+    keypoints: KeypointTargets
+    widths: np.ndarray
+    """(T, 2) left and right widths at the steps."""
+    width_calibrated: dict[str, bool]
+    stem: Path
+    """Cache stem of its IK result."""
+    fps: float
+
+    @property
+    def times(self) -> np.ndarray:
+        return self.steps / self.fps
+
+
+@dataclass(frozen=True)
+class Rejection:
+    entry: dict
+    reason: str
+
+
+@dataclass
+class _Context:
+    """What every episode plan reads."""
+
+    session: Session
+    config: ProcessConfig
+    recordings: list[RecordingResult]
+    data: dict[str, dict]
+    """Cached arrays of each usable recording, by name."""
+    calibrations: dict[str, dict]
+    layout: GripperLayout
+    cache: Path
+    trackers: dict[str, list]
+
+
+def _check_marks(episode: Episode, config: ProcessConfig) -> str | None:
+    if not episode.complete:
+        return "incomplete (the recorder stopped before the episode's end)"
+    if episode.accepted is False:
+        return "discarded by the demonstrator"
+    length = episode.stop - episode.start
+    if not 0 < length <= config.max_episode_seconds:
+        return (f"implausible marks: stop - start = {length:.1f} s (allowed up to "
+                f"{config.max_episode_seconds:g} s)")
+    return None
+
+
+def _choose_recordings(episode: Episode, recordings: list[RecordingResult]
+                       ) -> tuple[dict[str, RecordingResult], str | None]:
+    """Per gripper, the usable recording covering most of the episode; or why there is none."""
+    chosen: dict[str, RecordingResult] = {}
+    for role in GRIPPER_ROLES:
+        best, overlap = None, 0.0
+        for r in recordings:
+            if r.role == role and r.error is None and r.span is not None:
+                o = min(episode.stop, r.span[1]) - max(episode.start, r.span[0])
+                if o > overlap:
+                    best, overlap = r, o
+        if best is None:
+            bad = [f"{r.name}: {r.error}" for r in recordings if r.role == role and r.error]
+            return chosen, (f"no usable {role} video covers it"
+                            + (f" ({'; '.join(bad)})" if bad else ""))
+        chosen[role] = best
+    return chosen, None
+
+
+def _episode_steps(episode: Episode, chosen: dict[str, RecordingResult], ctx: _Context
+                   ) -> np.ndarray:
+    fps = ctx.config.fps
+    lo = max([episode.start] + [r.span[0] for r in chosen.values()])
+    hi = min([episode.stop] + [r.span[1] for r in chosen.values()])
+    ks = np.arange(np.ceil(lo * fps), np.floor(hi * fps) + 1, dtype=np.int64)
+    for r in chosen.values():
+        ks = ks[np.isin(ks, ctx.data[r.name]["grid"])]
+    return ks
+
+
+def _episode_widths(times: np.ndarray, chosen: dict[str, RecordingResult], ctx: _Context
+                    ) -> tuple[np.ndarray, dict[str, bool]] | str:
+    widths = np.zeros((len(times), 2))
+    calibrated = {}
+    for column, role in enumerate(GRIPPER_ROLES):
+        r = chosen[role]
+        d = ctx.data[r.name]
+        inside = (d["frame_times"] >= times[0]) & (d["frame_times"] <= times[-1])
+        good = d["valid"]
+        if not good[inside].mean() >= 0.5:
+            return (f"{r.name}: the finger tags are seen in only "
+                    f"{100 * good[inside].mean():.0f}% of its frames")
+        cal = ctx.calibrations.get(r.camera or r.name)
+        metres = _widths_m(d["raw_width"][good], cal, ctx.layout.gripper_id(role))
+        widths[:, column] = np.interp(times, d["frame_times"][good], metres)
+        calibrated[role] = bool(cal and cal["calibrated"])
+    return widths, calibrated
+
+
+def _plan_episode(episode: Episode, ctx: _Context) -> EpisodePlan | Rejection:
+    """One episode's plan from small steps, or its rejection with the reason."""
+    config = ctx.config
+    entry: dict = {"episode": episode.index, "label": episode.label}
+    reason = _check_marks(episode, config)
+    if reason:
+        return Rejection(entry, reason)
+    chosen, reason = _choose_recordings(episode, ctx.recordings)
+    if reason:
+        return Rejection(entry, reason)
+    ks = _episode_steps(episode, chosen, ctx)
+    covered = (ks[-1] - ks[0]) / config.fps if len(ks) > 1 else 0.0
+    if covered < config.min_covered:
+        return Rejection(entry, f"the videos cover {covered:.2f} s of it (fewer than "
+                                f"{config.min_covered:g} s)")
+    times = ks / config.fps
+    keypoints = session_targets(ctx.session, times)
+    lost = [r for k, r in enumerate(KEYPOINT_NAMES) if not keypoints.valid[:, k].all()]
+    if lost:
+        return Rejection(entry, f"tracker lost during it: {', '.join(lost)}")
+    widths = _episode_widths(times, chosen, ctx)
+    if isinstance(widths, str):
+        return Rejection(entry, widths)
+    widths, calibrated = widths
+    entry["videos"] = {role: r.name for role, r in chosen.items()}
+    entry["width_calibrated"] = calibrated
+    key = _digest({"schema": SCHEMA, "episode": asdict(episode), "steps": [int(ks[0]),
+                   int(ks[-1]), len(ks)], "videos": [r.key for r in chosen.values()],
+                   "calibration": ctx.session.meta.get("calibration", {}),
+                   "trackers": ctx.trackers, "settings": config.settings()})
+    return EpisodePlan(episode, entry, chosen, ks, keypoints, widths, calibrated,
+                       ctx.cache / f"episode_{episode.index:04d}-{key}", config.fps)
+
+
+# ------------------------------------------------------------------------------ IK
 
 
 @dataclass(frozen=True)
@@ -236,8 +498,9 @@ def _episode_step(task: _EpisodeTask) -> dict:
                                                task.widths[:, c]) for c in (0, 1)], 1)
     motion.save(task.motion_path)
     report = solved.report
-    plot_episode(task.plot_path, task.times, task.keypoint_pos, task.widths,
-                 solved.targets.time, report.position_error, report.unreachable,
+    t0 = float(task.times[0])
+    plot_episode(task.plot_path, task.times - t0, task.keypoint_pos, task.widths,
+                 solved.targets.time - t0, report.position_error, report.unreachable,
                  ik.config.feasibility.max_position_error, title=task.title)
     summary = {"feasible_fraction": report.feasible_fraction,
                "mean_position_error_mm": float(1000 * np.nanmean(report.position_error)),
@@ -247,9 +510,6 @@ def _episode_step(task: _EpisodeTask) -> dict:
     save_npz_atomic(task.cache, time=solved.targets.time, joint_pos=motion.joint_pos,
                     summary=np.array(json.dumps(summary)))
     return summary
-
-
-# ------------------------------------------------------------------------------ the run
 
 
 class _Inline(Executor):
@@ -264,192 +524,29 @@ class _Inline(Executor):
         return future
 
 
-def _episode_grid(episodes: list[Episode], fps: float) -> np.ndarray:
-    """Global grid indices inside any usable episode's marks."""
-    ks = [np.arange(np.ceil(e.start * fps), np.floor(e.stop * fps) + 1, dtype=np.int64)
-          for e in episodes if e.complete and e.accepted is not False]
-    return np.unique(np.concatenate(ks)) if ks else np.zeros(0, dtype=np.int64)
+def _motion_path(plan: EpisodePlan) -> Path:
+    return plan.stem.parent / (plan.stem.name + "-motion.npz")
 
 
-def process_session(session_path: str | Path, out: str | Path,
-                    config: ProcessConfig | None = None) -> ProcessResult:
-    """Process one session into ``out`` (see the module docstring)."""
+def _solve_episodes(plans: list[EpisodePlan], ctx: _Context, scale: float, pool: Executor,
+                    result: ProcessResult) -> dict[int, str]:
+    """IK of every plan not in the cache; returns the errors by episode index."""
     from tqdm import tqdm
 
-    config = config or ProcessConfig()
-    started = _time.perf_counter()
-    session = Session.open(session_path)
-    out = Path(out)
-    cache = out / "cache"
-    cache.mkdir(parents=True, exist_ok=True)
-    videos = dict(session.meta.get("videos", {}))
-    if not videos:
-        raise HumiError(f"{session.path}: session.json names no videos (\"videos\": {{file: "
-                        "role}})")
-    for name, role in videos.items():
-        if role not in GRIPPER_ROLES:
-            raise HumiError(f"{session.path}: video {name} has role {role!r}; use one of "
-                            f"{list(GRIPPER_ROLES)}")
-    calib = session.meta.get("calibration", {})
-    scale = float(calib.get("pelvis_height_scale", 1.0))
-    grid = _episode_grid(session.episodes, config.fps)
-    marks = [asdict(e) for e in session.episodes]
-    result = ProcessResult()
-    workers = config.workers or os.cpu_count() or 1
-
-    # --- per video: cached, or a task -------------------------------------------------------
-    tasks: list[_VideoTask] = []
-    for name, role in sorted(videos.items()):
-        path = session.path / "videos" / name
-        if not path.is_file():
-            result.videos.append(VideoResult(name, role, error="file missing from videos/"))
-            continue
-        stat = path.stat()
-        key = _digest({"schema": SCHEMA, "size": stat.st_size, "mtime": stat.st_mtime_ns,
-                       "role": role, "tracker": _stream_digest(session, role),
-                       "marks": marks, "settings": config.settings()})
-        stem = cache / f"{path.stem}-{key}"
-        cached = None if config.force else _load_video(stem)
-        if cached is not None:
-            result.cached_steps += 1
-            cached.key = stem.name
-            result.videos.append(cached)
-            continue
-        s = session.streams.get(role)
-        tracker = ((s.time, s.quat, s.valid) if s is not None else
-                   (np.zeros(0), np.zeros((0, 4)), np.zeros(0, bool)))
-        tasks.append(_VideoTask(path, role, tracker, grid, config.fps, config.image_size, stem,
-                                workers if len(videos) == 1 else 1))
-    result.computed_steps = len(tasks)
-    by_name = {v.name: v for v in result.videos}
-    pool: Executor = (_Inline() if workers == 1 else
-                      ProcessPoolExecutor(workers, mp_context=get_context("spawn")))
-    try:
-        futures = {pool.submit(_video_step, t): t for t in tasks}
-        bar = tqdm(total=len(futures), desc="videos", unit="video",
-                   disable=not config.progress or not futures)
-        for future in futures:
-            t = futures[future]
-            try:
-                video = future.result()
-            except Exception as exc:
-                video = VideoResult(t.video.name, t.role, error=f"failed: {exc!r}")
-            video.key = t.cache.name
-            by_name[video.name] = video
-            bar.update()
-        bar.close()
-        result.videos = [by_name[n] for n in sorted(by_name)]
-        _run_episodes(session, out, config, result, scale, pool)
-    finally:
-        pool.shutdown()
-    result.seconds = _time.perf_counter() - started
-    return result
-
-
-def _choose_videos(episode: Episode, videos: list[VideoResult]
-                   ) -> tuple[dict[str, VideoResult], str | None]:
-    """Per gripper, the usable video covering most of the episode; or why there is none."""
-    chosen: dict[str, VideoResult] = {}
-    for role in GRIPPER_ROLES:
-        best, overlap = None, 0.0
-        for v in videos:
-            if v.role == role and v.error is None and v.span is not None:
-                o = min(episode.stop, v.span[1]) - max(episode.start, v.span[0])
-                if o > overlap:
-                    best, overlap = v, o
-        if best is None:
-            bad = [f"{v.name}: {v.error}" for v in videos if v.role == role and v.error]
-            return chosen, (f"no usable {role} video covers it"
-                            + (f" ({'; '.join(bad)})" if bad else ""))
-        chosen[role] = best
-    return chosen, None
-
-
-def _run_episodes(session: Session, out: Path, config: ProcessConfig, result: ProcessResult,
-                  scale: float, pool: Executor) -> None:
-    from tqdm import tqdm
-
-    from humi.ik.config import FeasibilityConfig
-    from humi.robot import default_robot
-
-    cache = out / "cache"
-    calib = session.meta.get("calibration", {})
-    trackers = {r: _stream_digest(session, r) for r in KEYPOINT_NAMES}
-    run_key = _digest({"schema": SCHEMA, "videos": [asdict(v) for v in result.videos],
-                       "episodes": [asdict(e) for e in session.episodes], "calibration": calib,
-                       "trackers": trackers, "settings": config.settings()})
-    manifest = cache / "manifest.json"
-    if not config.force and manifest.exists() and (out / "highlevel.zarr").exists():
-        previous = json.loads(manifest.read_text())
-        if previous.get("key") == run_key:
-            result.kept, result.rejected = previous["kept"], previous["rejected"]
-            result.cached_episodes = len(result.kept)
-            return
-    video_data = {}
-    plans = []
-    for episode in session.episodes:
-        entry: dict = {"episode": episode.index, "label": episode.label}
-        reason = None
-        if not episode.complete:
-            reason = "incomplete (the recorder stopped before the episode's end)"
-        elif episode.accepted is False:
-            reason = "discarded by the demonstrator"
-        else:
-            chosen, reason = _choose_videos(episode, result.videos)
-        if reason is None:
-            lo = max([episode.start] + [v.span[0] for v in chosen.values()])
-            hi = min([episode.stop] + [v.span[1] for v in chosen.values()])
-            ks = np.arange(np.ceil(lo * config.fps), np.floor(hi * config.fps) + 1,
-                           dtype=np.int64)
-            for v in chosen.values():
-                if v.name not in video_data:
-                    video_data[v.name] = load_npz(cache / f"{v.key}.npz")
-                ks = ks[np.isin(ks, video_data[v.name]["grid"])]
-            covered = (ks[-1] - ks[0]) / config.fps if len(ks) > 1 else 0.0
-            if covered < config.min_covered:
-                reason = (f"the videos cover {covered:.2f} s of it (fewer than "
-                          f"{config.min_covered:g} s)")
-        if reason is None:
-            times = ks / config.fps
-            keypoints = session_targets(session, times)
-            lost = [r for k, r in enumerate(KEYPOINT_NAMES) if not keypoints.valid[:, k].all()]
-            if lost:
-                reason = f"tracker lost during it: {', '.join(lost)}"
-        if reason is None:
-            widths = np.zeros((len(times), 2))
-            for column, role in enumerate(GRIPPER_ROLES):
-                d = video_data[chosen[role].name]
-                inside = (d["frame_times"] >= times[0]) & (d["frame_times"] <= times[-1])
-                good = d["valid"]
-                if not good[inside].mean() >= 0.5:
-                    reason = (f"{chosen[role].name}: the finger tags are seen in only "
-                              f"{100 * good[inside].mean():.0f}% of its frames")
-                    break
-                widths[:, column] = np.interp(times, d["frame_times"][good], d["width"][good])
-        if reason is not None:
-            result.rejected.append({**entry, "reason": reason})
-            continue
-        entry["videos"] = {r: v.name for r, v in chosen.items()}
-        key = _digest({"schema": SCHEMA, "episode": asdict(episode), "span": [lo, hi],
-                       "videos": [v.key for v in chosen.values()], "calibration": calib,
-                       "trackers": trackers, "settings": config.settings()})
-        plans.append((episode, entry, chosen, ks, keypoints, widths, cache / f"episode_"
-                      f"{episode.index:04d}-{key}"))
-    # --- IK per episode, cached --------------------------------------------------------------
+    config = ctx.config
     futures = {}
-    for episode, _, _, ks, keypoints, widths, stem in plans:
-        if not config.force and stem.with_suffix(".npz").exists() and (
-                stem.parent / (stem.name + "-motion.npz")).exists():
+    for plan in plans:
+        if not config.force and plan.stem.with_suffix(".npz").exists() and _motion_path(
+                plan).exists():
             result.cached_episodes += 1
             continue
-        lo, hi = ks[0] / config.fps, ks[-1] / config.fps
-        targets = session_targets(session, np.arange(lo, hi + 1e-9, 1.0 / config.motion_fps))
-        task = _EpisodeTask(targets, scale, config.motion_fps,
-                            stem.parent / (stem.name + "-motion.npz"), stem.with_suffix(".npz"),
-                            ks / config.fps, keypoints.pos, widths,
-                            stem.parent / (stem.name + ".png"),
-                            f"episode {episode.index} {episode.label}".strip())
-        futures[pool.submit(_episode_step, task)] = episode.index
+        lo, hi = plan.times[0], plan.times[-1]
+        targets = session_targets(ctx.session, np.arange(lo, hi + 1e-9, 1.0 / config.motion_fps))
+        task = _EpisodeTask(targets, scale, config.motion_fps, _motion_path(plan),
+                            plan.stem.with_suffix(".npz"), plan.times, plan.keypoints.pos,
+                            plan.widths, plan.stem.parent / (plan.stem.name + ".png"),
+                            f"episode {plan.episode.index} {plan.episode.label}".strip())
+        futures[pool.submit(_episode_step, task)] = plan.episode.index
     result.computed_episodes = len(futures)
     bar = tqdm(total=len(futures), desc="episodes (IK)", unit="episode",
                disable=not config.progress or not futures)
@@ -461,20 +558,34 @@ def _run_episodes(session: Session, out: Path, config: ProcessConfig, result: Pr
             errors[index] = f"IK failed: {exc!r}"
         bar.update()
     bar.close()
-    # --- outputs -----------------------------------------------------------------------------
+    return errors
+
+
+# ------------------------------------------------------------------------------ outputs
+
+
+def _write_outputs(plans: list[EpisodePlan], errors: dict[int, str], ctx: _Context,
+                   result: ProcessResult, staging: Path) -> None:
+    """The zarr, motion files and report plots of the kept episodes, into ``staging``."""
+    from humi.datasets.highlevel import HighLevelDatasetWriter
+    from humi.robot import default_robot
+
+    config = ctx.config
     robot = default_robot()
-    writer = HighLevelDatasetWriter(out / "highlevel.zarr", robot.joint_names, fps=config.fps,
-                                    image_size=config.image_size, overwrite=True)
-    motions = out / "motions"
-    report_dir = out / "report"
-    for stale in (motions, report_dir):
-        shutil.rmtree(stale, ignore_errors=True)
-        stale.mkdir(parents=True)
-    for episode, entry, chosen, ks, keypoints, widths, stem in plans:
-        if episode.index in errors:
-            result.rejected.append({**entry, "reason": errors[episode.index]})
+    writer = HighLevelDatasetWriter(
+        staging / "highlevel.zarr", robot.joint_names, fps=config.fps,
+        image_size=config.image_size,
+        attrs={"image": config.view.summary(), "tracker_calibrated": result.tracker_calibrated,
+               "gripper_layout": ctx.layout.to_dict(), "clock": "unix"})
+    motions, report_dir = staging / "motions", staging / "report"
+    motions.mkdir(parents=True)
+    report_dir.mkdir(parents=True)
+    for plan in plans:
+        entry = plan.entry
+        if plan.episode.index in errors:
+            result.rejected.append({**entry, "reason": errors[plan.episode.index]})
             continue
-        ik = load_npz(stem.with_suffix(".npz"), ("joint_pos", "time", "summary"))
+        ik = load_npz(plan.stem.with_suffix(".npz"), ("joint_pos", "time", "summary"))
         summary = json.loads(str(ik["summary"]))
         feasible = summary["feasible_fraction"]
         if feasible < config.min_feasible_fraction:
@@ -482,73 +593,226 @@ def _run_episodes(session: Session, out: Path, config: ProcessConfig, result: Pr
                 f"mostly unreachable for the robot: feasible {100 * feasible:.0f}% < "
                 f"{100 * config.min_feasible_fraction:.0f}%"), **summary})
             continue
-        times = ks / config.fps
+        times = plan.times
         joint_pos = np.stack([np.interp(times, ik["time"], ik["joint_pos"][:, j])
                               for j in range(ik["joint_pos"].shape[1])], axis=1)
         images = {}
         for cam, role in zip(("camera0", "camera1"), GRIPPER_ROLES, strict=True):
-            d = video_data[chosen[role].name]
-            rows = d["grid_rows"][np.searchsorted(d["grid"], ks)]
-            images[cam] = np.load(cache / f"{chosen[role].key}.npy", mmap_mode="r")[rows]
-        writer.add_episode(times, images, keypoints.pos, keypoints.quat, widths, joint_pos,
-                           source=f"{session.path}#{episode.index}")
-        motion_name = f"episode_{episode.index:04d}.npz"
-        shutil.copyfile(stem.parent / (stem.name + "-motion.npz"), motions / motion_name)
-        plot_name = f"episode_{episode.index:04d}.png"
-        shutil.copyfile(stem.parent / (stem.name + ".png"), report_dir / plot_name)
-        result.kept.append({**entry, "steps": len(ks), "seconds": float(times[-1] - times[0]),
-                            "motion": motion_name, "plot": plot_name, **summary})
+            r = plan.chosen[role]
+            d = ctx.data[r.name]
+            rows = d["grid_rows"][np.searchsorted(d["grid"], plan.steps)]
+            images[cam] = np.load(ctx.cache / f"{r.key}.npy", mmap_mode="r")[rows]
+        writer.add_episode(times, images, plan.keypoints.pos, plan.keypoints.quat, plan.widths,
+                           joint_pos, source=f"{ctx.session.path}#{plan.episode.index}",
+                           info={"label": plan.episode.label, "videos": entry["videos"],
+                                 "width_calibrated": plan.width_calibrated})
+        motion_name = f"episode_{plan.episode.index:04d}.npz"
+        shutil.copyfile(_motion_path(plan), motions / motion_name)
+        plot_name = f"episode_{plan.episode.index:04d}.png"
+        shutil.copyfile(plan.stem.parent / (plan.stem.name + ".png"), report_dir / plot_name)
+        result.kept.append({**entry, "steps": len(plan.steps),
+                            "seconds": float(times[-1] - times[0]), "motion": motion_name,
+                            "plot": plot_name, **summary})
     result.rejected.sort(key=lambda e: e["episode"])
-    for v in result.videos:
-        png = cache / f"{v.key}-sync.png"
+    for r in result.recordings:
+        png = ctx.cache / f"{r.key}-sync.png"
         if png.exists():
-            shutil.copyfile(png, report_dir / f"sync_{Path(v.name).stem}.png")
-    report = {"schema": SCHEMA, "session": str(session.path),
-              "videos": [asdict(v) for v in result.videos], "kept": result.kept,
-              "rejected": result.rejected,
-              "reach_threshold_m": FeasibilityConfig().max_position_error}
-    (report_dir / "report.json").write_text(json.dumps(report, indent=2) + "\n")
-    _write_html(report_dir / "index.html", report)
+            shutil.copyfile(png, report_dir / f"sync_{r.name.replace('/', '_')}.png")
+
+
+def _existing_episodes(out: Path) -> int:
+    manifest = out / "cache" / "manifest.json"
+    try:
+        return len(json.loads(manifest.read_text())["kept"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return 0
+
+
+def _swap_in(staging: Path, out: Path) -> None:
+    """Replace the dataset's outputs by the staged ones, each by a rename."""
+    for name in ("highlevel.zarr", "motions", "report"):
+        target = out / name
+        old = out / f".{name}.old"
+        shutil.rmtree(old, ignore_errors=True)
+        if target.exists():
+            target.rename(old)
+        (staging / name).rename(target)
+        shutil.rmtree(old, ignore_errors=True)
+    shutil.rmtree(staging, ignore_errors=True)
+
+
+# ------------------------------------------------------------------------------ the run
+
+
+def _episode_grid(episodes: list[Episode], config: ProcessConfig) -> np.ndarray:
+    """Global grid indices inside any usable episode's marks."""
+    ks = [np.arange(np.ceil(e.start * config.fps), np.floor(e.stop * config.fps) + 1,
+                    dtype=np.int64)
+          for e in episodes if _check_marks(e, config) is None]
+    return np.unique(np.concatenate(ks)) if ks else np.zeros(0, dtype=np.int64)
+
+
+def _session_layout(session: Session) -> GripperLayout:
+    try:
+        return GripperLayout.from_dict(session.meta.get("gripper_layout", "umi"))
+    except HumiError as exc:
+        raise HumiError(f"{session.path / 'session.json'}: gripper_layout: {exc}") from None
+
+
+def _check_session(session: Session, config: ProcessConfig) -> list[VideoRecording]:
+    recordings = session.recordings
+    if not recordings:
+        raise HumiError(f"{session.path}: no videos in the session; add a GoPro card's files "
+                        f"with `humi session add-videos {session.path} CARD_DIR`")
+    for r in recordings:
+        if r.role not in GRIPPER_ROLES:
+            raise HumiError(f"{session.path}: recording {r.name} has role {r.role!r}; use one "
+                            f"of {list(GRIPPER_ROLES)}")
+    if "offsets" not in session.meta.get("calibration", {}) and not config.uncalibrated:
+        raise HumiError(f"{session.path}: no tracker calibration; run `humi calibrate "
+                        f"{session.path}` first, or pass --uncalibrated to process the raw "
+                        "tracker poses (the dataset then records that it is uncalibrated)")
+    return recordings
+
+
+def _recording_tasks(session: Session, recordings: list[VideoRecording], layout: GripperLayout,
+                     config: ProcessConfig, cache: Path, result: ProcessResult
+                     ) -> list[_RecordingTask]:
+    """A task per recording not in the cache (cached ones go straight into ``result``)."""
+    grid = _episode_grid(session.episodes, config)
+    marks = [asdict(e) for e in session.episodes]
+    workers = config.workers or os.cpu_count() or 1
+    tasks = []
+    for rec in recordings:
+        files = tuple(session.path / "videos" / c for c in rec.chapters)
+        missing = [f.name for f in files if not f.is_file()]
+        if missing:
+            result.recordings.append(RecordingResult(
+                rec.name, rec.role, rec.camera, list(rec.chapters), rec.role_source,
+                error=f"file(s) missing from videos/: {', '.join(missing)}"))
+            continue
+        stats = [(f.stat().st_size, f.stat().st_mtime_ns) for f in files]
+        key = _digest({"schema": SCHEMA, "files": stats, "recording": rec.to_dict(),
+                       "tracker": _stream_digest(session, rec.role), "marks": marks,
+                       "layout": layout.to_dict(), "settings": config.settings()})
+        stem = cache / f"{rec.name.replace('/', '_')}-{key}"
+        cached = None if config.force else _load_recording(stem)
+        if cached is not None:
+            result.cached_steps += 1
+            cached.key = stem.name
+            result.recordings.append(cached)
+            continue
+        s = session.streams.get(rec.role)
+        tracker = ((s.time, s.quat, s.valid) if s is not None else
+                   (np.zeros(0), np.zeros((0, 4)), np.zeros(0, bool)))
+        tasks.append(_RecordingTask(rec, files, layout, tracker, grid, config.fps, config.view,
+                                    config.camera_utc_offset, stem,
+                                    workers if len(recordings) == 1 else 1))
+    return tasks
+
+
+def _run_recordings(tasks: list[_RecordingTask], pool: Executor, config: ProcessConfig,
+                    result: ProcessResult) -> None:
+    from tqdm import tqdm
+
+    result.computed_steps = len(tasks)
+    futures = {pool.submit(_recording_step, t): t for t in tasks}
+    bar = tqdm(total=len(futures), desc="videos", unit="recording",
+               disable=not config.progress or not futures)
+    for future, t in futures.items():
+        try:
+            rec = future.result()
+        except Exception as exc:
+            r = t.recording
+            rec = RecordingResult(r.name, r.role, r.camera, list(r.chapters), r.role_source,
+                                  error=f"failed: {exc!r}")
+        rec.key = t.cache.name
+        result.recordings.append(rec)
+        bar.update()
+    bar.close()
+    result.recordings.sort(key=lambda r: r.name)
+
+
+def process_session(session_path: str | Path, out: str | Path,
+                    config: ProcessConfig | None = None) -> ProcessResult:
+    """Process one session into ``out`` (see the module docstring)."""
+    config = config or ProcessConfig()
+    config.check()
+    started = _time.perf_counter()
+    session = Session.open(session_path)
+    recordings = _check_session(session, config)
+    layout = _session_layout(session)
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise HumiError(f"{out}: exists and is not a folder; --out names the dataset folder")
+    if out.resolve() == session.path.resolve() or session.path.resolve() in out.resolve(
+            ).parents:
+        raise HumiError(f"{out}: inside the session; write the dataset elsewhere")
+    cache = out / "cache"
+    cache.mkdir(parents=True, exist_ok=True)
+    result = ProcessResult(tracker_calibrated="offsets" in session.meta.get("calibration", {}),
+                           skipped_videos=list(session.meta.get("skipped_videos", [])))
+    workers = config.workers or os.cpu_count() or 1
+    tasks = _recording_tasks(session, recordings, layout, config, cache, result)
+    pool: Executor = (_Inline() if workers == 1 else
+                      ProcessPoolExecutor(workers, mp_context=get_context("spawn")))
+    try:
+        _run_recordings(tasks, pool, config, result)
+        _run_episodes(session, out, config, result, layout, pool)
+    finally:
+        pool.shutdown()
+    result.seconds = _time.perf_counter() - started
+    return result
+
+
+def _run_episodes(session: Session, out: Path, config: ProcessConfig, result: ProcessResult,
+                  layout: GripperLayout, pool: Executor) -> None:
+    from humi.process.report import write_report
+
+    cache = out / "cache"
+    calib = session.meta.get("calibration", {})
+    trackers = {r: _stream_digest(session, r) for r in KEYPOINT_NAMES}
+    run_key = _digest({"schema": SCHEMA, "recordings": [asdict(r) for r in result.recordings],
+                       "episodes": [asdict(e) for e in session.episodes], "calibration": calib,
+                       "trackers": trackers, "settings": config.settings()})
+    manifest = cache / "manifest.json"
+    if not config.force and manifest.exists() and (out / "highlevel.zarr").exists():
+        previous = json.loads(manifest.read_text())
+        if previous.get("key") == run_key:
+            result.kept, result.rejected = previous["kept"], previous["rejected"]
+            result.gripper_calibrations = previous.get("gripper_calibrations", [])
+            result.cached_episodes = len(result.kept)
+            return
+    data = {r.name: load_npz(cache / f"{r.key}.npz") for r in result.recordings
+            if r.error is None}
+    calibrations = _gripper_calibrations(result.recordings, data, layout, config)
+    result.gripper_calibrations = list(calibrations.values())
+    ctx = _Context(session, config, result.recordings, data, calibrations, layout, cache,
+                   trackers)
+    plans = []
+    for episode in session.episodes:
+        plan = _plan_episode(episode, ctx)
+        if isinstance(plan, Rejection):
+            result.rejected.append({**plan.entry, "reason": plan.reason})
+        else:
+            plans.append(plan)
+    scale = float(calib.get("pelvis_height_scale", 1.0))
+    errors = _solve_episodes(plans, ctx, scale, pool, result)
+    staging = out / f".staging-{os.getpid()}"
+    shutil.rmtree(staging, ignore_errors=True)
+    _write_outputs(plans, errors, ctx, result, staging)
+    write_report(staging / "report", session, result)
+    previous = _existing_episodes(out)
+    if not result.kept and previous and not config.force:
+        # The existing dataset stays; this run's report goes beside it.
+        last = out / "report-of-failed-run"
+        shutil.rmtree(last, ignore_errors=True)
+        (staging / "report").rename(last)
+        shutil.rmtree(staging, ignore_errors=True)
+        result.kept_previous = previous
+        return
+    _swap_in(staging, out)
     manifest.write_text(json.dumps({"key": run_key, "kept": result.kept,
-                                    "rejected": result.rejected}) + "\n")
-
-
-def _write_html(path: Path, report: dict) -> None:
-    import html
-
-    def num(value: float | None, fmt: str) -> str:
-        return "" if value is None else format(value, fmt)
-
-    videos = "".join(
-        f"<tr><td>{html.escape(v['name'])}</td><td>{v['role']}</td>"
-        f"<td>{num(v['offset_s'], '+.4f')}</td><td>{num(v['drift_ppm'], '+.1f')}</td>"
-        f"<td>{num(v['confidence'], '.2f')}</td>"
-        f"<td>{num(v['valid_width_fraction'] and 100 * v['valid_width_fraction'], '.0f')}</td>"
-        f"<td>{html.escape(v['error'] or 'ok')}</td></tr>" for v in report["videos"])
-    episodes = "".join(
-        f"<tr><td>{e['episode']}</td><td>{html.escape(e['label'])}</td><td>kept</td>"
-        f"<td>{e['seconds']:.1f} s, {e['steps']} steps, feasible "
-        f"{100 * e['feasible_fraction']:.0f}%, mean IK residual "
-        f"{e['mean_position_error_mm']:.0f} mm; {html.escape(', '.join(e['videos'].values()))}"
-        f"</td></tr>" for e in report["kept"])
-    episodes += "".join(
-        f"<tr><td>{e['episode']}</td><td>{html.escape(e['label'])}</td><td><b>rejected</b></td>"
-        f"<td>{html.escape(e['reason'])}</td></tr>" for e in report["rejected"])
-    sync_plots = "".join(
-        f"<h3>{html.escape(v['name'])}</h3><img src=\"sync_{html.escape(Path(v['name']).stem)}"
-        f".png\" width=800>" for v in report["videos"] if v["error"] is None)
-    episode_plots = "".join(
-        f"<h3>episode {e['episode']} {html.escape(e['label'])}</h3>"
-        f"<img src=\"{e['plot']}\" width=800>" for e in report["kept"])
-    style = ("<style>body{font-family:sans-serif;margin:2em}table{border-collapse:collapse}"
-             "td,th{border:1px solid #bbb;padding:3px 8px}</style>")
-    path.write_text(
-        f"<!doctype html><meta charset=utf-8><title>humi process report</title>{style}"
-        f"<h1>humi process: {html.escape(report['session'])}</h1>"
-        f"<p>{len(report['kept'])} episode(s) kept, {len(report['rejected'])} rejected.</p>"
-        "<h2>Episodes</h2><table><tr><th>episode</th><th>label</th><th></th><th>details</th>"
-        f"</tr>{episodes}</table>"
-        "<h2>Videos</h2><table><tr><th>video</th><th>gripper</th><th>offset (s)</th>"
-        "<th>drift (ppm)</th><th>sync confidence</th><th>widths valid (%)</th><th>status</th>"
-        f"</tr>{videos}</table>"
-        f"<h2>Episode plots</h2>{episode_plots}<h2>Sync</h2>{sync_plots}\n")
+                                    "rejected": result.rejected,
+                                    "gripper_calibrations": result.gripper_calibrations})
+                        + "\n")

@@ -29,23 +29,25 @@ def plot_sync(
     rows = 3 if len(result.window_centers) else 2
     fig, axes = plt.subplots(rows, 1, figsize=(10, 2.8 * rows), constrained_layout=True)
     ax = axes[0]
-    mid = 0.5 * (starts + ends)
+    ref = result.reference_time  # Unix-scale clocks are plotted from the reference second
+    mid = 0.5 * (starts + ends) - ref
     speed = np.linalg.norm(omega, axis=1)
     # Break the line across dropouts instead of drawing a bridge through them.
     gaps = np.flatnonzero(np.diff(mid) > 0.1) + 1
     mid, speed = np.insert(mid, gaps, np.nan), np.insert(speed, gaps, np.nan)
     ax.plot(mid, speed, lw=0.8, label="tracker")
-    ax.plot(result.video_to_tracker(video_gyro_time), np.linalg.norm(video_gyro, axis=1),
+    ax.plot(result.video_to_tracker(video_gyro_time) - ref, np.linalg.norm(video_gyro, axis=1),
             lw=0.8, alpha=0.8, label="camera gyro, synced")
-    ax.set_xlabel("tracker time (s)")
+    ax.set_xlabel(f"tracker time - {ref:.0f} (s)" if ref else "tracker time (s)")
     ax.set_ylabel("angular speed (rad/s)")
     ax.legend(loc="upper right")
     ax.set_title(title or f"offset {result.offset_s:+.4f} s, drift {result.drift_ppm:+.1f} ppm, "
                  f"confidence {result.confidence:.2f}")
     ax = axes[1]
     ax.plot(result.lags, result.correlation_curve, lw=0.8)
-    ax.axvline(result.coarse_offset_s, color="C3", lw=0.8, ls="--", label="coarse peak")
-    ax.set_xlabel("offset: tracker time - video time (s)")
+    ax.axvline(result.coarse_offset_s - ref, color="C3", lw=0.8, ls="--", label="chosen peak")
+    ax.set_xlabel("offset: tracker time - video time" + (f" - {ref:.0f}" if ref else "")
+                  + " (s)")
     ax.set_ylabel("correlation of |w|")
     ax.legend(loc="upper right")
     if rows == 3:

@@ -15,8 +15,19 @@ seconds after it, as a demonstrator starts and stops the cameras:
   a known camera-to-tracker mount, with gyro noise and bias, at the known clock offset.
 
 The five tracker streams are sampled at 90 Hz with timing jitter and noise, through known
-tracker-to-keypoint offsets that the session's calibration records. ``ground_truth.json``
-holds every video's clock offset, each gripper's mount and every frame's width.
+tracker-to-keypoint offsets that the session's calibration records.
+
+**As real hardware makes it.** Tracker times are Unix seconds (``clock_start`` onwards) and
+the recording runs ``recording_lead`` seconds before the first clip and ``recording_tail``
+after the last. Each camera writes its card as a GoPro does: ``GX01nnnn.MP4`` per recording,
+numbered on from 1, the recording of episode ``chapter_episode`` cut into two chapter files
+(``GX01nnnn``, ``GX02nnnn``); ``creation_time`` and ``timecode`` on the camera's own local
+clock (UTC+1, off by ``camera_clock_error``), a GPS fix on the left camera only, the serial
+in the user data. The cards are then added as a user would, by
+:func:`humi.process.add_videos.add_videos`: roles come from the finger tags. Widths are the
+finger opening (0 when closed); the tags are ``closed_separation`` apart when closed.
+``ground_truth.json`` holds every recording's clock offset (Unix time of its video time 0),
+each gripper's mount and every frame's opening.
 """
 
 from __future__ import annotations
@@ -42,12 +53,18 @@ from humi.geometry import (
     quat_slerp,
     so3_exp,
 )
-from humi.process.gpmf import write_gopro_mp4
+from humi.process.gpmf import GoProFileInfo, write_gopro_mp4
 from humi.process.render import TagScene, render_gripper_video
 from humi.robot import KEYPOINT_NAMES, default_robot
 
 GRIPPER_IDS = {"left_gripper": 0, "right_gripper": 1}
-"""UMI numbers its grippers; humi's convention: the left gripper is 0, the right one 1."""
+"""The sample's grippers under the ``umi`` layout (:mod:`humi.process.gripper_layout`)."""
+
+CAMERAS = {
+    "left_gripper": {"serial": "C3441325107001", "gps": True, "clock_error": 39.0},
+    "right_gripper": {"serial": "C3441325107002", "gps": False, "clock_error": -12.0},
+}
+"""The two GoPros: serial, whether they have a GPS fix, how far their clocks are off (s)."""
 
 GRAVITY = 9.81
 
@@ -87,6 +104,18 @@ class SampleConfig:
     crf: int = 30
     """x264 quality of the videos (the bundled sample must stay small)."""
     seed: int = 0
+    clock_start: float = 1_797_240_612.25
+    """Unix time of the first tracker sample (2026-12-14 09:30:12 UTC)."""
+    recording_lead: float = 6.0
+    """The tracker recording runs this long before the first clip..."""
+    recording_tail: float = 4.0
+    """...and this long after the last one."""
+    chapter_episode: int = 2
+    """The recording of this episode is cut into two chapter files (0: none)."""
+    camera_utc_offset_hours: float = 1.0
+    """The cameras' local clocks are UTC plus this."""
+    closed_separation: float = 0.03
+    """Finger-tag centre separation (m) with the gripper closed."""
 
 
 def _wobble(times: np.ndarray, rng: np.random.Generator, amplitude_deg: float) -> np.ndarray:
@@ -111,9 +140,10 @@ class _Performance:
         step = self.body.pos[-1, pelvis] - self.body.pos[0, pelvis]
         self.advance = np.array([step[0], step[1], 0.0])
         self.period = self.length + config.pause
-        self.start = config.lead + 0.5
-        """Tracker time of the first pass (the recording starts at 0)."""
-        self.duration = self.start + config.episodes * self.period + config.tail + 0.5
+        self.start = config.recording_lead + config.lead + 0.5
+        """Time of the first pass from the recording's start (relative clock)."""
+        self.duration = (self.start + config.episodes * self.period + config.tail + 0.5
+                         + config.recording_tail)
         self.wobble_seed = int(rng.integers(1 << 30))
 
     def pass_span(self, k: int) -> tuple[float, float]:
@@ -163,9 +193,49 @@ def _tracker_poses(role: str, pos: np.ndarray, quat: np.ndarray
     return pose_compose(pos, quat, -quat_rotate(inv_q, offset_pos), inv_q)
 
 
+def _local_clock(unix: float, config: SampleConfig, error: float) -> tuple[str, str]:
+    """(date-time ISO with a ``Z`` as GoPro writes it, time of day) of a camera's local clock."""
+    from datetime import UTC, datetime
+
+    local = datetime.fromtimestamp(unix + 3600.0 * config.camera_utc_offset_hours + error, UTC)
+    return local.strftime("%Y-%m-%dT%H:%M:%S.%fZ"), local.strftime("%H:%M:%S")
+
+
+def _write_clip(card: Path, names: list[str], widths: np.ndarray, gyro: np.ndarray,
+                accl: np.ndarray, start_unix: float, role: str, config: SampleConfig,
+                rng: np.random.Generator, tmp: Path) -> None:
+    """One GoPro recording (one or two chapter files) onto a card folder."""
+    camera = CAMERAS[role]
+    frames = len(widths)
+    bounds = [0, frames]
+    if len(names) == 2:  # a chapter cut on a frame whose time is a whole number of samples
+        bounds = [0, frames // 2 // 3 * 3, frames]
+    card.mkdir(parents=True, exist_ok=True)
+    for c, name in enumerate(names):
+        a, b = bounds[c], bounds[c + 1]
+        t0 = a / config.fps
+        g0, g1 = round(t0 * config.gyro_rate), round(b / config.fps * config.gyro_rate)
+        created, _ = _local_clock(start_unix + b / config.fps, config, camera["clock_error"])
+        _, day = _local_clock(start_unix + t0, config, camera["clock_error"])
+        frame_of_second = int((start_unix + t0 + camera["clock_error"]) % 1.0 * config.fps)
+        info = GoProFileInfo(
+            serial=camera["serial"], creation_time=created,
+            timecode=f"{day}:{frame_of_second:02d}",
+            gps_start_utc=start_unix + t0 + 0.4 if camera["gps"] else None)
+        render_gripper_video(tmp / name, config.closed_separation + widths[a:b], fps=config.fps,
+                             resolution=config.resolution,
+                             scene=TagScene(gripper_id=GRIPPER_IDS[role]),
+                             seed=int(rng.integers(1 << 30)), crf=config.crf)
+        write_gopro_mp4(tmp / name, card / name, gyro[g0:g1], config.gyro_rate, accl[g0:g1],
+                        config.gyro_rate, device=info.model, info=info)
+        (tmp / name).unlink()
+
+
 def build_sample_session(out: str | Path, bvh: str | Path,
                          config: SampleConfig | None = None) -> dict:
     """Write the session to ``out``; return the ground truth (offsets, mounts, widths)."""
+    from humi.process.add_videos import add_videos
+
     config = config or SampleConfig()
     out = Path(out)
     if out.exists():
@@ -173,6 +243,7 @@ def build_sample_session(out: str | Path, bvh: str | Path,
     rng = np.random.default_rng(config.seed)
     clip = BVHSource(Path(bvh))
     act = _Performance(clip, config, rng)
+    t0 = config.clock_start
     writer = SessionWriter(out, source=f"synthetic sample from {Path(bvh).name}")
     # Trackers: 90 Hz with jitter on exact timestamps, position and orientation noise.
     clock = np.arange(0.0, act.duration, 1.0 / config.tracker_rate)
@@ -183,37 +254,35 @@ def build_sample_session(out: str | Path, bvh: str | Path,
         tp = tp + rng.normal(0, 5e-4, tp.shape)
         tq = quat_multiply(tq, so3_exp(rng.normal(0, 2e-4, (len(clock), 3))))
         for i, t in enumerate(clock):
-            writer.add(role, float(t), tp[i], tq[i], True)
-    truth: dict = {"config": asdict(config), "videos": {},
+            writer.add(role, t0 + float(t), tp[i], tq[i], True)
+    truth: dict = {"config": asdict(config), "recordings": {},
                    "camera_to_tracker": {r: list(q) for r, q in CAMERA_TO_TRACKER.items()}}
-    videos: dict[str, str] = {}
-    tmp = out / "videos" / "render"
-    tmp.mkdir(parents=True)
+    tmp = out.parent / f".{out.name}-render"
+    shutil.rmtree(tmp, ignore_errors=True)
+    cards = {role: tmp / "cards" / role / "DCIM" / "100GOPRO" for role in GRIPPER_IDS}
     for k in range(config.episodes):
         first, last = act.pass_span(k)
-        writer.start_episode(first + config.mark_inset, f"walk {k + 1}")
-        writer.stop_episode(last - config.mark_inset)
+        writer.start_episode(t0 + first + config.mark_inset, f"walk {k + 1}")
+        writer.stop_episode(t0 + last - config.mark_inset)
         writer.mark_last(True)
-        for role, gripper in GRIPPER_IDS.items():
-            name = f"GX{k + 1:02d}{gripper:04d}_{role}.MP4"
+        for role in GRIPPER_IDS:
+            number = f"{k + 1:04d}"
+            names = [f"GX01{number}.MP4"]
+            if k + 1 == config.chapter_episode:
+                names.append(f"GX02{number}.MP4")
             offset = first - config.lead + float(rng.uniform(-0.2, 0.2))
             duration = config.lead + (last - first) + config.tail
             frames = int(duration * config.fps)
             frame_t = np.arange(frames) / config.fps
-            widths = 0.03 + 0.025 * (1 - np.cos(2 * np.pi * frame_t / rng.uniform(2.5, 4.0)
-                                                + rng.uniform(0, 2 * np.pi)))
-            render_gripper_video(tmp / name, widths, fps=config.fps,
-                                 resolution=config.resolution,
-                                 scene=TagScene(gripper_id=gripper),
-                                 seed=int(rng.integers(1 << 30)), crf=config.crf)
+            widths = 0.025 * (1 - np.cos(2 * np.pi * frame_t / rng.uniform(2.5, 4.0)
+                                         + rng.uniform(0, 2 * np.pi)))
             gyro, accl = _camera_imu(act, role, offset, duration, config.gyro_rate, rng)
-            write_gopro_mp4(tmp / name, out / "videos" / name, gyro, config.gyro_rate, accl,
-                            config.gyro_rate, device="humi sample GoPro")
-            videos[name] = role
-            truth["videos"][name] = {"role": role, "episode": k + 1, "offset_s": offset,
-                                     "width": widths.tolist()}
-    shutil.rmtree(tmp)
-    writer.meta["videos"] = videos
+            _write_clip(cards[role], names, widths, gyro, accl, t0 + offset, role, config, rng,
+                        tmp)
+            name = f"{CAMERAS[role]['serial']}/{Path(names[0]).stem}"
+            truth["recordings"][name] = {"role": role, "episode": k + 1,
+                                         "offset_s": t0 + offset, "chapters": names,
+                                         "width": widths.tolist()}
     standing = clip.calibration.standing_pelvis_height
     writer.set_calibration({
         "offsets": {r: [list(p), list(q)] for r, (p, q) in TRACKER_TO_KEYPOINT.items()},
@@ -222,6 +291,14 @@ def build_sample_session(out: str | Path, bvh: str | Path,
         "standing_window": [0.0, 1.0],
     })
     writer.close()
+    try:
+        added = add_videos(out, [cards[role] for role in GRIPPER_IDS])
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    wrong = {r.name: r.role for r in added.added
+             if truth["recordings"].get(r.name, {}).get("role") != r.role}
+    if wrong or len(added.added) != len(truth["recordings"]):
+        raise HumiError(f"the sample's videos were not added as made: {wrong or added.skipped}")
     (out / "ground_truth.json").write_text(json.dumps(truth, indent=1) + "\n")
     return truth
 

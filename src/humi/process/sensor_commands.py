@@ -69,8 +69,11 @@ def _add_sync(sub: argparse._SubParsersAction) -> None:
                    "single-tracker .npz with time (N), quat (N,4 wxyz), valid (N)")
     p.add_argument("--role", default="right_gripper",
                    help="which gripper tracker the camera rides on (default right_gripper)")
-    p.add_argument("--max-offset", type=positive_float, default=60.0,
-                   help="search window in seconds (default 60)")
+    p.add_argument("--max-offset", type=positive_float, default=None,
+                   help="bound the search to this many seconds around the video's start by "
+                   "its metadata (GPS, else the camera clock); default: the tracker "
+                   "recording's whole span")
+    add_camera_utc_offset(p)
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--plot", type=Path, metavar="SYNC.png",
                    help="write both speeds aligned and the correlation curve")
@@ -107,8 +110,12 @@ def _run_sync(args: argparse.Namespace) -> int:
     tel = (Telemetry.load(args.video) if args.video.suffix == ".npz"
            else read_telemetry(args.video))
     time, quat, valid = _load_tracker(args.trackers, args.role)
+    prior = video_prior(args.video, tel, args.camera_utc_offset)
+    if args.max_offset is not None and prior is None and abs(float(time[0])) > 1e8:
+        raise HumiError(f"--max-offset needs the video's start time, and {args.video.name} "
+                        "has neither GPS time nor a timecode; leave --max-offset out")
     result = synchronize(tel.gyro.time, tel.gyro.data, time, quat, valid,
-                         SyncConfig(max_offset=args.max_offset))
+                         SyncConfig(max_offset=args.max_offset), prior)
     if args.plot:
         from humi.process.plots import plot_sync
 
@@ -119,11 +126,33 @@ def _run_sync(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(summary, indent=2))
     else:
+        from humi.process.sync import format_time
+
         print(f"tracker time = video time {result.offset_s:+.4f} s "
-              f"{result.drift_ppm:+.1f} ppm; confidence {result.confidence:.2f}; "
+              f"{result.drift_ppm:+.1f} ppm (video starts {format_time(result.offset_s)}); "
+              f"confidence {result.confidence:.2f}; "
               f"camera-to-tracker rotation (wxyz) "
               f"{[round(x, 4) for x in summary['camera_to_tracker_quat']]}")
+        if result.note:
+            print(f"note: {result.note}")
     return 0
+
+
+def add_camera_utc_offset(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--camera-utc-offset", default=None, metavar="±HH:MM|ZONE",
+                   help="the GoPro clock's UTC offset (e.g. +01:00 or Europe/Zurich), to read "
+                   "its timecode as a time; used only to rank sync candidates when the camera "
+                   "had no GPS fix (default: zone unknown, the prior only tells the day)")
+
+
+def video_prior(video: Path, telemetry, camera_utc_offset: str | None):
+    """The loose start-time prior of a video (None for a telemetry ``.npz`` without GPS)."""
+    from humi.process.clock_prior import video_start_prior
+    from humi.process.gopro_metadata import GoProMetadata, read_gopro_metadata
+
+    meta = (GoProMetadata(None, None, None, None, None, None) if video.suffix == ".npz"
+            else read_gopro_metadata(video))
+    return video_start_prior(meta, telemetry.gps_start_utc, camera_utc_offset)
 
 
 def _add_gripper(sub: argparse._SubParsersAction) -> None:

@@ -96,3 +96,16 @@ def simulate_tracker(
         valid &= ~((t >= start) & (t < start + duration))
         q[~valid] = np.nan
     return t, q, valid
+
+
+def surround_gyro(
+    time: np.ndarray, gyro: np.ndarray, before: float, after: float, seed: int = 0
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """A recording that runs ``before`` seconds before a clip and ``after`` seconds after
+    it (the rest made by :func:`lengthen_gyro` from the clip itself), as a tracker recording
+    runs around each GoPro clip. Returns its times (from 0), rates and the clip's start."""
+    rate = (len(time) - 1) / (time[-1] - time[0])
+    head = lengthen_gyro(time, gyro, before, seed=seed)[1] if before > 0 else np.zeros((0, 3))
+    tail = lengthen_gyro(time, gyro, after, seed=seed + 1)[1] if after > 0 else np.zeros((0, 3))
+    rates = np.concatenate([head, gyro, tail])
+    return np.arange(len(rates)) / rate, rates, len(head) / rate

@@ -9,17 +9,28 @@ angular velocities agree up to the mount rotation :math:`R` and the clock mappin
 
 (T the tracker, C the camera, V the video clock).
 
+**Clocks.** Tracker times are Unix seconds (``time.time()`` on the recording PC, about
+1.7e9); the video clock starts at its first frame. Everything is computed relative to a
+reference time :math:`t_\mathrm{ref}` (the first tracker second), so that no optimiser's
+relative tolerance meets 1.7e9; only the returned offset is absolute.
+
 1. **Coarse** (the paper's step): both angular-speed magnitudes, resampled to one rate and
-   normalised, are cross-correlated over ``±max_offset``; the lag of the best Pearson
-   correlation (computed per lag over the overlap, by FFT) is the coarse offset. A second peak
-   nearly as high (``ambiguity``) or a weak one is refused rather than guessed.
-2. **Fine**: the tracker's rate over each sample interval,
+   normalised, are cross-correlated over every lag at which the clip overlaps the tracker
+   recording by at least ``min_overlap`` seconds and ``min_overlap_fraction`` of the clip
+   (a clip lies somewhere inside a longer recording: the whole span is searched unless
+   ``max_offset`` bounds it). The correlation's local peaks are the *candidates*.
+2. **Choice**: the best candidate wins; a loose prior on the video's start
+   (:class:`~humi.process.clock_prior.ClockPrior`, from GPS or the camera clock) ranks the
+   candidates it admits first, so it can break a near tie but never sets the offset. A weak
+   winner, or a runner-up nearly as strong (``max_ambiguity``) that the prior does not rule
+   out, is refused naming both, rather than guessed.
+3. **Fine**: the tracker's rate over each sample interval,
    :math:`\log(q_i^{-1} q_{i+1}) / \Delta t`, is exactly the mean body rate over that interval,
    so it is compared with the camera gyro *averaged over the same interval* (a difference of
    the gyro's running integral). :math:`R` is the orthogonal Procrustes (Kabsch) fit of those
    vector pairs, and the offset the minimiser of their residual; the two are alternated. This
    removes the millisecond-level bias that magnitudes at 90 Hz leave.
-3. **Drift**: on recordings longer than ``min_drift_span`` the offset is refined per window
+4. **Drift**: on recordings longer than ``min_drift_span`` the offset is refined per window
    (same vector fit, mount fixed) and a line through the window offsets gives the offset at
    video time 0 and the drift :math:`d` (in ppm); the mount is refitted on the final mapping.
 """
@@ -33,28 +44,36 @@ from scipy.optimize import minimize_scalar
 
 from humi.errors import HumiError
 from humi.geometry import matrix_to_quat, quat_conjugate, quat_multiply, so3_log
+from humi.process.clock_prior import ClockPrior
 
 
 @dataclass
 class SyncConfig:
     rate: float = 200.0
     """Rate (Hz) both angular-speed magnitudes are resampled to for the coarse search."""
-    max_offset: float = 60.0
-    """Search window (s): the offset is sought in [-max_offset, max_offset]."""
+    max_offset: float | None = None
+    """Search window (s): the offset is sought within ``max_offset`` of the prior's start
+    when there is a prior, else of 0 (two clocks that both start at zero). None: wherever
+    the clip overlaps the tracker recording (its whole span)."""
     min_overlap: float = 5.0
     """Least overlap (s) of the two streams for a lag to count."""
+    min_overlap_fraction: float = 0.5
+    """...and least fraction of the clip (or of the tracker recording, if shorter) overlapping."""
     smoothing: float = 0.02
     """Boxcar (s) applied to both magnitudes before correlating."""
     min_motion: float = 0.05
     """Least RMS angular speed (rad/s) of either stream's variation: below, no sync."""
     min_correlation: float = 0.6
+    """Least Pearson correlation of the magnitudes at the chosen lag."""
     max_relative_residual: float = 0.5
     """Largest RMS vector residual after the fit, relative to the tracker's RMS rate: a
     magnitude match whose vectors do not agree under one rotation is a false match."""
     max_ambiguity: float = 0.9
-    """Largest ratio of the second correlation peak to the first."""
+    """Largest ratio of the runner-up candidate's correlation to the winner's."""
     peak_exclusion: float = 0.5
-    """Half-width (s) around the best peak where the second peak is not sought."""
+    """Half-width (s) around a candidate where no other candidate is sought."""
+    candidates: int = 5
+    """How many correlation peaks are kept as candidates."""
     max_gap: float = 0.1
     """Tracker samples further apart than this (s) are not differenced (dropouts)."""
     min_drift_span: float = 60.0
@@ -64,9 +83,20 @@ class SyncConfig:
 
 
 @dataclass(frozen=True)
+class Candidate:
+    """One peak of the magnitude correlation."""
+
+    offset_s: float
+    """Tracker time (absolute) minus video time."""
+    correlation: float
+    admitted: bool | None
+    """Whether the prior admits it (None without a prior)."""
+
+
+@dataclass(frozen=True)
 class SyncResult:
     offset_s: float
-    """Tracker time minus video time at video time 0."""
+    """Tracker time (Unix seconds) minus video time, at video time 0."""
     drift_ppm: float
     """Tracker clock rate relative to the video clock, parts per million."""
     confidence: float
@@ -78,13 +108,19 @@ class SyncResult:
     residual_rad_s: float
     """RMS of :math:`\\omega_{tracker} - R\\,\\bar\\omega_{camera}` after the fit."""
     coarse_offset_s: float
-    lags: np.ndarray = field(repr=False)
-    correlation_curve: np.ndarray = field(repr=False)
-    window_centers: np.ndarray = field(repr=False)
-    window_offsets: np.ndarray = field(repr=False)
+    reference_time: float = 0.0
+    """:math:`t_\\mathrm{ref}`: ``lags`` are relative to it (offset = reference + lag)."""
+    candidates: tuple[Candidate, ...] = ()
+    prior: ClockPrior | None = None
+    note: str = ""
+    """How the prior bore on the choice, if it did."""
+    lags: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
+    correlation_curve: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
+    window_centers: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
+    window_offsets: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
 
     def video_to_tracker(self, video_time: np.ndarray | float) -> np.ndarray:
-        """Map video presentation times to tracker times."""
+        """Map video presentation times to tracker (Unix) times."""
         t = np.asarray(video_time, dtype=float)
         return t + self.offset_s + self.drift_ppm * 1e-6 * t
 
@@ -98,7 +134,20 @@ class SyncResult:
             "camera_to_tracker_quat": [float(x) for x in self.camera_to_tracker_quat],
             "residual_rad_s": self.residual_rad_s,
             "coarse_offset_s": self.coarse_offset_s,
+            "candidates": [{"offset_s": c.offset_s, "correlation": c.correlation,
+                            "admitted_by_prior": c.admitted} for c in self.candidates],
+            "prior": None if self.prior is None else self.prior.summary(),
+            "note": self.note,
         }
+
+
+def format_time(unix: float) -> str:
+    """A Unix time as readable UTC (for messages naming candidate offsets)."""
+    from datetime import UTC, datetime
+
+    if not 1e8 <= abs(unix) < 1e11:  # a clock from zero, not Unix time
+        return f"{unix:+.3f} s"
+    return datetime.fromtimestamp(unix, UTC).strftime("%Y-%m-%d %H:%M:%S.%f")[:-3] + " UTC"
 
 
 def tracker_angular_velocity(
@@ -197,31 +246,47 @@ def _kabsch(source: np.ndarray, target: np.ndarray) -> np.ndarray:
     return vt.T @ np.diag([1.0, 1.0, sign]) @ u.T
 
 
-def synchronize(
-    video_gyro_time: np.ndarray,
-    video_gyro: np.ndarray,
-    tracker_time: np.ndarray,
-    tracker_quat: np.ndarray,
-    tracker_valid: np.ndarray | None = None,
-    config: SyncConfig | None = None,
-) -> SyncResult:
-    """Offset, drift and mount rotation between a camera gyro and its tracker (see above)."""
-    cfg = config or SyncConfig()
+
+
+@dataclass(frozen=True)
+class _Streams:
+    """Both inputs, tracker times relative to the reference time."""
+
+    camera_time: np.ndarray
+    camera_gyro: np.ndarray
+    starts: np.ndarray
+    ends: np.ndarray
+    tracker_rate: np.ndarray
+    reference: float
+
+
+def _prepare(video_gyro_time: np.ndarray, video_gyro: np.ndarray, tracker_time: np.ndarray,
+             tracker_quat: np.ndarray, tracker_valid: np.ndarray | None, cfg: SyncConfig
+             ) -> _Streams:
     tc = np.asarray(video_gyro_time, dtype=float)
     wc = np.asarray(video_gyro, dtype=float)
     if len(tc) < 10 or wc.shape != (len(tc), 3):
         raise HumiError("camera gyro needs (N, 3) samples with N >= 10")
-    starts, ends, wt = tracker_angular_velocity(tracker_time, tracker_quat, tracker_valid,
-                                                cfg.max_gap)
+    tracker_time = np.asarray(tracker_time, dtype=float)
+    finite = tracker_time[np.isfinite(tracker_time)]
+    reference = float(np.floor(finite[0])) if len(finite) else 0.0
+    starts, ends, wt = tracker_angular_velocity(tracker_time - reference, tracker_quat,
+                                                tracker_valid, cfg.max_gap)
     if len(starts) < 10:
         raise HumiError("the tracker stream has fewer than 10 valid sample pairs")
+    return _Streams(tc, wc, starts, ends, wt, reference)
 
-    # --- coarse: magnitudes ---------------------------------------------------------------
-    cam_speed = np.linalg.norm(wc, axis=1)
+
+def _correlation(s: _Streams, cfg: SyncConfig, prior: ClockPrior | None
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Lags (relative offsets) where the streams overlap enough, and the magnitudes' Pearson
+    correlation at each."""
+    cam_speed = np.linalg.norm(s.camera_gyro, axis=1)
+    tc = s.camera_time
     a_t0, a, _ = _magnitude_on_grid(tc[:-1], tc[1:], 0.5 * (cam_speed[:-1] + cam_speed[1:]),
                                     cfg.rate, cfg.smoothing, cfg.max_gap)
-    b_t0, b, _ = _magnitude_on_grid(starts, ends, np.linalg.norm(wt, axis=1), cfg.rate,
-                                    cfg.smoothing, cfg.max_gap)
+    b_t0, b, _ = _magnitude_on_grid(s.starts, s.ends, np.linalg.norm(s.tracker_rate, axis=1),
+                                    cfg.rate, cfg.smoothing, cfg.max_gap)
     motion = (float(np.nanstd(a)), float(np.nanstd(b)))
     if min(motion) < cfg.min_motion:
         raise HumiError(
@@ -233,105 +298,183 @@ def synchronize(
     b = (b - np.nanmean(b)) / np.nanstd(b)
     pearson, count = _masked_xcorr(a, b)
     lags = (b_t0 - a_t0) + (np.arange(len(pearson)) - (len(a) - 1)) / cfg.rate
-    usable = (np.abs(lags) <= cfg.max_offset) & (count >= cfg.min_overlap * cfg.rate)
+    least = max(cfg.min_overlap, cfg.min_overlap_fraction * min(
+        np.isfinite(a).sum(), np.isfinite(b).sum()) / cfg.rate)
+    usable = count >= least * cfg.rate
+    if cfg.max_offset is not None:
+        center = prior.start if prior is not None else 0.0
+        usable &= np.abs(s.reference + lags - center) <= cfg.max_offset
     if not usable.any():
+        window = ("anywhere in the tracker recording" if cfg.max_offset is None
+                  else f"within ±{cfg.max_offset:g} s")
         raise HumiError(
-            f"the streams never overlap by {cfg.min_overlap:g} s within ±{cfg.max_offset:g} s; "
-            "widen the search window or check that the video belongs to this session"
+            f"the streams never overlap by {least:.1f} s {window}; check that the video "
+            "belongs to this session (and that the recording ran while the camera did)"
         )
-    curve = np.where(usable, pearson, -1.0)
-    best = int(np.argmax(curve))
-    peak = float(curve[best])
-    far = usable & (np.abs(lags - lags[best]) > cfg.peak_exclusion)
-    second = float(curve[far].max()) if far.any() else 0.0
-    ambiguity = max(second, 0.0) / peak if peak > 0 else 1.0
-    if peak < cfg.min_correlation:
+    return lags[usable], pearson[usable]
+
+
+def _candidates(lags: np.ndarray, curve: np.ndarray, cfg: SyncConfig, reference: float,
+                prior: ClockPrior | None) -> list[Candidate]:
+    """The ``cfg.candidates`` highest peaks, at least ``peak_exclusion`` apart."""
+    out: list[Candidate] = []
+    left = curve.copy()
+    for _ in range(cfg.candidates):
+        best = int(np.argmax(left))
+        if not np.isfinite(left[best]) or left[best] <= -1.0:
+            break
+        offset = reference + float(lags[best])
+        out.append(Candidate(offset, float(left[best]),
+                             None if prior is None else prior.admits(offset)))
+        left[np.abs(lags - lags[best]) <= cfg.peak_exclusion] = -np.inf
+    return out
+
+
+def _choose(candidates: list[Candidate], cfg: SyncConfig, prior: ClockPrior | None
+            ) -> tuple[Candidate, float, str]:
+    """The winner, its ambiguity and a note on the prior; refuses weak or tied winners."""
+    pool, note = candidates, ""
+    if prior is not None:
+        admitted = [c for c in candidates if c.admitted and c.correlation >= cfg.min_correlation]
+        if admitted:
+            if admitted[0] is not candidates[0]:
+                note = (f"the {prior.source} prior ({format_time(prior.start)} "
+                        f"±{prior.tolerance:g} s) ruled out a stronger peak at "
+                        f"{format_time(candidates[0].offset_s)}")
+            pool = admitted
+        else:
+            note = (f"the {prior.source} prior ({format_time(prior.start)} "
+                    f"±{prior.tolerance:g} s) admits no candidate; took the best correlation")
+    best = pool[0]
+    if best.correlation < cfg.min_correlation:
         raise HumiError(
-            f"no convincing match: best correlation {peak:.2f} < {cfg.min_correlation:g}; "
-            "the video and tracker may not belong together"
+            f"no convincing match: best correlation {best.correlation:.2f} < "
+            f"{cfg.min_correlation:g}; the video and tracker may not belong together"
         )
-    if ambiguity > cfg.max_ambiguity:
+    second = pool[1] if len(pool) > 1 else None
+    ambiguity = max(second.correlation, 0.0) / best.correlation if second else 0.0
+    if second is not None and ambiguity > cfg.max_ambiguity:
         raise HumiError(
-            f"ambiguous sync: a second peak at {lags[far][np.argmax(curve[far])]:+.3f} s reaches "
-            f"{100 * ambiguity:.0f}% of the best at {lags[best]:+.3f} s; record a few seconds of "
-            "irregular rotation"
+            f"ambiguous sync: two candidates are near-equal, video start at "
+            f"{format_time(best.offset_s)} (correlation {best.correlation:.2f}) and at "
+            f"{format_time(second.offset_s)} ({second.correlation:.2f}, "
+            f"{100 * ambiguity:.0f}% of the best); record a few seconds of irregular rotation, "
+            "or give the camera's UTC offset so that its clock can tell them apart"
         )
-    coarse = float(lags[best])
+    return best, ambiguity, note
 
-    # --- fine: vectors, mount rotation, offset (and drift) ---------------------------------
-    camera = _CameraIntegral(tc, wc)
 
-    def pairs(offset: float, drift: float) -> tuple[np.ndarray, np.ndarray]:
-        scale = 1.0 + drift * 1e-6
-        vs, ve = (starts - offset) / scale, (ends - offset) / scale
-        inside = (vs >= tc[0]) & (ve <= tc[-1])
-        return camera.mean(vs[inside], ve[inside]), wt[inside]
+def _pairs(s: _Streams, camera: _CameraIntegral, offset: float, drift: float
+           ) -> tuple[np.ndarray, np.ndarray]:
+    """Camera gyro averaged over each tracker interval, and the tracker rates, where the
+    interval maps inside the video (``offset`` relative to the reference)."""
+    scale = 1.0 + drift * 1e-6
+    vs, ve = (s.starts - offset) / scale, (s.ends - offset) / scale
+    inside = (vs >= s.camera_time[0]) & (ve <= s.camera_time[-1])
+    return camera.mean(vs[inside], ve[inside]), s.tracker_rate[inside]
 
-    def cost(offset: float, drift: float, rot: np.ndarray) -> float:
-        cam, trk = pairs(offset, drift)
-        if len(cam) < 10:
-            return np.inf
-        return float(np.mean(np.sum((trk - cam @ rot.T) ** 2, axis=1)))
 
-    rot = _kabsch(*pairs(coarse, 0.0))
-    offset, drift = coarse, 0.0
-    step = 2.0 / cfg.rate
+def _cost(s: _Streams, camera: _CameraIntegral, offset: float, drift: float,
+          rot: np.ndarray) -> float:
+    cam, trk = _pairs(s, camera, offset, drift)
+    if len(cam) < 10:
+        return np.inf
+    return float(np.mean(np.sum((trk - cam @ rot.T) ** 2, axis=1)))
+
+
+def _fine(s: _Streams, camera: _CameraIntegral, coarse: float, cfg: SyncConfig
+          ) -> tuple[float, np.ndarray]:
+    """Offset (relative) and mount rotation, alternating the offset search and Kabsch."""
+    rot = _kabsch(*_pairs(s, camera, coarse, 0.0))
+    offset, step = coarse, 2.0 / cfg.rate
     for _ in range(3):
-        res = minimize_scalar(lambda x, r=rot: cost(x, 0.0, r), bounds=(offset - step,
-                                                                        offset + step),
-                              method="bounded", options={"xatol": 1e-6})
+        res = minimize_scalar(lambda x, r=rot: _cost(s, camera, x, 0.0, r),
+                              bounds=(offset - step, offset + step), method="bounded",
+                              options={"xatol": 1e-6})
         offset = float(res.x)
-        rot = _kabsch(*pairs(offset, 0.0))
+        rot = _kabsch(*_pairs(s, camera, offset, 0.0))
         step = 2e-3
+    return offset, rot
 
-    video_span = (min(tc[-1], (ends[-1] - offset)) - max(tc[0], (starts[0] - offset)))
-    centers, window_offsets = np.zeros(0), np.zeros(0)
-    if video_span >= cfg.min_drift_span:
-        edges = np.arange(max(tc[0], starts[0] - offset), min(tc[-1], ends[-1] - offset),
-                          cfg.drift_window)
-        c_list, o_list = [], []
-        for lo in edges:
-            hi = lo + cfg.drift_window
-            sel = ((starts - offset) >= lo) & ((ends - offset) <= hi)
-            if sel.sum() < cfg.drift_window * 20:
-                continue
-            s_w, e_w, w_w = starts[sel], ends[sel], wt[sel]
 
-            def window_cost(x: float, s_w=s_w, e_w=e_w, w_w=w_w) -> float:
-                cam = camera.mean(s_w - x, e_w - x)
-                return float(np.mean(np.sum((w_w - cam @ rot.T) ** 2, axis=1)))
+def _drift(s: _Streams, camera: _CameraIntegral, offset: float, rot: np.ndarray,
+           cfg: SyncConfig) -> tuple[float, float, np.ndarray, np.ndarray]:
+    """Offset at video time 0 and drift (ppm) from per-window offsets, on long overlaps;
+    also the window centres (video time) and offsets (relative)."""
+    tc = s.camera_time
+    lo_all, hi_all = max(tc[0], s.starts[0] - offset), min(tc[-1], s.ends[-1] - offset)
+    if hi_all - lo_all < cfg.min_drift_span:
+        return offset, 0.0, np.zeros(0), np.zeros(0)
+    centers, offsets = [], []
+    for lo in np.arange(lo_all, hi_all, cfg.drift_window):
+        hi = lo + cfg.drift_window
+        sel = ((s.starts - offset) >= lo) & ((s.ends - offset) <= hi)
+        if sel.sum() < cfg.drift_window * 20:
+            continue
+        s_w, e_w, w_w = s.starts[sel], s.ends[sel], s.tracker_rate[sel]
+        if np.std(np.linalg.norm(w_w, axis=1)) < cfg.min_motion:
+            continue  # no motion in this window: its offset would be noise
 
-            if np.std(np.linalg.norm(w_w, axis=1)) < cfg.min_motion:
-                continue  # no motion in this window: its offset would be noise
-            r = minimize_scalar(window_cost, bounds=(offset - 0.05, offset + 0.05),
-                                method="bounded", options={"xatol": 1e-6})
-            c_list.append(0.5 * (lo + hi))
-            o_list.append(float(r.x))
-        if len(c_list) >= 2:
-            centers, window_offsets = np.array(c_list), np.array(o_list)
-            slope, intercept = np.polyfit(centers, window_offsets, 1)
-            offset, drift = float(intercept), float(slope * 1e6)
-            rot = _kabsch(*pairs(offset, drift))
-    residual = float(np.sqrt(cost(offset, drift, rot)))
-    scale = float(np.sqrt(np.mean(np.sum(wt**2, axis=1))))
+        def window_cost(x: float, s_w=s_w, e_w=e_w, w_w=w_w) -> float:
+            cam = camera.mean(s_w - x, e_w - x)
+            return float(np.mean(np.sum((w_w - cam @ rot.T) ** 2, axis=1)))
+
+        r = minimize_scalar(window_cost, bounds=(offset - 0.05, offset + 0.05),
+                            method="bounded", options={"xatol": 1e-6})
+        centers.append(0.5 * (lo + hi))
+        offsets.append(float(r.x))
+    if len(centers) < 2:
+        return offset, 0.0, np.zeros(0), np.zeros(0)
+    slope, intercept = np.polyfit(centers, offsets, 1)
+    return float(intercept), float(slope * 1e6), np.array(centers), np.array(offsets)
+
+
+def synchronize(
+    video_gyro_time: np.ndarray,
+    video_gyro: np.ndarray,
+    tracker_time: np.ndarray,
+    tracker_quat: np.ndarray,
+    tracker_valid: np.ndarray | None = None,
+    config: SyncConfig | None = None,
+    prior: ClockPrior | None = None,
+) -> SyncResult:
+    """Offset, drift and mount rotation between a camera gyro and its tracker (see above)."""
+    cfg = config or SyncConfig()
+    s = _prepare(video_gyro_time, video_gyro, tracker_time, tracker_quat, tracker_valid, cfg)
+    lags, curve = _correlation(s, cfg, prior)
+    candidates = _candidates(lags, curve, cfg, s.reference, prior)
+    best, ambiguity, note = _choose(candidates, cfg, prior)
+    coarse = best.offset_s - s.reference
+    camera = _CameraIntegral(s.camera_time, s.camera_gyro)
+    offset, rot = _fine(s, camera, coarse, cfg)
+    offset, drift, centers, window_offsets = _drift(s, camera, offset, rot, cfg)
+    if len(centers):
+        rot = _kabsch(*_pairs(s, camera, offset, drift))
+    residual = float(np.sqrt(_cost(s, camera, offset, drift, rot)))
+    scale = float(np.sqrt(np.mean(np.sum(s.tracker_rate**2, axis=1))))
     if residual > cfg.max_relative_residual * scale:
         raise HumiError(
-            f"no consistent match: after alignment at {offset:+.3f} s the angular velocities "
-            f"still differ by {residual:.2f} rad/s RMS ({100 * residual / scale:.0f}% of the "
-            "motion); the true offset may lie outside the search window, or the video and "
-            "tracker do not belong together"
+            f"no consistent match: after alignment (video start at "
+            f"{format_time(s.reference + offset)}) the angular velocities still differ by "
+            f"{residual:.2f} rad/s RMS ({100 * residual / scale:.0f}% of the motion); the "
+            "true offset may lie outside the search window, or the video and tracker do not "
+            "belong together"
         )
     return SyncResult(
-        offset_s=offset,
+        offset_s=s.reference + offset,
         drift_ppm=drift,
-        confidence=float(np.clip(peak * (1.0 - ambiguity), 0.0, 1.0)),
-        correlation=peak,
+        confidence=float(np.clip(best.correlation * (1.0 - ambiguity), 0.0, 1.0)),
+        correlation=best.correlation,
         ambiguity=float(ambiguity),
         camera_to_tracker_quat=matrix_to_quat(rot),
         residual_rad_s=residual,
-        coarse_offset_s=coarse,
-        lags=lags[usable],
-        correlation_curve=pearson[usable],
+        coarse_offset_s=best.offset_s,
+        reference_time=s.reference,
+        candidates=tuple(candidates),
+        prior=prior,
+        note=note,
+        lags=lags,
+        correlation_curve=curve,
         window_centers=centers,
-        window_offsets=window_offsets,
+        window_offsets=s.reference + window_offsets,
     )

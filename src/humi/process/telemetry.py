@@ -28,7 +28,9 @@ one second (GoPro writes one payload per second) and its times start at 0.
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass, field
+from datetime import UTC
 from pathlib import Path
 
 import numpy as np
@@ -68,6 +70,10 @@ class Telemetry:
     frame_times: np.ndarray | None
     """(F,) presentation times of the video frames, seconds (None for a raw payload)."""
     warnings: tuple[str, ...] = field(default_factory=tuple)
+    gps_start_utc: float | None = None
+    """Unix time (UTC) of video time 0 by the camera's GPS (``GPSU`` of the first payload
+    with a 2D/3D fix, less that payload's start on the video clock); None without a fix.
+    Loose (GoPro stamps GPSU to about a second; see :mod:`humi.process.clock_prior`)."""
 
     @property
     def duration(self) -> float | None:
@@ -93,6 +99,8 @@ class Telemetry:
                           accl_axis_order=np.array(self.accl.axis_order))
         if self.frame_times is not None:
             arrays["frame_times"] = self.frame_times
+        if self.gps_start_utc is not None:
+            arrays["gps_start_utc"] = np.array(self.gps_start_utc)
         save_npz_atomic(path, **arrays)
 
     @classmethod
@@ -104,8 +112,9 @@ class Telemetry:
                              str(d["gyro_axis_order"]))
             accl = (IMUStream(d["accl_time"], d["accl"], float(d["accl_rate"]),
                               str(d["accl_axis_order"])) if "accl" in d else None)
+            gps = float(d["gps_start_utc"]) if "gps_start_utc" in d else None
             return cls(str(d["source"]), str(d["camera"]), gyro, accl, d.get("frame_times"),
-                       tuple(str(w) for w in d["warnings"]))
+                       tuple(str(w) for w in d["warnings"]), gps)
         except (ValueError, KeyError) as exc:
             raise HumiError(f"{path}: not a readable telemetry file ({exc})") from None
 
@@ -165,8 +174,22 @@ def _fourcc(key: int) -> str:
     return key.to_bytes(4, "little").decode("latin1")
 
 
+def parse_gpsu(text: str) -> float:
+    """Unix time of a GPMF ``GPSU`` string, ``yymmddhhmmss.sss`` in UTC."""
+    from datetime import datetime
+
+    try:
+        stamp = datetime.strptime(text.strip()[:12], "%y%m%d%H%M%S").replace(
+            tzinfo=UTC)
+        fraction = float("0" + text.strip()[12:]) if len(text.strip()) > 12 else 0.0
+    except ValueError:
+        raise HumiError(f"unreadable GPSU time {text!r}") from None
+    return stamp.timestamp() + fraction
+
+
 def _parse_payload(words: np.ndarray) -> tuple[dict[str, list[tuple[np.ndarray, str]]], str]:
-    """Scaled GYRO/ACCL blocks (with their axis order) and the device name of one payload."""
+    """Scaled GYRO/ACCL blocks (with their axis order) and the device name of one payload;
+    a GPS time, where the payload has one with a fix, as the block ``"GPSU"``."""
     import py_gpmf_parser as gp
 
     ok = gp.GPMF_ERROR.GPMF_OK
@@ -180,6 +203,12 @@ def _parse_payload(words: np.ndarray) -> tuple[dict[str, list[tuple[np.ndarray, 
         key = _fourcc(gp.GPMF_Key(stream))
         if key == "STRM":
             sticky = {}
+        elif key == "GPSF":
+            sticky["GPSF"] = str(int.from_bytes(gp.GPMF_RawData(stream)[:4], "big"))
+        elif key == "GPSU" and int(sticky.get("GPSF", "0")) >= 2:
+            raw = gp.GPMF_RawData(stream)[:16].decode("latin1", "replace")
+            with contextlib.suppress(HumiError):
+                blocks.setdefault("GPSU", []).append((np.array([parse_gpsu(raw)]), ""))
         elif key in ("ORIN", "STNM", "DVNM", "MINF"):
             size = gp.GPMF_StructSize(stream) * gp.GPMF_Repeat(stream)
             text = gp.GPMF_RawData(stream)[:size].rstrip(b"\0").decode("latin1", "replace")
@@ -292,6 +321,7 @@ def _read_mp4(path: Path) -> Telemetry:
     try:
         blocks: dict[str, list[tuple[np.ndarray, str]]] = {"GYRO": [], "ACCL": []}
         device = ""
+        gps_start = None
         for i in range(gp.GetNumberPayloads(handle)):
             size = gp.GetPayloadSize(handle, i)
             resource = gp.GetPayloadResource(handle, 0, size)
@@ -305,6 +335,9 @@ def _read_mp4(path: Path) -> Telemetry:
             device = device or name
             for key in blocks:
                 blocks[key].extend(part[key])
+            if gps_start is None and part.get("GPSU"):
+                _, payload_start, _ = gp.GetPayloadTime(handle, i)
+                gps_start = float(part["GPSU"][0][0][0]) - float(payload_start)
         if not blocks["GYRO"]:
             raise HumiError(f"{path.name}: the GPMF track holds no GYRO samples")
         streams = {}
@@ -325,12 +358,46 @@ def _read_mp4(path: Path) -> Telemetry:
     finally:
         gp.CloseSource(handle)
     telemetry = Telemetry(str(path), device or "GoPro", streams["GYRO"], streams.get("ACCL"),
-                          frame_times, tuple(warnings))
+                          frame_times, tuple(warnings), gps_start)
     duration = telemetry.duration
     gyro_span = len(telemetry.gyro.time) / telemetry.gyro.rate
     if duration and abs(gyro_span - duration) > 0.02 * duration:
         warnings.append(f"GYRO spans {gyro_span:.2f} s but the video lasts {duration:.2f} s: "
                         "the telemetry timing may be off")
         telemetry = Telemetry(telemetry.source, telemetry.camera, telemetry.gyro,
-                              telemetry.accl, frame_times, tuple(warnings))
+                              telemetry.accl, frame_times, tuple(warnings), gps_start)
     return telemetry
+
+
+def join_chapters(parts: list[Telemetry]) -> tuple[Telemetry, np.ndarray]:
+    """Chapter files of one GoPro recording on one clock, and each chapter's start on it.
+
+    GoPro cuts a recording into chapters without a gap: chapter ``k + 1`` starts where
+    chapter ``k`` ends, at its duration (frame span plus one frame). Sample times of later
+    chapters are shifted by the sum of the earlier chapters' durations.
+    """
+    if not parts:
+        raise HumiError("a recording needs at least one chapter")
+    if any(p.frame_times is None or p.duration is None for p in parts):
+        raise HumiError("chapters must be MP4s with video frames (not raw payloads)")
+    starts = np.concatenate([[0.0], np.cumsum([p.duration for p in parts[:-1]])])
+    if len(parts) == 1:
+        return parts[0], starts
+
+    def joined(streams: list[IMUStream | None]) -> IMUStream | None:
+        if any(s is None for s in streams):
+            return None
+        orders = {s.axis_order for s in streams}
+        if len(orders) != 1:
+            raise HumiError(f"the chapters' axis orders differ: {sorted(orders)}")
+        rate = float(np.mean([s.rate for s in streams]))
+        return IMUStream(np.concatenate([s.time + t0 for s, t0 in zip(streams, starts,
+                                                                       strict=True)]),
+                         np.concatenate([s.data for s in streams]), rate, orders.pop())
+
+    gyro = joined([p.gyro for p in parts])
+    assert gyro is not None
+    frames = np.concatenate([p.frame_times + t0 for p, t0 in zip(parts, starts, strict=True)])
+    warnings = tuple(f"{Path(p.source).name}: {w}" for p in parts for w in p.warnings)
+    return Telemetry(parts[0].source, parts[0].camera, gyro, joined([p.accl for p in parts]),
+                     frames, warnings, parts[0].gps_start_utc), starts

@@ -1,0 +1,216 @@
+"""``humi session add-videos``: a GoPro card's files into a session, as recordings.
+
+For each MP4 under the given folders (a card's ``DCIM/100GOPRO``, or a copy of it):
+
+1. **Name and serial**: GoPro's chapter naming (:func:`~humi.process.gopro_metadata.
+   parse_chapter_name`) groups the chapter files of one recording; the camera serial
+   (``CASN``) keeps two cards' ``GX010001.MP4`` apart. A file with another name is a
+   recording of its own.
+2. **Chapters** are checked to run 1, 2, 3, ... without a gap, and joined on one clock
+   later (:func:`~humi.process.telemetry.join_chapters`).
+3. **Span**: a recording whose start prior (GPS or the camera clock, see
+   :mod:`~humi.process.clock_prior`) cannot overlap the session's tracker recording is
+   skipped (another day's clip), with the reason kept in ``session.json``
+   (``skipped_videos``) and the processing report.
+4. **Role**: from the finger tags its first chapter sees
+   (:func:`~humi.process.gripper_identity.identify_gripper` under the session's gripper
+   layout), unless ``role`` is given.
+5. The files are hard-linked into ``SESSION/videos/<serial>/`` (copied where a link is not
+   possible), and the recording is listed in ``session.json``.
+
+Nothing already in the session is replaced; a recording added twice is skipped.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from humi.capture.session import Session, VideoRecording, write_session_meta
+from humi.errors import HumiError
+from humi.process.gripper_layout import GRIPPER_ROLES, GripperLayout
+
+VIDEO_SUFFIXES = (".mp4",)
+
+
+@dataclass
+class AddVideosConfig:
+    role: str | None = None
+    """Every recording rides on this gripper (one card = one camera); None: from the tags."""
+    camera_utc_offset: str | None = None
+    """The cameras' UTC offset (``±HH:MM`` or an IANA zone), for their clock prior."""
+    gripper_layout: str | None = None
+    """Preset to store in the session (``umi``, ``humi-openhlm``); None: the session's own,
+    else ``umi``."""
+    identify_seconds: float = 10.0
+    """Seconds of the first chapter searched for finger tags."""
+    copy: bool = False
+    """Copy the files even where a hard link is possible."""
+
+
+@dataclass
+class AddVideosResult:
+    added: list[VideoRecording] = field(default_factory=list)
+    skipped: list[dict] = field(default_factory=list)
+    """``{"file", "reason"}`` per file or recording not added."""
+
+
+@dataclass
+class _Found:
+    path: Path
+    camera: str | None
+    recording: str
+    chapter: int
+
+
+def _scan(folders: list[Path], result: AddVideosResult) -> list[_Found]:
+    from humi.process.gopro_metadata import parse_chapter_name, read_gopro_metadata
+
+    found = []
+    for folder in folders:
+        if not folder.is_dir():
+            raise HumiError(f"{folder}: not a folder (give the card's folder of MP4s)")
+        files = sorted(p for p in folder.rglob("*") if p.is_file()
+                       and p.suffix.lower() in VIDEO_SUFFIXES and not p.name.startswith("."))
+        if not files:
+            result.skipped.append({"file": str(folder), "reason": "no MP4 files in it"})
+        for path in files:
+            try:
+                meta = read_gopro_metadata(path)
+            except HumiError as exc:
+                result.skipped.append({"file": str(path), "reason": str(exc)})
+                continue
+            name = parse_chapter_name(path.name)
+            camera = meta.serial or None
+            if name is None:
+                found.append(_Found(path, camera, path.stem, 1))
+            else:
+                found.append(_Found(path, camera, f"{name.family}{name.recording}",
+                                    name.chapter))
+    return found
+
+
+def _group(found: list[_Found], result: AddVideosResult) -> list[list[_Found]]:
+    """Recordings (chapter lists); a recording with a missing chapter is skipped."""
+    groups: dict[tuple, list[_Found]] = {}
+    for f in found:
+        key = (f.camera or str(f.path.parent), f.recording)
+        groups.setdefault(key, []).append(f)
+    out = []
+    for key in sorted(groups):
+        chapters = sorted(groups[key], key=lambda f: f.chapter)
+        numbers = [f.chapter for f in chapters]
+        if numbers != list(range(1, len(numbers) + 1)):
+            for f in chapters:
+                result.skipped.append({"file": str(f.path), "reason": (
+                    f"recording {key[1]} has chapters {numbers}, not 1..{len(numbers)}: a "
+                    "chapter file is missing, so its clock cannot be joined")})
+            continue
+        out.append(chapters)
+    return out
+
+
+def _link_or_copy(source: Path, target: Path, copy: bool) -> None:
+    target.parent.mkdir(parents=True, exist_ok=True)
+    if target.exists():
+        if target.stat().st_size == source.stat().st_size:
+            return
+        raise HumiError(f"{target}: exists with other content; not replaced")
+    tmp = target.with_name(target.name + ".partial")
+    if not copy:
+        try:
+            os.link(source, tmp)
+            tmp.replace(target)
+            return
+        except OSError:
+            pass
+    shutil.copy2(source, tmp)
+    tmp.replace(target)
+
+
+def add_videos(session_path: str | Path, folders: list[str | Path],
+               config: AddVideosConfig | None = None) -> AddVideosResult:
+    """Add the recordings found in ``folders`` to a session (see the module docstring)."""
+    from humi.process.clock_prior import video_start_prior
+    from humi.process.gopro_metadata import read_gopro_metadata
+    from humi.process.gripper_identity import identify_gripper
+    from humi.process.gripper_layout import preset
+    from humi.process.sync import format_time
+    from humi.process.telemetry import read_telemetry
+
+    config = config or AddVideosConfig()
+    if config.role is not None and config.role not in GRIPPER_ROLES:
+        raise HumiError(f"--role {config.role!r}: use one of {list(GRIPPER_ROLES)}")
+    session = Session.open(session_path)
+    existing = session.recordings
+    meta = session.meta
+    if config.gripper_layout is not None:
+        layout = preset(config.gripper_layout)
+        if "gripper_layout" in meta and GripperLayout.from_dict(
+                meta["gripper_layout"]) != layout and existing:
+            raise HumiError(f"{session.path}: its recordings were added under another gripper "
+                            "layout; make a new session to change it")
+        meta["gripper_layout"] = layout.to_dict()
+    layout = GripperLayout.from_dict(meta.get("gripper_layout", "umi"))
+    meta["gripper_layout"] = layout.to_dict()
+    span = session.tracker_span
+    result = AddVideosResult()
+    known = {r.name for r in existing}
+    for chapters in _group(_scan([Path(f) for f in folders], result), result):
+        first = chapters[0]
+        camera_dir = first.camera or first.path.parent.name
+        name = f"{camera_dir}/{first.path.stem}"
+        files = ", ".join(f.path.name for f in chapters)
+        if name in known:
+            result.skipped.append({"file": files, "reason": f"{name} is already in the session"})
+            continue
+        prior = None
+        try:
+            durations = []
+            for f in chapters:
+                tel = read_telemetry(f.path)
+                durations.append(tel.duration or 0.0)
+                if f is first:
+                    prior = video_start_prior(read_gopro_metadata(f.path), tel.gps_start_utc,
+                                              config.camera_utc_offset)
+        except HumiError as exc:
+            result.skipped.append({"file": files, "reason": str(exc)})
+            continue
+        if span is not None and prior is not None and not prior.overlaps(sum(durations), span):
+            result.skipped.append({"file": files, "reason": (
+                f"outside the session's span: by its {prior.source} clock it starts "
+                f"{format_time(prior.start)} (±{prior.tolerance:g} s), the trackers recorded "
+                f"{format_time(span[0])} to {format_time(span[1])}")})
+            continue
+        role, source = config.role, "given (--role)"
+        if role is None:
+            try:
+                identity = identify_gripper(first.path, layout, seconds=config.identify_seconds)
+                reason = identity.reason
+            except HumiError as exc:
+                identity, reason = None, str(exc)
+            if identity is None or identity.role is None:
+                result.skipped.append({"file": files, "reason": (
+                    f"its gripper is unknown: {reason}; pass --role for this card")})
+                continue
+            role = identity.role
+            source = (f"finger tags of gripper {identity.gripper_id} in "
+                      f"{identity.frames_seen[identity.gripper_id]} of "
+                      f"{identity.frames_checked} frames ({layout.name} layout)")
+        relative = []
+        for f in chapters:
+            target = session.path / "videos" / camera_dir / f.path.name
+            if target.resolve() != f.path.resolve():
+                _link_or_copy(f.path, target, config.copy)
+            relative.append(f"{camera_dir}/{f.path.name}")
+        recording = VideoRecording(name, role, tuple(relative), first.camera, source)
+        result.added.append(recording)
+        known.add(name)
+    if existing and "recordings" not in meta:  # a legacy {file: role} map becomes recordings
+        meta.pop("videos", None)
+    meta["recordings"] = [r.to_dict() for r in existing + result.added]
+    meta["skipped_videos"] = meta.get("skipped_videos", []) + result.skipped
+    write_session_meta(session.path, meta)
+    return result
