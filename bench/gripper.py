@@ -94,6 +94,9 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=480)
     parser.add_argument("--resolution", default="2704x2028")
     parser.add_argument("--fps", type=float, default=60.0)
+    parser.add_argument("--texture-noise", type=float, default=3.0,
+                        help="background grain (grey levels): 3 is a room as a GoPro sees it, "
+                        "12 a grainy scene that makes full-frame detection twice as slow")
     args = parser.parse_args()
     w, h = (int(x) for x in args.resolution.split("x"))
     t = np.arange(args.frames) / args.fps
@@ -102,7 +105,7 @@ def main() -> None:
         video = Path(tmp) / "gripper.mp4"
         start = time.perf_counter()
         truth = render_gripper_video(video, widths, fps=args.fps, resolution=(w, h), seed=1,
-                                     crf=23)
+                                     crf=23, texture_noise=args.texture_noise)
         print(f"rendered {args.frames} frames at {w}x{h}, {args.fps:g} fps in "
               f"{time.perf_counter() - start:.1f} s; {os.cpu_count()} cores")
         script = Path(tmp) / "umi_style.py"

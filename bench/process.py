@@ -82,7 +82,8 @@ def bench_27k(workers: int, episodes: int) -> None:
         session = Path(tmp) / "session"
         start = time.perf_counter()
         build_sample_session(session, BVH, SampleConfig(
-            episodes=episodes, resolution=(2704, 2028), fps=60.0, crf=23, chapter_episode=0))
+            episodes=episodes, resolution=(2704, 2028), fps=60.0, crf=23, chapter_episode=0,
+            texture_noise=3.0))
         print(f"rendered a 2704x2028 60 fps session ({episodes} episode(s)) in "
               f"{time.perf_counter() - start:.0f} s")
         recorded, files, frames = recorded_seconds(session)

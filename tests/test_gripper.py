@@ -126,3 +126,34 @@ def test_umi_files_and_scaling():
     aruco = ArucoConfig.from_umi_yaml(bundled("aruco_config.yaml"))
     assert aruco.dictionary == "DICT_4X4_50"
     assert aruco.size(0) == aruco.size(7) == 0.016 and aruco.size(99) == 0.16
+
+
+def test_full_resolution_tags_are_found_on_a_reduced_copy(tmp_path):
+    """At 2.7K the tags are ~180 px: detection runs on a reduced copy of the tracked region,
+    corners refined at full resolution, with the same sub-millimetre error."""
+    import av
+
+    from humi.process.gripper import FingerTagMeter, _luma
+
+    t = np.arange(16) / 60.0
+    widths = 0.03 + 0.02 * (1 - np.cos(2 * np.pi * t / 0.5))
+    path = tmp_path / "gx.mp4"
+    truth = render_gripper_video(path, widths, fps=60.0, resolution=(2704, 2028), seed=5,
+                                 crf=20, texture_noise=3.0)
+    cam = FisheyeIntrinsics.from_umi_json(bundled("gopro_intrinsics_2_7k.json"))
+    meter = FingerTagMeter(cam, ArucoConfig.from_umi_yaml(bundled("aruco_config.yaml")),
+                           GripperWidthConfig())
+    with av.open(str(path)) as container:
+        raw = np.array([meter.measure(_luma(f))[0] for f in container.decode(video=0)])
+    assert meter.tag_pixels > 2 * GripperWidthConfig().detect_tag_pixels  # reduced path taken
+    assert np.isfinite(raw).all()
+    assert np.median(np.abs(raw - truth["width"])) < 5e-4
+
+
+def test_segments_start_at_key_frames():
+    from humi.process.gripper import segment_bounds
+
+    keys = np.array([0, 22, 52, 69, 99, 129, 159, 189, 219])
+    assert segment_bounds(240, 2, keys).tolist() == [0, 129, 240]
+    assert segment_bounds(240, 3, keys).tolist() == [0, 69, 159, 240]
+    assert segment_bounds(240, 4, np.array([0])).tolist() == [0, 240]  # one GOP: one segment

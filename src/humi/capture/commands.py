@@ -213,6 +213,13 @@ def _run_session_info(args: argparse.Namespace) -> int:
         state = "complete" if e["complete"] else "INCOMPLETE"
         verdict = {True: "accepted", False: "discarded", None: "undecided"}[e["accepted"]]
         print(f"  episode {e['episode']}: {state}, {verdict}, label {e['label']!r}")
+    for r in info["recordings"]:
+        print(f"  recording {r['name']} ({r['role']}; {r['role_source']}): "
+              f"{len(r['chapters'])} chapter(s)")
+    for s in info["skipped_videos"]:
+        print(f"  skipped video {s['file']}: {s['reason']}")
+    if not info["recordings"]:
+        print(f"  no videos yet: humi session add-videos {info['path']} CARD_DIR")
     return 0
 
 

@@ -290,6 +290,8 @@ class Session:
                 for e in self.episodes
             ],
             "calibration": self.meta.get("calibration", {}),
+            "recordings": [r.to_dict() for r in self.recordings],
+            "skipped_videos": self.meta.get("skipped_videos", []),
         }
 
 

@@ -19,6 +19,7 @@ import numpy as np
 
 from humi.deploy.controller import RobotState
 from humi.errors import HumiError
+from humi.process.camera import PinholeView
 
 PREFIX = "robot/"
 WRIST_CAMERAS = ("left_wrist_camera", "right_wrist_camera")
@@ -26,8 +27,9 @@ WRIST_CAMERA_POS = (0.08, 0.0, 0.07)
 """The GoPro on the gripper, in the wrist-pitch link: behind and above the fingers, looking
 along the gripper (+x), as UMI mounts it. An estimate; the fingers themselves are not in the
 model."""
-WRIST_CAMERA_FOVY = 100.0
-"""Vertical field of view, deg (UMI's fisheye is wider; a pinhole cannot show 155 deg)."""
+WRIST_CAMERA_FOVY = PinholeView().fov_deg
+"""Vertical field of view, deg: the dataset's pinhole view (humi.process.camera.PinholeView),
+so the simulated cameras show what the processed frames show."""
 
 
 def compile_task_model() -> tuple[mujoco.MjModel, int]:

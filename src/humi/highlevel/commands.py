@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 
 from humi.errors import HumiError
-from humi.highlevel.actions import INTERFACES
+from humi.robot import INTERFACES
 
 
 def add_train(sub: argparse._SubParsersAction) -> None:

@@ -63,6 +63,14 @@ class GripperWidthConfig:
     roi_margin: float = 1.0
     """The tracked region of interest extends this many tag sizes beyond the tags."""
     use_roi: bool = True
+    min_segment_frames: int = 600
+    """Fewest frames per parallel segment: a spawned worker costs about a second to start,
+    and on a small machine two 2.7K decoders share memory bandwidth (measured here: two
+    segments in parallel run 1.15x one), so short videos are read by one process with
+    frame-threaded decoding."""
+    detect_tag_pixels: float = 60.0
+    """In a tracked region, tags bigger than this (px) are detected on a copy reduced by a
+    whole factor towards it, corners refined at full resolution."""
     workers: int = 0
     """Worker processes (0: all cores)."""
 
@@ -211,6 +219,9 @@ class FingerTagMeter:
         self.sizes = {i: config.tag_size or aruco.size(i) for i in self.ids}
         self.search_roi = self._search_roi()
         self.tracked: tuple[int, int, int, int] | None = None
+        self.tag_pixels = 0.0
+        """Side (px) of the tags last found, for the reduced detection."""
+        self._subpix = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 30, 0.01)
 
     def _search_roi(self) -> tuple[int, int, int, int]:
         (x0, x1), (y0, y1) = self.config.search_box
@@ -229,9 +240,29 @@ class FingerTagMeter:
 
     def _detect(self, gray: np.ndarray, roi: tuple[int, int, int, int] | None
                 ) -> dict[int, np.ndarray]:
+        import cv2
+
         x0, y0 = (roi[0], roi[1]) if roi else (0, 0)
         image = gray[roi[1]:roi[3], roi[0]:roi[2]] if roi else gray
-        corners, ids, _ = self.detector.detectMarkers(image)
+        # Tags far larger than the detector needs (2.7K: ~180 px) are found on a reduced copy
+        # of the tracked region, then their corners refined on the full-resolution image.
+        factor = 1
+        if roi is not None and roi == self.tracked and self.tag_pixels:
+            factor = max(1, int(self.tag_pixels // self.config.detect_tag_pixels))
+        if factor > 1:
+            # Bilinear, not area: a third of the cost, and the corners are refined at full
+            # resolution anyway.
+            small = cv2.resize(image, (image.shape[1] // factor, image.shape[0] // factor),
+                               interpolation=cv2.INTER_LINEAR)
+            corners, ids, _ = self.detector.detectMarkers(small)
+            if ids is not None and len(corners):
+                pts = np.concatenate([c.reshape(-1, 2) for c in corners]) * factor + (
+                    0.5 * (factor - 1))
+                pts = cv2.cornerSubPix(image, pts.astype(np.float32).reshape(-1, 1, 2),
+                                       (factor + 2, factor + 2), (-1, -1), self._subpix)
+                corners = [pts[4 * k:4 * k + 4].reshape(1, 4, 2) for k in range(len(corners))]
+        else:
+            corners, ids, _ = self.detector.detectMarkers(image)
         found: dict[int, np.ndarray] = {}
         if ids is None:
             return found
@@ -288,6 +319,7 @@ class FingerTagMeter:
         pts = np.concatenate(boxes)
         # Grow by a fraction of one tag's size: enough for the motion between two frames.
         tag = max(float((b.max(axis=0) - b.min(axis=0)).max()) for b in boxes)
+        self.tag_pixels = tag
         pad = self.config.roi_margin * tag
         self.tracked = self._clip(pts.min(axis=0) - pad, pts.max(axis=0) + pad)
 
@@ -295,8 +327,9 @@ class FingerTagMeter:
 # ------------------------------------------------------------------------------ per video
 
 
-def _frame_pts(path: Path) -> tuple[np.ndarray, float, int, int]:
-    """Sorted frame PTS, the stream's time base, and the frame size."""
+def _frame_pts(path: Path) -> tuple[np.ndarray, float, int, int, np.ndarray]:
+    """Sorted frame PTS, the stream's time base, the frame size, and the presentation indices
+    of the key frames."""
     import av
 
     try:
@@ -308,11 +341,27 @@ def _frame_pts(path: Path) -> tuple[np.ndarray, float, int, int]:
             raise HumiError(f"{path.name}: holds no video stream")
         stream = container.streams.video[0]
         width, height = stream.codec_context.width, stream.codec_context.height
-        pts = [p.pts for p in container.demux(stream) if p.pts is not None]
+        packets = [(p.pts, p.is_keyframe) for p in container.demux(stream) if p.pts is not None]
         base = float(stream.time_base)
-    if not pts:
+    if not packets:
         raise HumiError(f"{path.name}: the video stream holds no frames")
-    return np.sort(np.asarray(pts, dtype=np.int64)), base, width, height
+    packets.sort()
+    keys = np.flatnonzero([k for _, k in packets])
+    return np.asarray([p for p, _ in packets], dtype=np.int64), base, width, height, keys
+
+
+def segment_bounds(n: int, workers: int, keyframes: np.ndarray) -> np.ndarray:
+    """Frame indices splitting ``n`` frames into about ``workers`` equal segments, each inner
+    bound moved to the nearest key frame, so that no worker decodes frames of another's
+    segment to reach its own (seeking lands on the key frame before a segment's start)."""
+    even = np.linspace(0, n, workers + 1)
+    inner = []
+    for target in even[1:-1]:
+        if len(keyframes):
+            k = int(keyframes[np.argmin(np.abs(keyframes - target))])
+            if 0 < k < n:
+                inner.append(k)
+    return np.unique(np.concatenate([[0], inner, [n]])).astype(int)
 
 
 def _luma(frame) -> np.ndarray:
@@ -330,7 +379,7 @@ def _measure_segment(args: tuple) -> tuple[int, np.ndarray, np.ndarray]:
     import av
     import cv2
 
-    path, start, stop, first_pts, last_pts, intrinsics, aruco, config, thumbs = args
+    path, start, stop, first_pts, last_pts, intrinsics, aruco, config, thumbs, threaded = args
     cv2.setNumThreads(1)  # the parallelism is across processes
     meter = FingerTagMeter(intrinsics, aruco, config)
     n = stop - start
@@ -346,6 +395,8 @@ def _measure_segment(args: tuple) -> tuple[int, np.ndarray, np.ndarray]:
             rectify = PinholeRectifier(intrinsics, thumbs.view)
     with av.open(str(path)) as container:
         stream = container.streams.video[0]
+        if threaded:
+            stream.thread_type = "AUTO"  # the only reader: let the decoder use the cores
         if start > 0:
             container.seek(int(first_pts), stream=stream, backward=True, any_frame=False)
         index = 0
@@ -384,20 +435,21 @@ def measure_gripper_widths(
     aruco = aruco or ArucoConfig.from_umi_yaml(bundled("aruco_config.yaml"))
     base = intrinsics or FisheyeIntrinsics.from_umi_json(bundled("gopro_intrinsics_2_7k.json"))
     t0 = _time.perf_counter()
-    pts, time_base, width, height = _frame_pts(video)
+    pts, time_base, width, height, keyframes = _frame_pts(video)
     times = pts * time_base
     intrinsics = base.scaled_to(width, height)
     n = len(times)
     workers = config.workers or os.cpu_count() or 1
-    workers = max(1, min(workers, n // 30 or 1))
-    bounds = np.linspace(0, n, workers + 1).astype(int)
+    workers = max(1, min(workers, n // config.min_segment_frames or 1))
+    bounds = segment_bounds(n, workers, keyframes)
     if thumbnails is not None:
         if len(thumbnails.frame_indices) and (thumbnails.frame_indices.max() >= n
                                               or thumbnails.frame_indices.min() < 0):
             raise HumiError(f"{video.name}: thumbnail frame index outside 0..{n - 1}")
         thumbnails.create()
+    threaded = len(bounds) == 2 and (config.workers or os.cpu_count() or 1) > 1
     jobs = [(video, int(a), int(b), int(pts[a]), int(pts[b - 1]), intrinsics, aruco, config,
-             thumbnails) for a, b in itertools.pairwise(bounds) if b > a]
+             thumbnails, threaded) for a, b in itertools.pairwise(bounds) if b > a]
     raw = np.full(n, np.nan)
     seen = np.zeros(n, dtype=np.int8)
     bar = tqdm(total=len(jobs), desc="gripper width", unit="segment", disable=not progress,

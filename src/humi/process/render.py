@@ -97,11 +97,14 @@ def render_gripper_video(
     distractor: np.ndarray | None = None,
     seed: int = 0,
     crf: int = 18,
+    texture_noise: float = 12.0,
 ) -> dict[str, np.ndarray]:
     """Write the video and return its ground truth: ``time``, ``width``, ``occluded``.
 
     ``crf`` is x264's constant rate factor: 18 is near-lossless, 30 about a tenth the size
-    (the bundled sample's setting; the sensor noise is what costs bits).
+    (the bundled sample's setting; the sensor noise is what costs bits). ``texture_noise``
+    is the grey-level spread of the background's fine texture: 12 is a busy, grainy scene that
+    is slow to search for tags; real rooms seen by a GoPro are smoother (about 3).
     """
     import av
     import cv2
@@ -123,14 +126,20 @@ def render_gripper_video(
     w, h = resolution
     coarse = rng.uniform(40, 215, size=(h // 24 + 2, w // 24 + 2)).astype(np.float32)
     background = cv2.resize(coarse, (w + 96, h + 96), interpolation=cv2.INTER_CUBIC)
-    background += rng.normal(0, 12, background.shape).astype(np.float32)
+    background += rng.normal(0, texture_noise, background.shape).astype(np.float32)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     drift = np.zeros(2)
+    # Sensor noise: a few fields drawn once, each frame a random window of one (drawing 5.5M
+    # normals per 2.7K frame cost more than the rest of the frame).
+    noise_bank = rng.normal(0, 3.0, (3, h + 32, w + 32)).astype(np.float32)
     with av.open(str(path), "w") as container:
         stream = container.add_stream("libx264", rate=round(fps))
         stream.width, stream.height, stream.pix_fmt = w, h, "yuv420p"
         stream.options = {"crf": str(crf), "preset": "veryfast"}
+        # A key frame every half second: short GOPs, as cameras write for editing, so that
+        # a reader can start decoding anywhere (x264's default is one every 250 frames).
+        stream.codec_context.gop_size = max(1, round(fps / 2))
         for f in range(n):
             drift = np.clip(drift + rng.normal(0, 3, 2), -45, 45)
             ox, oy = (48 + drift).astype(int)
@@ -155,9 +164,11 @@ def render_gripper_video(
                 cv2.ellipse(image, (w // 2, cy), (int(0.45 * w), int(0.2 * h)), 0, 0, 360,
                             int(rng.uniform(20, 60)), -1)
             image = cv2.GaussianBlur(image, (0, 0), rng.uniform(0.4, 1.1))
-            noisy = image.astype(np.float32) + rng.normal(0, 3.0, image.shape).astype(np.float32)
-            rgb = np.repeat(np.clip(noisy, 0, 255).astype(np.uint8)[..., None], 3, axis=2)
-            for packet in stream.encode(av.VideoFrame.from_ndarray(rgb, format="rgb24")):
+            k, nx, ny = rng.integers(3), rng.integers(32), rng.integers(32)
+            noisy = image.astype(np.float32) + noise_bank[k, ny:ny + h, nx:nx + w]
+            gray = np.clip(noisy, 0, 255).astype(np.uint8)
+            frame = av.VideoFrame.from_ndarray(gray, format="gray").reformat(format="yuv420p")
+            for packet in stream.encode(frame):
                 container.mux(packet)
         for packet in stream.encode():
             container.mux(packet)

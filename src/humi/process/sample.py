@@ -116,6 +116,8 @@ class SampleConfig:
     """The cameras' local clocks are UTC plus this."""
     closed_separation: float = 0.03
     """Finger-tag centre separation (m) with the gripper closed."""
+    texture_noise: float = 12.0
+    """Background grain of the rendered pictures (grey levels; see render_gripper_video)."""
 
 
 def _wobble(times: np.ndarray, rng: np.random.Generator, amplitude_deg: float) -> np.ndarray:
@@ -225,7 +227,8 @@ def _write_clip(card: Path, names: list[str], widths: np.ndarray, gyro: np.ndarr
         render_gripper_video(tmp / name, config.closed_separation + widths[a:b], fps=config.fps,
                              resolution=config.resolution,
                              scene=TagScene(gripper_id=GRIPPER_IDS[role]),
-                             seed=int(rng.integers(1 << 30)), crf=config.crf)
+                             seed=int(rng.integers(1 << 30)), crf=config.crf,
+                             texture_noise=config.texture_noise)
         write_gopro_mp4(tmp / name, card / name, gyro[g0:g1], config.gyro_rate, accl[g0:g1],
                         config.gyro_rate, device=info.model, info=info)
         (tmp / name).unlink()
