@@ -112,7 +112,8 @@ def node_parts(lowlevel_chain):
 
 def _node(node_parts, tmp_path, backend_wrapper=None):
     from humi.deploy.backends import SimBackend
-    from humi.deploy.nodes import EventLog, LowLevelNode
+    from humi.deploy.links import EventLog
+    from humi.deploy.lowlevel_node import LowLevelNode
 
     controller, sim, motion = node_parts
     backend = SimBackend(sim, motion.joint_pos[0], motion.body_pos_w[0, 0],
@@ -222,6 +223,9 @@ def test_stale_chunk_and_joint_excursion_hold_the_robot(node_parts, tmp_path):
         def send(self, *args):
             self.inner.send(*args)
 
+        def idle(self):
+            return self.inner.idle()
+
     node, _ = _node(node_parts, tmp_path)
     node.tick(0.0)
     node.receive(encode(ChunkMessage(1, 0.0, _demo_chunk(node_parts, node, 0.0), session=5)),
@@ -262,6 +266,9 @@ def test_a_non_finite_sensor_reading_holds_the_damped_posture(node_parts, tmp_pa
 
         def send(self, *args):
             self.inner.send(*args)
+
+        def idle(self):
+            return self.inner.idle()
 
     node, _ = _node(node_parts, tmp_path, BadGyro)
     node.tick(0.0)

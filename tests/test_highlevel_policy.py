@@ -179,7 +179,7 @@ def test_policy_source_publishes_chunks_referenced_to_the_previous_target(traine
     on the robot's clock out, the second referenced to the first one's schedule."""
     from humi.deploy.cameras import RecordedCameras
     from humi.deploy.controller import RobotState
-    from humi.deploy.nodes import PolicySource
+    from humi.deploy.highlevel_node import PolicySource
     from humi.robot import default_robot
 
     root, _, summary = trained

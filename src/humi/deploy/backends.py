@@ -27,6 +27,11 @@ class Backend(Protocol):
 
     def send(self, targets: np.ndarray, kp: np.ndarray, kd: np.ndarray) -> None: ...
 
+    def idle(self) -> bool:
+        """Before the first resume: True if the backend waits by itself (nothing is sent),
+        False to have the node hold the robot's posture on PD."""
+        ...
+
     def close(self) -> None: ...
 
 
@@ -43,9 +48,10 @@ class SimBackend:
     def read(self, now: float) -> RobotState:
         return self.sim.state(time=now)
 
-    def idle(self) -> None:
+    def idle(self) -> bool:
         """Before the first resume the simulated robot hangs still (no physics step), as a
         real one waits on its gantry."""
+        return True
 
     def send(self, targets: np.ndarray, kp: np.ndarray, kd: np.ndarray) -> None:
         if self._gains is None or not (np.array_equal(self._gains[0], kp)
@@ -156,6 +162,10 @@ class UnitreeBackend:
     def _on_state(self, message) -> None:
         with self._lock:
             self._low_state = message
+
+    def idle(self) -> bool:
+        """The real robot is held on PD while it waits (the node sends its posture)."""
+        return False
 
     def read(self, now: float) -> RobotState:
         from humi.geometry import quat_conjugate, quat_rotate

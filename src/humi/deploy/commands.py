@@ -122,7 +122,8 @@ def _run_lowlevel(args: argparse.Namespace) -> int:
     import numpy as np
 
     from humi.deploy.backends import SimBackend, UnitreeBackend
-    from humi.deploy.nodes import EventLog, LowLevelNode, RobotLink, SafetyConfig
+    from humi.deploy.links import EventLog, RobotLink
+    from humi.deploy.lowlevel_node import LowLevelNode, SafetyConfig
 
     policy, controller = _controller(args.policy)
     meta = policy.metadata
@@ -217,7 +218,8 @@ def _pelvis_pose_source(serial: str):
 
 
 def _run_highlevel(args: argparse.Namespace) -> int:
-    from humi.deploy.nodes import EventLog, HighLevelNode, OracleSource, WorkstationLink
+    from humi.deploy.highlevel_node import HighLevelNode, OracleSource
+    from humi.deploy.links import EventLog, WorkstationLink
 
     if args.oracle is not None:
         from humi.datasets import Motion
@@ -232,7 +234,7 @@ def _run_highlevel(args: argparse.Namespace) -> int:
                                             reference=args.reference), loop=args.loop)
     else:
         from humi.deploy.cameras import SimCameras, UvcCameras
-        from humi.deploy.nodes import PolicySource
+        from humi.deploy.highlevel_node import PolicySource
         from humi.highlevel.inference import Policy
 
         if args.cameras == "sim":

@@ -105,7 +105,8 @@ def run_episode(controller, sim, motion, reference: str = "target",
     ``frame_sink`` gets a rendered frame (or None without OpenGL) every control step.
     """
     from humi.deploy.backends import SimBackend
-    from humi.deploy.nodes import LowLevelNode, OracleSource
+    from humi.deploy.highlevel_node import OracleSource
+    from humi.deploy.lowlevel_node import LowLevelNode
     from humi.deploy.oracle import Demonstration, OracleChunker
     from humi.deploy.protocol import ChunkMessage, Command, Heartbeat, SyncRequest, encode
     from humi.highlevel.actions import ActionConfig

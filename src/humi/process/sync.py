@@ -335,8 +335,8 @@ def _choose(candidates: list[Candidate], cfg: SyncConfig, prior: ClockPrior | No
     """The winner, its ambiguity and a note on the prior; refuses weak or tied winners."""
     pool, note = candidates, ""
     if prior is not None:
-        admitted = [c for c in candidates if c.admitted and c.correlation >= cfg.min_correlation]
-        if admitted:
+        admitted = [c for c in candidates if c.admitted]
+        if admitted and admitted[0].correlation >= cfg.min_correlation:
             if admitted[0] is not candidates[0]:
                 note = (f"the {prior.source} prior ({format_time(prior.start)} "
                         f"±{prior.tolerance:g} s) ruled out a stronger peak at "
@@ -344,7 +344,8 @@ def _choose(candidates: list[Candidate], cfg: SyncConfig, prior: ClockPrior | No
             pool = admitted
         else:
             note = (f"the {prior.source} prior ({format_time(prior.start)} "
-                    f"±{prior.tolerance:g} s) admits no candidate; took the best correlation")
+                    f"±{prior.tolerance:g} s) admits no convincing candidate; took the best "
+                    "correlation")
     best = pool[0]
     if best.correlation < cfg.min_correlation:
         raise HumiError(

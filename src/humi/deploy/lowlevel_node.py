@@ -1,10 +1,4 @@
-"""The two nodes of the hierarchy and the ZeroMQ links between them.
-
-**Links.** The robot binds two sockets on ``PORT`` and ``PORT + 1``: a PULL socket that
-receives chunks, heartbeats, commands and clock requests, and a PUB socket that publishes
-the state (every control step) and clock replies. The workstation connects a PUSH and a SUB
-socket to them (``--robot tcp://HOST:PORT``). Nothing blocks: a message that cannot be queued
-is dropped and counted (a stale chunk is worth less than a late control step).
+"""The robot's node of the hierarchy: the 50 Hz loop with its safety hold.
 
 **Low-level node** (:class:`LowLevelNode`, on the robot, 50 Hz): each tick drains the
 inbox (every message schema-checked by :func:`humi.deploy.protocol.decode` and sequence-
@@ -24,27 +18,20 @@ damped posture: targets blended from where the robot is to the default stance ov
 ``hold_blend_s``, damping raised ``hold_damping_scale`` times. While ``waiting`` for the
 first resume the robot holds its posture on PD (the simulated one hangs still, as on a
 gantry).
-
-**High-level node** (:class:`HighLevelNode`, on the workstation, 5 Hz): a clock handshake
-(the robot's clock is the shared clock), then heartbeats at 20 Hz and a chunk every 0.2 s
-from its source: the trained policy on camera frames (:class:`PolicySource`) or a recorded
-demonstration (:class:`OracleSource`), both referenced to the previous chunk's target.
 """
 
 from __future__ import annotations
 
-import json
-import random
-import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Protocol
+from typing import Literal
 
 import numpy as np
 
-from humi.deploy.controller import KeypointKinematics, LowLevelController, RobotState
+from humi.deploy.backends import Backend
+from humi.deploy.controller import LowLevelController, RobotState
+from humi.deploy.links import EventLog, RobotLink
 from humi.deploy.protocol import (
     ChunkMessage,
     Command,
@@ -54,7 +41,6 @@ from humi.deploy.protocol import (
     StateMessage,
     SyncReply,
     SyncRequest,
-    clock_offset,
     decode,
     encode,
 )
@@ -62,121 +48,11 @@ from humi.errors import HumiError
 from humi.highlevel.actions import Chunk
 
 Clock = Callable[[], float]
-
-
-def parse_endpoint(endpoint: str) -> tuple[str, int]:
-    """``tcp://HOST:PORT`` to ``(HOST, PORT)``."""
-    if not endpoint.startswith("tcp://") or ":" not in endpoint[6:]:
-        raise HumiError(f"{endpoint!r}: expected tcp://HOST:PORT")
-    host, port = endpoint[6:].rsplit(":", 1)
-    try:
-        return host, int(port)
-    except ValueError:
-        raise HumiError(f"{endpoint!r}: the port is not a number") from None
-
-
-class RobotLink:
-    """The robot's side: PULL on ``port`` (inbox), PUB on ``port + 1`` (state, replies)."""
-
-    def __init__(self, port: int, host: str = "*") -> None:
-        import zmq
-
-        self._zmq = zmq
-        ctx = zmq.Context.instance()
-        self.inbox = ctx.socket(zmq.PULL)
-        self.inbox.setsockopt(zmq.LINGER, 0)
-        self.inbox.setsockopt(zmq.RCVHWM, 100)
-        self.outbox = ctx.socket(zmq.PUB)
-        self.outbox.setsockopt(zmq.LINGER, 0)
-        self.outbox.setsockopt(zmq.SNDHWM, 100)
-        try:
-            self.inbox.bind(f"tcp://{host}:{port}")
-            self.outbox.bind(f"tcp://{host}:{port + 1}")
-        except zmq.ZMQError as exc:
-            raise HumiError(f"cannot listen on ports {port} and {port + 1}: {exc}") from None
-        self.dropped = 0
-
-    def receive(self) -> list[bytes]:
-        out = []
-        while True:
-            try:
-                out.append(self.inbox.recv(self._zmq.NOBLOCK))
-            except self._zmq.Again:
-                return out
-
-    def wait(self, timeout_s: float) -> bool:
-        """Block until a message is waiting or ``timeout_s`` passes."""
-        return bool(self.inbox.poll(max(0, int(timeout_s * 1000))))
-
-    def send(self, data: bytes) -> None:
-        try:
-            self.outbox.send(data, self._zmq.NOBLOCK)
-        except self._zmq.Again:
-            self.dropped += 1
-
-    def close(self) -> None:
-        self.inbox.close()
-        self.outbox.close()
-
-
-class WorkstationLink:
-    """The workstation's side: PUSH to the robot's inbox, SUB to its state."""
-
-    def __init__(self, endpoint: str) -> None:
-        import zmq
-
-        self._zmq = zmq
-        host, port = parse_endpoint(endpoint)
-        ctx = zmq.Context.instance()
-        self.outbox = ctx.socket(zmq.PUSH)
-        self.outbox.setsockopt(zmq.LINGER, 0)
-        self.outbox.setsockopt(zmq.SNDHWM, 20)
-        self.outbox.connect(f"tcp://{host}:{port}")
-        self.inbox = ctx.socket(zmq.SUB)
-        self.inbox.setsockopt(zmq.LINGER, 0)
-        self.inbox.setsockopt(zmq.SUBSCRIBE, b"")
-        self.inbox.connect(f"tcp://{host}:{port + 1}")
-        self.dropped = 0
-
-    def send(self, data: bytes) -> None:
-        try:
-            self.outbox.send(data, self._zmq.NOBLOCK)
-        except self._zmq.Again:
-            self.dropped += 1
-
-    def receive(self, timeout_s: float = 0.0) -> list[bytes]:
-        out = []
-        if self.inbox.poll(int(timeout_s * 1000)):
-            while True:
-                try:
-                    out.append(self.inbox.recv(self._zmq.NOBLOCK))
-                except self._zmq.Again:
-                    break
-        return out
-
-    def close(self) -> None:
-        self.inbox.close()
-        self.outbox.close()
-
-
-class EventLog:
-    """JSON lines: one record per event and, when ``ticks``, per control step."""
-
-    def __init__(self, path: str | Path | None, ticks: bool = True) -> None:
-        self.path = Path(path) if path else None
-        self.ticks = ticks
-        self._file = open(self.path, "w", buffering=1) if self.path else None  # noqa: SIM115
-
-    def write(self, record: dict) -> None:
-        if record.get("event") not in (None, "tick", "overrun"):
-            print(f"humi deploy: {record['event']}: {record.get('reason', '')}".rstrip(": "),
-                  file=sys.stderr)
-        if self._file is not None and (self.ticks or record.get("event") != "tick"):
-            self._file.write(json.dumps(record) + "\n")
-
-    def close(self) -> None:
-        if self._file is not None:
-            self._file.close()
+Mode = Literal["waiting", "run", "hold"]
+"""``waiting`` for the first resume, ``run`` on the latest chunk, ``hold`` until a resume."""
+HoldKind = Literal["", "stand", "posture"]
+"""How the robot holds: ``stand`` (the policy on a stationary command) or ``posture``
+(damped PD towards the default stance); empty outside a hold."""
 
 
 @dataclass
@@ -226,7 +102,8 @@ class LoopStats:
 class LowLevelNode:
     """The robot's 50 Hz loop (see the module docstring)."""
 
-    def __init__(self, controller: LowLevelController, backend, link: RobotLink | None = None,
+    def __init__(self, controller: LowLevelController, backend: Backend,
+                 link: RobotLink | None = None,
                  safety: SafetyConfig | None = None, log: EventLog | None = None,
                  clock: Clock = time.monotonic) -> None:
         self.controller = controller
@@ -235,9 +112,9 @@ class LowLevelNode:
         self.safety = safety or SafetyConfig()
         self.log = log or EventLog(None)
         self.clock = clock
-        self.mode, self.reason = "waiting", "no resume command yet"
-        self.hold_kind = ""
-        """``stand`` (the policy on a stationary command) or ``posture`` (damped PD)."""
+        self.mode: Mode = "waiting"
+        self.reason = "no resume command yet"
+        self.hold_kind: HoldKind = ""
         self._stand_chunk: Chunk | None = None
         self.chunk: Chunk | None = None
         self.session: int | None = None
@@ -318,7 +195,7 @@ class LowLevelNode:
         self.mode, self.reason = "run", ""
         self.log.write({"t": now, "event": "resume", "reason": "resume commanded"})
 
-    def hold(self, now: float, reason: str, kind: str = "stand") -> None:
+    def hold(self, now: float, reason: str, kind: HoldKind = "stand") -> None:
         """Enter (or, for ``posture``, escalate) the safe hold."""
         if self.mode == "hold" and (self.hold_kind == "posture" or kind == "stand"):
             return
@@ -374,9 +251,7 @@ class LowLevelNode:
                 self.hold(now, excursion, "posture")
             elif self._drive(state, self._stand(now, state)):
                 return self._report(now, state)
-        if self.mode == "waiting" and hasattr(self.backend, "idle"):
-            self.backend.idle()
-        else:
+        if not (self.mode == "waiting" and self.backend.idle()):
             targets, damping = self._hold_targets(now, state)
             self.backend.send(targets, c.stiffness, damping)
         self._report(now, state)
@@ -461,172 +336,3 @@ class LowLevelNode:
                 next_tick = self.clock()
         return self.stats
 
-
-# ---------------------------------------------------------------------- high level
-
-
-class ChunkSource(Protocol):
-    keypoints: tuple[str, ...]
-
-    def chunk(self, t: float, state: RobotState) -> Chunk | None: ...
-
-    def done(self, t: float) -> bool: ...
-
-
-class OracleSource:
-    """A recorded demonstration replayed as chunks from the first call on (its clock starts
-    then), referenced like a trained policy's (:class:`humi.deploy.oracle.OracleChunker`)."""
-
-    def __init__(self, chunker, kinematics: KeypointKinematics | None = None,
-                 loop: bool = False) -> None:
-        """``loop`` replays the demonstration again and again (for soak tests)."""
-        self.chunker = chunker
-        self.keypoints = chunker.config.keypoints
-        self.kinematics = kinematics or KeypointKinematics(self.keypoints)
-        self.t_start: float | None = None
-        self.loop = loop
-
-    def chunk(self, t: float, state: RobotState) -> Chunk:
-        if self.t_start is None:
-            self.t_start = t
-        while self.loop and t - self.t_start > self.chunker.demo.duration:
-            self.t_start += self.chunker.demo.duration
-        pos, quat = self.kinematics.poses(state)
-        return self.chunker.chunk(t - self.t_start, pos, quat, clock_offset=self.t_start)
-
-    def done(self, t: float) -> bool:
-        return (not self.loop and self.t_start is not None
-                and t - self.t_start > self.chunker.demo.duration)
-
-
-class PolicySource:
-    """The trained high-level policy on the latest camera frames and the robot's recent
-    joint angles (3 steps at 20 Hz), referenced to the previous chunk's target."""
-
-    def __init__(self, policy, cameras, kinematics: KeypointKinematics | None = None,
-                 reference: str = "target") -> None:
-        from humi.highlevel.actions import ChunkReference
-
-        self.policy = policy
-        self.cameras = cameras
-        self.keypoints = policy.action_config.keypoints
-        self.kinematics = kinematics or KeypointKinematics(self.keypoints)
-        self.reference = ChunkReference(reference)
-        self._joints: list[tuple[float, np.ndarray]] = []
-
-    def observe(self, state: RobotState) -> None:
-        self._joints.append((state.time, np.asarray(state.joint_pos)))
-        self._joints = self._joints[-64:]
-
-    def chunk(self, t: float, state: RobotState) -> Chunk:
-        self.observe(state)
-        times = np.array([j[0] for j in self._joints])
-        wanted = t - np.arange(2, -1, -1) * 0.05
-        idx = np.clip(np.searchsorted(times, wanted), 0, len(times) - 1)
-        pos, quat = self.kinematics.poses(state)
-        ref_pos, ref_quat = self.reference.reference(t, pos, quat)
-        frames = self.cameras.read(t)
-        obs = {"camera0_rgb": frames[0], "camera1_rgb": frames[1],
-               "joint_pos": np.stack([self._joints[i][1] for i in idx]), "time": t,
-               "reference_pos": ref_pos, "reference_quat": ref_quat}
-        chunk = self.policy.predict(obs)
-        self.reference.update(chunk)
-        return chunk
-
-    def done(self, t: float) -> bool:
-        return False
-
-
-class HighLevelNode:
-    """The workstation's loop (see the module docstring)."""
-
-    def __init__(self, source: ChunkSource, link: WorkstationLink, rate: float = 5.0,
-                 heartbeat_hz: float = 20.0, clock: Clock = time.monotonic,
-                 log: EventLog | None = None) -> None:
-        self.source, self.link, self.rate, self.heartbeat_hz = source, link, rate, heartbeat_hz
-        self.clock = clock
-        self.log = log or EventLog(None)
-        self.session = random.getrandbits(31)
-        self.offset: float | None = None
-        self.state: RobotState | None = None
-        self.robot_mode = ""
-        self._seq = 0
-        self.chunks_sent = 0
-
-    def _next(self) -> int:
-        self._seq += 1
-        return self._seq
-
-    def _drain(self, timeout_s: float = 0.0) -> list:
-        out = []
-        for data in self.link.receive(timeout_s):
-            try:
-                message = decode(data)
-            except ProtocolError as exc:
-                self.log.write({"t": self.clock(), "event": "rejected", "reason": str(exc)})
-                continue
-            if isinstance(message, StateMessage):
-                self.state, self.robot_mode = message.state, message.mode
-            out.append(message)
-        return out
-
-    def sync_clock(self, exchanges: int = 10, timeout_s: float = 5.0) -> float:
-        """Offset of the robot's clock from ours (NTP over the link)."""
-        samples = []
-        deadline = self.clock() + timeout_s
-        while len(samples) < exchanges:
-            if self.clock() > deadline:
-                raise HumiError(f"no clock reply from the robot in {timeout_s:.0f} s (is "
-                                "`humi deploy lowlevel` running and reachable?)")
-            seq = self._next()
-            self.link.send(encode(SyncRequest(seq, self.clock(), self.clock(),
-                                              session=self.session)))
-            wait_until = self.clock() + 0.2
-            while self.clock() < wait_until:
-                got = [m for m in self._drain(0.02) if isinstance(m, SyncReply)
-                       and m.seq == seq and m.session == self.session]
-                if got:
-                    r = got[0]
-                    samples.append((r.t0, r.t1, r.t2, self.clock()))
-                    break
-        self.offset, rtt = clock_offset(samples)
-        self.log.write({"t": self.clock(), "event": "clock", "reason":
-                        f"offset {self.offset * 1e3:.3f} ms, round trip {rtt * 1e3:.3f} ms"})
-        return self.offset
-
-    def robot_time(self) -> float:
-        return self.clock() + (self.offset or 0.0)
-
-    def run(self, duration_s: float | None = None, resume: bool = True,
-            stop: Callable[[], bool] | None = None) -> int:
-        """Publish until the source is done, ``duration_s`` or ``stop()``; returns chunks
-        sent."""
-        if self.offset is None:
-            self.sync_clock()
-        start = self.clock()
-        next_chunk = next_beat = start
-        resumed = not resume
-        while duration_s is None or self.clock() - start < duration_s:
-            if stop is not None and stop():
-                break
-            self._drain(0.005)
-            now = self.clock()
-            if now >= next_beat:
-                self.link.send(encode(Heartbeat(self._next(), now, session=self.session)))
-                next_beat += 1.0 / self.heartbeat_hz
-            if now >= next_chunk and self.state is not None:
-                t = self.robot_time()
-                if self.source.done(t):
-                    break
-                chunk = self.source.chunk(t, self.state)
-                if chunk is not None:
-                    # Stamped on the robot's clock, so the robot can measure the latency.
-                    self.link.send(encode(ChunkMessage(self._next(), self.robot_time(), chunk,
-                                                       session=self.session)))
-                    self.chunks_sent += 1
-                    if not resumed:
-                        self.link.send(encode(Command(self._next(), now, "resume",
-                                                      session=self.session)))
-                        resumed = True
-                next_chunk += 1.0 / self.rate
-        return self.chunks_sent
