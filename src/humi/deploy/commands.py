@@ -8,7 +8,7 @@ import json
 import sys
 from pathlib import Path
 
-from humi.cliutil import positive_float
+from humi.cliutil import port_number, positive_float
 from humi.errors import HumiError
 
 DEFAULT_PORT = 5555
@@ -22,8 +22,11 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p = deploy_sub.add_parser(
         "lowlevel",
         help="the robot's 50 Hz controller: ONNX student, safety hold, sim or real G1",
-        description="Listens on tcp://*:PORT (chunks, heartbeats, commands, clock requests) "
-        "and publishes the robot state on PORT+1. Each 20 ms: check the messages (malformed "
+        description="Listens on tcp://ADDRESS:PORT (chunks, heartbeats, commands, clock "
+        "requests; 127.0.0.1 unless --bind) and publishes the robot state on PORT+1; with "
+        "--keys both are CURVE-encrypted and only the listed workstation keys may connect "
+        "(binding another address without keys is refused unless --insecure). Each 20 ms: "
+        "check the messages (malformed "
         "or out-of-order ones are logged and dropped), read the robot, check safety, run the "
         "student on the latest chunk, send joint targets with the policy's PD gains. Starts "
         "waiting; runs after a resume command with a fresh chunk and heartbeat; a lost "
@@ -32,7 +35,15 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--policy", type=Path, required=True, help="`humi export lowlevel`'s .onnx")
     p.add_argument("--backend", choices=("sim", "unitree"), default="sim")
-    p.add_argument("--port", type=int, default=DEFAULT_PORT)
+    p.add_argument("--port", type=port_number, default=DEFAULT_PORT)
+    p.add_argument("--bind", default="127.0.0.1", metavar="ADDRESS",
+                   help="interface address to listen on (default 127.0.0.1: this machine only;"
+                   " the robot's address on its network for a workstation elsewhere)")
+    p.add_argument("--keys", type=Path, default=None, metavar="DIR",
+                   help="`humi deploy keys` folder: serve CURVE, accept only DIR/allowed/*.key")
+    p.add_argument("--insecure", action="store_true",
+                   help="allow a non-loopback --bind without keys (anyone who can reach it can "
+                   "drive the robot)")
     p.add_argument("--start", type=Path, default=None, metavar="MOTION",
                    help="sim: start in this motion file's first pose (default: the policy's "
                    "default stance)")
@@ -82,7 +93,19 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                    help="oracle: replay the episode again and again (soak tests)")
     p.add_argument("--duration", type=positive_float, default=None, metavar="SECONDS")
     p.add_argument("--log", type=Path, default=None, metavar="JSONL")
+    p.add_argument("--keys", type=Path, default=None, metavar="DIR",
+                   help="`humi deploy keys` folder: connect with CURVE (workstation.key_secret,"
+                   " robot.key)")
     p.set_defaults(func=_run_highlevel)
+
+    k = deploy_sub.add_parser(
+        "keys", help="write the robot's and the workstation's CURVE key pairs",
+        description="Writes robot.key(_secret), workstation.key(_secret) and allowed/"
+        "workstation.key into DIR (pyzmq's certificate format). The robot needs "
+        "robot.key_secret and allowed/; the workstation needs workstation.key_secret and "
+        "robot.key. Never overwrites keys: rotate by writing a new folder.")
+    k.add_argument("--out", type=Path, required=True, metavar="DIR")
+    k.set_defaults(func=_run_keys)
 
 
 def add_eval(sub: argparse._SubParsersAction) -> None:
@@ -152,8 +175,14 @@ def _run_lowlevel(args: argparse.Namespace) -> int:
                             "'humi[unitree]'")
         backend = UnitreeBackend(meta["joint_names"], args.network_interface,
                                  _pelvis_pose_source(args.pelvis_tracker))
-    link = RobotLink(args.port)
     log = EventLog(args.log)
+    keys = None
+    if args.keys is not None:
+        from humi.deploy.keys import RobotKeys
+
+        keys = RobotKeys.load(args.keys)
+    link = RobotLink(args.port, args.bind, keys, args.insecure,
+                     refused=lambda why: log.write({"event": "refused peer", "reason": why}))
     node = LowLevelNode(controller, backend, link,
                         SafetyConfig(heartbeat_timeout_s=args.heartbeat_timeout,
                                      joint_limit_margin=args.joint_limit_margin), log)
@@ -164,8 +193,13 @@ def _run_lowlevel(args: argparse.Namespace) -> int:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(50))
         except (PermissionError, OSError) as exc:
             raise HumiError(f"--realtime: cannot switch to SCHED_FIFO ({exc})") from None
-    print(f"humi deploy lowlevel: listening on tcp://*:{args.port} (state on "
-          f"{args.port + 1}), backend {args.backend}", file=sys.stderr)
+    security = (f"CURVE, {len(keys.allowed)} workstation key(s) accepted" if keys else
+                "no authentication")
+    print(f"humi deploy lowlevel: listening on tcp://{args.bind}:{args.port} (state on "
+          f"{args.port + 1}; {security}), backend {args.backend}", file=sys.stderr)
+    if keys is None and args.insecure:
+        print(f"humi deploy lowlevel: WARNING: --insecure: anyone who can reach {args.bind} "
+              f"ports {args.port}-{args.port + 1} can drive this robot", file=sys.stderr)
     stop = _stop_on_signals()  # never interrupt a tick half-way
     try:
         stats = node.run(args.duration, rate=1.0 / controller.control_dt,
@@ -217,6 +251,15 @@ def _pelvis_pose_source(serial: str):
     return lambda: (latest["pos"].copy(), latest["quat"].copy())
 
 
+def _run_keys(args: argparse.Namespace) -> int:
+    from humi.deploy.keys import create_keys
+
+    out = create_keys(args.out)
+    print(f"wrote CURVE keys to {out}: copy robot.key_secret and allowed/ to the robot, "
+          "workstation.key_secret and robot.key to the workstation")
+    return 0
+
+
 def _run_highlevel(args: argparse.Namespace) -> int:
     from humi.deploy.highlevel_node import HighLevelNode, OracleSource
     from humi.deploy.links import EventLog, WorkstationLink
@@ -248,7 +291,12 @@ def _run_highlevel(args: argparse.Namespace) -> int:
             cameras = UvcCameras(indices)
         source = PolicySource(Policy.load(args.checkpoint), cameras,
                               reference=args.reference)
-    link = WorkstationLink(args.robot)
+    keys = None
+    if args.keys is not None:
+        from humi.deploy.keys import WorkstationKeys
+
+        keys = WorkstationKeys.load(args.keys)
+    link = WorkstationLink(args.robot, keys)
     log = EventLog(args.log)
     node = HighLevelNode(source, link, rate=args.rate, log=log)
     stop = _stop_on_signals()

@@ -145,8 +145,12 @@ class HighLevelNode:
         deadline = self.clock() + timeout_s
         while len(samples) < exchanges:
             if self.clock() > deadline:
+                keys = ("with these keys: the robot may hold another key pair"
+                        if getattr(self.link, "secure", False) else
+                        "without keys: a robot started with --keys refuses it")
                 raise HumiError(f"no clock reply from the robot in {timeout_s:.0f} s (is "
-                                "`humi deploy lowlevel` running and reachable?)")
+                                "`humi deploy lowlevel` running and reachable? this node "
+                                f"connects {keys})")
             seq = self._next()
             self.link.send(encode(SyncRequest(seq, self.clock(), self.clock(),
                                               session=self.session)))
