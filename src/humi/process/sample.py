@@ -54,11 +54,12 @@ from humi.geometry import (
     so3_exp,
 )
 from humi.process.gpmf import GoProFileInfo, write_gopro_mp4
+from humi.process.gripper_layout import PRESETS
 from humi.process.render import TagScene, render_gripper_video
 from humi.robot import KEYPOINT_NAMES, default_robot
 
-GRIPPER_IDS = {"left_gripper": 0, "right_gripper": 1}
-"""The sample's grippers under the ``umi`` layout (:mod:`humi.process.gripper_layout`)."""
+GRIPPER_IDS = dict(PRESETS["umi"].grippers)
+"""The sample's grippers: the ``umi`` layout (:mod:`humi.process.gripper_layout`)."""
 
 CAMERAS = {
     "left_gripper": {"serial": "C3441325107001", "gps": True, "clock_error": 39.0},
