@@ -124,3 +124,14 @@ def test_multi_gpu_without_gpus_is_a_clear_error(tmp_path):
                            str(tmp_path), "--gpus", "2"], capture_output=True, text=True,
                           timeout=300)
     assert proc.returncode == 2 and "--gpus 2: only" in proc.stderr
+
+
+def test_mjlab_finds_the_task_through_its_entry_point():
+    """mjlab's own script lists the task in a fresh interpreter that never imports humi."""
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, "-m", "mjlab.scripts.list_envs"],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "Humi-Tracking-G1" in proc.stdout and "Humi-Tracking-G1-Play" in proc.stdout
