@@ -153,22 +153,22 @@ def _run_calibrate(args: argparse.Namespace) -> int:
 
 
 def _run_record(args: argparse.Namespace) -> int:
-    import time
-
     from humi.capture.session import SessionWriter
     from humi.capture.sources import make_source
 
     source = make_source(args.source)
     writer = SessionWriter(args.out, source=args.source,
                            serial_to_role=getattr(source, "serial_to_role", None))
+    # The duration is measured on the source's clock (the frames' own times), so that time
+    # spent opening the session's files does not lengthen the recording.
     end = None
     try:
         for frame in source.frames():
             if end is None:
                 writer.start_episode(frame.time, args.label)
-                end = time.monotonic() + args.duration
+                end = frame.time + args.duration
             writer.add_frame(frame.time, frame.pos, frame.quat, frame.valid)
-            if time.monotonic() >= end:
+            if frame.time >= end:
                 writer.stop_episode(frame.time)
                 break
     finally:
