@@ -10,6 +10,9 @@ loop's period jitter with the high-level node running beside it.
    and of the chunks it accepted (arrival minus the high level's send stamp, on the robot's
    clock: loopback ZeroMQ plus the wait for the loop to pick the message up). Once spinning
    between ticks (the default), once sleeping (the baseline), and the node alone and idle.
+3. The same, spinning, with hostile traffic beside it (``--flood`` messages/s from
+   ``tests/link_fuzz.py``: garbage, replays, forged and future chunks, takeover attempts):
+   the loop's jitter while it refuses them, against run 2's.
 
 Without ``--policy`` it first builds a smoke student (1 teacher and 1 student iteration on
 the bundled walk): untrained, so the simulated robot falls, but the loop's timing is the
@@ -24,6 +27,8 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections import deque
+from math import nan
 from pathlib import Path
 
 import numpy as np
@@ -70,8 +75,44 @@ def smoke_policy(root: Path) -> Path:
     return export_lowlevel(student, root / "policy.onnx")
 
 
+def live_session(port: int, timeout_s: float = 90.0) -> int:
+    """The high-level session the robot serves, read from its state stream."""
+    import zmq
+
+    from humi.deploy.protocol import StateMessage, decode
+
+    sub = zmq.Context.instance().socket(zmq.SUB)
+    sub.setsockopt(zmq.SUBSCRIBE, b"")
+    sub.setsockopt(zmq.LINGER, 0)
+    sub.connect(f"tcp://127.0.0.1:{port + 1}")
+    deadline = time.monotonic() + timeout_s
+    try:
+        while time.monotonic() < deadline:
+            if sub.poll(100):
+                message = decode(sub.recv())
+                if isinstance(message, StateMessage) and message.mode == "run":
+                    return message.session
+    finally:
+        sub.close()
+    raise SystemExit("the hierarchy never started running")
+
+
+def flood(port: int, seconds: float, rate: float) -> dict:
+    """Hostile traffic (tests/link_fuzz.py) at ``rate`` messages/s for ``seconds``."""
+    sys.path.insert(0, str(REPO))
+    from tests.link_fuzz import Flooder, HostileMessages
+
+    session = live_session(port)
+    flooder = Flooder(f"tcp://127.0.0.1:{port}",
+                      HostileMessages(18, lambda: session, deque()),
+                      count=int(seconds * rate), rate=rate).start()
+    flooder.join(timeout=seconds + 60)
+    return {"sent": flooder.total, "dropped": flooder.dropped}
+
+
 def run_lowlevel(policy: Path, motion: Path | None, port: int, seconds: float,
-                 with_highlevel: bool, log: Path, spin: bool = True) -> dict:
+                 with_highlevel: bool, log: Path, spin: bool = True,
+                 flood_rate: float = 0.0) -> dict:
     cmd = [*HUMI, "deploy", "lowlevel", "--policy", str(policy), "--port", str(port),
            "--duration", str(seconds), "--log", str(log)]
     if not spin:
@@ -91,13 +132,17 @@ def run_lowlevel(policy: Path, motion: Path | None, port: int, seconds: float,
         hl = subprocess.Popen([*HUMI, "deploy", "highlevel", "--oracle", str(motion), "--loop",
                                "--rate", "10", "--robot", f"tcp://127.0.0.1:{port}"],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    flooded = flood(port, seconds - 8.0, flood_rate) if flood_rate > 0 else None
     out, err = ll.communicate(timeout=seconds + 180)
     if hl is not None:
         hl.kill()
         hl.wait()
     if ll.returncode != 0 or not out.strip():
         raise SystemExit(f"humi deploy lowlevel failed:\n{err[-2000:]}")
-    return json.loads(out.strip().splitlines()[-1])
+    result = json.loads(out.strip().splitlines()[-1])
+    if flooded is not None:
+        result["flood"] = flooded
+    return result
 
 
 def main() -> None:
@@ -107,6 +152,9 @@ def main() -> None:
                         help="oracle demonstration (default: the bundled walk, retargeted)")
     parser.add_argument("--seconds", type=float, default=40.0)
     parser.add_argument("--port", type=int, default=6400)
+    parser.add_argument("--flood", type=float, default=1000.0, metavar="MSG_PER_S",
+                        help="also run with hostile traffic at this rate beside the high "
+                        "level (0: skip)")
     args = parser.parse_args()
 
     enc, dec = codec_cost()
@@ -127,6 +175,9 @@ def main() -> None:
         runs = {spin: run_lowlevel(policy, motion, args.port + 10 + 10 * spin, args.seconds,
                                    True, root / f"beside{spin}.jsonl", spin=spin)
                 for spin in (False, True)}
+        flooded = (run_lowlevel(policy, motion, args.port + 40, args.seconds, True,
+                                root / "flood.jsonl", flood_rate=args.flood)
+                   if args.flood > 0 else None)
     a = alone["all"]
     print(f"50 Hz loop alone (idle, waiting for a high level): {a['periods']} periods, jitter "
           f"p50 {a['jitter_p50_ms']:.3f} ms, p99 {a['jitter_p99_ms']:.3f} ms, max "
@@ -143,6 +194,18 @@ def main() -> None:
               f"{b['compute_p50_ms']:.2f} ms, p99 {b['compute_p99_ms']:.2f} ms; chunk latency "
               f"({b['chunks']} chunks) p50 {b['chunk_latency_p50_ms']:.3f} ms, p99 "
               f"{b['chunk_latency_p99_ms']:.3f} ms")
+    if flooded is not None:
+        b, f = flooded["running"], flooded["flood"]
+        print(f"50 Hz loop running the student with the high level beside it and "
+              f"{args.flood:g} hostile messages/s ({f['sent']} sent, {f['dropped']} refused by "
+              f"ZeroMQ's queue, {flooded['rejected']} rejected by the node): "
+              f"{b.get('periods', 0)} periods, jitter p50 {b.get('jitter_p50_ms', nan):.3f} ms, "
+              f"p99 {b.get('jitter_p99_ms', nan):.3f} ms, max {b.get('jitter_max_ms', nan):.3f} "
+              f"ms; chunks accepted {b.get('chunks', 0)}, mode at the end {flooded['mode']}")
+        base = runs[True]["running"]
+        if base.get("periods") and b.get("periods"):
+            print(f"jitter p99 ratio (flooded / not flooded, spinning): "
+                  f"{b['jitter_p99_ms'] / base['jitter_p99_ms']:.2f}")
     if all(runs[s]["running"].get("chunks") for s in (False, True)):
         ratio = (runs[True]["running"]["chunk_latency_p99_ms"]
                  / runs[False]["running"]["chunk_latency_p99_ms"])

@@ -30,6 +30,7 @@ BACKBONES = {"vit_b14_dinov2": ("vit_base_patch14_dinov2.lvd142m", {}),
 def time_policy(name: str, kwargs: dict, device: torch.device, dtype: torch.dtype,
                 repeats: int, steps: int) -> dict:
     model = FlowMatchingPolicy(PolicyConfig(backbone=name, backbone_kwargs=kwargs,
+                                            random_init=True,  # timing only
                                             sampling_steps=steps)).to(device, dtype).eval()
     images = torch.rand(1, 2, 3, 224, 224, device=device, dtype=dtype)
     proprio = torch.randn(1, 3, 15, device=device, dtype=dtype)

@@ -178,15 +178,68 @@ def test_node_runs_only_on_command_and_holds_on_a_lost_heartbeat(node_parts, tmp
     seq += 1
     node.receive(encode(Command(seq, t, "resume", session=5)), t)
     assert node.mode == "run"
-    # Another high level's handshake takes over only through the hold.
+    # Another high level's handshake is refused while this one is alive.
     node.receive(encode(SyncRequest(0, t, t, session=6)), t)
-    assert node.mode == "hold" and "session 6 took over" in node.reason
-    node.receive(encode(Heartbeat(seq + 1, t, session=5)), t)  # the old one is ignored now
-    assert node.rejected == 1
+    assert node.mode == "run" and node.session == 5 and node.rejected == 1
     log.close()
-    events = [e["event"] for e in _events(tmp_path)]
-    assert events.count("resume") == 2 and events.count("hold") == 2
-    assert "resume refused" in events
+    events = _events(tmp_path)
+    kinds = [e["event"] for e in events]
+    assert kinds.count("resume") == 2 and kinds.count("hold") == 1
+    assert "resume refused" in kinds
+    assert "session 5 is live" in events[-1]["reason"]
+
+
+def test_a_reconnecting_high_level_must_handshake_and_resume(node_parts, tmp_path):
+    """The link drops for good: the robot holds; a new session is adopted only through the
+    handshake, nothing of the old one runs again, and motion needs a fresh chunk and resume."""
+    node, log = _node(node_parts, tmp_path)
+    node.tick(0.0)
+    old_chunk = encode(ChunkMessage(1, 0.0, _demo_chunk(node_parts, node, 0.0), session=5))
+    node.receive(old_chunk, 0.0)
+    node.receive(encode(Command(2, 0.0, "resume", session=5)), 0.0)
+    t = 0.0
+    while node.mode == "run":  # the cable is pulled: nothing more arrives
+        t += 0.02
+        node.tick(t)
+    assert node.reason == "heartbeat lost" and t <= 0.3
+    node.receive(encode(SyncRequest(0, t, t, session=6)), t)
+    assert node.session == 6 and node.chunk is None
+    for late in (old_chunk, encode(Command(3, t, "resume", session=5))):  # the old session's
+        node.receive(late, t)
+    node.receive(encode(ChunkMessage(1, t, _demo_chunk(node_parts, node, t), session=5)), t)
+    assert node.mode == "hold" and node.chunk is None and node.rejected == 3
+    node.receive(encode(Heartbeat(1, t, session=6)), t)
+    node.receive(encode(Command(2, t, "resume", session=6)), t)
+    assert node.mode == "hold"  # no chunk of its own yet: refused
+    node.receive(encode(ChunkMessage(3, t, _demo_chunk(node_parts, node, t), session=6)), t)
+    node.receive(encode(Command(4, t, "resume", session=6)), t)
+    assert node.mode == "run"
+    log.close()
+    assert [e["reason"] for e in _events(tmp_path) if e["event"] == "resume refused"] == [
+        "no chunk"]
+
+
+def test_a_rejected_message_never_advances_the_sequence_gate(node_parts, tmp_path):
+    """A forged chunk (future, out of reach) with the live session's id and a huge sequence
+    number is refused whole: the real sender's next chunk still gets in."""
+    node, log = _node(node_parts, tmp_path)
+    node.tick(0.0)
+    node.receive(encode(ChunkMessage(1, 0.0, _demo_chunk(node_parts, node, 0.0), session=5)),
+                 0.0)
+    good = node.chunk
+    future = _demo_chunk(node_parts, node, 0.0)
+    future.time, future.start = future.time + 100.0, 100.0
+    far = _demo_chunk(node_parts, node, 0.0)
+    far.pos = far.pos + np.array([1e6, 0.0, 0.0])
+    for seq, chunk in ((10**9, future), (10**9 + 1, far)):
+        node.receive(encode(ChunkMessage(seq, 0.0, chunk, session=5)), 0.0)
+    assert node.chunk is good and node.rejected == 2
+    node.receive(encode(ChunkMessage(2, 0.02, _demo_chunk(node_parts, node, 0.02), session=5)),
+                 0.02)
+    assert node.chunk is not good and node.rejected == 2
+    log.close()
+    reasons = [e["reason"] for e in _events(tmp_path) if e["event"] == "rejected"]
+    assert "in the robot's future" in reasons[0] and "from the pelvis" in reasons[1]
 
 
 def test_bad_messages_are_logged_and_never_executed(node_parts, tmp_path):

@@ -1,6 +1,7 @@
 """The flow-matching policy on small generated datasets, with a tiny random ViT on CPU."""
 
 import json
+import os
 import subprocess
 import sys
 
@@ -21,6 +22,7 @@ ACTIONS = ActionConfig(horizon=8)
 
 def tiny_policy(**overrides) -> PolicyConfig:
     return PolicyConfig(backbone="vit_tiny_patch16_224", backbone_kwargs=TINY, image_size=32,
+                        random_init=True,
                         down_dims=(64, 128), time_embed_dim=64, **overrides)
 
 
@@ -44,7 +46,7 @@ def test_schedules_and_split():
 
 
 def test_backbone_weights_from_a_local_file_only(tmp_path):
-    model = create_backbone("vit_tiny_patch16_224", None, 32, **TINY)
+    model = create_backbone("vit_tiny_patch16_224", None, 32, random_init=True, **TINY)
     torch.save(model.state_dict(), tmp_path / "w.pth")
     again = create_backbone("vit_tiny_patch16_224", str(tmp_path / "w.pth"), 32, **TINY)
     for a, b in zip(model.state_dict().values(), again.state_dict().values(), strict=True):
@@ -153,10 +155,21 @@ def test_cli_train_resume_and_eval(tmp_path):
             "vit_tiny_patch16_224", "--backbone-kwargs", json.dumps(TINY), "--image-size", "32",
             "--down-dims", "32,64", "--batch-size", "8", "--workers", "0", "--device", "cpu",
             "--epochs", "2"]
-    proc = subprocess.run([*base, "--max-steps", "3"], capture_output=True, text=True,
-                          timeout=300)
+    # No weights here and no --random-init: one line saying how to supply them.
+    empty_cache = {**os.environ, "HF_HOME": str(tmp_path / "hf")}
+    proc = subprocess.run(base, capture_output=True, text=True, timeout=300, env=empty_cache)
+    assert proc.returncode == 2 and "--random-init" in proc.stderr
+    assert "Traceback" not in proc.stderr and not (tmp_path / "run").exists()
+    proc = subprocess.run([*base, "--random-init", "--max-steps", "3"], capture_output=True,
+                          text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
-    assert "trained 3 steps" in proc.stdout
+    assert "trained 3 steps" in proc.stdout and "random weights" in proc.stderr
+    assert torch.load(tmp_path / "run/checkpoints/latest.pt",
+                      weights_only=False)["backbone_origin"] == "random"
+    # The run is not overwritten by a new one.
+    proc = subprocess.run([*base, "--random-init"], capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == 2 and "already holds a run" in proc.stderr
     assert (tmp_path / "run" / "tensorboard").is_dir()
     proc = subprocess.run([*base, "--resume"], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr

@@ -232,7 +232,7 @@ def test_the_high_level_policy_trains_on_the_processed_dataset(processed, tmp_pa
     tiny = dict(img_size=32, patch_size=8, depth=1, embed_dim=32, num_heads=2)
     config = TrainConfig(dataset=str(out / "highlevel.zarr"), out=str(tmp_path / "run"),
                          epochs=1, batch_size=8, num_workers=0, device="cpu", max_steps=2,
-                         policy=PolicyConfig(backbone="vit_tiny_patch16_224",
+                         policy=PolicyConfig(backbone="vit_tiny_patch16_224", random_init=True,
                                              backbone_kwargs=tiny, image_size=32,
                                              down_dims=(32, 64, 128)),
                          actions=ActionConfig())

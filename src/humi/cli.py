@@ -12,7 +12,7 @@ from pathlib import Path
 
 from humi import __version__
 from humi.capture import commands as capture_commands
-from humi.cliutil import positive_float
+from humi.cliutil import output_file, positive_float, rate_hz
 from humi.deploy import commands as deploy_commands
 from humi.errors import HumiError
 from humi.highlevel import commands as highlevel_commands
@@ -48,7 +48,7 @@ def _add_retarget(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--fps",
-        type=positive_float,
+        type=rate_hz,
         default=50.0,
         help="output rate in Hz (default 50, the low-level controller's rate)",
     )
@@ -68,7 +68,7 @@ def _add_retarget(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--hand-to-tcp",
-        type=float,
+        type=positive_float,
         default=None,
         metavar="M",
         help="BVH only: wrist joint to gripper TCP distance in metres (default 0.18)",
@@ -91,6 +91,9 @@ def _run_retarget(args: argparse.Namespace) -> int:
         config.mocap.hand_to_tcp = args.hand_to_tcp
     if args.out.suffix != ".npz":
         raise HumiError(f"--out must name a .npz file, got {args.out}")
+    output_file(args.out, args.input)
+    if args.report is not None:
+        output_file(args.report, args.input, args.out)
     result = retarget(args.input, config, progress=not args.quiet and sys.stderr.isatty())
     result.motion.save(args.out)
     if args.report:
@@ -141,6 +144,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(args.func(args))
     except HumiError as exc:
         print(f"humi: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # an unreadable input, an unwritable output, a full disk
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"humi: error: {where}{exc.strerror or exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("humi: interrupted", file=sys.stderr)

@@ -3,7 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import math
 from collections.abc import Callable
+from pathlib import Path
+
+from humi.errors import HumiError
 
 
 def _checked(text: str, kind: type, ok: Callable[[float], bool], what: str):
@@ -13,13 +17,35 @@ def _checked(text: str, kind: type, ok: Callable[[float], bool], what: str):
         value = kind(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not ok(value):
+    if not math.isfinite(value) or not ok(value):
         raise argparse.ArgumentTypeError(f"must be {what}: {text!r}")
     return value
 
 
 def positive_float(text: str) -> float:
     return _checked(text, float, lambda v: v > 0, "positive")
+
+
+def finite_float(text: str) -> float:
+    return _checked(text, float, lambda v: True, "finite")
+
+
+def nonnegative_float(text: str) -> float:
+    return _checked(text, float, lambda v: v >= 0, "0 or more")
+
+
+def positive_int(text: str) -> int:
+    return _checked(text, int, lambda v: v > 0, "a positive whole number")
+
+
+def nonnegative_int(text: str) -> int:
+    return _checked(text, int, lambda v: v >= 0, "a whole number, 0 or more")
+
+
+def rate_hz(text: str) -> float:
+    """A sampling rate in (0, 1000] Hz (motions run at 50; beyond 1 kHz is a typo, and
+    would fill memory)."""
+    return _checked(text, float, lambda v: 0 < v <= 1000, "in (0, 1000] Hz")
 
 
 def fraction(text: str) -> float:
@@ -30,3 +56,44 @@ def fraction(text: str) -> float:
 def port_number(text: str) -> int:
     """A TCP port that leaves room for the next one (the robot's state port)."""
     return _checked(text, int, lambda v: 1 <= v <= 65534, "in 1..65534")
+
+
+
+def output_file(out: Path, *inputs: Path | None) -> Path:
+    """Check, before any work, that ``out`` can be written as a file: its directory exists
+    and is writable, it is not a directory, and it is none of ``inputs`` (writing it would
+    destroy the input). Raises :class:`HumiError` naming the problem."""
+    _not_an_input(out, inputs)
+    if out.is_dir():
+        raise HumiError(f"{out} is a directory; name a file to write")
+    _writable_parent(out)
+    return out
+
+
+def output_dir(out: Path, *inputs: Path | None) -> Path:
+    """As :func:`output_file`, for an output directory (created later if missing)."""
+    _not_an_input(out, inputs)
+    if out.exists() and not out.is_dir():
+        raise HumiError(f"{out} is a file; name a directory to write into")
+    _writable_parent(out)
+    return out
+
+
+def _not_an_input(out: Path, inputs: tuple[Path | None, ...]) -> None:
+    for src in inputs:
+        if src is not None and (out.absolute() == src.absolute() or (
+                out.exists() and src.exists() and out.resolve() == src.resolve())):
+            raise HumiError(f"the output {out} is the input {src}: writing it would destroy "
+                            "the input; choose another output")
+
+
+def _writable_parent(out: Path) -> None:
+    import os
+
+    parent = out.absolute().parent
+    if not parent.is_dir():
+        raise HumiError(f"cannot write {out}: the directory {parent} does not exist")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise HumiError(f"cannot write {out}: the directory {parent} is not writable")
+    if out.exists() and not os.access(out, os.W_OK):
+        raise HumiError(f"cannot write {out}: the file is read-only")

@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from humi.cliutil import positive_float
+from humi.cliutil import output_dir, positive_float
 from humi.errors import HumiError
 
 
@@ -156,6 +156,7 @@ def _run_record(args: argparse.Namespace) -> int:
     from humi.capture.session import SessionWriter
     from humi.capture.sources import make_source
 
+    output_dir(args.out)
     source = make_source(args.source)
     writer = SessionWriter(args.out, source=args.source,
                            serial_to_role=getattr(source, "serial_to_role", None))

@@ -8,7 +8,7 @@ import json
 import sys
 from pathlib import Path
 
-from humi.cliutil import port_number, positive_float
+from humi.cliutil import finite_float, output_file, port_number, positive_float
 from humi.errors import HumiError
 
 DEFAULT_PORT = 5555
@@ -127,7 +127,7 @@ def add_eval(sub: argparse._SubParsersAction) -> None:
                    help="humi process's dataset (or its motions/), or one motion file")
     p.add_argument("--reference", choices=("target", "executed", "both"), default="both")
     p.add_argument("--max-seconds", type=positive_float, default=None)
-    p.add_argument("--blind-drift", type=float, default=-0.02, metavar="M_PER_S",
+    p.add_argument("--blind-drift", type=finite_float, default=-0.02, metavar="M_PER_S",
                    help="vertical drift of the oracle's blind keypoints (default -0.02 m/s)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_run_eval)
@@ -175,6 +175,8 @@ def _run_lowlevel(args: argparse.Namespace) -> int:
                             "'humi[unitree]'")
         backend = UnitreeBackend(meta["joint_names"], args.network_interface,
                                  _pelvis_pose_source(args.pelvis_tracker))
+    if args.log is not None:
+        output_file(args.log, args.policy)
     log = EventLog(args.log)
     keys = None
     if args.keys is not None:
@@ -297,6 +299,8 @@ def _run_highlevel(args: argparse.Namespace) -> int:
 
         keys = WorkstationKeys.load(args.keys)
     link = WorkstationLink(args.robot, keys)
+    if args.log is not None:
+        output_file(args.log, args.checkpoint, args.oracle)
     log = EventLog(args.log)
     node = HighLevelNode(source, link, rate=args.rate, log=log)
     stop = _stop_on_signals()

@@ -17,8 +17,11 @@ from __future__ import annotations
 import json
 import sys
 import threading
+import time
 from collections.abc import Callable
 from pathlib import Path
+
+import numpy as np
 
 from humi.errors import HumiError
 
@@ -97,15 +100,17 @@ class RobotLink:
                 addr = addr.decode("utf-8", "replace") if isinstance(addr, bytes) else addr
                 self.refused(f"handshake failed on {addr} (no or wrong CURVE keys)")
 
-    def receive(self) -> list[bytes]:
+    def receive(self, limit: int | None = None) -> list[bytes]:
+        """The waiting messages, at most ``limit`` of them (the rest stay queued)."""
         if self._monitors:
             self._check_monitors()
         out = []
-        while True:
+        while limit is None or len(out) < limit:
             try:
                 out.append(self.inbox.recv(self._zmq.NOBLOCK))
             except self._zmq.Again:
-                return out
+                break
+        return out
 
     def wait(self, timeout_s: float) -> bool:
         """Block until a message is waiting or ``timeout_s`` passes."""
@@ -181,21 +186,44 @@ class WorkstationLink:
 
 
 class EventLog:
-    """JSON lines: one record per event and, when ``ticks``, per control step."""
+    """JSON lines: one record per event and, when ``ticks``, per control step.
 
-    def __init__(self, path: str | Path | None, ticks: bool = True) -> None:
+    Events are also printed to stderr, except the routine ones (ticks, overruns, accepted
+    chunks); rejected messages are printed at most once a second, with the count of those
+    left out since (the file has every one).
+    """
+
+    QUIET = (None, "tick", "overrun", "chunk")
+
+    def __init__(self, path: str | Path | None, ticks: bool = True,
+                 clock: Callable[[], float] = time.monotonic) -> None:
         self.path = Path(path) if path else None
         self.ticks = ticks
         self._file = open(self.path, "w", buffering=1) if self.path else None  # noqa: SIM115
         self._lock = threading.Lock()  # refused peers are reported from the ZAP thread
+        self._clock = clock
+        self._last_printed_reject = -np.inf
+        self._unprinted_rejects = 0
 
     def write(self, record: dict) -> None:
         with self._lock:
-            if record.get("event") not in (None, "tick", "overrun"):
-                print(f"humi deploy: {record['event']}: {record.get('reason', '')}"
-                      .rstrip(": "), file=sys.stderr)
-            if self._file is not None and (self.ticks or record.get("event") != "tick"):
+            event = record.get("event")
+            if event not in self.QUIET:
+                self._print(record)
+            if self._file is not None and (self.ticks or event != "tick"):
                 self._file.write(json.dumps(record) + "\n")
+
+    def _print(self, record: dict) -> None:
+        line = f"humi deploy: {record['event']}: {record.get('reason', '')}".rstrip(": ")
+        if record["event"] == "rejected":
+            now = self._clock()
+            if now - self._last_printed_reject < 1.0:
+                self._unprinted_rejects += 1
+                return
+            if self._unprinted_rejects:
+                line += f" (and {self._unprinted_rejects} more rejected in the last second)"
+            self._last_printed_reject, self._unprinted_rejects = now, 0
+        print(line, file=sys.stderr)
 
     def close(self) -> None:
         if self._file is not None:

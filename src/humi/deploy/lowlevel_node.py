@@ -9,6 +9,17 @@ Any of these puts it in ``hold`` and logs why: no heartbeat for ``heartbeat_time
 (0.2 s), the chunk's start older than ``max_chunk_age_s`` (1 s), a joint past its limits, a
 non-finite action. Only a new ``resume`` leaves the hold.
 
+**Hostile or stale input.** A message is checked whole before anything about it is kept: a
+rejected one moves no joint and does not advance the sequence gate (so a forged message
+cannot lock out the real sender). A chunk is refused when it starts more than
+``max_chunk_lead_s`` ahead of the robot's clock (it would pin the robot to one pose and
+block every later chunk) or puts a keypoint out of reach
+(:meth:`LowLevelNode._check_reach`). A new high-level session is adopted only once the
+current one has gone quiet (no heartbeat for ``heartbeat_timeout_s``, so the robot is
+already holding); adopting it drops the old session's chunk, so a reconnecting workstation
+must send a fresh chunk and ``resume``. Messages are handled a bounded number at a time
+between ticks, so a flood delays no tick; the excess waits in ZeroMQ's queue and is dropped there.
+
 The hold is the student standing still: it keeps balancing on a stationary command (every
 keypoint held where the robot has it at that moment, zero displacement for the blind ones),
 because a humanoid on joint PD alone falls over (measured: the G1 in the default stance
@@ -65,6 +76,14 @@ class SafetyConfig:
     """Radians past a joint's hard limit that count as an excursion."""
     hold_damping_scale: float = 2.0
     hold_blend_s: float = 1.0
+    max_chunk_lead_s: float = 0.5
+    """A chunk made further ahead of the robot's clock than this is refused."""
+    max_target_distance_m: float = 2.0
+    """A chunk whose targets due now lie further than this from the pelvis is refused
+    (the G1's arms reach under 1 m from it)."""
+    max_target_speed_mps: float = 2.0
+    """How much further, per second of a target's lead over the robot's clock, it may lie
+    (a brisk walk)."""
 
 
 @dataclass
@@ -126,6 +145,9 @@ class LowLevelNode:
         self._hold_since = 0.0
         self._last_state: RobotState | None = None
         self.stats = LoopStats()
+        self.max_messages_per_tick = 16
+        """Messages handled at the start of a tick (more wait for the time between ticks,
+        where they are handled one at a time while at least 0.5 ms remain)."""
 
     # ------------------------------------------------------------------ messages
 
@@ -134,34 +156,26 @@ class LowLevelNode:
         try:
             message = decode(data)
             if isinstance(message, SyncRequest):
-                if message.session != self.session:  # a (new) high level: adopt it
-                    if self.mode == "run":  # it takes over through the hold, never in motion
-                        self.hold(now, f"high-level session {message.session} took over")
-                    self.session = message.session
-                    self.gate.reset()
-                    self.log.write({"t": now, "event": "session", "reason":
-                                    f"high-level session {message.session}"})
-                if self.link is not None:
-                    self.link.send(encode(SyncReply(message.seq, self.clock(), message.t0, now,
-                                                    self.clock(), session=message.session)))
-                return
+                return self._handshake(message, now)
             if message.session != self.session:
                 raise ProtocolError(f"{type(message).__name__} from session "
                                     f"{message.session}, not the current {self.session} "
                                     "(a high level must start with a clock handshake)")
             kind = type(message).__name__
-            self.gate.accept(kind, message.seq)
+            self.gate.check(kind, message.seq)
             if isinstance(message, ChunkMessage):
-                chunk = message.chunk.select(self.controller.config.keypoints)
-                if self.chunk is not None and chunk.start is not None and \
-                        self.chunk.start is not None and chunk.start < self.chunk.start:
-                    raise ProtocolError("chunk made before the current one")
+                chunk = self._admit(message.chunk, now)
+                self.gate.accept(kind, message.seq)
                 self.chunk = chunk
                 self.last_heartbeat = now  # a chunk is a sign of life too
                 self.stats.chunk_latency.append(now - message.sent)  # sent on our clock
+                self.log.write({"t": now, "event": "chunk", "session": message.session,
+                                "seq": message.seq})
             elif isinstance(message, Heartbeat):
+                self.gate.accept(kind, message.seq)
                 self.last_heartbeat = now
             elif isinstance(message, Command):
+                self.gate.accept(kind, message.seq)
                 if message.action == "resume":
                     self.resume(now)
                 else:
@@ -171,6 +185,61 @@ class LowLevelNode:
         except (ProtocolError, HumiError) as exc:
             self.rejected += 1
             self.log.write({"t": now, "event": "rejected", "reason": str(exc)})
+
+    def _handshake(self, message: SyncRequest, now: float) -> None:
+        """Answer a clock request; a new session is adopted only once the current one is
+        quiet (the robot holds by then), dropping everything of the old one."""
+        if message.session != self.session:
+            if self.session is not None and self._alive(now):
+                raise ProtocolError(f"handshake from session {message.session} refused: "
+                                    f"session {self.session} is live (its heartbeat is "
+                                    f"{now - self.last_heartbeat:.2f} s old)")
+            if self.mode == "run":  # not reached while live; kept as the invariant
+                self.hold(now, f"high-level session {message.session} took over")
+            self.session = message.session
+            self.gate.reset()
+            self.chunk = None
+            self.last_heartbeat = None
+            self.log.write({"t": now, "event": "session", "reason":
+                            f"high-level session {message.session}"})
+        if self.link is not None:
+            self.link.send(encode(SyncReply(message.seq, self.clock(), message.t0, now,
+                                            self.clock(), session=message.session)))
+
+    def _alive(self, now: float) -> bool:
+        return (self.last_heartbeat is not None
+                and now - self.last_heartbeat <= self.safety.heartbeat_timeout_s)
+
+    def _admit(self, chunk: Chunk, now: float) -> Chunk:
+        """The chunk as the controller uses it, or :class:`ProtocolError` saying why not."""
+        chunk = chunk.select(self.controller.config.keypoints)
+        start = chunk.start if chunk.start is not None else chunk.time[0]
+        if start - now > self.safety.max_chunk_lead_s:
+            raise ProtocolError(f"chunk made {start - now:.2f} s in the robot's future")
+        if self.chunk is not None and chunk.start is not None and \
+                self.chunk.start is not None and chunk.start < self.chunk.start:
+            raise ProtocolError("chunk made before the current one")
+        self._check_reach(chunk, self._last_state)
+        return chunk
+
+    def _check_reach(self, chunk: Chunk, state: RobotState | None) -> None:
+        """Every target within ``max_target_distance_m`` of the pelvis, plus
+        ``max_target_speed_mps`` times how far its due time lies ahead of the robot's clock
+        (the reference pose counts as due now)."""
+        if state is None or not np.all(np.isfinite(state.base_pos)):
+            return  # checked again at the resume, the only way into motion
+        s = self.safety
+        lead = np.clip(chunk.time - state.time, 0.0, None)
+        limit = s.max_target_distance_m + s.max_target_speed_mps * lead
+        with np.errstate(over="ignore"):  # 1e300 m is simply out of reach
+            dist = np.linalg.norm(chunk.pos - state.base_pos, axis=-1).max(axis=1)
+            ref = float(np.linalg.norm(chunk.reference_pos - state.base_pos, axis=-1).max())
+        step = int(np.argmax(dist - limit))
+        if dist[step] > limit[step] or ref > s.max_target_distance_m:
+            far, lim = ((dist[step], limit[step]) if dist[step] - limit[step]
+                        > ref - s.max_target_distance_m else (ref, s.max_target_distance_m))
+            raise ProtocolError(f"chunk puts a keypoint {far:.3g} m from the pelvis (limit "
+                                f"{lim:.3g} m there)")
 
     # ------------------------------------------------------------------ safety
 
@@ -188,6 +257,11 @@ class LowLevelNode:
     def resume(self, now: float) -> None:
         state = self._last_state
         why = self.fault(now, state) if state is not None else "no state yet"
+        if why is None:
+            try:
+                self._check_reach(self.chunk, state)
+            except ProtocolError as exc:
+                why = str(exc)
         if why is not None:
             self.log.write({"t": now, "event": "resume refused", "reason": why})
             return
@@ -233,7 +307,7 @@ class LowLevelNode:
 
     def tick(self, now: float) -> None:
         if self.link is not None:
-            for data in self.link.receive():
+            for data in self.link.receive(self.max_messages_per_tick):
                 self.receive(data, now)
         state = self.backend.read(now)
         self._last_state = state
@@ -313,11 +387,11 @@ class LowLevelNode:
                         time.sleep(remaining - 1e-3)
                 elif spin:
                     if remaining > 5e-4:
-                        for data in self.link.receive():
+                        for data in self.link.receive(1):
                             self.receive(data, self.clock())
                 elif remaining > 2e-3:
                     if self.link.wait(remaining - 2e-3):
-                        for data in self.link.receive():
+                        for data in self.link.receive(1):
                             self.receive(data, self.clock())
                 elif remaining > 1e-3:
                     time.sleep(remaining - 1e-3)

@@ -289,10 +289,15 @@ class SequenceGate:
     def __init__(self) -> None:
         self.last: dict[str, int] = {}
 
-    def accept(self, kind: str, seq: int) -> None:
+    def check(self, kind: str, seq: int) -> None:
+        """Raise :class:`ProtocolError` unless ``seq`` is newer than the last accepted."""
         last = self.last.get(kind)
         if last is not None and seq <= last:
             raise ProtocolError(f"{kind} #{seq} out of order (last accepted #{last})")
+
+    def accept(self, kind: str, seq: int) -> None:
+        """:meth:`check`, then remember ``seq`` (call once the message is kept)."""
+        self.check(kind, seq)
         self.last[kind] = seq
 
     def reset(self, kind: str | None = None) -> None:

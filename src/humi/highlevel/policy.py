@@ -22,14 +22,14 @@ the network predicts the velocity, trained by
 :math:`\dot x = v_\theta` from :math:`\tau = 0` to 1 with ``steps`` (10) Euler steps.
 
 Weights are never downloaded: :func:`create_backbone` takes a local weights file, or the local
-Hugging Face cache with the hub forced offline, or random initialisation.
+Hugging Face cache with the hub forced offline; without either it stops, saying how to supply
+them, unless random initialisation is asked for (``random_init``: tests, timing, ablations).
 """
 
 from __future__ import annotations
 
 import itertools
 import math
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -45,8 +45,11 @@ DEFAULT_BACKBONE = "vit_base_patch14_dinov2.lvd142m"
 class PolicyConfig:
     backbone: str = DEFAULT_BACKBONE
     backbone_weights: str | None = None
-    """A local weights file (.pth/.bin/.safetensors), "cache" (the local Hugging Face cache,
-    offline), or None (random initialisation: for tests and timing only)."""
+    """A local weights file (.pth/.bin/.safetensors) or "cache" (the local Hugging Face
+    cache, offline); None looks in the cache too, and stops when they are not there."""
+    random_init: bool = False
+    """Start the backbone from random weights instead (not the paper's model: for tests,
+    timing and ablations; a checkpoint's own weights are loaded this way)."""
     backbone_kwargs: dict = field(default_factory=dict)
     """Extra timm.create_model arguments (tests use a tiny ViT at a small size)."""
     image_size: int = 224
@@ -64,27 +67,64 @@ class PolicyConfig:
     sampling_steps: int = 10
 
 
-def create_backbone(name: str, weights: str | None, image_size: int, **kwargs) -> nn.Module:
-    """A timm model without its classifier (``num_classes=0``: pooled features)."""
+def create_backbone(name: str, weights: str | None, image_size: int,
+                    random_init: bool = False, **kwargs) -> nn.Module:
+    """A timm model without its classifier (``num_classes=0``: pooled features), its weights
+    from ``weights`` (a file, or "cache"), else the local cache, else an error naming the
+    ways to supply them; random only with ``random_init``."""
     import timm
 
     args = dict(num_classes=0, **kwargs)
     if "vit" in name and "img_size" not in args:
         args["img_size"] = image_size  # DINOv2 defaults to 518; timm resamples pos-embeds
-    if weights is None:
+    if not timm.is_model(name):
+        raise HumiError(f"--backbone {name}: not a timm model (timm.list_models() lists them)")
+    if random_init:
         return timm.create_model(name, pretrained=False, **args)
-    if weights == "cache":
-        os.environ["HF_HUB_OFFLINE"] = "1"  # the cache or an error, never the network
-        try:
-            return timm.create_model(name, pretrained=True, **args)
-        except Exception as exc:  # timm/hub raise many types
-            raise HumiError(f"backbone {name}: no weights in the local cache ({exc}); pass "
-                            "--backbone-weights FILE") from None
+    if weights is None or weights == "cache":
+        cached = cached_weights(name)
+        if cached is None:
+            raise HumiError(
+                f"backbone {name}: no pretrained weights here (not in the local Hugging Face "
+                "cache; nothing is downloaded): pass --backbone-weights FILE (a "
+                ".pth/.safetensors of them), fill the cache (HF_HOME) on a connected machine, "
+                "or --random-init to train from random weights")
+        weights = str(cached)
     path = Path(weights)
     if not path.is_file():
         raise HumiError(f"backbone weights {path}: no such file")
-    return timm.create_model(name, pretrained=True,
-                             pretrained_cfg_overlay={"file": str(path)}, **args)
+    try:
+        return timm.create_model(name, pretrained=True,
+                                 pretrained_cfg_overlay={"file": str(path)}, **args)
+    except Exception as exc:  # torch/safetensors raise many types for a bad file
+        raise HumiError(f"backbone weights {path}: not weights for {name} "
+                        f"({type(exc).__name__}: {str(exc)[:160]})") from None
+
+
+def cached_weights(name: str) -> Path | None:
+    """The weights file of timm model ``name`` in the local Hugging Face cache, if there
+    (looked up on disk only: no request is made)."""
+    from huggingface_hub import try_to_load_from_cache
+    from timm.models import get_pretrained_cfg
+
+    cfg = get_pretrained_cfg(name)
+    repo = getattr(cfg, "hf_hub_id", None) if cfg is not None else None
+    if not repo:
+        return None
+    for filename in ("model.safetensors", "pytorch_model.bin", "open_clip_pytorch_model.bin"):
+        found = try_to_load_from_cache(repo, filename)
+        if isinstance(found, str):
+            return Path(found)
+    return None
+
+
+def backbone_origin(config: PolicyConfig) -> str:
+    """Where a new model's backbone weights come from, as the checkpoint records it."""
+    if config.random_init:
+        return "random"
+    if config.backbone_weights in (None, "cache"):
+        return f"cache:{cached_weights(config.backbone)}"
+    return f"file:{Path(config.backbone_weights).resolve()}"
 
 
 class ObservationEncoder(nn.Module):
@@ -94,7 +134,8 @@ class ObservationEncoder(nn.Module):
         count = 1 if config.share_backbone else config.cameras
         self.backbones = nn.ModuleList(
             create_backbone(config.backbone, config.backbone_weights, config.image_size,
-                            **config.backbone_kwargs) for _ in range(count))
+                            config.random_init, **config.backbone_kwargs)
+            for _ in range(count))
         cfg = self.backbones[0].pretrained_cfg
         self.register_buffer("mean", torch.tensor(cfg.get("mean", (0.485, 0.456, 0.406))
                                                   ).view(1, 3, 1, 1), persistent=False)

@@ -17,7 +17,8 @@ import json
 import math
 import os
 import random
-from dataclasses import asdict, dataclass, field
+import sys
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -27,7 +28,7 @@ from humi.devices import pick_device
 from humi.errors import HumiError
 from humi.highlevel.actions import ActionConfig
 from humi.highlevel.data import Normalizer, PolicyDataset
-from humi.highlevel.policy import EMA, FlowMatchingPolicy, PolicyConfig
+from humi.highlevel.policy import EMA, FlowMatchingPolicy, PolicyConfig, backbone_origin
 
 CHECKPOINT_SCHEMA = "humi.highlevel_checkpoint/1"
 
@@ -127,6 +128,7 @@ def configs_from_state(state: dict) -> tuple[PolicyConfig, ActionConfig]:
     p = dict(state["policy_config"])
     p["down_dims"] = tuple(p["down_dims"])
     p["backbone_weights"] = None  # the checkpoint holds the trained backbone
+    p["random_init"] = True
     a = dict(state["action_config"])
     a["keypoints"] = tuple(a["keypoints"])
     return PolicyConfig(**p), ActionConfig(**a)
@@ -153,6 +155,9 @@ def train(config: TrainConfig, progress: bool = True) -> dict:
     resume_state = load_checkpoint(ckpt_path) if config.resume and ckpt_path.exists() else None
     if config.resume and resume_state is None:
         raise HumiError(f"--resume: no checkpoint at {ckpt_path}")
+    if not config.resume and ckpt_path.exists():
+        raise HumiError(f"{out} already holds a run ({ckpt_path}): --resume continues it; "
+                        "choose another --out for a new one")
 
     probe = PolicyDataset(config.dataset, config.actions) if resume_state is None else None
     if resume_state is not None:
@@ -169,6 +174,14 @@ def train(config: TrainConfig, progress: bool = True) -> dict:
                             config.policy.proprio_horizon, action_norm, proprio_norm)
     pconf = config.policy
     pconf.action_dim, pconf.horizon = config.actions.dim, config.actions.horizon
+    if resume_state is not None:  # its weights come from the checkpoint
+        origin = resume_state.get("backbone_origin", "unrecorded")
+        pconf = replace(pconf, random_init=True, backbone_weights=None)
+    else:
+        origin = backbone_origin(pconf)
+        if origin == "random":
+            print("humi: warning: the backbone starts from random weights (--random-init): "
+                  "not the paper's pretrained DINOv2", file=sys.stderr)
     model = FlowMatchingPolicy(pconf).to(device)
     ema = EMA(model)
     backbone = list(model.encoder.parameters())
@@ -212,7 +225,7 @@ def train(config: TrainConfig, progress: bool = True) -> dict:
                 "ema": ema.model.state_dict(), "ema_step": ema.step,
                 "optimizer": optimizer.state_dict(), "epoch": epoch, "step": step,
                 "train_episodes": train_eps, "val_episodes": val_eps,
-                "dataset": str(config.dataset)}
+                "dataset": str(config.dataset), "backbone_origin": origin}
 
     bar = tqdm(total=total, initial=step, desc="train highlevel", unit="step",
                disable=not progress or rank != 0)

@@ -9,7 +9,7 @@ import json
 import sys
 from pathlib import Path
 
-from humi.cliutil import positive_float
+from humi.cliutil import output_file, positive_float
 from humi.errors import HumiError
 from humi.robot import INTERFACES
 
@@ -171,6 +171,7 @@ def _run_train_student(args: argparse.Namespace) -> int:
 def _run_export(args: argparse.Namespace) -> int:
     from humi.lowlevel.export import check_export, export_lowlevel
 
+    output_file(args.out, args.checkpoint)
     with contextlib.redirect_stdout(sys.stderr):
         out = export_lowlevel(args.checkpoint, args.out)
         worst = check_export(args.checkpoint, out)

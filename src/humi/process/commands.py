@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from humi.cliutil import fraction
+from humi.cliutil import fraction, nonnegative_int, output_dir
 from humi.errors import HumiError
 from humi.process.sensor_commands import add_camera_utc_offset
 
@@ -72,8 +72,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
 
 
 def _add_process_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--workers", type=int, default=0,
-                   help="worker processes (default: one per core)")
+    p.add_argument("--workers", type=nonnegative_int, default=0,
+                   help="worker processes (default 0: one per core)")
     p.add_argument("--force", action="store_true",
                    help="ignore the cache, redo everything (and replace a dataset even by one "
                    "with fewer episodes)")
@@ -96,8 +96,7 @@ def _add_process_options(p: argparse.ArgumentParser) -> None:
 def _process(args: argparse.Namespace, session: Path, out: Path):
     from humi.process.pipeline import ProcessConfig, process_session
 
-    if args.workers < 0:
-        raise HumiError("--workers must be 0 (all cores) or more")
+    output_dir(out, session)
     config = ProcessConfig(workers=args.workers, force=args.force,
                            min_feasible_fraction=args.min_feasible,
                            uncalibrated=args.uncalibrated,
@@ -153,6 +152,7 @@ def _run_make_sample(args: argparse.Namespace) -> int:
 
     if args.episodes < 1:
         raise HumiError("--episodes must be at least 1")
+    output_dir(args.out, args.bvh)
     truth = build_sample_session(args.out, args.bvh,
                                  SampleConfig(episodes=args.episodes, seed=args.seed))
     print(f"wrote {args.out}: {args.episodes} episode(s), {len(truth['recordings'])} recordings; "

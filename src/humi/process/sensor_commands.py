@@ -7,7 +7,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from humi.cliutil import positive_float
+from humi.cliutil import nonnegative_int, output_file, positive_float
 from humi.errors import HumiError
 
 
@@ -31,6 +31,7 @@ def _run_telemetry(args: argparse.Namespace) -> int:
 
     from humi.process.telemetry import read_telemetry
 
+    output_file(args.out, args.video)
     tel = read_telemetry(args.video)
     tel.save(args.out)
     summary = {
@@ -107,6 +108,8 @@ def _run_sync(args: argparse.Namespace) -> int:
     from humi.process.sync import SyncConfig, synchronize
     from humi.process.telemetry import Telemetry, read_telemetry
 
+    if args.plot is not None:
+        output_file(args.plot, args.video, args.trackers)
     tel = (Telemetry.load(args.video) if args.video.suffix == ".npz"
            else read_telemetry(args.video))
     time, quat, valid = _load_tracker(args.trackers, args.role)
@@ -163,10 +166,10 @@ def _add_gripper(sub: argparse._SubParsersAction) -> None:
                         "Mod file, scaled to the video)")
     common.add_argument("--aruco-config", type=Path, default=None, metavar="YAML",
                         help="UMI ArUco config (default: UMI's, DICT_4X4_50, 16 mm finger tags)")
-    common.add_argument("--gripper-id", type=int, default=0, metavar="N",
+    common.add_argument("--gripper-id", type=nonnegative_int, default=0, metavar="N",
                         help="gripper N has finger tags 6N (left) and 6N+1 (right); default 0")
-    common.add_argument("--workers", type=int, default=0,
-                        help="decode/detect processes (default: all cores)")
+    common.add_argument("--workers", type=nonnegative_int, default=0,
+                        help="decode/detect processes (default 0: all cores)")
     p = sub.add_parser(
         "gripper-width", parents=[common],
         help="gripper width per video frame from the ArUco finger tags",
@@ -212,6 +215,9 @@ def _run_gripper_width(args: argparse.Namespace) -> int:
 
     from humi.process.gripper import GripperCalibration
 
+    output_file(args.out, args.video, args.calibration)
+    if args.plot is not None:
+        output_file(args.plot, args.video, args.calibration, args.out)
     calibration = GripperCalibration.load(args.calibration) if args.calibration else None
     if calibration is not None and calibration.gripper_id != args.gripper_id:
         raise HumiError(f"{args.calibration} is for gripper {calibration.gripper_id}, not "
@@ -240,6 +246,7 @@ def _run_gripper_width(args: argparse.Namespace) -> int:
 def _run_gripper_calibrate(args: argparse.Namespace) -> int:
     from humi.process.gripper import calibrate_gripper
 
+    output_file(args.out, args.video)
     widths = _measure(args)
     calibration = calibrate_gripper(widths, args.gripper_id, args.closed_width, args.open_width)
     calibration.save(args.out)
