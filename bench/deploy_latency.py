@@ -132,11 +132,14 @@ def run_lowlevel(policy: Path, motion: Path | None, port: int, seconds: float,
         hl = subprocess.Popen([*HUMI, "deploy", "highlevel", "--oracle", str(motion), "--loop",
                                "--rate", "10", "--robot", f"tcp://127.0.0.1:{port}"],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    flooded = flood(port, seconds - 8.0, flood_rate) if flood_rate > 0 else None
-    out, err = ll.communicate(timeout=seconds + 180)
-    if hl is not None:
-        hl.kill()
-        hl.wait()
+    try:
+        flooded = flood(port, seconds - 8.0, flood_rate) if flood_rate > 0 else None
+        out, err = ll.communicate(timeout=seconds + 180)
+    finally:
+        for proc in (hl, ll):
+            if proc is not None and proc.poll() is None:
+                proc.kill()
+                proc.wait()
     if ll.returncode != 0 or not out.strip():
         raise SystemExit(f"humi deploy lowlevel failed:\n{err[-2000:]}")
     result = json.loads(out.strip().splitlines()[-1])

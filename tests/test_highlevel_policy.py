@@ -211,3 +211,47 @@ def test_policy_source_publishes_chunks_referenced_to_the_previous_target(traine
     second = source.chunk(100.2, state(100.2))
     target_pos, _ = first.at(100.2)
     np.testing.assert_allclose(second.reference_pos, target_pos[0], atol=1e-9)
+
+
+def test_the_joint_history_is_sampled_at_20_hz_from_the_50_hz_state_stream(trained):
+    """Deployment feeds the source every 50 Hz state as it arrives; the policy's three steps
+    are then 0.05 s apart, as in training, not the same state three times."""
+    from humi.deploy.cameras import RecordedCameras
+    from humi.deploy.controller import RobotState
+    from humi.deploy.highlevel_node import PolicySource
+
+    root, _, summary = trained
+    source = PolicySource(Policy.load(summary["checkpoint"], device="cpu"),
+                          RecordedCameras(str(root / "d.zarr"), 0))
+    rate = np.linspace(0.1, 2.9, 29)  # each joint moves at its own speed, rad/s
+
+    def state(t):
+        return RobotState(time=t, joint_pos=rate * t, joint_vel=rate, imu_lin_vel=np.zeros(3),
+                          imu_ang_vel=np.zeros(3), base_pos=np.array([0, 0, 0.78]),
+                          base_quat=np.array([1.0, 0, 0, 0]))
+
+    for k in range(100):  # two seconds of the robot's state stream
+        source.observe(state(10.0 + k / 50.0))
+    t = 10.0 + 99 / 50.0 - 0.013  # between two states, as a chunk's time usually is
+    history = source.joint_history(t)
+    assert history.shape == (3, 29)
+    np.testing.assert_allclose(history, np.outer(t - np.array([0.1, 0.05, 0.0]), rate),
+                               atol=1e-9)
+    assert np.all(np.diff(history, axis=0) > 0)  # three different states
+    chunk = source.chunk(t + 0.013, state(t + 0.013))
+    assert np.all(np.isfinite(chunk.pos))
+
+
+def test_the_joint_history_buffer():
+    from humi.deploy.joint_history import JointHistory
+    from humi.errors import HumiError
+
+    history = JointHistory(keep_s=0.5)
+    with pytest.raises(HumiError, match="no robot state"):
+        history.sample(0.0, 3, 0.05)
+    for k in range(200):
+        history.add(k * 0.02, np.array([k * 0.02]))
+    history.add(1.0, np.array([99.0]))  # out of order: ignored
+    assert len(history) <= 0.5 / 0.02 + 3
+    np.testing.assert_allclose(history.sample(3.9, 3, 0.05)[:, 0], [3.8, 3.85, 3.9])
+    np.testing.assert_allclose(history.sample(99.0, 2, 0.05)[:, 0], [3.98, 3.98])  # newest

@@ -53,6 +53,11 @@ def fraction(text: str) -> float:
     return _checked(text, float, lambda v: 0.0 <= v <= 1.0, "in [0, 1]")
 
 
+def tcp_port(text: str) -> int:
+    """A port to serve on; 0 lets the system pick a free one."""
+    return _checked(text, int, lambda v: 0 <= v <= 65535, "in 0..65535")
+
+
 def port_number(text: str) -> int:
     """A TCP port that leaves room for the next one (the robot's state port)."""
     return _checked(text, int, lambda v: 1 <= v <= 65534, "in 1..65534")
@@ -92,6 +97,10 @@ def _writable_parent(out: Path) -> None:
 
     parent = out.absolute().parent
     if not parent.is_dir():
+        above = next((p for p in parent.parents if p.exists()), None)
+        if parent.exists() or (above is not None and not above.is_dir()):
+            raise HumiError(f"cannot write {out}: {parent if parent.exists() else above} is "
+                            "not a directory")
         raise HumiError(f"cannot write {out}: the directory {parent} does not exist")
     if not os.access(parent, os.W_OK | os.X_OK):
         raise HumiError(f"cannot write {out}: the directory {parent} is not writable")

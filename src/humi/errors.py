@@ -5,5 +5,13 @@ status 2; anything else is a bug and keeps its traceback.
 """
 
 
+import sys
+
+
 class HumiError(Exception):
     """Bad input or an unmet precondition, explained in one line for the user."""
+
+
+def warn(message: str) -> None:
+    """A fallback the user should know about (``humi: warning: ...`` on stderr)."""
+    print(f"humi: warning: {message}", file=sys.stderr)

@@ -91,16 +91,25 @@ class Calibration:
         return p, q
 
 
-def _standing_window(session: Session, config: CalibrationConfig) -> tuple[float, float]:
+def _standing_windows(session: Session, config: CalibrationConfig) -> list[tuple[float, float]]:
+    """Candidate standing windows, calmest first: ``config.standing`` alone when given, else
+    every ``window``-long stretch (stepped by a quarter) where all five trackers are valid and
+    the waist is within 10 cm of its usual top height (its 95th percentile), ordered by how
+    little they move."""
     if config.standing is not None:
-        return config.standing
+        return [config.standing]
     ref = session.streams[KEYPOINT_NAMES[0]]
     if len(ref.time) < 10:
         raise HumiError(f"{session.path}: too few samples to calibrate")
     t0, t1 = ref.time[0], ref.time[-1]
     starts = np.arange(t0, max(t0, t1 - config.window) + 1e-9, config.window / 4)
-    best, best_motion = None, np.inf
+    # Standing is (nearly) the highest the waist gets: a still kneel or squat is no candidate.
+    upright = np.percentile(ref.pos[ref.valid, 2], 95) - 0.10 if ref.valid.any() else -np.inf
+    scored = []
     for s in starts:
+        near = (ref.time >= s) & (ref.time < s + config.window) & ref.valid
+        if near.any() and ref.pos[near, 2].mean() < upright:
+            continue
         motion = 0.0
         for role in KEYPOINT_NAMES:
             st = session.streams[role]
@@ -109,20 +118,16 @@ def _standing_window(session: Session, config: CalibrationConfig) -> tuple[float
                 motion = np.inf
                 break
             motion += float(np.linalg.norm(st.pos[sel].std(axis=0)))
-        if motion < best_motion:
-            best, best_motion = s, motion
-    if best is None:
+        if np.isfinite(motion):
+            scored.append((motion, float(s)))
+    if not scored:
         raise HumiError(f"{session.path}: no window where all five trackers are valid")
-    return float(best), float(best + config.window)
+    return [(s, s + config.window) for _, s in sorted(scored)]
 
 
-def calibrate(session: Session, config: CalibrationConfig | None = None) -> Calibration:
-    """Tracker-to-frame offsets, floor and standing height from a session's standing pose."""
-    config = config or CalibrationConfig()
-    missing = [r for r in KEYPOINT_NAMES if r not in session.streams]
-    if missing:
-        raise HumiError(f"{session.path}: no stream for {missing}")
-    lo, hi = _standing_window(session, config)
+def _window_pose(session: Session, lo: float, hi: float
+                 ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Each role's mean position and rotation over ``lo..hi``."""
     pose: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     for role in KEYPOINT_NAMES:
         st = session.streams[role]
@@ -133,19 +138,46 @@ def calibrate(session: Session, config: CalibrationConfig | None = None) -> Cali
         q = q * np.sign(np.sum(q * q[:1], axis=1, keepdims=True))
         mean_q = q.mean(axis=0)
         pose[role] = (st.pos[sel].mean(axis=0), mean_q / np.linalg.norm(mean_q))
+    return pose
+
+
+def _standing_frame(pose: dict[str, tuple[np.ndarray, np.ndarray]], config: CalibrationConfig
+                    ) -> tuple[float, np.ndarray, list[str]]:
+    """Floor height, the upright heading (+y towards the left foot) and what is wrong with
+    ``pose`` as a standing pose (nothing, when it is one)."""
     lf, rf = pose["left_foot"][0], pose["right_foot"][0]
     floor = (config.floor_height if config.floor_height is not None
              else 0.5 * (lf[2] + rf[2]) - config.foot_tracker_height)
     lateral = lf - rf
     lateral[2] = 0.0
     if np.linalg.norm(lateral) < 0.05:
-        raise HumiError("the feet are less than 5 cm apart in the standing window: stand "
-                        "with the feet hip-width apart")
-    heading = quat_between([0.0, 1.0, 0.0], lateral)  # upright frame, +y to the left foot
+        return floor, np.array([1.0, 0, 0, 0]), [
+            "the feet are less than 5 cm apart: stand with the feet hip-width apart"]
+    heading = quat_between([0.0, 1.0, 0.0], lateral)
     forward = quat_rotate(heading, [1.0, 0.0, 0.0])
-    problems = _role_problems(pose, floor, forward)
-    if problems:
-        raise HumiError("role check failed: " + "; ".join(problems))
+    return floor, heading, _role_problems(pose, floor, forward)
+
+
+def calibrate(session: Session, config: CalibrationConfig | None = None) -> Calibration:
+    """Tracker-to-frame offsets, floor and standing height from a session's standing pose:
+    the calmest window that is a standing pose (or ``config.standing``)."""
+    config = config or CalibrationConfig()
+    missing = [r for r in KEYPOINT_NAMES if r not in session.streams]
+    if missing:
+        raise HumiError(f"{session.path}: no stream for {missing}")
+    first_problems = None
+    for lo, hi in _standing_windows(session, config):
+        pose = _window_pose(session, lo, hi)
+        floor, heading, problems = _standing_frame(pose, config)
+        if not problems:
+            break
+        first_problems = first_problems or (lo, hi, problems)
+    else:
+        lo, _, problems = first_problems
+        start = session.streams[KEYPOINT_NAMES[0]].time[0]
+        where = ("" if config.standing is not None else " (no calm window is a standing "
+                 f"pose; the calmest, {lo - start:.1f} s in, has these problems)")
+        raise HumiError("role check failed" + where + ": " + "; ".join(problems))
 
     def offset(role: str, frame_pos: np.ndarray) -> tuple[list[float], list[float]]:
         tp, tq = pose[role]

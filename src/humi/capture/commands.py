@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from humi.cliutil import output_dir, positive_float
+from humi.cliutil import output_dir, positive_float, tcp_port
 from humi.errors import HumiError
 
 
@@ -70,7 +70,7 @@ def _add_preview(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--session", type=Path, default=None, metavar="OUT",
                    help="session directory to record into (default: sessions/<time> on the "
                    "first Record)")
-    p.add_argument("--port", type=int, default=8080)
+    p.add_argument("--port", type=tcp_port, default=8080)
     p.add_argument("--host", default="127.0.0.1",
                    help="address to serve on (0.0.0.0 to reach it from another device)")
     p.add_argument("--speed", type=positive_float, default=1.0,

@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from humi import __version__
-from humi.errors import HumiError
+from humi.errors import HumiError, warn
 from humi.robot import KEYPOINT_NAMES
 
 SCHEMA = "humi.session/1"
@@ -232,18 +232,17 @@ class Session:
             raise HumiError(f"{path}: not a humi session (no session.json)")
         try:
             meta = json.loads(meta_path.read_text())
-        except json.JSONDecodeError as exc:
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
             raise HumiError(f"{meta_path}: unreadable ({exc})") from None
+        if not isinstance(meta, dict):
+            raise HumiError(f"{meta_path}: not a session description (a JSON object)")
         if meta.get("schema") != SCHEMA:
             raise HumiError(f"{meta_path}: schema {meta.get('schema')!r}, expected {SCHEMA}")
-        streams = {}
-        for role in meta.get("roles", []):
-            file = path / "trackers" / f"{role}.bin"
-            raw = file.read_bytes() if file.exists() else b""
-            usable = len(raw) - len(raw) % RECORD.itemsize  # a torn last record is dropped
-            records = np.frombuffer(raw[:usable], dtype=RECORD)
-            streams[role] = RoleStream(records["time"].copy(), records["pos"].copy(),
-                                       records["quat"].copy(), records["valid"].astype(bool))
+        roles = meta.get("roles", [])
+        if not isinstance(roles, list) or not all(r in KEYPOINT_NAMES for r in roles):
+            raise HumiError(f"{meta_path}: \"roles\" must list tracker roles (some of "
+                            f"{list(KEYPOINT_NAMES)}), not {roles!r}")
+        streams = {role: _read_stream(path / "trackers" / f"{role}.bin") for role in roles}
         return cls(path, meta, streams, _read_episodes(path / "episodes.jsonl"))
 
     @property
@@ -295,21 +294,57 @@ class Session:
         }
 
 
+def _read_stream(file: Path) -> RoleStream:
+    """One role's records; a torn last record (a crash mid-write) is dropped with a
+    warning, samples out of time order are an error."""
+    raw = file.read_bytes() if file.exists() else b""
+    torn = len(raw) % RECORD.itemsize
+    if torn:
+        warn(f"{file}: the last {torn} bytes are not a whole record (a recording cut off "
+             "mid-write); ignored")
+    records = np.frombuffer(raw[:len(raw) - torn], dtype=RECORD)
+    t = records["time"].copy()
+    if not np.all(np.isfinite(t)):
+        raise HumiError(f"{file}: sample {int(np.argmax(~np.isfinite(t)))} has no valid time")
+    back = np.flatnonzero(np.diff(t) < 0)
+    if len(back):
+        raise HumiError(f"{file}: sample {back[0] + 1} goes back in time "
+                        f"({t[back[0]]:.3f} -> {t[back[0] + 1]:.3f} s); the file is corrupt")
+    return RoleStream(t, records["pos"].copy(), records["quat"].copy(),
+                      records["valid"].astype(bool))
+
+
 def _read_episodes(path: Path) -> list[Episode]:
+    """The episodes from the event log. A torn last line (a crash mid-write) is skipped; any
+    other malformed line, or a stop before its start, is an error naming the line."""
     episodes: dict[int, Episode] = {}
     if not path.exists():
         return []
-    for line in path.read_text().splitlines():
+    lines = path.read_text(errors="replace").splitlines()
+    for number, line in enumerate(lines, 1):
+        where = f"{path}:{number}"
         try:
             event = json.loads(line)
         except json.JSONDecodeError:
-            continue  # a torn last line from a crash
-        k = int(event.get("episode", 0))
-        kind = event.get("event")
-        if kind == "start":
-            episodes[k] = Episode(k, float(event["time"]), None, event.get("label", ""), None)
-        elif k in episodes and kind == "stop":
-            episodes[k].stop = float(event["time"])
-        elif k in episodes and kind in ("accept", "discard"):
-            episodes[k].accepted = kind == "accept"
+            if number == len(lines):
+                continue  # a torn last line from a crash
+            raise HumiError(f"{where}: not a JSON event: {line[:80]!r}") from None
+        try:
+            if not isinstance(event, dict):
+                raise TypeError("not an object")
+            k = int(event.get("episode", 0))
+            kind = event.get("event")
+            if kind == "start":
+                episodes[k] = Episode(k, float(event["time"]), None, str(event.get("label", "")),
+                                      None)
+            elif k in episodes and kind == "stop":
+                stop = float(event["time"])
+                if not stop >= episodes[k].start:
+                    raise ValueError(f"episode {k} stops at {stop} before it starts at "
+                                     f"{episodes[k].start}")
+                episodes[k].stop = stop
+            elif k in episodes and kind in ("accept", "discard"):
+                episodes[k].accepted = kind == "accept"
+        except (KeyError, TypeError, ValueError) as exc:
+            raise HumiError(f"{where}: malformed event ({exc}): {line[:80]!r}") from None
     return [episodes[k] for k in sorted(episodes)]

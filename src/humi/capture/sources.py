@@ -86,10 +86,11 @@ def session_targets(session: Session, times: np.ndarray | None = None,
     if any(s is None for s in streams):
         missing = [r for r, s in zip(KEYPOINT_NAMES, streams, strict=True) if s is None]
         raise HumiError(f"{session.path}: no stream for {missing}")
+    empty = [r for r, s in zip(KEYPOINT_NAMES, streams, strict=True) if len(s.time) < 2]
+    if empty:
+        raise HumiError(f"{session.path}: fewer than two samples recorded for {empty}")
     if times is None:
         times = streams[0].time[np.concatenate([[True], np.diff(streams[0].time) > 0])]
-        if len(times) < 2:
-            raise HumiError(f"{session.path}: fewer than two samples recorded")
     calib_data = session.meta.get("calibration", {})
     calibration = (Calibration.from_dict(calib_data)
                    if calibrated and "offsets" in calib_data else None)

@@ -111,6 +111,7 @@ class Motion:
         def names(key: str) -> tuple[str, ...]:
             return tuple(str(n) for n in d[key]) if key in d else ()
 
+        _check_motion_arrays(path, d)
         return cls(
             fps=float(np.atleast_1d(d["fps"])[0]),
             joint_pos=d["joint_pos"],
@@ -128,6 +129,37 @@ class Motion:
             unreachable=d.get("unreachable"),
             gripper_width=d.get("gripper_width"),
         )
+
+
+def check_joint_order(motion: Motion, joint_names: tuple[str, ...], where: str | Path) -> None:
+    """Raise :class:`HumiError` unless ``motion`` drives exactly ``joint_names`` (the robot's
+    or the policy's joints), in that order."""
+    width = motion.joint_pos.shape[1] if motion.joint_pos.ndim == 2 else -1
+    if width != len(joint_names):
+        raise HumiError(f"{where}: {width} joints per frame, the robot has {len(joint_names)} "
+                        "(a motion for another robot model?)")
+    if motion.joint_names and tuple(motion.joint_names) != tuple(joint_names):
+        differ = next(i for i, (a, b) in enumerate(zip(motion.joint_names, joint_names,
+                                                       strict=True)) if a != b)
+        raise HumiError(f"{where}: joint {differ} is {motion.joint_names[differ]}, the robot's "
+                        f"is {joint_names[differ]} (another joint order)")
+
+
+def _check_motion_arrays(path: str | Path, d: dict[str, np.ndarray]) -> None:
+    """A motion file whose trajectory is not finite, or whose arrays disagree in length, is
+    corrupt: say so, naming the file and the first bad frame."""
+    fps = np.atleast_1d(d["fps"]).astype(float)
+    if not (fps.size and np.isfinite(fps[0]) and fps[0] > 0):
+        raise HumiError(f"{path}: fps {fps.tolist()} is not a positive rate")
+    n = len(d["joint_pos"])
+    for key in MJLAB_KEYS[1:]:
+        a = np.asarray(d[key])
+        if len(a) != n:
+            raise HumiError(f"{path}: {key} has {len(a)} frames, joint_pos {n}")
+        bad = ~np.isfinite(a.reshape(n, -1)).all(axis=1)
+        if bad.any():
+            raise HumiError(f"{path}: {key} is not finite from frame {int(np.argmax(bad))} "
+                            f"({int(bad.sum())} frame(s)); the motion file is corrupt")
 
 
 def qpos_velocity(model: mujoco.MjModel, qpos: np.ndarray, fps: float) -> np.ndarray:

@@ -309,7 +309,8 @@ def _run_highlevel(args: argparse.Namespace) -> int:
     finally:
         link.close()
         log.close()
-    print(json.dumps({"chunks_sent": sent, "clock_offset_ms": 1e3 * (node.offset or 0.0),
+    print(json.dumps({"chunks_sent": sent, "late_chunks": node.late_chunks,
+                      "clock_offset_ms": 1e3 * (node.offset or 0.0),
                       "robot_mode": node.robot_mode}))
     return 0
 

@@ -1,14 +1,20 @@
 """The workstation's node of the hierarchy and its chunk sources.
 
 **High-level node** (:class:`HighLevelNode`, on the workstation, 5 Hz): a clock handshake
-(the robot's clock is the shared clock), then heartbeats at 20 Hz and a chunk every 0.2 s
-from its source: the trained policy on camera frames (:class:`PolicySource`) or a recorded
-demonstration (:class:`OracleSource`), both referenced to the previous chunk's target.
+(the robot's clock is the shared clock), then heartbeats at 20 Hz from their own thread and a
+chunk every 0.2 s from its source: the trained policy on camera frames (:class:`PolicySource`)
+or a recorded demonstration (:class:`OracleSource`), both referenced to the previous chunk's
+target. Every state message from the robot is handed to the source as it arrives (the
+policy's joint history is sampled from them at the training's 20 Hz). A chunk whose inference
+overran the period is counted and logged (``late chunk``), and the schedule moves on from
+now rather than bursting; the heartbeats never wait for inference, so a slow chunk does not
+by itself make the robot hold (its own chunk-age check still does, if chunks stop coming).
 """
 
 from __future__ import annotations
 
 import random
+import threading
 import time
 from collections.abc import Callable
 from typing import Protocol
@@ -16,6 +22,7 @@ from typing import Protocol
 import numpy as np
 
 from humi.deploy.controller import KeypointKinematics, RobotState
+from humi.deploy.joint_history import JointHistory
 from humi.deploy.links import EventLog, WorkstationLink
 from humi.deploy.lowlevel_node import Clock
 from humi.deploy.protocol import (
@@ -37,6 +44,9 @@ from humi.highlevel.actions import Chunk
 class ChunkSource(Protocol):
     keypoints: tuple[str, ...]
 
+    def observe(self, state: RobotState) -> None:
+        """Each state from the robot's stream, as it arrives."""
+
     def chunk(self, t: float, state: RobotState) -> Chunk | None: ...
 
     def done(self, t: float) -> bool: ...
@@ -55,6 +65,9 @@ class OracleSource:
         self.t_start: float | None = None
         self.loop = loop
 
+    def observe(self, state: RobotState) -> None:
+        """The demonstration needs no state history."""
+
     def chunk(self, t: float, state: RobotState) -> Chunk:
         if self.t_start is None:
             self.t_start = t
@@ -70,7 +83,8 @@ class OracleSource:
 
 class PolicySource:
     """The trained high-level policy on the latest camera frames and the robot's recent
-    joint angles (3 steps at 20 Hz), referenced to the previous chunk's target."""
+    joint angles (3 steps at 20 Hz, :class:`humi.deploy.joint_history.JointHistory`),
+    referenced to the previous chunk's target."""
 
     def __init__(self, policy, cameras, kinematics: KeypointKinematics | None = None,
                  reference: str = "target") -> None:
@@ -81,22 +95,24 @@ class PolicySource:
         self.keypoints = policy.action_config.keypoints
         self.kinematics = kinematics or KeypointKinematics(self.keypoints)
         self.reference = ChunkReference(reference)
-        self._joints: list[tuple[float, np.ndarray]] = []
+        self.history = JointHistory()
+        self.history_steps = policy.policy_config.proprio_horizon
+        self.history_dt = 1.0 / policy.action_config.fps
 
     def observe(self, state: RobotState) -> None:
-        self._joints.append((state.time, np.asarray(state.joint_pos)))
-        self._joints = self._joints[-64:]
+        self.history.add(state.time, state.joint_pos)
+
+    def joint_history(self, t: float) -> np.ndarray:
+        """``(steps, 29)`` joint angles at the training's spacing up to ``t``."""
+        return self.history.sample(t, self.history_steps, self.history_dt)
 
     def chunk(self, t: float, state: RobotState) -> Chunk:
         self.observe(state)
-        times = np.array([j[0] for j in self._joints])
-        wanted = t - np.arange(2, -1, -1) * 0.05
-        idx = np.clip(np.searchsorted(times, wanted), 0, len(times) - 1)
         pos, quat = self.kinematics.poses(state)
         ref_pos, ref_quat = self.reference.reference(t, pos, quat)
         frames = self.cameras.read(t)
         obs = {"camera0_rgb": frames[0], "camera1_rgb": frames[1],
-               "joint_pos": np.stack([self._joints[i][1] for i in idx]), "time": t,
+               "joint_pos": self.joint_history(t), "time": t,
                "reference_pos": ref_pos, "reference_quat": ref_quat}
         chunk = self.policy.predict(obs)
         self.reference.update(chunk)
@@ -120,11 +136,22 @@ class HighLevelNode:
         self.state: RobotState | None = None
         self.robot_mode = ""
         self._seq = 0
+        self._send_lock = threading.Lock()  # the heartbeat thread shares the socket
         self.chunks_sent = 0
+        self.late_chunks = 0
 
-    def _next(self) -> int:
-        self._seq += 1
-        return self._seq
+    def _send(self, make: Callable[[int], object]) -> int:
+        """Number (``make(seq)``), encode and send one message, atomically; its seq."""
+        with self._send_lock:
+            self._seq += 1
+            self.link.send(encode(make(self._seq)))
+            return self._seq
+
+    def _beat(self, stop: threading.Event) -> None:
+        period = 1.0 / self.heartbeat_hz
+        while not stop.is_set():
+            self._send(lambda seq: Heartbeat(seq, self.clock(), session=self.session))
+            stop.wait(period)
 
     def _drain(self, timeout_s: float = 0.0) -> list:
         out = []
@@ -136,6 +163,7 @@ class HighLevelNode:
                 continue
             if isinstance(message, StateMessage):
                 self.state, self.robot_mode = message.state, message.mode
+                self.source.observe(message.state)
             out.append(message)
         return out
 
@@ -151,9 +179,8 @@ class HighLevelNode:
                 raise HumiError(f"no clock reply from the robot in {timeout_s:.0f} s (is "
                                 "`humi deploy lowlevel` running and reachable? this node "
                                 f"connects {keys})")
-            seq = self._next()
-            self.link.send(encode(SyncRequest(seq, self.clock(), self.clock(),
-                                              session=self.session)))
+            seq = self._send(lambda s: SyncRequest(s, self.clock(), self.clock(),
+                                                   session=self.session))
             wait_until = self.clock() + 0.2
             while self.clock() < wait_until:
                 got = [m for m in self._drain(0.02) if isinstance(m, SyncReply)
@@ -177,29 +204,43 @@ class HighLevelNode:
         if self.offset is None:
             self.sync_clock()
         start = self.clock()
-        next_chunk = next_beat = start
+        next_chunk = start
         resumed = not resume
-        while duration_s is None or self.clock() - start < duration_s:
-            if stop is not None and stop():
-                break
-            self._drain(0.005)
-            now = self.clock()
-            if now >= next_beat:
-                self.link.send(encode(Heartbeat(self._next(), now, session=self.session)))
-                next_beat += 1.0 / self.heartbeat_hz
-            if now >= next_chunk and self.state is not None:
+        period = 1.0 / self.rate
+        beating = threading.Event()
+        beats = threading.Thread(target=self._beat, args=(beating,), daemon=True,
+                                 name="humi-heartbeat")
+        beats.start()
+        try:
+            while duration_s is None or self.clock() - start < duration_s:
+                if stop is not None and stop():
+                    break
+                self._drain(0.005)
+                now = self.clock()
+                if now < next_chunk or self.state is None:
+                    continue
                 t = self.robot_time()
                 if self.source.done(t):
                     break
                 chunk = self.source.chunk(t, self.state)
                 if chunk is not None:
                     # Stamped on the robot's clock, so the robot can measure the latency.
-                    self.link.send(encode(ChunkMessage(self._next(), self.robot_time(), chunk,
-                                                       session=self.session)))
+                    self._send(lambda s, c=chunk: ChunkMessage(s, self.robot_time(), c,
+                                                               session=self.session))
                     self.chunks_sent += 1
                     if not resumed:
-                        self.link.send(encode(Command(self._next(), now, "resume",
-                                                      session=self.session)))
+                        self._send(lambda s: Command(s, self.clock(), "resume",
+                                                     session=self.session))
                         resumed = True
-                next_chunk += 1.0 / self.rate
+                took = self.clock() - now
+                next_chunk += period
+                if took > period:
+                    self.late_chunks += 1
+                    self.log.write({"t": self.clock(), "event": "late chunk", "reason":
+                                    f"inference took {took * 1e3:.0f} ms, over the "
+                                    f"{period * 1e3:.0f} ms period"})
+                next_chunk = max(next_chunk, self.clock())  # behind: move on, never burst
+        finally:
+            beating.set()
+            beats.join(timeout=1.0)
         return self.chunks_sent

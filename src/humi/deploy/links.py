@@ -189,11 +189,13 @@ class EventLog:
     """JSON lines: one record per event and, when ``ticks``, per control step.
 
     Events are also printed to stderr, except the routine ones (ticks, overruns, accepted
-    chunks); rejected messages are printed at most once a second, with the count of those
-    left out since (the file has every one).
+    chunks); the ones that can come many a second (rejected messages, late chunks) are
+    printed at most once a second each, with the count of those left out since (the file
+    has every one).
     """
 
     QUIET = (None, "tick", "overrun", "chunk")
+    THROTTLED = ("rejected", "late chunk")
 
     def __init__(self, path: str | Path | None, ticks: bool = True,
                  clock: Callable[[], float] = time.monotonic) -> None:
@@ -202,8 +204,8 @@ class EventLog:
         self._file = open(self.path, "w", buffering=1) if self.path else None  # noqa: SIM115
         self._lock = threading.Lock()  # refused peers are reported from the ZAP thread
         self._clock = clock
-        self._last_printed_reject = -np.inf
-        self._unprinted_rejects = 0
+        self._last_printed: dict[str, float] = {}
+        self._unprinted: dict[str, int] = {}
 
     def write(self, record: dict) -> None:
         with self._lock:
@@ -214,15 +216,16 @@ class EventLog:
                 self._file.write(json.dumps(record) + "\n")
 
     def _print(self, record: dict) -> None:
-        line = f"humi deploy: {record['event']}: {record.get('reason', '')}".rstrip(": ")
-        if record["event"] == "rejected":
+        event = record["event"]
+        line = f"humi deploy: {event}: {record.get('reason', '')}".rstrip(": ")
+        if event in self.THROTTLED:
             now = self._clock()
-            if now - self._last_printed_reject < 1.0:
-                self._unprinted_rejects += 1
+            if now - self._last_printed.get(event, -np.inf) < 1.0:
+                self._unprinted[event] = self._unprinted.get(event, 0) + 1
                 return
-            if self._unprinted_rejects:
-                line += f" (and {self._unprinted_rejects} more rejected in the last second)"
-            self._last_printed_reject, self._unprinted_rejects = now, 0
+            if self._unprinted.get(event):
+                line += f" (and {self._unprinted[event]} more in the last second)"
+            self._last_printed[event], self._unprinted[event] = now, 0
         print(line, file=sys.stderr)
 
     def close(self) -> None:

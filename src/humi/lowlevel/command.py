@@ -26,9 +26,10 @@ import torch
 from mjlab.tasks.tracking.mdp.commands import MotionCommand, MotionCommandCfg
 from mjlab.utils.lab_api.math import quat_from_euler_xyz, quat_mul, sample_uniform
 
-from humi.datasets.motion import MJLAB_KEYS, Motion
+from humi.datasets.motion import MJLAB_KEYS, Motion, check_joint_order
 from humi.errors import HumiError
 from humi.lowlevel.speed import reference_at, reset_shift, sample_speed
+from humi.robot import default_robot
 
 _BODY_KEYS = ("body_pos_w", "body_quat_w", "body_lin_vel_w", "body_ang_vel_w")
 
@@ -39,6 +40,9 @@ def concatenate_motions(directory: str | Path, out: Path) -> tuple[np.ndarray, f
     from humi.datasets import MotionLibrary
 
     library = MotionLibrary(directory)
+    joints = default_robot().joint_names
+    for path, m in zip(library.files, library.motions, strict=True):
+        check_joint_order(m, joints, path)
     starts, arrays = [], {k: [] for k in MJLAB_KEYS if k != "fps"}
     arrays["gripper_width"] = []
     count = 0
@@ -81,6 +85,7 @@ class HumiMotionCommand(MotionCommand):
             starts, fps = concatenate_motions(source, merged)
         else:
             m = Motion.load(source)
+            check_joint_order(m, default_robot().joint_names, source)
             if m.gripper_width is None:
                 m.gripper_width = np.zeros((m.num_frames, 2), np.float32)
             m.save(merged)

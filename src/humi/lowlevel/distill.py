@@ -148,6 +148,22 @@ def deployment_metadata(env, student: StudentObservationConfig, model_cfg: dict,
     }
 
 
+def _check_teacher(teacher: Path) -> None:
+    """Refuse, before minutes of set-up, a teacher file that is not an rsl-rl checkpoint."""
+    import torch
+
+    if not teacher.is_file():
+        raise HumiError(f"{teacher}: no such teacher checkpoint")
+    try:
+        state = torch.load(teacher, map_location="cpu", weights_only=False)
+    except Exception as exc:  # torch raises many types for a file that is not a checkpoint
+        raise HumiError(f"{teacher}: not a Humi-Tracking-G1 teacher checkpoint (unreadable: "
+                        f"{type(exc).__name__})") from None
+    if not isinstance(state, dict) or not any(k.endswith("state_dict") for k in state):
+        raise HumiError(f"{teacher}: not a Humi-Tracking-G1 teacher checkpoint (no model "
+                        "weights in it)")
+
+
 def train_student(config: StudentTrainConfig) -> Path:
     """Distil the teacher checkpoint into the student; returns the last checkpoint."""
     from mjlab.rl import RslRlVecEnvWrapper
@@ -155,8 +171,7 @@ def train_student(config: StudentTrainConfig) -> Path:
     from humi.lowlevel.train import make_env
 
     teacher = Path(config.teacher)
-    if not teacher.is_file():
-        raise HumiError(f"{teacher}: no such teacher checkpoint")
+    _check_teacher(teacher)
     device = str(pick_device(config.device))
     env, _ = make_env(config.motions, config.num_envs, device, seed=config.seed,
                       student=config.student)
@@ -170,7 +185,7 @@ def train_student(config: StudentTrainConfig) -> Path:
     runner.humi_infos = deployment_metadata(env, config.student, student_model_cfg, obs_dim)
     try:
         runner.load(str(teacher), map_location=device)
-    except (KeyError, RuntimeError) as exc:
+    except Exception as exc:  # torch/rsl-rl raise many types for a mismatched checkpoint
         raise HumiError(f"{teacher}: not a Humi-Tracking-G1 teacher checkpoint ({exc})"
                         ) from None
     runner.learn(num_learning_iterations=config.max_iterations, init_at_random_ep_len=True)

@@ -31,6 +31,7 @@ def evaluate_sim2sim(policy_path: str | Path, motions: str | Path, max_seconds: 
     from tqdm import tqdm
 
     from humi.datasets import Motion
+    from humi.datasets.motion import check_joint_order
     from humi.deploy.controller import LowLevelController
     from humi.deploy.evaluate import episode_files, run_episode
     from humi.deploy.policy import OnnxPolicy
@@ -49,6 +50,7 @@ def evaluate_sim2sim(policy_path: str | Path, motions: str | Path, max_seconds: 
     for path in tqdm(episode_files(Path(motions)), desc="sim2sim", unit="motion",
                      disable=not sys.stderr.isatty()):
         name, motion = path.stem, Motion.load(path)
+        check_joint_order(motion, tuple(meta["joint_names"]), path)
         r = run_episode(controller, sim, motion, reference, max_seconds, chunk_hz=chunk_hz,
                         keypoints_from="reference",
                         frame_sink=writer.add if writer is not None else None)

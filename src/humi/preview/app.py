@@ -11,6 +11,7 @@ judge the last episode.
 
 from __future__ import annotations
 
+import errno
 import threading
 import time
 from collections import deque
@@ -21,6 +22,7 @@ import numpy as np
 
 from humi.capture.session import SessionWriter
 from humi.capture.source import Source
+from humi.errors import HumiError
 from humi.ik import IKConfig, WholeBodyIK
 from humi.robot import KEYPOINT_NAMES, G1Robot, default_robot
 
@@ -69,6 +71,30 @@ def _body_meshes(model: mujoco.MjModel, cell: float = 0.01
     return merged
 
 
+def check_can_serve(host: str, port: int) -> None:
+    """Raise :class:`HumiError` unless a server can listen on ``host:port`` now (viser
+    itself would try the next port, forever when the address is bad)."""
+    import socket
+
+    if not 0 <= port <= 65535:
+        raise HumiError(f"port {port}: use 1..65535 (0: any free port)")
+    try:
+        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
+    except (socket.gaierror, UnicodeError) as exc:
+        raise HumiError(f"--host {host}: not an address of this machine ({exc})") from None
+    family, kind, proto, _, address = infos[0]
+    with socket.socket(family, kind, proto) as sock:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            sock.bind(address)
+        except OSError as exc:
+            taken = exc.errno in (errno.EADDRINUSE, errno.EACCES)
+            hint = ("another program (a preview already running?) has it; pass --port N"
+                    if taken else "not an address of this machine")
+            raise HumiError(f"cannot serve on {host}:{port}: {exc.strerror} ({hint})"
+                            ) from None
+
+
 class PreviewApp:
     """Runs the source → IK → scene loop in a thread; the viser server serves the page."""
 
@@ -90,8 +116,13 @@ class PreviewApp:
         # which is all a browser (or an eye) can use, and keeps the page responsive.
         self.draw_period = 1.0 / draw_rate
         self.writer: SessionWriter | None = None
+        check_can_serve(host, port)
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
         self.port = self.server.get_port()
+        if port != 0 and self.port != port:  # taken between the check and the start: viser moved on
+            self.server.stop()
+            raise HumiError(f"port {port} on {host} was taken as the preview started; "
+                            "try again or pass --port")
         self.url = f"http://{host}:{self.port}"
         self._lock = threading.Lock()
         self._latency: deque[float] = deque(maxlen=2000)

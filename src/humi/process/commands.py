@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from humi.cliutil import fraction, nonnegative_int, output_dir
+from humi.cliutil import fraction, nonnegative_int, output_dir, tcp_port
 from humi.errors import HumiError
 from humi.process.sensor_commands import add_camera_utc_offset
 
@@ -65,7 +65,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                    help="session to process (default: the bundled sample)")
     d.add_argument("--out", type=Path, default=Path("demo_out/dataset"), metavar="DATASET_DIR")
     d.add_argument("--no-serve", action="store_true", help="do not serve the preview")
-    d.add_argument("--port", type=int, default=8080)
+    d.add_argument("--port", type=tcp_port, default=8080)
     d.add_argument("--host", default="127.0.0.1")
     _add_process_options(d)
     d.set_defaults(func=_run_demo)
@@ -165,6 +165,10 @@ def _run_demo(args: argparse.Namespace) -> int:
         raise HumiError(f"{args.session}: no session here (the bundled sample lives in the "
                         "repository's data/sample/session; pass --session, or write one with "
                         "humi make-sample)")
+    if not args.no_serve:  # before the minutes of processing, not after
+        from humi.preview.app import check_can_serve
+
+        check_can_serve(args.host, args.port)
     result = _process(args, args.session, args.out)
     if args.no_serve:
         return 0

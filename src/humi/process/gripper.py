@@ -99,6 +99,20 @@ class GripperCalibration:
     """Physical opening when fully open; None: open_raw - closed_raw (fingers touch when
     closed, and the tags move with the fingertips)."""
 
+    def __post_init__(self) -> None:
+        numbers = [self.closed_raw, self.open_raw, self.closed_width]
+        if self.open_width is not None:
+            numbers.append(self.open_width)
+        if not all(isinstance(x, int | float) and np.isfinite(x) for x in numbers):
+            raise HumiError(f"gripper calibration: non-finite or non-numeric values {numbers}")
+        if not self.open_raw > self.closed_raw:
+            raise HumiError(f"gripper calibration: the open separation {self.open_raw:.4f} m is "
+                            f"not above the closed one {self.closed_raw:.4f} m")
+        if self.closed_width < 0 or (self.open_width is not None
+                                     and not self.open_width > self.closed_width):
+            raise HumiError(f"gripper calibration: widths closed {self.closed_width} m, open "
+                            f"{self.open_width} m (open must exceed closed, closed >= 0)")
+
     def apply(self, raw: np.ndarray) -> np.ndarray:
         open_width = self.open_width if self.open_width is not None else (
             self.open_raw - self.closed_raw)
@@ -121,8 +135,10 @@ class GripperCalibration:
             return cls(**data)
         except FileNotFoundError:
             raise HumiError(f"{path}: no such file") from None
-        except (json.JSONDecodeError, TypeError) as exc:
+        except (json.JSONDecodeError, TypeError, AttributeError, UnicodeDecodeError) as exc:
             raise HumiError(f"{path}: not a gripper calibration ({exc})") from None
+        except HumiError as exc:
+            raise HumiError(f"{path}: {exc}") from None
 
 
 @dataclass

@@ -7,7 +7,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from humi.cliutil import nonnegative_int, output_file, positive_float
+from humi.cliutil import nonnegative_float, nonnegative_int, output_file, positive_float
 from humi.errors import HumiError
 
 
@@ -192,9 +192,9 @@ def _add_gripper(sub: argparse._SubParsersAction) -> None:
         "fully opens it",
     )
     c.add_argument("--out", type=Path, required=True, metavar="CALIBRATION.json")
-    c.add_argument("--closed-width", type=float, default=0.0,
+    c.add_argument("--closed-width", type=nonnegative_float, default=0.0,
                    help="physical width when closed, m (default 0)")
-    c.add_argument("--open-width", type=float, default=None,
+    c.add_argument("--open-width", type=positive_float, default=None,
                    help="physical width when fully open, m (default: the measured travel)")
     c.set_defaults(func=_run_gripper_calibrate)
 

@@ -1,0 +1,325 @@
+"""Bad input to every command, as a table: the input, the exit status, the words the one-line
+error must hold, and the files that must come through untouched (or never appear).
+
+Each case runs the CLI's ``main`` on the case's arguments (the console script's code path);
+none may raise a traceback, or write a partial output. One subprocess run checks that the
+console script itself ends a bad input with exit 2 and one line.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import io
+import json
+import shutil
+import socket
+import subprocess
+import sys
+import traceback
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.conftest import REPO, SAMPLE_WALK
+
+SAMPLE = REPO / "data" / "sample" / "session"
+
+
+@dataclass
+class Case:
+    argv: list[str]
+    words: tuple[str, ...]
+    """Words the error line must hold (all of them)."""
+    intact: list[Path] = field(default_factory=list)
+    """Files whose bytes must not change."""
+    absent: list[Path] = field(default_factory=list)
+    """Paths that must not exist afterwards."""
+    code: int = 2
+    timeout: float = 120.0
+
+
+def _digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _session(tmp: Path, name: str = "s") -> Path:
+    out = tmp / name
+    shutil.copytree(SAMPLE, out)
+    return out
+
+
+def _edit_meta(session: Path, **changes) -> Path:
+    meta = json.loads((session / "session.json").read_text())
+    meta.update(changes)
+    (session / "session.json").write_text(json.dumps(meta))
+    return session
+
+
+def _video(tmp: Path) -> Path:
+    first = sorted((SAMPLE / "videos").rglob("*.MP4"))[0]
+    return Path(shutil.copy(first, tmp / first.name))
+
+
+def _keypoints(tmp: Path) -> Path:
+    path = tmp / "k.npz"
+    n = 5
+    np.savez(path, time=np.arange(n) / 50.0, keypoints=np.array(
+        ["pelvis", "left_gripper", "right_gripper", "left_foot", "right_foot"]),
+        pos=np.zeros((n, 5, 3)), quat=np.tile([1.0, 0, 0, 0], (n, 5, 1)))
+    return path
+
+
+def _garbage(tmp: Path, name: str) -> Path:
+    path = tmp / name
+    path.write_bytes(b"not what it claims to be\n" * 4)
+    return path
+
+
+def _motion(tmp: Path, joints: int = 29, nan: bool = False) -> Path:
+    """A motion file (mjlab's keys) with ``joints`` joints, optionally with NaNs."""
+    out = tmp / "motions"
+    out.mkdir(exist_ok=True)
+    t, b = 20, 30
+    joint_pos = np.zeros((t, joints), np.float32)
+    if nan:
+        joint_pos[7, 3] = np.nan
+    quat = np.tile(np.array([1.0, 0, 0, 0], np.float32), (t, b, 1))
+    np.savez(out / "m.npz", fps=np.array([50.0]), joint_pos=joint_pos,
+             joint_vel=np.zeros_like(joint_pos), body_pos_w=np.zeros((t, b, 3), np.float32),
+             body_quat_w=quat, body_lin_vel_w=np.zeros((t, b, 3), np.float32),
+             body_ang_vel_w=np.zeros((t, b, 3), np.float32))
+    return out
+
+
+def _taken_port() -> tuple[socket.socket, int]:
+    sock = socket.socket()
+    sock.bind(("127.0.0.1", 0))
+    sock.listen(1)
+    return sock, sock.getsockname()[1]
+
+
+def _dataset(tmp: Path) -> Path:
+    from tests.highlevel_data import write_dataset
+
+    write_dataset(tmp / "d.zarr", episodes=2, steps=20)
+    return tmp / "d.zarr"
+
+
+TINY_TRAIN = ["--backbone-kwargs", json.dumps({"img_size": 32, "patch_size": 8, "depth": 1,
+                                                "embed_dim": 32, "num_heads": 2}),
+              "--image-size", "32", "--down-dims", "32,64", "--batch-size", "4",
+              "--workers", "0", "--device", "cpu", "--max-steps", "1"]
+
+
+def output_is_input(tmp: Path) -> list[Case]:
+    video, keys, ckpt = _video(tmp), _keypoints(tmp), _garbage(tmp, "student.pt")
+    return [
+        Case(["telemetry", str(video), "--out", str(video)], ("is the input",), [video]),
+        Case(["retarget", str(keys), "--out", str(keys)], ("is the input",), [keys]),
+        Case(["export", "lowlevel", "--checkpoint", str(ckpt), "--out", str(ckpt)],
+             ("is the input",), [ckpt]),
+    ]
+
+
+def unwritable_outputs(tmp: Path) -> list[Case]:
+    keys, video, session = _keypoints(tmp), _video(tmp), _session(tmp)
+    a_file = _garbage(tmp, "plain-file")
+    (tmp / "dir.npz").mkdir()
+    return [
+        Case(["retarget", str(keys), "--out", str(tmp / "nowhere" / "m.npz")],
+             ("cannot write", "does not exist"), absent=[tmp / "nowhere"]),
+        Case(["retarget", str(keys), "--out", str(tmp / "dir.npz")], ("is a directory",)),
+        Case(["retarget", str(keys), "--out", str(tmp / "m.npz"), "--report",
+              str(a_file / "r.json")], ("cannot write", "not a directory"),
+             absent=[tmp / "m.npz"]),
+        Case(["telemetry", str(video), "--out", str(a_file / "imu.npz")],
+             ("cannot write", "not a directory"), [a_file]),
+        Case(["sync", "--video", str(video), "--trackers", str(session), "--role",
+              "right_gripper", "--plot", str(tmp / "nowhere" / "s.png")],
+             ("cannot write", "does not exist")),
+        Case(["gripper-width", str(video), "--out", str(tmp / "nowhere" / "w.npz")],
+             ("cannot write", "does not exist")),
+        Case(["process", str(session), "--out", str(a_file)], ("is a file",), [a_file]),
+        Case(["make-sample", str(a_file)], ("is a file",), [a_file]),
+        Case(["record", "--source", f"bvh:{SAMPLE_WALK}", "--out", str(a_file / "s"),
+              "--duration", "1"], ("cannot write", "not a directory"), [a_file]),
+        Case(["export", "lowlevel", "--checkpoint", str(_garbage(tmp, "s.pt")), "--out",
+              str(tmp / "nowhere" / "p.onnx")], ("cannot write", "does not exist")),
+    ]
+
+
+def numbers_out_of_range(tmp: Path) -> list[Case]:
+    keys, video = _keypoints(tmp), _video(tmp)
+    train = ["train", "highlevel", "--dataset", str(tmp / "d.zarr"), "--out", str(tmp / "r")]
+    return [
+        Case(["retarget", str(keys), "--out", str(tmp / "m.npz"), "--fps", "1e7"], ("--fps",),
+             absent=[tmp / "m.npz"]),
+        Case(["retarget", str(keys), "--out", str(tmp / "m.npz"), "--fps", "nan"], ("--fps",)),
+        Case(["preview", "--source", f"bvh:{SAMPLE_WALK}", "--port", "-1"], ("--port",)),
+        Case(["preview", "--source", f"bvh:{SAMPLE_WALK}", "--port", "70000"], ("--port",)),
+        Case(["deploy", "lowlevel", "--policy", "p.onnx", "--port", "-1"], ("--port",)),
+        Case(["eval", "hierarchy", "--policy", "p.onnx", "--episodes", "d", "--blind-drift",
+              "nan"], ("--blind-drift",)),
+        Case([*train, "--image-size", "0"], ("--image-size",)),
+        Case([*train, "--checkpoint-every", "0"], ("--checkpoint-every",)),
+        Case([*train, "--lr", "-1"], ("--lr",)),
+        Case([*train, "--max-steps", "-1"], ("--max-steps",)),
+        Case([*train, "--workers", "-1"], ("--workers",)),
+        Case(["eval", "highlevel", "--checkpoint", "c.pt", "--dataset", "d", "--windows", "0"],
+             ("--windows",)),
+        Case(["gripper-width", str(video), "--out", str(tmp / "w.npz"), "--gripper-id", "-1"],
+             ("--gripper-id",)),
+        Case(["gripper-width", str(video), "--out", str(tmp / "w.npz"), "--workers", "-2"],
+             ("--workers",)),
+        Case(["process", str(SAMPLE), "--out", str(tmp / "o"), "--min-feasible", "2"],
+             ("--min-feasible",), absent=[tmp / "o"]),
+    ]
+
+
+def malformed_sessions(tmp: Path) -> list[Case]:
+    roles = _edit_meta(_session(tmp, "roles"), roles=5)
+    not_a_map = _session(tmp, "list")
+    (not_a_map / "session.json").write_text("[1, 2]")
+    events = _session(tmp, "events")
+    with open(events / "episodes.jsonl", "a") as f:
+        f.write('garbage line\n{"event": "start", "episode": 9, "time": 1.0}\n')
+    backwards = _session(tmp, "backwards")
+    with open(backwards / "episodes.jsonl", "a") as f:
+        f.write('{"event": "start", "episode": 9, "time": 5.0}\n'
+                '{"event": "stop", "episode": 9, "time": 4.0}\n')
+    empty = _session(tmp, "empty")
+    (empty / "trackers" / "pelvis.bin").write_bytes(b"")
+    return [
+        *(Case([*cmd, str(roles), *rest], ('"roles"',), [roles / "session.json"])
+          for cmd, rest in ((["session", "info"], []), (["calibrate"], []),
+                            (["process"], ["--out", str(tmp / "o1")]))),
+        Case(["record", "--source", f"replay:{roles}", "--out", str(tmp / "o2"), "--duration",
+              "1"], ('"roles"',), absent=[tmp / "o2"]),
+        Case(["session", "info", str(not_a_map)], ("not a session description",)),
+        Case(["session", "info", str(events)], ("episodes.jsonl:", "not a JSON event")),
+        Case(["process", str(backwards), "--out", str(tmp / "o3")], ("before it starts",),
+             absent=[tmp / "o3"]),
+        Case(["record", "--source", f"replay:{empty}", "--out", str(tmp / "o4"), "--duration",
+              "1"], ("fewer than two samples", "pelvis"), absent=[tmp / "o4"]),
+    ]
+
+
+def bad_models_and_files(tmp: Path) -> list[Case]:
+    dataset = _dataset(tmp)
+    calibration = tmp / "c.json"
+    calibration.write_text(json.dumps({"gripper_id": 0, "closed_raw": 0.08, "open_raw": 0.03}))
+    train = ["train", "highlevel", "--dataset", str(dataset), *TINY_TRAIN]
+    return [
+        Case([*train, "--out", str(tmp / "r1"), "--backbone", "no_such_net", "--random-init"],
+             ("not a timm model",), absent=[tmp / "r1"]),
+        Case([*train, "--out", str(tmp / "r2"), "--backbone", "vit_tiny_patch16_224",
+              "--backbone-weights", str(_garbage(tmp, "w.pth"))], ("not weights for",),
+             absent=[tmp / "r2"]),
+        Case(["gripper-width", str(_video(tmp)), "--out", str(tmp / "w.npz"), "--calibration",
+              str(calibration)], ("not above the closed",), [calibration],
+             absent=[tmp / "w.npz"]),
+    ]
+
+
+def serving(tmp: Path) -> list[Case]:
+    return [
+        Case(["preview", "--source", f"bvh:{SAMPLE_WALK}", "--host", "999.1.1.1"],
+             ("--host", "not an address")),
+    ]
+
+
+TABLES: dict[str, Callable[[Path], list[Case]]] = {
+    "output is input": output_is_input, "unwritable outputs": unwritable_outputs,
+    "numbers out of range": numbers_out_of_range, "malformed sessions": malformed_sessions,
+    "bad models and files": bad_models_and_files, "serving": serving}
+
+
+def _run(case: Case) -> subprocess.CompletedProcess:
+    """``humi ARGV`` through the CLI's own ``main`` in this process (the same code path as the
+    console script, without an interpreter start per case); what it printed on stderr."""
+    from humi.cli import main
+
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        try:
+            code = main(case.argv)
+        except SystemExit as exc:  # argparse
+            code = exc.code if isinstance(exc.code, int) else 2
+        except Exception:  # a traceback is what the case must never produce
+            traceback.print_exc(file=err)
+            code = -1
+    return subprocess.CompletedProcess(case.argv, code, "", err.getvalue())
+
+
+def _check(case: Case, proc: subprocess.CompletedProcess, before: dict[Path, str]) -> None:
+    what = f"humi {' '.join(case.argv)}"
+    assert proc.returncode == case.code, f"{what}: exit {proc.returncode}\n{proc.stderr[-2000:]}"
+    assert "Traceback" not in proc.stderr, f"{what}:\n{proc.stderr[-3000:]}"
+    errors = [line for line in proc.stderr.splitlines() if "error:" in line]
+    assert len(errors) == 1, f"{what}: expected one error line:\n{proc.stderr[-2000:]}"
+    for word in case.words:
+        assert word in errors[0], f"{what}: {word!r} not in {errors[0]!r}"
+    for path, digest in before.items():
+        assert _digest(path) == digest, f"{what} changed {path}"
+    for path in case.absent:
+        assert not path.exists(), f"{what} left {path}"
+
+
+@pytest.mark.parametrize("table", list(TABLES))
+def test_bad_input_gets_one_line_and_loses_nothing(table, tmp_path):
+    for case in TABLES[table](tmp_path):
+        before = {p: _digest(p) for p in case.intact}
+        _check(case, _run(case), before)
+
+
+def test_a_taken_port_is_refused_not_moved(tmp_path):
+    """viser would move to the next free port; a user expects the one they asked for."""
+    sock, port = _taken_port()
+    with sock:
+        for argv in (["preview", "--source", f"bvh:{SAMPLE_WALK}", "--port", str(port)],
+                     ["demo", "--out", str(tmp_path / "o"), "--port", str(port)]):
+            case = Case(argv, ("cannot serve", str(port)), absent=[tmp_path / "o"],
+                        timeout=60)
+            _check(case, _run(case), {})
+
+
+def test_a_torn_last_record_is_dropped_with_a_warning(tmp_path):
+    session = _session(tmp_path)
+    with open(session / "trackers" / "pelvis.bin", "ab") as f:
+        f.write(b"\x01\x02\x03")
+    proc = subprocess.run([sys.executable, "-m", "humi.cli", "session", "info", str(session)],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert "pelvis.bin: the last 3 bytes are not a whole record" in proc.stderr
+
+
+def test_training_and_sim2sim_refuse_motions_for_another_robot(lowlevel_chain, tmp_path):
+    for path in ("a", "b", "c"):
+        (tmp_path / path).mkdir()
+    cases = [
+        Case(["eval", "sim2sim", "--policy", str(lowlevel_chain["policy"]), "--motions",
+              str(_motion(tmp_path / "a", joints=23))], ("23 joints per frame", "29")),
+        Case(["eval", "sim2sim", "--policy", str(lowlevel_chain["policy"]), "--motions",
+              str(_motion(tmp_path / "b", nan=True))], ("joint_pos is not finite from frame 7",)),
+        Case(["train", "lowlevel", "--motions", str(_motion(tmp_path / "c", joints=23)),
+              "--num-envs", "2", "--max-iterations", "1", "--device", "cpu", "--out",
+              str(tmp_path / "run")], ("23 joints per frame",), timeout=300),
+        Case(["train", "lowlevel-student", "--teacher", str(_garbage(tmp_path, "t.pt")),
+              "--motions", str(lowlevel_chain["motions"]), "--num-envs", "2",
+              "--max-iterations", "1", "--device", "cpu", "--out", str(tmp_path / "s")],
+             ("not a Humi-Tracking-G1 teacher checkpoint",), timeout=300),
+    ]
+    for case in cases:
+        _check(case, _run(case), {})
+
+
+def test_the_console_script_ends_bad_input_with_one_line(tmp_path):
+    keys = _keypoints(tmp_path)
+    proc = subprocess.run([sys.executable, "-m", "humi.cli", "retarget", str(keys), "--out",
+                           str(keys)], capture_output=True, text=True, timeout=120)
+    case = Case([], ("is the input",))
+    _check(case, proc, {})
