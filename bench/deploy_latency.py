@@ -129,8 +129,11 @@ def run_lowlevel(policy: Path, motion: Path | None, port: int, seconds: float,
         while not (log.exists() and log.stat().st_size) and time.monotonic() < deadline:
             time.sleep(0.05)
         # The oracle on a loop at 10 Hz: enough chunks in --seconds for a p99.
+        # Referenced to the executed pose, so that the untrained student, which falls, still
+        # gets chunks within reach (the node refuses targets out of reach).
         hl = subprocess.Popen([*HUMI, "deploy", "highlevel", "--oracle", str(motion), "--loop",
-                               "--rate", "10", "--robot", f"tcp://127.0.0.1:{port}"],
+                               "--rate", "10", "--reference", "executed",
+                               "--robot", f"tcp://127.0.0.1:{port}"],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         flooded = flood(port, seconds - 8.0, flood_rate) if flood_rate > 0 else None

@@ -149,6 +149,8 @@ def unwritable_outputs(tmp: Path) -> list[Case]:
               "--duration", "1"], ("cannot write", "not a directory"), [a_file]),
         Case(["export", "lowlevel", "--checkpoint", str(_garbage(tmp, "s.pt")), "--out",
               str(tmp / "nowhere" / "p.onnx")], ("cannot write", "does not exist")),
+        Case(["deploy", "lowlevel", "--policy", str(_garbage(tmp, "p.onnx")), "--log",
+              str(tmp / "nowhere" / "events.jsonl")], ("cannot write", "does not exist")),
     ]
 
 
@@ -171,6 +173,9 @@ def numbers_out_of_range(tmp: Path) -> list[Case]:
         Case([*train, "--workers", "-1"], ("--workers",)),
         Case(["eval", "highlevel", "--checkpoint", "c.pt", "--dataset", "d", "--windows", "0"],
              ("--windows",)),
+        Case(["train", "lowlevel", "--motions", "m", "--num-envs", "0"], ("--num-envs",)),
+        Case(["eval", "lowlevel", "--checkpoint", "c.pt", "--motions", "m", "--max-steps",
+              "-3"], ("--max-steps",)),
         Case(["gripper-width", str(video), "--out", str(tmp / "w.npz"), "--gripper-id", "-1"],
              ("--gripper-id",)),
         Case(["gripper-width", str(video), "--out", str(tmp / "w.npz"), "--workers", "-2"],

@@ -37,6 +37,49 @@ def test_family_and_calibration(mocap_dir):
         assert np.all(np.isfinite(targets.pos)) and np.all(np.isfinite(targets.quat))
 
 
+def _rescaled_bvh(src, dst, factor):
+    """The clip with every length (OFFSETs, End Sites, the root's position channels) times
+    ``factor``: what an exporter writing another unit produces (3dsMax in metres, ...)."""
+    out, motion = [], False
+    for line in src.read_text().splitlines():
+        words = line.split()
+        if words and words[0] == "OFFSET":
+            line = line[:line.index("OFFSET")] + "OFFSET " + " ".join(
+                f"{float(w) * factor:.6f}" for w in words[1:])
+        elif words and words[0] == "MOTION":
+            motion = True
+        elif motion and words and words[0] not in ("Frames:", "Frame"):
+            words[:3] = [f"{float(w) * factor:.6f}" for w in words[:3]]
+            line = " ".join(words)
+        out.append(line)
+    dst.write_text("\n".join(out) + "\n")
+    return dst
+
+
+@pytest.mark.parametrize("unit, metres", [("metres", 1.0), ("inches", 0.0254),
+                                          ("centimetres", 0.01)])
+def test_the_bvh_unit_is_found_from_the_skeleton(mocap_dir, tmp_path, unit, metres):
+    """CMU 131 as a 3dsMax export in metres (the issue's 'standing pelvis 0.052 m'), or in
+    inches or centimetres: the same demonstrator comes out, and --bvh-scale overrides."""
+    from humi.capture.mocap import CMU_UNIT, MocapConfig
+
+    original = mocap_dir / "cmu_131_01_start_walk_stop_3dsmax.bvh"
+    clip = _rescaled_bvh(original, tmp_path / f"131_01_{unit}.bvh", CMU_UNIT / metres)
+    reference = BVHSource(original).calibration
+    found = BVHSource(clip)
+    assert found.metres_per_unit == pytest.approx(metres)
+    assert found.calibration.standing_pelvis_height == pytest.approx(
+        reference.standing_pelvis_height, abs=1e-3)
+    same = BVHSource(original).targets().pos
+    np.testing.assert_allclose(found.targets().pos[:, 0], same[:, 0], atol=1e-3)  # pelvis
+    # The grippers' and feet's frames are aligned at one standing frame, which rounding in
+    # the rescaled file may move by a frame: a few millimetres.
+    np.testing.assert_allclose(found.targets().pos, same, atol=0.015)
+    forced = BVHSource(clip, MocapConfig(metres_per_unit=2 * metres))
+    assert forced.calibration.standing_pelvis_height == pytest.approx(
+        2 * reference.standing_pelvis_height, abs=2e-3)
+
+
 def test_family_a_skips_its_synthetic_t_pose(mocap_dir):
     source = BVHSource(mocap_dir / "cmu_12_01_walk.bvh")
     assert source.targets().num_frames == source.clip.num_frames - 1

@@ -86,6 +86,33 @@ def test_dataset_round_trips(processed):
     assert np.isfinite(window["joint_pos"]).all()
 
 
+def test_the_high_and_low_level_datasets_hold_the_same_keypoints(processed):
+    """The seam between the two datasets: one keypoint convention (the robot's, pelvis height
+    scaled), so what the high level learns is what the student was trained to follow."""
+    from humi.robot import KEYPOINT_NAMES
+
+    out, result, _ = processed
+    ds = HighLevelDataset(out / "highlevel.zarr")
+    convention = ds.group.attrs["keypoints_convention"]
+    assert convention["frame"] == "robot" and 0.7 < convention["pelvis_height_scale"] < 1.0
+    for e, kept in enumerate(result.kept):
+        motion = Motion.load(out / "motions" / kept["motion"])
+        t = ds.episode(e, "timestamp")
+        motion_t = t[0] + np.arange(len(motion.joint_pos)) / motion.fps
+        inside = t <= motion_t[-1] + 1e-9  # the 50 Hz motion may end 10 ms before the 20 Hz
+        t = t[inside]
+        for k, name in enumerate(KEYPOINT_NAMES):
+            high = ds.episode(e, f"{name}_pos")[inside]
+            low = np.stack([np.interp(t, motion_t, motion.keypoint_pos_w[:, k, c])
+                            for c in range(3)], axis=1)
+            assert np.abs(high - low).max() < 0.01, (e, name)
+        # The pelvis is the robot's height, which the solved robot's pelvis follows.
+        pelvis = ds.episode(e, "pelvis_pos")[inside, 2]
+        robot_pelvis = np.interp(t, motion_t, motion.body_pos_w[:, 0, 2])
+        assert abs(pelvis.mean() - robot_pelvis.mean()) < 0.03, (pelvis.mean(),
+                                                                 robot_pelvis.mean())
+
+
 def test_motion_files_load_in_mjlab(processed):
     import torch
     from mjlab.tasks.tracking.mdp.commands import MotionLoader

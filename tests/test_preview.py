@@ -121,3 +121,41 @@ def test_dropout_holds_the_last_target_and_is_reported(robot):
     last_good = targets.pos[59, 2]
     assert np.linalg.norm(held - last_good, axis=1).max() < 5e-3  # held, not jumping
     assert np.linalg.norm(tcp[-1, 2] - targets.pos[-1, 2]) < 5e-3  # and follows again
+
+
+def test_calibrate_on_live_trackers_shows_applies_and_saves_it(tmp_path):
+    """Raw tracker poses (the bundled session replayed uncalibrated, as live trackers give
+    them): the page's Calibrate takes the next second as the standing pose, gets what
+    `humi calibrate` gets for that second, scales the preview's pelvis, and saves it into the
+    session being recorded."""
+    from humi.capture.calibration import CalibrationConfig, calibrate
+    from humi.capture.sources import session_targets
+
+    sample = Session.open(REPO / "data" / "sample" / "session")
+    lo, _ = calibrate(sample).standing_window  # where `humi calibrate` finds the standing pose
+    raw = session_targets(sample, calibrated=False)
+    keep = (raw.time >= lo) & (raw.time <= lo + 3.0)
+    clip = KeypointTargets(raw.time[keep], raw.pos[keep], raw.quat[keep], raw.valid[keep])
+    app = PreviewApp(PacedSource(clip, loop=False, speed=1.0, raw_trackers=True),
+                     tmp_path / "recorded", port=0)
+    assert "Uncalibrated" in app.calibration_md.content
+    app.calibrate()  # before the first frame: the clip's first second is the standing pose
+    app.start()
+    deadline = time.monotonic() + 60
+    while app.running and time.monotonic() < deadline:
+        time.sleep(0.05)
+    app.stop()
+    assert app.calibration is not None, app.calibration_md.content
+    # The same second on the session's clock (the replay stamps frames on the wall clock).
+    expected = calibrate(sample, CalibrationConfig(standing=(lo, lo + 1.0)))
+    assert app.calibration.pelvis_height_scale == pytest.approx(
+        expected.pelvis_height_scale, abs=2e-3)
+    assert app.calibration.floor_height == pytest.approx(expected.floor_height, abs=2e-3)
+    assert app.pelvis_height_scale == app.calibration.pelvis_height_scale < 1.0
+    assert f"pelvis scale {app.calibration.pelvis_height_scale:.3f}" in \
+        app.calibration_md.content
+    saved = Session.open(tmp_path / "recorded").meta["calibration"]
+    assert saved["pelvis_height_scale"] == app.calibration.pelvis_height_scale
+    # The preview's robot follows the scaled pelvis, not the demonstrator's height.
+    z = app.ik.configuration.q[2]
+    assert z < 0.85, z

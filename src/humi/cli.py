@@ -74,6 +74,14 @@ def _add_retarget(sub: argparse._SubParsersAction) -> None:
         help="BVH only: wrist joint to gripper TCP distance in metres (default 0.18)",
     )
     p.add_argument(
+        "--bvh-scale",
+        type=positive_float,
+        default=None,
+        metavar="METRES_PER_UNIT",
+        help="BVH only: the file's length unit in metres (default: found from the skeleton's "
+        "leg length; centimetres 0.01, inches 0.0254, CMU's 0.0564)",
+    )
+    p.add_argument(
         "--no-collision",
         action="store_true",
         help="drop the self-collision limit (faster, may self-intersect)",
@@ -89,6 +97,7 @@ def _run_retarget(args: argparse.Namespace) -> int:
     config.ik.collision.enabled = not args.no_collision
     if args.hand_to_tcp is not None:
         config.mocap.hand_to_tcp = args.hand_to_tcp
+    config.mocap.metres_per_unit = args.bvh_scale
     if args.out.suffix != ".npz":
         raise HumiError(f"--out must name a .npz file, got {args.out}")
     output_file(args.out, args.input)

@@ -53,6 +53,7 @@ def load_targets(
         info = {
             "source": "bvh",
             "skeleton_family": source.mapping.family,
+            "bvh_metres_per_unit": source.metres_per_unit,
             "source_fps": source.rate,
             "floor_height_m": c.floor_height,
             "ankle_height_m": c.ankle_height,

@@ -149,6 +149,36 @@ def detect_mapping(clip: BVHClip) -> SkeletonMapping:
     )
 
 
+LEG_LENGTH_M = 0.85
+"""A typical adult's hip-to-ankle length in the rest pose (0.7 to 1.0 m)."""
+UNITS = {"the family's unit": None, "metres": 1.0, "centimetres": 0.01, "millimetres": 0.001,
+         "inches": 0.0254, "CMU units (1/0.45 in)": CMU_UNIT, "feet": 0.3048}
+"""The length units BVH exporters write, tried in this order."""
+
+
+def detect_unit(clip: BVHClip, mapping: SkeletonMapping) -> tuple[float, str]:
+    """``(metres_per_unit, name)`` of a clip's lengths, from its skeleton: the unit that makes
+    the rest pose's left hip-to-ankle length a human one (0.55 to 1.25 m), the family's own
+    first, then the nearest to :data:`LEG_LENGTH_M`."""
+    rest = clip.rest_positions()
+    leg = float(np.linalg.norm(rest[clip.index(mapping.left_foot)]
+                               - rest[clip.index(mapping.left_hip)]))
+    if not leg > 0:
+        raise HumiError(f"{clip.path.name}: the rest pose has no leg length; pass --bvh-scale")
+    found = []
+    for name, unit in UNITS.items():
+        own = unit is None
+        unit = mapping.metres_per_unit if own else unit
+        if 0.55 <= leg * unit <= 1.25:  # the family's own unit wins when it fits
+            found.append((-1.0 if own else abs(np.log(leg * unit / LEG_LENGTH_M)), unit, name))
+    if not found:
+        tried = ", ".join(list(UNITS)[1:])
+        raise HumiError(f"{clip.path.name}: a leg {leg:.4g} units long is no human leg in "
+                        f"{tried}; pass --bvh-scale METRES_PER_UNIT")
+    _, unit, name = min(found)
+    return unit, name
+
+
 @dataclass
 class MocapConfig:
     """How a human skeleton becomes the five keypoint frames."""
@@ -158,7 +188,8 @@ class MocapConfig:
     up_axis: str = "y"
     """The BVH up axis: ``"y"`` (all three families) or ``"z"``."""
     metres_per_unit: float | None = None
-    """Overrides the family's unit."""
+    """The file's length unit in metres (``--bvh-scale``); None: found from the skeleton
+    (:func:`detect_unit`)."""
     hand_to_tcp: float = 0.18
     """Wrist joint to the gripper TCP (between the fingertips of a hand-held UMI gripper)."""
     sole_forward: float = 0.04
@@ -222,7 +253,8 @@ class BVHSource(Source):
         else:
             raise HumiError(f"up axis must be 'y' or 'z', not {cfg.up_axis!r}")
         axes_q = matrix_to_quat(axes)
-        scale = cfg.metres_per_unit or mp.metres_per_unit
+        scale = cfg.metres_per_unit or detect_unit(clip, mp)[0]
+        self.metres_per_unit = scale
         bvh_pos, bvh_quat = clip.forward_kinematics()
         bvh_pos, bvh_quat = bvh_pos[mp.skip_frames :], bvh_quat[mp.skip_frames :]
         time = np.arange(len(bvh_pos)) * clip.frame_time

@@ -81,6 +81,7 @@ class OpenVRSource(Source):
                             f"got {sorted(unknown)}")
         self.serial_to_role = serial_to_role
         self.rate = rate
+        self.raw_trackers = True
         self.reasons: dict[str, str] = {}
         self._vr = None
         self._stop = False

@@ -33,6 +33,9 @@ class Source(abc.ABC):
     """A stream of :class:`PoseFrame` at a nominal ``rate`` (Hz)."""
 
     rate: float
+    raw_trackers: bool = False
+    """True when the poses are the trackers' own (a live or uncalibrated source), so that
+    a calibration maps them to the keypoint frames; False when they are keypoint frames."""
 
     @abc.abstractmethod
     def frames(self) -> Iterator[PoseFrame]:

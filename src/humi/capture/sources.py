@@ -31,7 +31,8 @@ class PacedSource(Source):
     """
 
     def __init__(self, targets: KeypointTargets, loop: bool = True, speed: float = 1.0,
-                 name: str = "clip", pelvis_height_scale: float = 1.0) -> None:
+                 name: str = "clip", pelvis_height_scale: float = 1.0,
+                 raw_trackers: bool = False) -> None:
         if not speed > 0:
             raise HumiError(f"speed must be positive, got {speed}")
         self.targets = targets
@@ -40,6 +41,7 @@ class PacedSource(Source):
         self.name = name
         self.pelvis_height_scale = pelvis_height_scale
         """Robot over demonstrator standing pelvis height, when the source knows it."""
+        self.raw_trackers = raw_trackers
         span = float(targets.time[-1] - targets.time[0])
         self.rate = (targets.num_frames - 1) / span if span > 0 else 1.0
         self._stop = False
@@ -124,9 +126,11 @@ def make_source(spec: str, speed: float = 1.0) -> Source:
         if not arg:
             raise HumiError("--source replay:SESSION needs a session directory")
         session = Session.open(arg)
-        scale = float(session.meta.get("calibration", {}).get("pelvis_height_scale", 1.0))
+        calibration = session.meta.get("calibration", {})
+        scale = float(calibration.get("pelvis_height_scale", 1.0))
         return PacedSource(session_targets(session), loop=False, speed=speed,
-                           name=f"replay:{arg}", pelvis_height_scale=scale)
+                           name=f"replay:{arg}", pelvis_height_scale=scale,
+                           raw_trackers="offsets" not in calibration)
     if kind == "openvr":
         from humi.capture.openvr import OpenVRSource
 

@@ -148,6 +148,8 @@ def _run_lowlevel(args: argparse.Namespace) -> int:
     from humi.deploy.links import EventLog, RobotLink
     from humi.deploy.lowlevel_node import LowLevelNode, SafetyConfig
 
+    if args.log is not None:
+        output_file(args.log, args.policy)
     policy, controller = _controller(args.policy)
     meta = policy.metadata
     if args.backend == "sim":
@@ -175,8 +177,6 @@ def _run_lowlevel(args: argparse.Namespace) -> int:
                             "'humi[unitree]'")
         backend = UnitreeBackend(meta["joint_names"], args.network_interface,
                                  _pelvis_pose_source(args.pelvis_tracker))
-    if args.log is not None:
-        output_file(args.log, args.policy)
     log = EventLog(args.log)
     keys = None
     if args.keys is not None:

@@ -146,8 +146,9 @@ class LowLevelNode:
         self._last_state: RobotState | None = None
         self.stats = LoopStats()
         self.max_messages_per_tick = 16
-        """Messages handled at the start of a tick (more wait for the time between ticks,
-        where they are handled one at a time while at least 0.5 ms remain)."""
+        """Messages a bare :meth:`tick` handles first. :meth:`run` handles none there: it
+        takes them one at a time between ticks while at least 1.5 ms remain, so that a
+        message (0.5 ms for a 48-step chunk's checks on a slow CPU) never delays a tick."""
 
     # ------------------------------------------------------------------ messages
 
@@ -305,9 +306,12 @@ class LowLevelNode:
 
     # ------------------------------------------------------------------ loop
 
-    def tick(self, now: float) -> None:
+    def tick(self, now: float, drain: int | None = None) -> None:
+        """One control step; first handles up to ``drain`` waiting messages (default
+        :attr:`max_messages_per_tick`; :meth:`run` handles them between ticks instead)."""
         if self.link is not None:
-            for data in self.link.receive(self.max_messages_per_tick):
+            limit = self.max_messages_per_tick if drain is None else drain
+            for data in self.link.receive(limit) if limit else ():
                 self.receive(data, now)
         state = self.backend.read(now)
         self._last_state = state
@@ -377,7 +381,7 @@ class LowLevelNode:
             if stop is not None and stop():
                 break
             # Messages are handled on arrival, between ticks (clock replies carry their true
-            # times, chunks are ready for the next tick); none in the last 0.5 ms, so that
+            # times, chunks are ready for the next tick); none in the last 1.5 ms, so that
             # handling never delays a tick. Spinning keeps the wake-up latency of a sleeping
             # thread (milliseconds in a VM) out of both; without it the loop waits on the
             # socket and sleeps, and spins only the last millisecond.
@@ -386,7 +390,7 @@ class LowLevelNode:
                     if remaining > 1e-3:
                         time.sleep(remaining - 1e-3)
                 elif spin:
-                    if remaining > 5e-4:
+                    if remaining > 1.5e-3:
                         for data in self.link.receive(1):
                             self.receive(data, self.clock())
                 elif remaining > 2e-3:
@@ -399,7 +403,7 @@ class LowLevelNode:
             if last is not None:
                 self.stats.periods.append(now - last)
             last = now
-            self.tick(now)
+            self.tick(now, drain=0)
             self.stats.compute.append(self.clock() - now)
             self.stats.modes.append(self.mode if self.mode != "hold" else
                                     f"hold-{self.hold_kind}")

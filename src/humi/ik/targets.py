@@ -12,6 +12,13 @@ pos        (T, 5, 3)   frame positions in the z-up world, metres
 quat       (T, 5, 4)   frame orientations, wxyz
 valid      (T, 5)      optional; False where a tracker had no pose
 =========  ==========  ==================================================
+
+**The robot's keypoint convention** (what the high level learns, the motion files hold and
+the low-level student consumes): every keypoint pose as the trackers put it, unscaled (the
+robot must reach the real objects), except the pelvis height above the floor (z = 0 after
+``humi calibrate``), scaled by the robot's over the demonstrator's standing pelvis height
+(:meth:`KeypointTargets.in_robot_convention`). ``humi process`` converts once, before the IK
+and the high-level dataset, so both hold the same poses; nothing downstream scales again.
 """
 
 from __future__ import annotations
@@ -27,6 +34,17 @@ from humi.io import load_npz
 from humi.robot import KEYPOINT_NAMES
 
 SCHEMA = "humi.keypoint_targets/1"
+
+
+def scale_pelvis_height(pos: np.ndarray, scale: float, floor_height: float = 0.0) -> np.ndarray:
+    r"""``(..., 5, 3)`` keypoint positions with the pelvis height above the floor scaled,
+    :math:`z' = z_f + s\,(z - z_f)` (a copy; the other keypoints untouched)."""
+    if not np.isfinite(scale) or scale <= 0:
+        raise HumiError(f"pelvis height scale must be positive, got {scale}")
+    out = np.array(pos, dtype=float)
+    pelvis = KEYPOINT_NAMES.index("pelvis")
+    out[..., pelvis, 2] = floor_height + scale * (out[..., pelvis, 2] - floor_height)
+    return out
 
 
 @dataclass(frozen=True)
@@ -109,18 +127,18 @@ class KeypointTargets:
         if not np.any(v):
             raise HumiError("no valid target in any frame")
 
+    def in_robot_convention(self, pelvis_height_scale: float) -> KeypointTargets:
+        """Demonstrator keypoints (calibrated, floor at z = 0) in the robot's convention
+        (the module docstring): only the pelvis height scaled."""
+        return self.with_pelvis_height_scaled(pelvis_height_scale, 0.0)
+
     def with_pelvis_height_scaled(self, scale: float, floor_height: float = 0.0) -> KeypointTargets:
         r"""Scale only the pelvis height above the floor: :math:`z' = z_f + s\,(z - z_f)`.
 
         HuMI keeps every tracker pose unscaled (the robot must reach the real objects);
         the pelvis height alone is scaled by robot over demonstrator standing height.
         """
-        if not np.isfinite(scale) or scale <= 0:
-            raise HumiError(f"pelvis height scale must be positive, got {scale}")
-        pos = self.pos.copy()
-        pelvis = KEYPOINT_NAMES.index("pelvis")
-        pos[:, pelvis, 2] = floor_height + scale * (pos[:, pelvis, 2] - floor_height)
-        return replace(self, pos=pos)
+        return replace(self, pos=scale_pelvis_height(self.pos, scale, floor_height))
 
     def resampled(self, fps: float) -> KeypointTargets:
         """Targets at a uniform rate over the same span (linear positions, slerp rotations).

@@ -9,8 +9,7 @@ import json
 import sys
 from pathlib import Path
 
-from humi.cliutil import output_file, positive_float
-from humi.errors import HumiError
+from humi.cliutil import output_file, positive_float, positive_int
 from humi.robot import INTERFACES
 
 
@@ -56,11 +55,11 @@ def add_train(sub: argparse._SubParsersAction) -> None:
 
 def _add_run_arguments(p: argparse.ArgumentParser, iterations: int, out: str) -> None:
     """What both low-level trainings take: environments, iterations, device, run folder."""
-    p.add_argument("--num-envs", type=int, default=4096)
-    p.add_argument("--max-iterations", type=int, default=iterations)
+    p.add_argument("--num-envs", type=positive_int, default=4096)
+    p.add_argument("--max-iterations", type=positive_int, default=iterations)
     p.add_argument("--device", default="auto", help="auto, cpu, cuda, cuda:1, ...")
     p.add_argument("--out", type=Path, default=Path(out), metavar="RUN_DIR")
-    p.add_argument("--save-interval", type=int, default=500, metavar="ITERATIONS")
+    p.add_argument("--save-interval", type=positive_int, default=500, metavar="ITERATIONS")
     p.add_argument("--seed", type=int, default=42)
 
 
@@ -93,7 +92,8 @@ def add_eval(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--checkpoint", type=Path, required=True)
     p.add_argument("--motions", type=Path, required=True)
     p.add_argument("--device", default="cpu")
-    p.add_argument("--max-steps", type=int, default=None, help="stop after N control steps")
+    p.add_argument("--max-steps", type=positive_int, default=None,
+                   help="stop after N control steps")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_run_eval)
 
@@ -123,8 +123,6 @@ def add_eval(sub: argparse._SubParsersAction) -> None:
 def _run_train(args: argparse.Namespace) -> int:
     from humi.lowlevel.train import LowLevelTrainConfig, train_lowlevel
 
-    if args.num_envs < 1 or args.max_iterations < 1:
-        raise HumiError("--num-envs and --max-iterations must be at least 1")
     last = train_lowlevel(LowLevelTrainConfig(
         motions=str(args.motions), out=str(args.out), num_envs=args.num_envs,
         max_iterations=args.max_iterations, device=args.device, seed=args.seed,
@@ -154,8 +152,6 @@ def _run_train_student(args: argparse.Namespace) -> int:
     from humi.lowlevel.distill import StudentTrainConfig, train_student
     from humi.lowlevel.student import StudentObservationConfig
 
-    if args.num_envs < 1 or args.max_iterations < 1:
-        raise HumiError("--num-envs and --max-iterations must be at least 1")
     last = train_student(StudentTrainConfig(
         teacher=str(args.teacher), motions=str(args.motions), out=str(args.out),
         student=StudentObservationConfig(

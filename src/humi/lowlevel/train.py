@@ -209,9 +209,14 @@ def evaluate_lowlevel(checkpoint: str | Path, motions: str, device: str = "cpu",
                          .mean(-1)[live].cpu().numpy())
     tracked = ((cmd.completions > 0) & ~failed)[:count].float().mean().item()
     env.close()
-    pe = np.concatenate(pos_err) if pos_err else np.zeros(1)
-    re = np.degrees(np.concatenate(rot_err)) if rot_err else np.zeros(1)
-    mp = np.concatenate(mpjpe) if mpjpe else np.zeros(1)
+    if not pos_err:
+        raise HumiError("no step was tracked: every environment failed at its first step "
+                        "(nothing to report)")
+    pe, re, mp = np.concatenate(pos_err), np.degrees(np.concatenate(rot_err)), np.concatenate(
+        mpjpe)
+    if not (np.isfinite(pe).all() and np.isfinite(re).all() and np.isfinite(mp).all()):
+        raise HumiError("the tracking errors are not finite (the simulation diverged: a "
+                        "motion or the policy produces NaN); no figures reported")
     return {"checkpoint": str(checkpoint), "policy": "student" if student else "teacher",
             "motions": count,
             "ee_position_mean_mm": float(1000 * pe.mean()),

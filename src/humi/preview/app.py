@@ -7,6 +7,12 @@ warnings line (unreachable keypoints, near self-collision, joints at their limit
 lost), live rates and latency. Record / stop writes episode marks into the session (every
 sample of every role is recorded while the preview runs with a session); accept and discard
 judge the last episode.
+
+The robot is shown as it will be trained: frames go to the IK in the robot's keypoint
+convention (:mod:`humi.ik.targets`). Live trackers give their own poses, so the page's
+Calibrate control (stand still for 1 s) computes the offsets, the floor and the pelvis scale
+as ``humi calibrate`` does, shows them, applies them to the preview and saves them into the
+session being recorded.
 """
 
 from __future__ import annotations
@@ -20,10 +26,12 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from humi.capture.calibration import Calibration
 from humi.capture.session import SessionWriter
 from humi.capture.source import Source
 from humi.errors import HumiError
 from humi.ik import IKConfig, WholeBodyIK
+from humi.ik.targets import scale_pelvis_height
 from humi.robot import KEYPOINT_NAMES, G1Robot, default_robot
 
 _GREEN = (60, 200, 90)
@@ -106,9 +114,14 @@ class PreviewApp:
 
         self.source = source
         self.robot = robot or default_robot()
-        ik_config = ik_config or IKConfig(
-            pelvis_height_scale=getattr(source, "pelvis_height_scale", 1.0))
-        self.ik = WholeBodyIK(self.robot, ik_config)
+        # Frames reach the IK in the robot's convention (calibrated, pelvis height scaled:
+        # _keypoint_frame), so the IK itself scales nothing.
+        self.ik = WholeBodyIK(self.robot, ik_config or IKConfig())
+        self.pelvis_height_scale = float(getattr(source, "pelvis_height_scale", 1.0))
+        self.calibration: Calibration | None = None
+        """Applied to the frames when the source gives raw tracker poses."""
+        self._capture: list | None = None
+        self._capture_from: float | None = None
         self._previous_pos: np.ndarray | None = None
         self.session_path = Path(session_path) if session_path else None
         self.source_name = source_name
@@ -161,6 +174,9 @@ class PreviewApp:
         self.accept_button = gui.add_button("Accept last episode", disabled=True)
         self.discard_button = gui.add_button("Discard last episode", disabled=True)
         self.label_text = gui.add_text("Task label", initial_value="")
+        self.calibrate_button = gui.add_button("Calibrate (stand still 1 s)")
+        self.calibration_md = gui.add_markdown(self._calibration_text())
+        self.calibrate_button.on_click(lambda _: self.calibrate())
         self.status_md = gui.add_markdown("Episodes: 0  \nNot recording")
         self.warning_md = gui.add_markdown("")
         self.rates_md = gui.add_markdown("")
@@ -177,7 +193,75 @@ class PreviewApp:
                                         serial_to_role=getattr(self.source, "serial_to_role",
                                                                None))
             self.session_path = path
+            if self.calibration is not None:
+                self.writer.set_calibration(self.calibration.to_dict())
         return self.writer
+
+    # --------------------------------------------------------------------------- calibration
+
+    def calibrate(self, seconds: float = 1.0) -> None:
+        """Take the next ``seconds`` of frames as the standing pose (the page's Calibrate
+        button): offsets, floor and pelvis scale as ``humi calibrate`` computes them, shown on
+        the page, applied to the preview and saved into the session being recorded."""
+        with self._lock:
+            self._capture, self._capture_from = [], None
+            self._capture_seconds = seconds
+            self.calibration_md.content = f"Calibrating: stand still for {seconds:g} s ..."
+
+    def _collect(self, frame) -> None:
+        if self._capture is None:
+            return
+        if self._capture_from is None:
+            self._capture_from = frame.time
+        self._capture.append(frame)
+        if frame.time - self._capture_from >= self._capture_seconds:
+            frames, self._capture = self._capture, None
+            self._finish_calibration(frames)
+
+    def _finish_calibration(self, frames: list) -> None:
+        from humi.capture.calibration import CalibrationConfig, calibrate
+        from humi.capture.session import RoleStream, Session
+
+        if not getattr(self.source, "raw_trackers", False):
+            self.calibration_md.content = ("⚠ this source gives keypoint frames already "
+                                           "(calibrated): nothing to calibrate")
+            return
+        t = np.array([f.time for f in frames])
+        pos, quat = np.stack([f.pos for f in frames]), np.stack([f.quat for f in frames])
+        valid = np.stack([f.valid for f in frames])
+        streams = {role: RoleStream(t, pos[:, k], quat[:, k], valid[:, k])
+                   for k, role in enumerate(KEYPOINT_NAMES)}
+        live = Session(Path(self.source_name or "live trackers"), {}, streams)
+        try:
+            result = calibrate(live, CalibrationConfig(standing=(float(t[0]), float(t[-1]))))
+        except HumiError as exc:
+            self.calibration_md.content = f"⚠ calibration failed: {exc}"
+            return
+        with self._lock:
+            self.calibration = result
+            self.pelvis_height_scale = result.pelvis_height_scale
+            if self.writer is not None:
+                self.writer.set_calibration(result.to_dict())
+        self.ik.reset()
+        self.calibration_md.content = self._calibration_text()
+
+    def _calibration_text(self) -> str:
+        c = self.calibration
+        if c is None:
+            raw = getattr(self.source, "raw_trackers", False)
+            return (f"Uncalibrated: raw tracker poses, pelvis scale {self.pelvis_height_scale:.3f}"
+                    if raw else f"Keypoint frames, pelvis scale {self.pelvis_height_scale:.3f}")
+        return (f"Calibrated: floor {c.floor_height:+.3f} m, standing pelvis "
+                f"{c.standing_pelvis_height:.3f} m, pelvis scale {c.pelvis_height_scale:.3f}")
+
+    def _keypoint_frame(self, frame) -> tuple[np.ndarray, np.ndarray]:
+        """The frame's poses in the robot's convention: through the calibration when the
+        source gives raw tracker poses, then the pelvis height scaled."""
+        pos, quat = np.array(frame.pos, float), np.array(frame.quat, float)
+        if self.calibration is not None and getattr(self.source, "raw_trackers", False):
+            for k, role in enumerate(KEYPOINT_NAMES):
+                pos[k], quat[k] = self.calibration.apply(role, pos[k], quat[k])
+        return scale_pelvis_height(pos, self.pelvis_height_scale), quat
 
     def toggle_recording(self) -> None:
         with self._lock:
@@ -258,18 +342,20 @@ class PreviewApp:
             received = time.perf_counter()
             with self._lock:
                 self._last_time = frame.time
-                if self.writer is not None:
+                if self.writer is not None:  # the session keeps the trackers' own poses
                     self.writer.add_frame(frame.time, frame.pos, frame.quat, frame.valid)
+            self._collect(frame)
             t0 = time.perf_counter()
             if self._teleported(frame):
                 self.ik.reset()  # a looped clip or a re-mapped tracker: start afresh
-            qpos = self.ik.stream(frame.pos, frame.quat, frame.valid, frame.time)
+            pos, quat = self._keypoint_frame(frame)
+            qpos = self.ik.stream(pos, quat, frame.valid, frame.time)
             feasibility = self.ik.evaluate()
             self._ik_times.append(time.perf_counter() - t0)
             self._frame_times.append(received)
             if received - last_draw >= self.draw_period:
                 last_draw = received
-                self._draw(qpos, frame, feasibility)
+                self._draw(qpos, frame, pos, feasibility)
                 self._latency.append(time.perf_counter() - received)
             if received - last_ui > 0.2:
                 last_ui = received
@@ -283,7 +369,7 @@ class PreviewApp:
         step = np.linalg.norm(self._previous_pos - previous, axis=1)
         return bool(np.nanmax(step, initial=0.0) > jump)
 
-    def _draw(self, qpos: np.ndarray, frame, feasibility) -> None:
+    def _draw(self, qpos: np.ndarray, frame, target_pos: np.ndarray, feasibility) -> None:
         self.data.qpos[:] = qpos
         mujoco.mj_kinematics(self.robot.model, self.data)
         keypoint_pos, keypoint_quat = self.ik.monitor.keypoint_poses(self.data)
@@ -294,7 +380,7 @@ class PreviewApp:
             for k in range(len(KEYPOINT_NAMES)):
                 target = self.target_handles[k]
                 if frame.valid[k]:
-                    target.position = frame.pos[k]
+                    target.position = target_pos[k]
                     target.color = _RED if feasibility.unreachable_keypoints[k] else _GREEN
                 else:
                     target.color = _GREY  # the IK holds the last good target meanwhile

@@ -56,7 +56,7 @@ from humi.process.camera import PinholeView
 from humi.process.gripper_layout import GRIPPER_ROLES, GripperLayout
 from humi.robot import KEYPOINT_NAMES
 
-SCHEMA = "humi.process/4"
+SCHEMA = "humi.process/5"
 
 
 @dataclass
@@ -374,6 +374,14 @@ class _Context:
     layout: GripperLayout
     cache: Path
     trackers: dict[str, list]
+    pelvis_height_scale: float
+    """Robot over demonstrator standing pelvis height (1 without a calibration)."""
+
+    def targets(self, times: np.ndarray) -> KeypointTargets:
+        """The session's keypoints at ``times`` in the robot's convention (the one
+        conversion: the IK and the high-level dataset both take these)."""
+        return session_targets(self.session, times).in_robot_convention(
+            self.pelvis_height_scale)
 
 
 def _check_marks(episode: Episode, config: ProcessConfig) -> str | None:
@@ -453,7 +461,7 @@ def _plan_episode(episode: Episode, ctx: _Context) -> EpisodePlan | Rejection:
         return Rejection(entry, f"the videos cover {covered:.2f} s of it (fewer than "
                                 f"{config.min_covered:g} s)")
     times = ks / config.fps
-    keypoints = session_targets(ctx.session, times)
+    keypoints = ctx.targets(times)
     lost = [r for k, r in enumerate(KEYPOINT_NAMES) if not keypoints.valid[:, k].all()]
     if lost:
         return Rejection(entry, f"tracker lost during it: {', '.join(lost)}")
@@ -478,7 +486,6 @@ def _plan_episode(episode: Episode, ctx: _Context) -> EpisodePlan | Rejection:
 class _EpisodeTask:
     targets: KeypointTargets
     """The 50 Hz keypoint targets of the episode."""
-    pelvis_height_scale: float
     motion_fps: float
     motion_path: Path
     cache: Path
@@ -498,7 +505,7 @@ def _episode_step(task: _EpisodeTask) -> dict:
     from humi.robot import default_robot
 
     robot = default_robot()
-    ik = WholeBodyIK(robot, IKConfig(pelvis_height_scale=task.pelvis_height_scale))
+    ik = WholeBodyIK(robot, IKConfig())  # the targets are in the robot's convention already
     solved = ik.solve_batch(task.targets)
     motion = motion_from_ik(robot, solved, task.motion_fps)
     # The gripper command at the motion's rate, for the low-level controller's grippers.
@@ -536,7 +543,7 @@ def _motion_path(plan: EpisodePlan) -> Path:
     return plan.stem.parent / (plan.stem.name + "-motion.npz")
 
 
-def _solve_episodes(plans: list[EpisodePlan], ctx: _Context, scale: float, pool: Executor,
+def _solve_episodes(plans: list[EpisodePlan], ctx: _Context, pool: Executor,
                     result: ProcessResult) -> dict[int, str]:
     """IK of every plan not in the cache; returns the errors by episode index."""
     from tqdm import tqdm
@@ -549,8 +556,8 @@ def _solve_episodes(plans: list[EpisodePlan], ctx: _Context, scale: float, pool:
             result.cached_episodes += 1
             continue
         lo, hi = plan.times[0], plan.times[-1]
-        targets = session_targets(ctx.session, np.arange(lo, hi + 1e-9, 1.0 / config.motion_fps))
-        task = _EpisodeTask(targets, scale, config.motion_fps, _motion_path(plan),
+        targets = ctx.targets(np.arange(lo, hi + 1e-9, 1.0 / config.motion_fps))
+        task = _EpisodeTask(targets, config.motion_fps, _motion_path(plan),
                             plan.stem.with_suffix(".npz"), plan.times, plan.keypoints.pos,
                             plan.widths, plan.stem.parent / (plan.stem.name + ".png"),
                             f"episode {plan.episode.index} {plan.episode.label}".strip())
@@ -584,7 +591,9 @@ def _write_outputs(plans: list[EpisodePlan], errors: dict[int, str], ctx: _Conte
         staging / "highlevel.zarr", robot.joint_names, fps=config.fps,
         image_size=config.image_size,
         attrs={"image": config.view.summary(), "tracker_calibrated": result.tracker_calibrated,
-               "gripper_layout": ctx.layout.to_dict(), "clock": "unix"})
+               "gripper_layout": ctx.layout.to_dict(), "clock": "unix",
+               "keypoints_convention": {"frame": "robot", "pelvis_height_scale":
+                                        ctx.pelvis_height_scale}})
     motions, report_dir = staging / "motions", staging / "report"
     motions.mkdir(parents=True)
     report_dir.mkdir(parents=True)
@@ -796,7 +805,7 @@ def _run_episodes(session: Session, out: Path, config: ProcessConfig, result: Pr
     calibrations = _gripper_calibrations(result.recordings, data, layout, config)
     result.gripper_calibrations = list(calibrations.values())
     ctx = _Context(session, config, result.recordings, data, calibrations, layout, cache,
-                   trackers)
+                   trackers, float(calib.get("pelvis_height_scale", 1.0)))
     plans = []
     for episode in session.episodes:
         plan = _plan_episode(episode, ctx)
@@ -804,8 +813,7 @@ def _run_episodes(session: Session, out: Path, config: ProcessConfig, result: Pr
             result.rejected.append({**plan.entry, "reason": plan.reason})
         else:
             plans.append(plan)
-    scale = float(calib.get("pelvis_height_scale", 1.0))
-    errors = _solve_episodes(plans, ctx, scale, pool, result)
+    errors = _solve_episodes(plans, ctx, pool, result)
     staging = out / f".staging-{os.getpid()}"
     shutil.rmtree(staging, ignore_errors=True)
     _write_outputs(plans, errors, ctx, result, staging)
