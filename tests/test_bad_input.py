@@ -230,6 +230,21 @@ def bad_models_and_files(tmp: Path) -> list[Case]:
     ]
 
 
+def other_commands(tmp: Path) -> list[Case]:
+    video, session, a_file = _video(tmp), _session(tmp), _garbage(tmp, "plain")
+    return [
+        Case(["gripper-calibrate", str(video), "--out", str(tmp / "nowhere" / "c.json")],
+             ("cannot write", "does not exist")),
+        Case(["session", "add-videos", str(session), str(tmp / "no-card")], ("not a folder",),
+             [session / "session.json"]),
+        Case(["deploy", "highlevel", "--oracle", str(tmp / "none.npz"), "--robot",
+              "tcp://127.0.0.1:6000"], ("no such file",)),
+        Case(["deploy", "highlevel", "--oracle", str(tmp / "none.npz"), "--robot",
+              "tcp://127.0.0.1:70000"], ("70000",)),
+        Case(["deploy", "keys", "--out", str(a_file)], ("not a folder",), [a_file]),
+    ]
+
+
 def serving(tmp: Path) -> list[Case]:
     return [
         Case(["preview", "--source", f"bvh:{SAMPLE_WALK}", "--host", "999.1.1.1"],
@@ -240,7 +255,8 @@ def serving(tmp: Path) -> list[Case]:
 TABLES: dict[str, Callable[[Path], list[Case]]] = {
     "output is input": output_is_input, "unwritable outputs": unwritable_outputs,
     "numbers out of range": numbers_out_of_range, "malformed sessions": malformed_sessions,
-    "bad models and files": bad_models_and_files, "serving": serving}
+    "bad models and files": bad_models_and_files, "other commands": other_commands,
+    "serving": serving}
 
 
 def _run(case: Case) -> subprocess.CompletedProcess:

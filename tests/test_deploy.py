@@ -353,14 +353,21 @@ def _wait_for(predicate, timeout):
     return False
 
 
-def test_killing_the_high_level_holds_the_robot_within_300_ms(lowlevel_chain, tmp_path):
+def start_lowlevel(chain, log, seconds: float, *extra: str):
+    """``humi deploy lowlevel`` (sim) on a free loopback port, starting at the first motion's
+    first frame; returns the process, its port and that motion."""
     port = _free_port()
-    log = tmp_path / "ll.jsonl"
-    motion = sorted(lowlevel_chain["motions"].glob("*.npz"))[0]
+    motion = sorted(chain["motions"].glob("*.npz"))[0]
     ll = subprocess.Popen([sys.executable, "-m", "humi.cli", "deploy", "lowlevel", "--policy",
-                           str(lowlevel_chain["policy"]), "--start", str(motion), "--port",
-                           str(port), "--duration", "60", "--log", str(log)],
+                           str(chain["policy"]), "--start", str(motion), "--port", str(port),
+                           "--duration", str(seconds), "--log", str(log), *extra],
                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return ll, port, motion
+
+
+def test_killing_the_high_level_holds_the_robot_within_300_ms(lowlevel_chain, tmp_path):
+    log = tmp_path / "ll.jsonl"
+    ll, port, motion = start_lowlevel(lowlevel_chain, log, 60)
     hl = None
     try:
         assert _wait_for(lambda: log.exists() and log.stat().st_size > 0, 120), \

@@ -3,15 +3,13 @@ executed, the real high level keeps control, and every refusal is logged with it
 
 import json
 import signal
-import subprocess
-import sys
 import threading
 import time
 from collections import deque
 
 from humi.deploy.links import WorkstationLink
 from tests.link_fuzz import KINDS, REASONS, Flooder, HostileMessages
-from tests.test_deploy import _free_port, _wait_for
+from tests.test_deploy import _wait_for, start_lowlevel
 
 
 class RecordingLink(WorkstationLink):
@@ -40,14 +38,9 @@ def test_hostile_traffic_moves_no_joint_and_locks_nobody_out(lowlevel_chain, tmp
     from humi.highlevel.actions import ActionConfig
     from humi.robot import INTERFACES
 
-    port = _free_port()
     log = tmp_path / "ll.jsonl"
-    motion = sorted(lowlevel_chain["motions"].glob("*.npz"))[0]
-    ll = subprocess.Popen([sys.executable, "-m", "humi.cli", "deploy", "lowlevel", "--policy",
-                           str(lowlevel_chain["policy"]), "--start", str(motion), "--port",
-                           str(port), "--duration", "90", "--log", str(log),
-                           "--joint-limit-margin", "10"],  # the smoke student may fall
-                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # The smoke student may fall: keep it running past its joint limits.
+    ll, port, motion = start_lowlevel(lowlevel_chain, log, 90, "--joint-limit-margin", "10")
     keypoints = INTERFACES["ee_pelvis"]
     demo = Demonstration.from_motion(Motion.load(motion), keypoints, source="targets")
     source = OracleSource(OracleChunker(demo, ActionConfig(keypoints=keypoints),

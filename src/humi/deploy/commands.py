@@ -14,6 +14,19 @@ from humi.errors import HumiError
 DEFAULT_PORT = 5555
 
 
+def robot_endpoint(text: str) -> str:
+    """``--robot tcp://HOST:PORT``, checked at parse time (the state comes on PORT + 1)."""
+    from humi.deploy.links import parse_endpoint
+
+    try:
+        _, port = parse_endpoint(text)
+    except HumiError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    if not 1 <= port <= 65534:
+        raise argparse.ArgumentTypeError(f"{text}: port {port} not in 1..65534")
+    return text
+
+
 def add_commands(sub: argparse._SubParsersAction) -> None:
     deploy = sub.add_parser("deploy", help="run the 5 Hz / 50 Hz hierarchy (highlevel, "
                             "lowlevel)")
@@ -74,7 +87,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "from a recorded demonstration's keypoints, so the hierarchy runs without a vision "
         "policy. Sends resume with its first chunk.",
     )
-    p.add_argument("--robot", default=f"tcp://127.0.0.1:{DEFAULT_PORT}",
+    p.add_argument("--robot", type=robot_endpoint, default=f"tcp://127.0.0.1:{DEFAULT_PORT}",
                    help="the low-level node, tcp://HOST:PORT")
     source = p.add_mutually_exclusive_group(required=True)
     source.add_argument("--checkpoint", type=Path, help="a `humi train highlevel` checkpoint")

@@ -217,7 +217,7 @@ class WholeBodyIK:
 
     def _task_errors(self) -> tuple[float, float, float]:
         """Largest position (m) and orientation (rad) frame-task error over valid keypoints,
-        and the frame tasks' weighted squared error :math:`\\sum_k \\lVert W_k e_k \rVert^2`."""
+        and the frame tasks' weighted squared error :math:`\\sum_k \\lVert W_k e_k \\rVert^2`."""
         pos_err, ori_err, cost = 0.0, 0.0, 0.0
         for i, task in enumerate(self.frame_tasks):
             if self._has_target[i]:
