@@ -10,6 +10,7 @@ from pathlib import Path
 
 from humi.cliutil import finite_float, output_file, port_number, positive_float
 from humi.errors import HumiError
+from humi.stats import figure
 
 DEFAULT_PORT = 5555
 
@@ -343,11 +344,9 @@ def _run_eval(args: argparse.Namespace) -> int:
     print(f"{'blind':>9} {'reference':>9} {'success':>8} {'TCP mm':>8} {'p95':>7} "
           f"{'jump mm':>8} {'reversals':>10} {'jerk':>9} {'drift mm':>9}")
     for r in result["runs"]:
-        def f(x, spec=".1f"):
-            return "-" if x is None else format(x, spec)
         print(f"{r['blind']:>9} {r['reference']:>9} {100 * r['success_rate']:>7.0f}% "
-              f"{f(r['ee_position_mean_mm']):>8} {f(r['ee_position_p95_mm']):>7} "
-              f"{f(r['boundary_jump_mean_mm']):>8} "
+              f"{figure(r['ee_position_mean_mm']):>8} {figure(r['ee_position_p95_mm']):>7} "
+              f"{figure(r['boundary_jump_mean_mm']):>8} "
               f"{r['direction_reversals']:>4}/{r['boundaries_while_moving']:<5} "
-              f"{f(r['boundary_peak_jerk_m_s3'], '.0f'):>9} {f(r['pelvis_drift_mm']):>9}")
+              f"{figure(r['boundary_peak_jerk_m_s3'], '.0f'):>9} {figure(r['pelvis_drift_mm']):>9}")
     return 0

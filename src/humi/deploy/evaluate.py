@@ -35,6 +35,7 @@ import numpy as np
 
 from humi.errors import HumiError
 from humi.geometry import quat_distance, quat_rotate
+from humi.stats import mean_p95
 
 FALL_HEIGHT_M = 0.25
 FALL_TILT_RAD = 0.8
@@ -208,10 +209,7 @@ def evaluate_hierarchy(policies: list[str | Path], episodes: str | Path,
             summary = {"policy": str(path), "blind": controller.config.blind_mode,
                        "reference": reference,
                        "success_rate": float(np.mean([r["success"] for r in per_episode])),
-                       "ee_position_mean_mm": float(1000 * errors.mean()) if len(errors)
-                       else None,
-                       "ee_position_p95_mm": float(1000 * np.percentile(errors, 95))
-                       if len(errors) else None,
+                       **mean_p95(errors, "ee_position", "mm", 1000.0),
                        "pelvis_drift_mm": float(np.mean([r["pelvis_drift_mm"]
                                                          for r in per_episode]))}
             for key in ("boundary_jump_mean_mm", "boundary_jump_max_mm",

@@ -22,6 +22,7 @@ from humi.highlevel.actions import ActionConfig, Chunk, chunk_times, decode_chun
 from humi.highlevel.data import LOWER_BODY, Normalizer
 from humi.highlevel.policy import FlowMatchingPolicy, PolicyConfig
 from humi.highlevel.train import configs_from_state, load_checkpoint, prepare_images
+from humi.stats import mean_p95
 
 
 class Policy:
@@ -149,10 +150,8 @@ def evaluate(policy: Policy, dataset: str | Path, episodes: list[int] | None = N
     return {
         "windows": len(index),
         "episodes": chosen if chosen is not None else "all",
-        "keypoints": {k: {"position_mean_mm": float(1000 * pe[..., i].mean()),
-                          "position_p95_mm": float(1000 * np.percentile(pe[..., i], 95)),
-                          "rotation_mean_deg": float(re[..., i].mean()),
-                          "rotation_p95_deg": float(np.percentile(re[..., i], 95))}
+        "keypoints": {k: {**mean_p95(pe[..., i], "position", "mm", 1000.0),
+                          **mean_p95(re[..., i], "rotation", "deg")}
                       for i, k in enumerate(keypoints)},
         "gripper_width_mean_mm": float(1000 * we.mean()),
         "latency": policy.time_chunk(),

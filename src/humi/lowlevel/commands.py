@@ -11,6 +11,7 @@ from pathlib import Path
 
 from humi.cliutil import output_file, positive_float, positive_int
 from humi.robot import INTERFACES
+from humi.stats import figure
 
 
 def add_train(sub: argparse._SubParsersAction) -> None:
@@ -190,8 +191,9 @@ def _run_sim2sim(args: argparse.Namespace) -> int:
                   f"{m['ee_position_mean_mm'] or float('nan'):.0f} mm, pelvis drift "
                   f"{m['pelvis_drift_mm']:.0f} mm")
         print(f"{result['motions']} motion(s): success {100 * result['success_rate']:.0f}%, "
-              f"gripper TCP {result['ee_position_mean_mm']:.1f} mm (p95 "
-              f"{result['ee_position_p95_mm']:.1f}), {result['ee_rotation_mean_deg']:.1f} deg")
+              f"gripper TCP {figure(result['ee_position_mean_mm'])} mm (p95 "
+              f"{figure(result['ee_position_p95_mm'])}), "
+              f"{figure(result['ee_rotation_mean_deg'])} deg")
         if result["video"]:
             print(f"video: {result['video']}")
     return 0

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from humi.errors import HumiError
+from humi.stats import mean_p95
 
 
 def evaluate_sim2sim(policy_path: str | Path, motions: str | Path, max_seconds: float | None = None,
@@ -66,15 +67,10 @@ def evaluate_sim2sim(policy_path: str | Path, motions: str | Path, max_seconds: 
         writer.close()
     pe = np.concatenate(pos_err) if pos_err else np.zeros(0)
     re = np.degrees(np.concatenate(rot_err)) if rot_err else np.zeros(0)
-    if len(pe) == 0:
-        pe = re = np.full(1, np.nan)
     return {"policy": str(policy_path), "interface": controller.config.interface,
             "reference": reference, "motions": len(per_motion),
             "success_rate": float(np.mean([m["success"] for m in per_motion])),
-            "ee_position_mean_mm": float(1000 * np.mean(pe)),
-            "ee_position_p95_mm": float(1000 * np.percentile(pe, 95)),
-            "ee_rotation_mean_deg": float(np.mean(re)),
-            "ee_rotation_p95_deg": float(np.percentile(re, 95)),
+            **mean_p95(pe, "ee_position", "mm", 1000.0), **mean_p95(re, "ee_rotation", "deg"),
             "per_motion": per_motion,
             "video": str(video) if writer is not None and writer.frames else None}
 

@@ -28,6 +28,7 @@ import torch
 from humi.devices import pick_device
 from humi.errors import HumiError
 from humi.lowlevel.student import StudentObservationConfig
+from humi.stats import mean_p95
 
 
 @dataclass
@@ -219,8 +220,5 @@ def evaluate_lowlevel(checkpoint: str | Path, motions: str, device: str = "cpu",
                         "motion or the policy produces NaN); no figures reported")
     return {"checkpoint": str(checkpoint), "policy": "student" if student else "teacher",
             "motions": count,
-            "ee_position_mean_mm": float(1000 * pe.mean()),
-            "ee_position_p95_mm": float(1000 * np.percentile(pe, 95)),
-            "ee_rotation_mean_deg": float(re.mean()),
-            "ee_rotation_p95_deg": float(np.percentile(re, 95)),
+            **mean_p95(pe, "ee_position", "mm", 1000.0), **mean_p95(re, "ee_rotation", "deg"),
             "mpjpe_mm": float(1000 * mp.mean()), "tracked_to_end": tracked}

@@ -133,11 +133,9 @@ def _link_or_copy(source: Path, target: Path, copy: bool) -> None:
 def add_videos(session_path: str | Path, folders: list[str | Path],
                config: AddVideosConfig | None = None) -> AddVideosResult:
     """Add the recordings found in ``folders`` to a session (see the module docstring)."""
-    from humi.process.clock_prior import video_start_prior
-    from humi.process.gopro_metadata import read_gopro_metadata
+    from humi.process.clock_prior import video_prior
     from humi.process.gripper_identity import identify_gripper
     from humi.process.gripper_layout import preset
-    from humi.process.sync import format_time
     from humi.process.telemetry import read_telemetry
 
     config = config or AddVideosConfig()
@@ -173,16 +171,14 @@ def add_videos(session_path: str | Path, folders: list[str | Path],
                 tel = read_telemetry(f.path)
                 durations.append(tel.duration or 0.0)
                 if f is first:
-                    prior = video_start_prior(read_gopro_metadata(f.path), tel.gps_start_utc,
-                                              config.camera_utc_offset)
+                    prior = video_prior(f.path, tel.gps_start_utc, config.camera_utc_offset)
         except HumiError as exc:
             result.skipped.append({"file": files, "reason": str(exc)})
             continue
-        if span is not None and prior is not None and not prior.overlaps(sum(durations), span):
-            result.skipped.append({"file": files, "reason": (
-                f"outside the session's span: by its {prior.source} clock it starts "
-                f"{format_time(prior.start)} (±{prior.tolerance:g} s), the trackers recorded "
-                f"{format_time(span[0])} to {format_time(span[1])}")})
+        outside = (None if span is None or prior is None
+                   else prior.outside(sum(durations), span))
+        if outside:
+            result.skipped.append({"file": files, "reason": outside})
             continue
         role, source = config.role, "given (--role)"
         if role is None:

@@ -22,9 +22,10 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
+from pathlib import Path
 
 from humi.errors import HumiError
-from humi.process.gopro_metadata import GoProMetadata
+from humi.process.gopro_metadata import GoProMetadata, read_gopro_metadata
 
 GPS_TOLERANCE = 120.0
 """Seconds: how far a GPS-derived start may be from the truth."""
@@ -52,8 +53,25 @@ class ClockPrior:
         return (self.start - self.tolerance <= span[1]
                 and self.start + self.tolerance + duration >= span[0])
 
+    def outside(self, duration: float, span: tuple[float, float]) -> str | None:
+        """Why a video of ``duration`` cannot belong to the tracker ``span`` (None when it
+        can)."""
+        if self.overlaps(duration, span):
+            return None
+        return (f"outside the session's span: by its {self.source} clock it starts "
+                f"{format_time(self.start)} (±{self.tolerance:g} s), the trackers recorded "
+                f"{format_time(span[0])} to {format_time(span[1])}; another day's clip is not "
+                "matched")
+
     def summary(self) -> dict:
         return {"start": self.start, "tolerance_s": self.tolerance, "source": self.source}
+
+
+def format_time(unix: float) -> str:
+    """A Unix time as readable UTC (for messages naming candidate offsets)."""
+    if not 1e8 <= abs(unix) < 1e11:  # a clock from zero, not Unix time
+        return f"{unix:+.3f} s"
+    return datetime.fromtimestamp(unix, UTC).strftime("%Y-%m-%d %H:%M:%S.%f")[:-3] + " UTC"
 
 
 def parse_utc_offset(text: str, local: datetime) -> timedelta:
@@ -101,6 +119,15 @@ def _camera_local_start(meta: GoProMetadata) -> datetime | None:
     if start > created + timedelta(hours=1):
         start -= timedelta(days=1)
     return start
+
+
+def video_prior(video: Path, gps_start_utc: float | None,
+                camera_utc_offset: str | None = None) -> ClockPrior | None:
+    """The loose start-time prior of a GoPro file (its GPS time, else its metadata's
+    timecode); a telemetry ``.npz`` has no metadata, so only its GPS time counts."""
+    meta = (GoProMetadata(None, None, None, None, None, None) if video.suffix == ".npz"
+            else read_gopro_metadata(video))
+    return video_start_prior(meta, gps_start_utc, camera_utc_offset)
 
 
 def video_start_prior(meta: GoProMetadata, gps_start_utc: float | None,

@@ -190,8 +190,7 @@ def _nearest_frames(frame_times: np.ndarray, times: np.ndarray) -> np.ndarray:
 
 def _recording_step(task: _RecordingTask) -> RecordingResult:
     """Telemetry, sync, raw widths and thumbnails of one recording (a worker process)."""
-    from humi.process.clock_prior import video_start_prior
-    from humi.process.gopro_metadata import read_gopro_metadata
+    from humi.process.clock_prior import video_prior
     from humi.process.gripper import (
         GripperWidthConfig,
         Thumbnails,
@@ -217,17 +216,12 @@ def _recording_step(task: _RecordingTask) -> RecordingResult:
     try:
         parts = [read_telemetry(f) for f in task.files]
         tel, chapter_starts = join_chapters(parts)
-        prior = video_start_prior(read_gopro_metadata(task.files[0]), tel.gps_start_utc,
-                                  task.camera_utc_offset)
+        prior = video_prior(task.files[0], tel.gps_start_utc, task.camera_utc_offset)
         out.prior = None if prior is None else prior.summary()
         span = (float(np.nanmin(t_time)), float(np.nanmax(t_time)))
-        if prior is not None and not prior.overlaps(float(tel.duration or 0.0), span):
-            from humi.process.sync import format_time
-
-            raise HumiError(f"outside the session's span: by its {prior.source} clock it "
-                            f"starts {format_time(prior.start)} (±{prior.tolerance:g} s), the "
-                            f"tracker recorded {format_time(span[0])} to {format_time(span[1])};"
-                            " another day's clip is not matched")
+        outside = None if prior is None else prior.outside(float(tel.duration or 0.0), span)
+        if outside:
+            raise HumiError(outside)
         sync = synchronize(tel.gyro.time, tel.gyro.data, t_time, t_quat, t_valid, prior=prior)
     except HumiError as exc:
         out.error = str(exc)

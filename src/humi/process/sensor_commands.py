@@ -105,6 +105,7 @@ def _load_tracker(path: Path, role: str):
 def _run_sync(args: argparse.Namespace) -> int:
     import json
 
+    from humi.process.clock_prior import video_prior
     from humi.process.sync import SyncConfig, synchronize
     from humi.process.telemetry import Telemetry, read_telemetry
 
@@ -113,7 +114,7 @@ def _run_sync(args: argparse.Namespace) -> int:
     tel = (Telemetry.load(args.video) if args.video.suffix == ".npz"
            else read_telemetry(args.video))
     time, quat, valid = _load_tracker(args.trackers, args.role)
-    prior = video_prior(args.video, tel, args.camera_utc_offset)
+    prior = video_prior(args.video, tel.gps_start_utc, args.camera_utc_offset)
     if args.max_offset is not None and prior is None and abs(float(time[0])) > 1e8:
         raise HumiError(f"--max-offset needs the video's start time, and {args.video.name} "
                         "has neither GPS time nor a timecode; leave --max-offset out")
@@ -146,16 +147,6 @@ def add_camera_utc_offset(p: argparse.ArgumentParser) -> None:
                    help="the GoPro clock's UTC offset (e.g. +01:00 or Europe/Zurich), to read "
                    "its timecode as a time; used only to rank sync candidates when the camera "
                    "had no GPS fix (default: zone unknown, the prior only tells the day)")
-
-
-def video_prior(video: Path, telemetry, camera_utc_offset: str | None):
-    """The loose start-time prior of a video (None for a telemetry ``.npz`` without GPS)."""
-    from humi.process.clock_prior import video_start_prior
-    from humi.process.gopro_metadata import GoProMetadata, read_gopro_metadata
-
-    meta = (GoProMetadata(None, None, None, None, None, None) if video.suffix == ".npz"
-            else read_gopro_metadata(video))
-    return video_start_prior(meta, telemetry.gps_start_utc, camera_utc_offset)
 
 
 def _add_gripper(sub: argparse._SubParsersAction) -> None:

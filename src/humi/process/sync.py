@@ -44,7 +44,7 @@ from scipy.optimize import minimize_scalar
 
 from humi.errors import HumiError
 from humi.geometry import matrix_to_quat, quat_conjugate, quat_multiply, so3_log
-from humi.process.clock_prior import ClockPrior
+from humi.process.clock_prior import ClockPrior, format_time
 
 
 @dataclass
@@ -139,15 +139,6 @@ class SyncResult:
             "prior": None if self.prior is None else self.prior.summary(),
             "note": self.note,
         }
-
-
-def format_time(unix: float) -> str:
-    """A Unix time as readable UTC (for messages naming candidate offsets)."""
-    from datetime import UTC, datetime
-
-    if not 1e8 <= abs(unix) < 1e11:  # a clock from zero, not Unix time
-        return f"{unix:+.3f} s"
-    return datetime.fromtimestamp(unix, UTC).strftime("%Y-%m-%d %H:%M:%S.%f")[:-3] + " UTC"
 
 
 def tracker_angular_velocity(
