@@ -122,3 +122,32 @@ def test_bad_input_ends_with_one_clear_line(tmp_path, make_input, message):
     assert lines[0].startswith("humi: error:") and message in lines[0]
     assert "Traceback" not in proc.stderr
     assert not out.exists()
+
+
+def test_retarget_a_session_gives_one_motion_per_accepted_episode(tmp_path):
+    """The offline-IK step for a recorded session: each complete, accepted episode becomes a
+    motion in the robot's keypoint convention (pelvis height scaled by the calibration)."""
+    from humi.capture.session import Session
+    from humi.capture.sources import session_targets
+    from tests.conftest import REPO
+
+    sample = REPO / "data" / "sample" / "session"
+    proc = run_cli("retarget", sample, "--out", tmp_path / "one.npz")
+    assert proc.returncode == 2 and "give --out a folder" in proc.stderr
+    assert not (tmp_path / "one.npz").exists()
+    proc = run_cli("retarget", sample, "--out", tmp_path / "motions", "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    session = Session.open(sample)
+    kept = [e for e in session.episodes if e.complete and e.accepted is not False]
+    files = sorted((tmp_path / "motions").glob("episode_*.npz"))
+    assert [f.stem for f in files] == [f"episode_{e.index:04d}" for e in kept]
+    scale = session.meta["calibration"]["pelvis_height_scale"]
+    for f, episode in zip(files, kept, strict=True):
+        assert (f.parent / f"{f.stem}.report.json").is_file()
+        motion = Motion.load(f)
+        assert motion.fps == 50.0
+        first = session.streams[next(iter(session.streams))].time
+        times = first[first >= episode.start][0] + np.arange(len(motion.joint_pos)) / motion.fps
+        expected = session_targets(session, times).in_robot_convention(scale).pos
+        error = np.linalg.norm(motion.keypoint_pos_w - expected, axis=-1)
+        assert np.percentile(error, 99) < 0.01, f.name

@@ -12,7 +12,7 @@ from pathlib import Path
 
 from humi import __version__
 from humi.capture import commands as capture_commands
-from humi.cliutil import output_file, positive_float, rate_hz
+from humi.cliutil import output_dir, output_file, positive_float, rate_hz
 from humi.deploy import commands as deploy_commands
 from humi.errors import HumiError
 from humi.highlevel import commands as highlevel_commands
@@ -36,15 +36,19 @@ def _add_retarget(sub: argparse._SubParsersAction) -> None:
         ),
         epilog="example: humi retarget walk.bvh --out walk_motion.npz --report walk.json",
     )
-    p.add_argument("input", type=Path, metavar="INPUT", help=".bvh or keypoint .npz file")
+    p.add_argument("input", type=Path, metavar="INPUT",
+                   help=".bvh or keypoint .npz file, or a calibrated session folder")
     p.add_argument(
-        "--out", type=Path, required=True, metavar="OUT.npz", help="motion file to write"
+        "--out", type=Path, required=True, metavar="OUT.npz|DIR",
+        help="motion file to write; for a session of several episodes a folder "
+        "(DIR/episode_NNNN.npz)",
     )
     p.add_argument(
         "--report",
         type=Path,
         metavar="REPORT.json",
-        help="write the feasibility report (residuals, collisions, limits) as JSON",
+        help="write the feasibility report (residuals, collisions, limits) as JSON (for "
+        "several episodes: beside each motion, episode_NNNN.report.json, instead)",
     )
     p.add_argument(
         "--fps",
@@ -91,13 +95,15 @@ def _add_retarget(sub: argparse._SubParsersAction) -> None:
 
 
 def _run_retarget(args: argparse.Namespace) -> int:
-    from humi.retarget import RetargetConfig, format_summary, retarget, write_report
+    from humi.retarget import RetargetConfig, format_summary, is_session, retarget, write_report
 
     config = RetargetConfig(fps=args.fps, mode=args.mode, pelvis_height_scale=args.pelvis_scale)
     config.ik.collision.enabled = not args.no_collision
     if args.hand_to_tcp is not None:
         config.mocap.hand_to_tcp = args.hand_to_tcp
     config.mocap.metres_per_unit = args.bvh_scale
+    if is_session(args.input):
+        return _retarget_session(args, config)
     if args.out.suffix != ".npz":
         raise HumiError(f"--out must name a .npz file, got {args.out}")
     output_file(args.out, args.input)
@@ -110,6 +116,37 @@ def _run_retarget(args: argparse.Namespace) -> int:
     if not args.quiet:
         print(format_summary(result.report))
         print(f"wrote {args.out}" + (f" and {args.report}" if args.report else ""))
+    return 0
+
+
+def _retarget_session(args: argparse.Namespace, config) -> int:
+    """Each accepted episode of a session to a motion: ``--out FILE`` for one episode,
+    ``--out DIR/episode_NNNN.npz`` for several, each with its summary."""
+    from humi.retarget import format_summary, retarget_targets, session_episodes, write_report
+
+    episodes = session_episodes(args.input)
+    several = len(episodes) > 1
+    if several and args.out.suffix == ".npz":
+        raise HumiError(f"{args.input} has {len(episodes)} episodes: give --out a folder "
+                        "(each becomes FOLDER/episode_NNNN.npz)")
+    if several:
+        output_dir(args.out, args.input)
+        args.out.mkdir(exist_ok=True)
+        outs = [(args.out / f"{name}.npz", args.out / f"{name}.report.json")
+                for name, _, _ in episodes]
+    else:
+        if args.out.suffix != ".npz":
+            raise HumiError(f"--out must name a .npz file for one episode, got {args.out}")
+        outs = [(output_file(args.out, args.input), args.report)]
+    for (name, targets, info), (out, report_path) in zip(episodes, outs, strict=True):
+        result = retarget_targets(targets, info, f"{args.input}#{name}", config,
+                                  progress=not args.quiet and sys.stderr.isatty())
+        result.motion.save(out)
+        if report_path is not None:
+            write_report(result.report, report_path)
+        if not args.quiet:
+            print(format_summary(result.report))
+            print(f"wrote {out}" + (f" and {report_path}" if report_path else ""))
     return 0
 
 

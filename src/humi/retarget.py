@@ -1,14 +1,18 @@
-"""Retargeting: human keypoint motion (BVH or a keypoint-target file) to a G1 motion file.
+"""Retargeting: human keypoint motion (BVH, a keypoint-target file or a recorded session) to
+G1 motion files.
 
 Targets are resampled to the output rate, solved by the whole-body IK (unscaled, only the
 pelvis height scaled by robot over demonstrator standing height) and written as a low-level
-motion file with the keypoint targets, beside a JSON feasibility report.
+motion file with the keypoint targets, beside a JSON feasibility report. A session (a folder
+with ``session.json``, calibrated by ``humi calibrate``) gives one motion per complete,
+not-discarded episode (:func:`session_episodes`): the offline-IK step for recordings that have
+no videos to process.
 """
 
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -66,6 +70,41 @@ def load_targets(
     raise HumiError(f"{path}: unsupported input; give a .bvh file or a keypoint .npz file")
 
 
+def is_session(path: str | Path) -> bool:
+    return (Path(path) / "session.json").is_file()
+
+
+def session_episodes(path: str | Path) -> list[tuple[str, KeypointTargets, dict]]:
+    """``(name, targets, info)`` for each complete, not-discarded episode of a calibrated
+    session: its tracker samples from start to stop, in the keypoint frames (the pelvis height
+    is scaled later, by :func:`retarget_targets`, with the session's scale in ``info``)."""
+    from humi.capture.session import Session
+    from humi.capture.sources import session_targets
+
+    session = Session.open(path)
+    calibration = session.meta.get("calibration", {})
+    if "offsets" not in calibration:
+        raise HumiError(f"{session.path}: not calibrated; run `humi calibrate {session.path}` "
+                        "first (tracker poses are not keypoint frames without it)")
+    first = session.streams[next(iter(session.streams))].time if session.streams else []
+    out = []
+    for e in session.episodes:
+        if not e.complete or e.accepted is False:
+            continue
+        times = np.asarray(first)[(np.asarray(first) >= e.start) & (np.asarray(first) <= e.stop)]
+        if len(times) < 2:
+            continue
+        times = times[np.concatenate([[True], np.diff(times) > 0])]
+        info = {"source": "session", "session": str(session.path), "episode": e.index,
+                "label": e.label, "demonstrator_standing_pelvis_height_m":
+                calibration.get("standing_pelvis_height"),
+                "pelvis_height_scale": calibration.get("pelvis_height_scale")}
+        out.append((f"episode_{e.index:04d}", session_targets(session, times), info))
+    if not out:
+        raise HumiError(f"{session.path}: no complete, accepted episode to retarget")
+    return out
+
+
 def retarget(
     path: str | Path,
     config: RetargetConfig | None = None,
@@ -74,19 +113,33 @@ def retarget(
 ) -> RetargetResult:
     """Retarget one clip; see the module docstring."""
     config = config or RetargetConfig()
+    targets, info = load_targets(path, config.mocap)
+    return retarget_targets(targets, info, str(path), config, robot, progress)
+
+
+def retarget_targets(
+    targets: KeypointTargets,
+    info: dict,
+    name: str,
+    config: RetargetConfig | None = None,
+    robot: G1Robot | None = None,
+    progress: bool = False,
+) -> RetargetResult:
+    """Retarget keypoint targets (``info``: what their source calibrated)."""
+    config = config or RetargetConfig()
     robot = robot or default_robot()
     if config.mode not in ("batch", "streaming"):
         raise HumiError(f"mode must be 'batch' or 'streaming', not {config.mode!r}")
     if not config.fps > 0:
         raise HumiError(f"fps must be positive, got {config.fps}")
-    targets, info = load_targets(path, config.mocap)
+    path = name
     if targets.num_frames < 2:
         raise HumiError(f"{path}: needs at least two frames to retarget")
     scale = config.pelvis_height_scale
     if scale is None:
         standing = info.get("demonstrator_standing_pelvis_height_m")
         scale = robot.standing_pelvis_height / standing if standing else 1.0
-    config.ik.pelvis_height_scale = float(scale)
+    config = replace(config, ik=replace(config.ik, pelvis_height_scale=float(scale)))
     targets = targets.resampled(config.fps)
     solver = WholeBodyIK(robot, config.ik)
     result = (
