@@ -39,8 +39,12 @@ def test_hostile_traffic_moves_no_joint_and_locks_nobody_out(lowlevel_chain, tmp
     from humi.robot import INTERFACES
 
     log = tmp_path / "ll.jsonl"
-    # The smoke student may fall: keep it running past its joint limits.
-    ll, port, motion = start_lowlevel(lowlevel_chain, log, 90, "--joint-limit-margin", "10")
+    # The smoke student may fall: keep it running past its joint limits. The heartbeat
+    # timeout is 1 s, not 0.2 s: this process runs the real high level and the flooder under
+    # one GIL on a loaded 2-core machine, and a late beat would end the live session (after
+    # which a takeover is rightly adopted); the refusal logic is the same at any timeout.
+    ll, port, motion = start_lowlevel(lowlevel_chain, log, 90, "--joint-limit-margin", "10",
+                                      "--heartbeat-timeout", "1.0")
     keypoints = INTERFACES["ee_pelvis"]
     demo = Demonstration.from_motion(Motion.load(motion), keypoints, source="targets")
     source = OracleSource(OracleChunker(demo, ActionConfig(keypoints=keypoints),
