@@ -39,7 +39,6 @@ class Case:
     absent: list[Path] = field(default_factory=list)
     """Paths that must not exist afterwards."""
     code: int = 2
-    timeout: float = 120.0
 
 
 def _digest(path: Path) -> str:
@@ -303,8 +302,7 @@ def test_a_taken_port_is_refused_not_moved(tmp_path):
     with sock:
         for argv in (["preview", "--source", f"bvh:{SAMPLE_WALK}", "--port", str(port)],
                      ["demo", "--out", str(tmp_path / "o"), "--port", str(port)]):
-            case = Case(argv, ("cannot serve", str(port)), absent=[tmp_path / "o"],
-                        timeout=60)
+            case = Case(argv, ("cannot serve", str(port)), absent=[tmp_path / "o"])
             _check(case, _run(case), {})
 
 
@@ -328,11 +326,11 @@ def test_training_and_sim2sim_refuse_motions_for_another_robot(lowlevel_chain, t
               str(_motion(tmp_path / "b", nan=True))], ("joint_pos is not finite from frame 7",)),
         Case(["train", "lowlevel", "--motions", str(_motion(tmp_path / "c", joints=23)),
               "--num-envs", "2", "--max-iterations", "1", "--device", "cpu", "--out",
-              str(tmp_path / "run")], ("23 joints per frame",), timeout=300),
+              str(tmp_path / "run")], ("23 joints per frame",)),
         Case(["train", "lowlevel-student", "--teacher", str(_garbage(tmp_path, "t.pt")),
               "--motions", str(lowlevel_chain["motions"]), "--num-envs", "2",
               "--max-iterations", "1", "--device", "cpu", "--out", str(tmp_path / "s")],
-             ("not a Humi-Tracking-G1 teacher checkpoint",), timeout=300),
+             ("not a Humi-Tracking-G1 teacher checkpoint",)),
     ]
     for case in cases:
         _check(case, _run(case), {})

@@ -12,8 +12,77 @@ from tests.conftest import run_cli
 
 
 def test_gripper_transmission():
+    from humi.robot import GRIPPER_GEAR_RAD_PER_M
+
     t = GripperTransmission(max_width=0.1, closed_angle=0.0, open_angle=1.5)
     assert t.angle(0.05) == 0.75 and t.angle(0.2) == 1.5 and t.angle(-0.01) == 0.0
+    # The default's slope is the one named gear constant.
+    assert GripperTransmission().angle(0.01) == pytest.approx(0.01 * GRIPPER_GEAR_RAD_PER_M)
+
+
+def test_rigid_union_matches_mujoco():
+    """The inertia humi adds to the wrist equals what MuJoCo derives from the same boxes."""
+    import mujoco
+    import numpy as np
+
+    from humi.robot.umi_gripper import box_inertia, rigid_union
+
+    xml = """<mujoco><worldbody><body name="b"><freejoint/>
+      <geom type="box" size="0.06 0.045 0.03" pos="0.12 0 0" mass="0.35"/>
+      <geom type="box" size="0.017 0.036 0.025" pos="0.08 0 0.07" mass="0.23"/>
+      </body></worldbody></mujoco>"""
+    model = mujoco.MjModel.from_xml_string(xml)
+    mass, com, inertia = rigid_union([
+        (0.35, np.array([0.12, 0, 0]), box_inertia(0.35, (0.06, 0.045, 0.03))),
+        (0.23, np.array([0.08, 0, 0.07]), box_inertia(0.23, (0.017, 0.036, 0.025)))])
+    body = model.body("b")
+    assert mass == pytest.approx(float(body.mass[0]))
+    np.testing.assert_allclose(com, body.ipos, atol=1e-12)
+    np.testing.assert_allclose(np.sort(np.linalg.eigvalsh(inertia)), np.sort(body.inertia),
+                               rtol=1e-9)
+
+
+def test_grippers_and_gopros_ride_on_the_wrists_in_training_and_deployment():
+    """Both simulations carry HuMI's grippers with their mass on the wrist-pitch links (the
+    fixed side of the yaw drive), no rubber hands, the stock body list (motion files keep
+    their layout), and the end-effector mass randomisation draws over them."""
+    import mujoco
+    import numpy as np
+
+    from humi.deploy.sim import WRIST_CAMERAS, SimulatedG1
+    from humi.lowlevel.task import humi_g1_spec, humi_tracking_env_cfg
+    from humi.robot import UmiGripperBody, default_robot, mjlab_g1_xml_path, umi_gripper_bodies
+
+    body = UmiGripperBody()
+    added = body.housing_mass + body.camera_mass
+    training = humi_g1_spec().compile()
+    sim = SimulatedG1(list(default_robot().joint_names))
+    stock = mujoco.MjSpec.from_file(str(mjlab_g1_xml_path())).compile()
+    names = [stock.body(i).name for i in range(stock.nbody)]
+    for model, prefix in ((training, ""), (sim.model, "robot/")):
+        assert not any("rubber" in model.mesh(i).name for i in range(model.nmesh))
+        ours = [model.body(i).name.removeprefix(prefix) for i in range(model.nbody)]
+        assert [n for n in ours if n in names] == names and len(ours) - len(names) <= 1
+        for side in ("left", "right"):
+            link = f"{side}_wrist_pitch_link"
+            assert float(model.body(prefix + link).mass[0]) == pytest.approx(
+                float(stock.body(link).mass[0]) + added)
+            gopro = model.geom(f"{prefix}{side}_gopro")
+            assert model.body(int(gopro.bodyid[0])).name == prefix + link
+        pelvis = model.body(f"{prefix}pelvis").id
+        total = model.body_subtreemass[pelvis] - stock.body_subtreemass[stock.body("pelvis").id]
+        assert total == pytest.approx(2 * added, abs=1e-6)
+    # The simulated cameras look out of the GoPros, and opening a gripper moves neither.
+    m, d = sim.model, sim.data
+    mujoco.mj_kinematics(m, d)
+    for name in WRIST_CAMERAS:
+        np.testing.assert_allclose(m.camera(name).pos, body.camera_pos)
+    before = d.geom_xpos[m.geom("robot/left_gopro").id].copy()
+    d.qpos[m.joint("robot/left_wrist_yaw_joint").qposadr[0]] = 1.2
+    mujoco.mj_kinematics(m, d)
+    np.testing.assert_allclose(d.geom_xpos[m.geom("robot/left_gopro").id], before, atol=1e-12)
+    cfg = humi_tracking_env_cfg()
+    assert cfg.events["ee_mass"].params["asset_cfg"].body_names == umi_gripper_bodies()
 
 
 def test_task_registered_with_the_paper_terms():

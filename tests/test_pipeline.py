@@ -11,7 +11,7 @@ import pytest
 
 from humi.datasets import HighLevelDataset, Motion, MotionLibrary
 from humi.process.pipeline import ProcessConfig, process_session
-from tests.conftest import REPO
+from tests.conftest import REPO, run_cli
 
 SAMPLE = REPO / "data/sample/session"
 
@@ -251,18 +251,115 @@ def test_demo_serves_the_preview(tmp_path):
         proc.wait(timeout=30)
 
 
-def test_the_high_level_policy_trains_on_the_processed_dataset(processed, tmp_path):
+@pytest.fixture(scope="module")
+def tiny_highlevel(processed, tmp_path_factory):
+    """A high-level policy trained for two steps on the processed sample (a tiny randomly
+    initialised ViT: no DINOv2 weights here) and its training summary."""
     from humi.highlevel import ActionConfig, PolicyConfig
     from humi.highlevel.train import TrainConfig, train
 
     out, _, _ = processed
+    run = tmp_path_factory.mktemp("highlevel") / "run"
     tiny = dict(img_size=32, patch_size=8, depth=1, embed_dim=32, num_heads=2)
-    config = TrainConfig(dataset=str(out / "highlevel.zarr"), out=str(tmp_path / "run"),
+    config = TrainConfig(dataset=str(out / "highlevel.zarr"), out=str(run),
                          epochs=1, batch_size=8, num_workers=0, device="cpu", max_steps=2,
                          policy=PolicyConfig(backbone="vit_tiny_patch16_224", random_init=True,
                                              backbone_kwargs=tiny, image_size=32,
                                              down_dims=(32, 64, 128)),
                          actions=ActionConfig())
-    summary = train(config, progress=False)
+    return run / "checkpoints" / "latest.pt", train(config, progress=False)
+
+
+def test_the_high_level_policy_trains_on_the_processed_dataset(tiny_highlevel):
+    checkpoint, summary = tiny_highlevel
     assert summary["steps"] == 2 and len(summary["val_episodes"]) == 0
-    assert (tmp_path / "run" / "checkpoints" / "latest.pt").exists()
+    assert checkpoint.exists()
+
+
+def test_the_learned_hierarchy_runs_closed_loop_in_simulation(processed, tiny_highlevel,
+                                                              lowlevel_chain):
+    """humi process -> train highlevel -> eval hierarchy --highlevel: the learned policy on
+    wrist cameras rendered from the simulated robot (offscreen Mesa) commands the student
+    through the real low-level node, in lock step."""
+    out, result, _ = processed
+    episode = out / "motions" / result.kept[0]["motion"]
+    proc = run_cli("eval", "hierarchy", "--policy", str(lowlevel_chain["policy"]),
+                   "--highlevel", str(tiny_highlevel[0]), "--episodes", str(episode),
+                   "--seconds", "2", "--reference", "target", "--device", "cpu", "--json")
+    report = json.loads(proc.stdout)
+    assert report["highlevel"] == str(tiny_highlevel[0]) and report["episodes"] == 1
+    (run,) = report["runs"]
+    assert run["reference"] == "target" and run["chunks_published"] == 10
+    (ep,) = run["episodes"]
+    assert ep["chunks_published"] == 10 and ep["chunk_ms_mean"] > 0
+    for key in ("success", "run_fraction", "fell_at_s", "hold_at_s", "pelvis_drift_mm",
+                "command_tracking_mean_mm", "rejected_messages"):
+        assert key in ep
+    # An untrained policy's chunks may be refused by the node's reach check; what ran or was
+    # refused is reported, and a refused resume is no success.
+    assert 0.0 <= ep["run_fraction"] <= 1.0
+    if ep["run_fraction"] == 0.0:
+        assert not ep["success"] and ep["rejected_messages"] > 0
+
+
+def test_the_seams_agree_from_process_to_deployment(processed, tiny_highlevel, lowlevel_chain):
+    """The contract at each seam, on the real pieces: the policy deployed gets the keypoint
+    convention, the camera view and the joint-history spacing it was trained on."""
+    from humi.deploy.controller import LowLevelController, RobotState
+    from humi.deploy.evaluate import policy_source
+    from humi.deploy.policy import OnnxPolicy
+    from humi.deploy.sim import WRIST_CAMERAS, SimulatedG1
+    from humi.highlevel.inference import Policy
+    from humi.process.camera import PinholeView
+
+    out, result, _ = processed
+    ds = HighLevelDataset(out / "highlevel.zarr")
+    policy = Policy.load(tiny_highlevel[0], device="cpu")
+    # Keypoints: the checkpoint carries the dataset's convention (the robot's, pelvis scaled,
+    # which the motion files share: test_the_high_and_low_level_datasets_...), and the
+    # deployment passes its chunks on unconverted.
+    assert policy.keypoints_convention == ds.group.attrs["keypoints_convention"]
+    # Images: the view the dataset was rectified to.
+    image = ds.group.attrs["image"]
+    assert policy.image_view == PinholeView(image["size"], image["fov_deg"])
+    onnx = OnnxPolicy(lowlevel_chain["policy"])
+    controller = LowLevelController(onnx)
+    sim = SimulatedG1(onnx.metadata["joint_names"], onnx.metadata["joint_stiffness"],
+                      onnx.metadata["joint_damping"])
+    source = policy_source(policy, sim, controller)
+    seen_obs = []
+    predict = policy.predict
+    policy.predict = lambda obs: (seen_obs.append(obs), predict(obs))[1]
+    # The robot's 50 Hz state stream, moving as the episode's robot motion does (the sim
+    # posed from each state, so the cameras render the moving robot), fed to the source as
+    # the high-level node feeds it; a chunk every 0.2 s.
+    motion = Motion.load(out / "motions" / result.kept[0]["motion"])
+    states = []
+    for i in range(50):
+        state = RobotState(time=100.0 + i / motion.fps, joint_pos=motion.joint_pos[i],
+                           joint_vel=motion.joint_vel[i], imu_lin_vel=np.zeros(3),
+                           imu_ang_vel=np.zeros(3), base_pos=motion.body_pos_w[i, 0],
+                           base_quat=motion.body_quat_w[i, 0])
+        states.append(state)
+        sim.set_pose(state)
+        source.observe(state)
+        if i % 10 == 0:
+            source.chunk(state.time, state)
+    assert len(seen_obs) == 5
+    times = np.array([s.time for s in states])
+    joints = np.stack([s.joint_pos for s in states])
+    frame = ds.episode(0, "camera0_rgb")[0]
+    for name in WRIST_CAMERAS:
+        assert sim.model.camera(name).fovy[0] == image["fov_deg"]
+    dt = 1.0 / ds.fps  # the training's history spacing
+    for obs in seen_obs:
+        for key in ("camera0_rgb", "camera1_rgb"):
+            assert obs[key].shape == frame.shape and obs[key].dtype == frame.dtype
+        # History: three steps 0.05 s apart from the 50 Hz stream, not one state repeated.
+        history = obs["joint_pos"]
+        assert history.shape == (policy.policy_config.proprio_horizon, 29)
+        wanted = obs["time"] - np.arange(len(history) - 1, -1, -1) * dt
+        expected = np.stack([np.interp(wanted, times, joints[:, j]) for j in range(29)], 1)
+        np.testing.assert_allclose(history, expected, atol=1e-9)
+        if obs["time"] >= times[0] + 0.1:
+            assert np.abs(np.diff(history, axis=0)).max() > 1e-4

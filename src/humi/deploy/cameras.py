@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+from collections.abc import Callable
 
 import numpy as np
 
@@ -13,8 +14,6 @@ from humi.process.camera import (
     PinholeView,
     default_intrinsics,
 )
-
-IMAGE_SIZE = PinholeView().size
 
 
 def prepare_frame(rectify: PinholeRectifier, bgr: np.ndarray) -> np.ndarray:
@@ -121,21 +120,34 @@ class RecordedCameras:
 
 
 class SimCameras:
-    """The simulated robot's wrist cameras, for the high-level node in simulation: a local
-    mirror of the plain-MuJoCo G1 posed from the robot state the node receives, rendered
-    from the two wrist cameras (no images cross the network). Needs OpenGL."""
+    """The simulated robot's wrist cameras (:class:`humi.deploy.sim.SimulatedG1`), rendered
+    in the training data's pinhole view (size and field of view), so the policy sees what
+    ``humi process`` gave it. Needs OpenGL (``MUJOCO_GL=egl`` or ``osmesa``).
 
-    def __init__(self, latest_state) -> None:
-        """``latest_state()``: the newest robot state (the high-level node's)."""
+    In lock step (``humi eval hierarchy --highlevel``) they render the simulation that runs
+    the robot; beside a running robot (``humi deploy highlevel --cameras sim``) they render a
+    local mirror posed from the newest robot state (:meth:`mirror`): no images cross the
+    network."""
+
+    def __init__(self, sim, view: PinholeView | None = None,
+                 latest_state: Callable[[], object] | None = None) -> None:
+        self.sim = sim
+        self.view = view or PinholeView()
+        self.latest_state = latest_state
+
+    @classmethod
+    def mirror(cls, latest_state: Callable[[], object], view: PinholeView | None = None
+               ) -> SimCameras:
+        """A mirror G1 posed from ``latest_state()`` (the high-level node's newest state)."""
         from humi.deploy.sim import SimulatedG1
         from humi.robot import default_robot
 
-        self.latest_state = latest_state
-        self.sim = SimulatedG1(list(default_robot().joint_names))
+        return cls(SimulatedG1(list(default_robot().joint_names)), view, latest_state)
 
     def read(self, t: float | None = None) -> list[np.ndarray]:
-        state = self.latest_state()
-        if state is None:
-            raise HumiError("no robot state yet to render the simulated cameras from")
-        self.sim.set_pose(state)
-        return self.sim.wrist_images(IMAGE_SIZE)
+        if self.latest_state is not None:
+            state = self.latest_state()
+            if state is None:
+                raise HumiError("no robot state yet to render the simulated cameras from")
+            self.sim.set_pose(state)
+        return self.sim.wrist_images(self.view.size, self.view.fov_deg)

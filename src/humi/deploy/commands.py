@@ -125,8 +125,11 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
 def add_eval(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "hierarchy",
-        help="the oracle hierarchy over recorded episodes in simulation, with the ablations",
-        description="Each episode's demonstrator keypoints replayed as 5 Hz chunks to the "
+        help="the hierarchy (oracle or learned high level) over recorded episodes in "
+        "simulation, with the ablations",
+        description="Each episode's demonstrator keypoints replayed as 5 Hz chunks (or, with "
+        "--highlevel, the trained policy's chunks from the simulated wrist cameras; needs "
+        "offscreen OpenGL, e.g. Mesa's EGL) to the "
         "low-level node (safety included) on the plain-MuJoCo G1, in lock step. For each "
         "policy (its metadata says relative or absolute blind keypoints) and each chunk "
         "reference (target: the previous chunk's schedule; executed: the robot's pose): "
@@ -139,8 +142,13 @@ def add_eval(sub: argparse._SubParsersAction) -> None:
                    "blind keypoints)")
     p.add_argument("--episodes", type=Path, required=True, metavar="DIR",
                    help="humi process's dataset (or its motions/), or one motion file")
+    p.add_argument("--highlevel", type=Path, default=None, metavar="CHECKPOINT",
+                   help="a `humi train highlevel` checkpoint: its chunks, from the simulated "
+                   "wrist cameras, instead of the oracle's")
+    p.add_argument("--device", default="auto", help="--highlevel's device: auto, cpu, cuda")
     p.add_argument("--reference", choices=("target", "executed", "both"), default="both")
-    p.add_argument("--max-seconds", type=positive_float, default=None)
+    p.add_argument("--seconds", "--max-seconds", dest="max_seconds", type=positive_float,
+                   default=None, metavar="S", help="at most this long per episode")
     p.add_argument("--blind-drift", type=finite_float, default=-0.02, metavar="M_PER_S",
                    help="vertical drift of the oracle's blind keypoints (default -0.02 m/s)")
     p.add_argument("--json", action="store_true")
@@ -296,17 +304,17 @@ def _run_highlevel(args: argparse.Namespace) -> int:
         from humi.deploy.highlevel_node import PolicySource
         from humi.highlevel.inference import Policy
 
+        policy = Policy.load(args.checkpoint)
         if args.cameras == "sim":
-            cameras = SimCameras(lambda: node.state)
+            cameras = SimCameras.mirror(lambda: node.state, policy.image_view)
         else:
             try:
                 indices = [int(i) for i in args.cameras.split(",")]
             except ValueError:
                 raise HumiError(f"--cameras {args.cameras!r}: two device indices or sim"
                                 ) from None
-            cameras = UvcCameras(indices)
-        source = PolicySource(Policy.load(args.checkpoint), cameras,
-                              reference=args.reference)
+            cameras = UvcCameras(indices, view=policy.image_view)
+        source = PolicySource(policy, cameras, reference=args.reference)
     keys = None
     if args.keys is not None:
         from humi.deploy.keys import WorkstationKeys
@@ -336,11 +344,16 @@ def _run_eval(args: argparse.Namespace) -> int:
     with contextlib.redirect_stdout(sys.stderr):
         result = evaluate_hierarchy(args.policy, args.episodes, references,
                                     max_seconds=args.max_seconds,
-                                    blind_drift=(0.0, 0.0, args.blind_drift))
+                                    blind_drift=(0.0, 0.0, args.blind_drift),
+                                    highlevel=args.highlevel, device=args.device)
     if args.json:
         print(json.dumps(result, indent=2))
         return 0
-    print(f"{result['episodes']} episode(s), blind drift {args.blind_drift} m/s")
+    if args.highlevel is None:
+        print(f"{result['episodes']} episode(s), oracle, blind drift {args.blind_drift} m/s")
+    else:
+        print(f"{result['episodes']} episode(s), high level {args.highlevel} on the "
+              "simulated wrist cameras")
     print(f"{'blind':>9} {'reference':>9} {'success':>8} {'TCP mm':>8} {'p95':>7} "
           f"{'jump mm':>8} {'reversals':>10} {'jerk':>9} {'drift mm':>9}")
     for r in result["runs"]:
@@ -349,4 +362,7 @@ def _run_eval(args: argparse.Namespace) -> int:
               f"{figure(r['boundary_jump_mean_mm']):>8} "
               f"{r['direction_reversals']:>4}/{r['boundaries_while_moving']:<5} "
               f"{figure(r['boundary_peak_jerk_m_s3'], '.0f'):>9} {figure(r['pelvis_drift_mm']):>9}")
+        if args.highlevel is not None:
+            print(f"{'':>19} chunks {r['chunks_published']}, student tracks them to "
+                  f"{figure(r['command_tracking_mean_mm'])} mm")
     return 0

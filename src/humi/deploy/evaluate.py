@@ -1,11 +1,16 @@
-"""``humi eval hierarchy``: the oracle hierarchy over recorded episodes in simulation, and
-the paper's two interface ablations.
+"""``humi eval hierarchy``: the hierarchy over recorded episodes in simulation (the oracle
+or the learned high level), and the paper's two interface ablations.
 
 Every episode (a ``humi process`` motion file: the demonstrator's calibrated keypoints, the
 gripper widths, the IK's robot motion for the start pose) runs through the deployment
-pieces in lock step with simulated time: the oracle high level publishes the demonstrator's
-keypoints as 5 Hz chunks (encoded, sent and checked as protocol messages), the low-level
-node (safety included) runs the student at 50 Hz on the plain-MuJoCo G1.
+pieces in lock step with simulated time: a high level publishes 5 Hz chunks (encoded, sent
+and checked as protocol messages) to the low-level node (safety included), which runs the
+student at 50 Hz on the plain-MuJoCo G1 with HuMI's grippers. The high level is the oracle
+(the demonstrator's keypoints replayed) or, with ``--highlevel``, the trained policy on the
+two wrist cameras rendered from that simulated robot (offscreen OpenGL: Mesa's EGL or
+OSMesa on a CPU), its joint history sampled at 20 Hz from every 50 Hz state, exactly as
+``humi deploy highlevel`` feeds it. Lock step means inference time does not delay the
+chunk (it is reported, ``chunk_ms_mean``).
 
 Per policy (its metadata says whether it tracks the blind keypoints relative within the
 chunk or absolute in the world) and per chunk reference (``target``: the previous chunk's
@@ -17,7 +22,10 @@ scheduled target, the paper's; ``executed``: the robot's executed pose, the abla
   direction reversals (the step across the boundary against the motion just
   before it), and the peak jerk within 0.1 s of a boundary (third differences, m/s³);
 * pelvis drift: the pelvis's horizontal distance from the demonstrator's at the end (mm);
-* success: no fall (:func:`fell`) and no safety hold.
+* success: the robot ran from the resume to the end (``run_fraction``: the share of steps
+  it ran), with no fall (:func:`fell`) and no safety hold;
+* chunks published, and how closely the student tracked what they commanded (gripper TCP
+  against the commanded trajectory, mean and p95 mm).
 
 ``blind_drift`` (m/s) makes the oracle's blind keypoints wander as an open-loop policy's do
 (the paper saw the pelvis height drift over 5 cm): that is what separates relative from
@@ -28,14 +36,19 @@ from __future__ import annotations
 
 import contextlib
 import sys
+import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from humi.errors import HumiError
 from humi.geometry import quat_distance, quat_rotate
 from humi.stats import mean_p95
+
+if TYPE_CHECKING:
+    from humi.deploy.highlevel_node import ChunkSource
 
 FALL_HEIGHT_M = 0.25
 FALL_TILT_RAD = 0.8
@@ -94,16 +107,37 @@ def boundary_metrics(targets: np.ndarray, chunk_ids: np.ndarray, dt: float) -> d
             "boundary_peak_jerk_m_s3": float(np.max(peak)) if peak else 0.0}
 
 
+def policy_source(policy, sim, controller, reference: str = "target"):
+    """The learned high level in lock step: :class:`~humi.deploy.highlevel_node.PolicySource`
+    on the wrist cameras of the simulation that runs the robot, rendered in the training
+    data's view (:class:`~humi.deploy.cameras.SimCameras`)."""
+    from humi.deploy.cameras import SimCameras
+    from humi.deploy.highlevel_node import PolicySource
+
+    keypoints = tuple(policy.action_config.keypoints)
+    if keypoints != tuple(controller.config.keypoints):
+        raise HumiError(f"the high level commands {list(keypoints)}, the low-level policy "
+                        f"tracks {list(controller.config.keypoints)}: train both on one "
+                        "interface")
+    return PolicySource(policy, SimCameras(sim, policy.image_view), controller.kinematics,
+                        reference=reference)
+
+
 def run_episode(controller, sim, motion, reference: str = "target",
                 max_seconds: float | None = None,
                 blind_drift: tuple[float, float, float] = (0.0, 0.0, 0.0),
                 chunk_hz: float = 5.0, keypoints_from: str = "targets",
-                frame_sink: Callable[[np.ndarray | None], None] | None = None) -> dict:
-    """One episode through the oracle and the low-level node, in lock step.
+                frame_sink: Callable[[np.ndarray | None], None] | None = None,
+                source: ChunkSource | None = None) -> dict:
+    """One episode through a high level and the low-level node, in lock step.
 
-    ``keypoints_from``: the demonstrator's ``targets`` (what a high-level policy predicts)
-    or the motion's ``reference`` robot keypoints (training's command: the sim-to-sim check).
-    ``frame_sink`` gets a rendered frame (or None without OpenGL) every control step.
+    ``source``: the chunks' source, fed every robot state as the high-level node feeds it
+    (default: the oracle, the motion's keypoints replayed; :func:`policy_source` for the
+    learned policy). ``keypoints_from`` (the oracle's): the demonstrator's ``targets`` (what
+    a high-level policy predicts) or the motion's ``reference`` robot keypoints (training's
+    command: the sim-to-sim check). ``frame_sink`` gets a rendered frame (or None without
+    OpenGL) every control step. The episode starts in the motion's first pose; errors are
+    measured against the demonstrator's keypoints.
     """
     from humi.deploy.backends import SimBackend
     from humi.deploy.highlevel_node import OracleSource
@@ -115,9 +149,10 @@ def run_episode(controller, sim, motion, reference: str = "target",
     keypoints = controller.config.keypoints
     demo = Demonstration.from_motion(motion, tuple(dict.fromkeys((*keypoints, "pelvis"))),
                                      source=keypoints_from)
-    chunker = OracleChunker(demo, ActionConfig(keypoints=keypoints), reference=reference,
-                            blind_drift=blind_drift)
-    source = OracleSource(chunker, controller.kinematics)
+    if source is None:
+        chunker = OracleChunker(demo, ActionConfig(keypoints=keypoints), reference=reference,
+                                blind_drift=blind_drift)
+        source = OracleSource(chunker, controller.kinematics)
     backend = SimBackend(sim, motion.joint_pos[0], motion.body_pos_w[0, 0],
                          motion.body_quat_w[0, 0])
     node = LowLevelNode(controller, backend)
@@ -129,17 +164,22 @@ def run_episode(controller, sim, motion, reference: str = "target",
     grippers = [i for i, k in enumerate(keypoints) if k.endswith("gripper")]
     demo_g = [demo.keypoints.index(keypoints[i]) for i in grippers]
     pelvis = demo.keypoints.index("pelvis")
-    targets, chunk_ids, errors, rot_errors = [], [], [], []
+    targets, chunk_ids, errors, rot_errors, tracking = [], [], [], [], []
+    steps_run = 0
+    chunk_ms: list[float] = []
     fell_at, held_at = None, None
     for step in range(round(duration / dt)):
         t = step * dt
         state = backend.read(t)
+        source.observe(state)
         seq += 1
         node.receive(encode(Heartbeat(seq, t, session=session)), t)
         if step % every == 0:
             seq += 1
-            node.receive(encode(ChunkMessage(seq, t, source.chunk(t, state), session=session)),
-                         t)
+            started = time.perf_counter()
+            chunk = source.chunk(t, state)
+            chunk_ms.append(1000 * (time.perf_counter() - started))
+            node.receive(encode(ChunkMessage(seq, t, chunk, session=session)), t)
         if step == 1:  # the node has a state, a chunk and a heartbeat: resume
             seq += 1
             node.receive(encode(Command(seq, t, "resume", session=session)), t)
@@ -148,11 +188,13 @@ def run_episode(controller, sim, motion, reference: str = "target",
             fell_at = t
             break
         if node.mode == "run":
+            steps_run += 1
             pos, quat = controller.kinematics.poses(state)
             errors.append(np.linalg.norm(pos[grippers] - demo_pos[0, demo_g], axis=-1))
             rot_errors.append(quat_distance(quat[grippers], demo_quat[0, demo_g]))
             commanded, _ = node.chunk.at(t)
             targets.append(commanded[0, grippers])
+            tracking.append(np.linalg.norm(pos[grippers] - commanded[0, grippers], axis=-1))
             chunk_ids.append(id(node.chunk))
         node.tick(t)
         if frame_sink is not None:
@@ -163,12 +205,20 @@ def run_episode(controller, sim, motion, reference: str = "target",
     r = np.concatenate(rot_errors) if rot_errors else np.full(1, np.nan)
     final = backend.read(duration)
     demo_end, _, _ = demo.sample([min(sim.time, demo.duration)])
-    result = {"seconds": duration, "success": fell_at is None and held_at is None,
+    steps = max(1, round(duration / dt))
+    result = {"seconds": duration, "run_fraction": steps_run / steps,
+              # Success: the robot ran (its resume was accepted) to the end, never fell, never
+              # held; a high level whose chunks the node refuses has not succeeded.
+              "success": fell_at is None and held_at is None and node.mode == "run",
+              "mode_at_end": node.mode,
               "fell_at_s": fell_at, "hold_at_s": held_at, "hold_reason": node.reason or None,
               "ee_errors_m": e, "ee_rot_errors_rad": r,
               "pelvis_drift_mm": float(1000 * np.linalg.norm(
                   final.base_pos[:2] - demo_end[0, pelvis, :2])),
-              "rejected_messages": node.rejected}
+              "rejected_messages": node.rejected, "chunks_published": len(chunk_ms),
+              "chunk_ms_mean": float(np.mean(chunk_ms)) if chunk_ms else None,
+              **mean_p95(np.concatenate(tracking) if tracking else np.zeros(0),
+                         "command_tracking", "mm", 1000.0)}
     if len(targets) > 3:
         result.update(boundary_metrics(np.asarray(targets), np.asarray(chunk_ids), dt))
     return result
@@ -177,8 +227,11 @@ def run_episode(controller, sim, motion, reference: str = "target",
 def evaluate_hierarchy(policies: list[str | Path], episodes: str | Path,
                        references: tuple[str, ...] = ("target", "executed"),
                        max_seconds: float | None = None,
-                       blind_drift: tuple[float, float, float] = (0.0, 0.0, -0.02)) -> dict:
-    """Every policy x reference over every episode; see the module docstring."""
+                       blind_drift: tuple[float, float, float] = (0.0, 0.0, -0.02),
+                       highlevel: str | Path | None = None, device: str = "auto") -> dict:
+    """Every policy x reference over every episode; see the module docstring. With
+    ``highlevel`` (a ``humi train highlevel`` checkpoint) the chunks come from that policy on
+    the simulated wrist cameras (:func:`policy_source`) instead of the oracle."""
     from tqdm import tqdm
 
     from humi.datasets import Motion
@@ -188,6 +241,11 @@ def evaluate_hierarchy(policies: list[str | Path], episodes: str | Path,
 
     files = episode_files(Path(episodes))
     motions = [(f.stem, Motion.load(f)) for f in files]
+    learned = None
+    if highlevel is not None:
+        from humi.highlevel.inference import Policy
+
+        learned = Policy.load(highlevel, device=device)
     runs = []
     for path in policies:
         policy = OnnxPolicy(path)
@@ -196,11 +254,17 @@ def evaluate_hierarchy(policies: list[str | Path], episodes: str | Path,
         with contextlib.redirect_stdout(sys.stderr):
             sim = SimulatedG1(meta["joint_names"], meta["joint_stiffness"],
                               meta["joint_damping"])
+        if learned is not None:
+            policy_source(learned, sim, controller)  # a mismatched interface fails here
+            sim.wrist_images(learned.image_view.size, learned.image_view.fov_deg)  # GL?
         for reference in references:
             per_episode = []
             for name, motion in tqdm(motions, desc=f"{Path(path).name} {reference}",
                                      unit="episode", disable=not sys.stderr.isatty()):
-                r = run_episode(controller, sim, motion, reference, max_seconds, blind_drift)
+                source = (None if learned is None
+                          else policy_source(learned, sim, controller, reference))
+                r = run_episode(controller, sim, motion, reference, max_seconds, blind_drift,
+                                source=source)
                 per_episode.append({"episode": name, **r})
             for r in per_episode:
                 r.pop("ee_rot_errors_rad")
@@ -208,6 +272,9 @@ def evaluate_hierarchy(policies: list[str | Path], episodes: str | Path,
             errors = errors[np.isfinite(errors)]
             summary = {"policy": str(path), "blind": controller.config.blind_mode,
                        "reference": reference,
+                       "highlevel": "oracle" if highlevel is None else str(highlevel),
+                       "chunks_published": int(sum(r["chunks_published"]
+                                                   for r in per_episode)),
                        "success_rate": float(np.mean([r["success"] for r in per_episode])),
                        **mean_p95(errors, "ee_position", "mm", 1000.0),
                        "pelvis_drift_mm": float(np.mean([r["pelvis_drift_mm"]
@@ -220,6 +287,11 @@ def evaluate_hierarchy(policies: list[str | Path], episodes: str | Path,
                                                      for r in per_episode))
             summary["boundaries_while_moving"] = int(sum(r.get("boundaries_while_moving", 0)
                                                          for r in per_episode))
+            tracked = [r["command_tracking_mean_mm"] for r in per_episode
+                       if r["command_tracking_mean_mm"] is not None]
+            summary["command_tracking_mean_mm"] = float(np.mean(tracked)) if tracked else None
             summary["episodes"] = per_episode
             runs.append(summary)
-    return {"episodes": len(motions), "blind_drift_m_s": list(blind_drift), "runs": runs}
+    return {"episodes": len(motions), "highlevel": "oracle" if highlevel is None
+            else str(highlevel), "blind_drift_m_s": list(blind_drift) if highlevel is None
+            else None, "runs": runs}

@@ -11,6 +11,7 @@ One control step holds the targets for ``decimation`` physics steps (4: 50 Hz co
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import sys
 
@@ -20,21 +21,20 @@ import numpy as np
 from humi.deploy.controller import RobotState
 from humi.errors import HumiError
 from humi.process.camera import PinholeView
+from humi.robot import UmiGripperBody
 
 PREFIX = "robot/"
 WRIST_CAMERAS = ("left_wrist_camera", "right_wrist_camera")
-WRIST_CAMERA_POS = (0.08, 0.0, 0.07)
-"""The GoPro on the gripper, in the wrist-pitch link: behind and above the fingers, looking
-along the gripper (+x), as UMI mounts it. An estimate; the fingers themselves are not in the
-model."""
+WRIST_CAMERA_POS = UmiGripperBody().camera_pos
+"""The GoPro on the gripper, in the wrist-pitch link (:class:`humi.robot.UmiGripperBody`)."""
 WRIST_CAMERA_FOVY = PinholeView().fov_deg
 """Vertical field of view, deg: the dataset's pinhole view (humi.process.camera.PinholeView),
 so the simulated cameras show what the processed frames show."""
 
 
 def compile_task_model() -> tuple[mujoco.MjModel, int]:
-    """The training scene (one robot on flat ground) as a CPU ``MjModel`` with the two
-    wrist cameras, and the decimation."""
+    """The training scene (one robot with HuMI's grippers on flat ground) as a CPU
+    ``MjModel`` with the two wrist cameras, and the decimation."""
     from mjlab.scene import Scene
 
     from humi.lowlevel.task import humi_tracking_env_cfg
@@ -126,19 +126,39 @@ class SimulatedG1:
         d.qpos[self.qpos_adr] = state.joint_pos
         mujoco.mj_kinematics(self.model, d)
 
-    def wrist_images(self, size: int = 224) -> list[np.ndarray]:
-        """The two wrist cameras' RGB frames (``size`` square); needs an OpenGL backend."""
-        if getattr(self, "_camera_renderer", None) is None:
+    def wrist_images(self, size: int = 224, fov_deg: float = WRIST_CAMERA_FOVY
+                     ) -> list[np.ndarray]:
+        """The two wrist cameras' RGB frames, ``size`` square across ``fov_deg``; needs an
+        OpenGL backend."""
+        renderer = getattr(self, "_camera_renderer", None)
+        if renderer is None or renderer.height != size:
+            if renderer is not None:
+                renderer.close()
             try:
                 self._camera_renderer = mujoco.Renderer(self.model, size, size)
             except Exception as exc:  # no EGL/OSMesa/GLFW
+                self._camera_renderer = None
                 raise HumiError(f"the simulated wrist cameras need an OpenGL backend (set "
                                 f"MUJOCO_GL=egl or osmesa): {exc}") from None
+            atexit.register(self.close)  # before the GL library's own exit handler
         out = []
         for name in WRIST_CAMERAS:
+            self.model.camera(name).fovy[0] = fov_deg
             self._camera_renderer.update_scene(self.data, camera=name)
+            # No shadow maps or reflections: on a CPU (Mesa) they cost 6x the frame, and the
+            # policy's view does not depend on them.
+            self._camera_renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
+            self._camera_renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
             out.append(self._camera_renderer.render().copy())
         return out
+
+    def close(self) -> None:
+        """Release the renderers (also done at exit, while the GL library still runs)."""
+        for name in ("_camera_renderer", "_renderer"):
+            renderer = getattr(self, name, None)
+            if renderer:
+                renderer.close()
+            setattr(self, name, None if renderer is not False else False)
 
     def render(self, width: int = 640, height: int = 480) -> np.ndarray | None:
         """An RGB frame following the pelvis, or None where no GL backend works."""
@@ -152,6 +172,7 @@ class SimulatedG1:
                       file=sys.stderr)
                 self._renderer = False
                 return None
+            atexit.register(self.close)
             self._camera = mujoco.MjvCamera()
             self._camera.distance, self._camera.elevation, self._camera.azimuth = 3.0, -15, 135
         self._camera.lookat[:] = self.data.xpos[self.pelvis]

@@ -22,6 +22,7 @@ from humi.highlevel.actions import ActionConfig, Chunk, chunk_times, decode_chun
 from humi.highlevel.data import LOWER_BODY, Normalizer
 from humi.highlevel.policy import FlowMatchingPolicy, PolicyConfig
 from humi.highlevel.train import configs_from_state, load_checkpoint, prepare_images
+from humi.process.camera import PinholeView
 from humi.stats import mean_p95
 
 
@@ -36,6 +37,10 @@ class Policy:
         self.action_norm, self.proprio_norm = action_norm, proprio_norm
         self.device, self.dtype = device, dtype
         self.val_episodes: list[int] = []
+        self.image_view = PinholeView()
+        """The training data's camera view: what the deployment's cameras must deliver."""
+        self.keypoints_convention: dict | None = None
+        """The training data's keypoint convention (``highlevel.zarr``'s attribute)."""
 
     @classmethod
     def load(cls, checkpoint: str | Path, device: str = "auto", bf16: bool = False,
@@ -50,6 +55,13 @@ class Policy:
                      Normalizer.from_state(state["action_norm"]),
                      Normalizer.from_state(state["proprio_norm"]), dev, dtype)
         policy.val_episodes = list(state.get("val_episodes", []))
+        view = state.get("image_view") or {}
+        if view.get("model", "pinhole") != "pinhole":
+            raise HumiError(f"{checkpoint}: trained on {view.get('model')} images; the "
+                            "deployment's cameras deliver the pinhole view")
+        policy.image_view = PinholeView(int(view.get("size", 224)),
+                                        float(view.get("fov_deg", 90.0)))
+        policy.keypoints_convention = state.get("keypoints_convention")
         return policy
 
     def _inputs(self, obs: list[dict]) -> tuple[torch.Tensor, torch.Tensor]:

@@ -172,6 +172,10 @@ def train(config: TrainConfig, progress: bool = True) -> dict:
         action_norm, proprio_norm = fitted.action_norm, fitted.proprio_norm
     dataset = PolicyDataset(config.dataset, config.actions, train_eps,
                             config.policy.proprio_horizon, action_norm, proprio_norm)
+    # What the deployment must reproduce of the data: the cameras' view, the keypoints' frame.
+    attrs = dataset.data.group.attrs
+    image_view = dict(attrs.get("image", {}))
+    keypoints_convention = attrs.get("keypoints_convention")
     pconf = config.policy
     pconf.action_dim, pconf.horizon = config.actions.dim, config.actions.horizon
     if resume_state is not None:  # its weights come from the checkpoint
@@ -225,7 +229,8 @@ def train(config: TrainConfig, progress: bool = True) -> dict:
                 "ema": ema.model.state_dict(), "ema_step": ema.step,
                 "optimizer": optimizer.state_dict(), "epoch": epoch, "step": step,
                 "train_episodes": train_eps, "val_episodes": val_eps,
-                "dataset": str(config.dataset), "backbone_origin": origin}
+                "dataset": str(config.dataset), "backbone_origin": origin,
+                "image_view": image_view, "keypoints_convention": keypoints_convention}
 
     bar = tqdm(total=total, initial=step, desc="train highlevel", unit="step",
                disable=not progress or rank != 0)

@@ -6,6 +6,12 @@ idempotent), so mjlab's own scripts list and train them without importing humi f
 ``python -m mjlab.scripts.train Humi-Tracking-G1 ...``.
 """
 
-from humi.lowlevel.task import register
+import sys
 
-register()
+_task = sys.modules.get("humi.lowlevel.task")
+if _task is None or hasattr(_task, "register"):
+    from humi.lowlevel.task import register
+
+    register()
+# Otherwise humi.lowlevel.task is being imported and its first ``import mjlab`` brought us
+# here: the task registers when asked (``humi.lowlevel.register()``), as humi's commands do.

@@ -15,6 +15,8 @@ the PPO runner. Changed, after the paper's appendix:
   current links;
 * the rewards of the paper's table, term by term (:mod:`humi.lowlevel.rewards`), the adaptive
   end-effector terms on the gripper TCPs, with the curriculum (:mod:`humi.lowlevel.schedules`);
+* the robot: HuMI's grippers and GoPros in place of the rubber hands
+  (:mod:`humi.robot.umi_gripper`), their mass included;
 * the domain randomisation of the paper's table (:mod:`humi.lowlevel.randomization`).
   MuJoCo has one sliding friction coefficient per geom, not a static and a dynamic one, and
   no restitution coefficient: the sliding friction is drawn from the static range; the
@@ -25,6 +27,8 @@ from __future__ import annotations
 
 from dataclasses import fields
 
+import mujoco
+from mjlab.asset_zoo.robots.unitree_g1 import g1_constants
 from mjlab.envs import mdp as envs_mdp
 from mjlab.envs.mdp import dr
 from mjlab.envs.mdp.actions import JointPositionActionCfg
@@ -47,12 +51,19 @@ from humi.lowlevel.rewards import WHOLE_BODY_SIGMA
 from humi.lowlevel.schedules import Curriculum
 from humi.lowlevel.student import STATE_TERMS as STUDENT_STATE_TERMS
 from humi.lowlevel.student import StudentObservationConfig
+from humi.robot import add_umi_grippers, umi_gripper_bodies
 
 TASK_ID = "Humi-Tracking-G1"
 PLAY_TASK_ID = "Humi-Tracking-G1-Play"
 POLICY_JOINTS = r"^(?!.*wrist_yaw).*$"
 """Every actuator except the wrist-yaw ones (the grippers)."""
 CONTACT_PENALISED = r"^(?!.*(ankle|knee|hip)).*_link$|^pelvis$"
+
+
+def humi_g1_spec() -> mujoco.MjSpec:
+    """mjlab's G1 with HuMI's grippers in place of the rubber hands
+    (:func:`humi.robot.add_umi_grippers`)."""
+    return add_umi_grippers(g1_constants.get_spec())
 
 
 def humi_tracking_env_cfg(motions: str = "", play: bool = False,
@@ -64,6 +75,7 @@ def humi_tracking_env_cfg(motions: str = "", play: bool = False,
     dr_cfg = randomization or DomainRandomization()
     curriculum = curriculum or Curriculum()
     cfg = unitree_g1_flat_tracking_env_cfg(play=play)
+    cfg.scene.entities["robot"].spec_fn = humi_g1_spec
     base = cfg.commands["motion"]
     command = HumiMotionCommandCfg(**{f.name: getattr(base, f.name) for f in fields(base)
                                       if f.init and f.name != "class_type"},
@@ -165,10 +177,9 @@ def humi_tracking_env_cfg(motions: str = "", play: bool = False,
             params={"asset_cfg": SceneEntityCfg("robot", body_names=("torso_link",)),
                     "operation": "add",
                     "ranges": {i: dr_cfg.torso_com_offset[a] for i, a in enumerate("xyz")}}),
-        "ee_mass": EventTermCfg(  # the gripper: everything past the wrist-yaw joint
+        "ee_mass": EventTermCfg(  # the grippers: housing, camera, gear and fingers
             mode="startup", func=dr.pseudo_inertia,
-            params={"asset_cfg": SceneEntityCfg("robot", body_names=(
-                "left_wrist_yaw_link", "right_wrist_yaw_link")),
+            params={"asset_cfg": SceneEntityCfg("robot", body_names=umi_gripper_bodies()),
                 "alpha_range": _mass_scale_to_alpha(dr_cfg.end_effector_mass_scale)}),
     }
     if not play:

@@ -1,4 +1,4 @@
-"""The G1 robot model, its keypoint frames and natural posture."""
+"""The G1 robot model, its keypoint frames and natural posture, and HuMI's grippers."""
 
 from humi.robot.g1 import (
     BLIND_KEYPOINTS,
@@ -10,17 +10,26 @@ from humi.robot.g1 import (
     SIGHTED_KEYPOINTS,
     G1Config,
     G1Robot,
-    GripperTransmission,
     KeypointFrame,
     KeypointLink,
     default_robot,
     mjlab_g1_xml_path,
 )
+from humi.robot.umi_gripper import (
+    GRIPPER_GEAR_RAD_PER_M,
+    GRIPPER_MAX_WIDTH_M,
+    GripperTransmission,
+    UmiGripperBody,
+    add_umi_grippers,
+    umi_gripper_bodies,
+)
 
 __all__ = [
     "BLIND_KEYPOINTS",
     "DEFAULT_GRIPPER_TCP_OFFSET",
+    "GRIPPER_GEAR_RAD_PER_M",
     "GRIPPER_JOINT_NAMES",
+    "GRIPPER_MAX_WIDTH_M",
     "INTERFACES",
     "KEYPOINT_NAMES",
     "NATURAL_POSTURE",
@@ -30,6 +39,9 @@ __all__ = [
     "GripperTransmission",
     "KeypointFrame",
     "KeypointLink",
+    "UmiGripperBody",
+    "add_umi_grippers",
     "default_robot",
     "mjlab_g1_xml_path",
+    "umi_gripper_bodies",
 ]

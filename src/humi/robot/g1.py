@@ -103,26 +103,6 @@ class KeypointLink:
 
 
 @dataclass(frozen=True)
-class GripperTransmission:
-    r"""Gripper width to wrist-yaw angle: HuMI's gear on the wrist-yaw spline opens the
-    fingers linearly, :math:`q = q_{closed} + w / w_{max}\,(q_{open} - q_{closed})`.
-
-    The defaults (closed at 0 rad, 0.1 m open at 1.5 rad, inside the joint's ±1.614 rad)
-    are placeholders until the real gear ratio is measured.
-    """
-
-    max_width: float = 0.1
-    closed_angle: float = 0.0
-    open_angle: float = 1.5
-
-    def angle(self, width):
-        """Wrist-yaw angle(s) for width(s) in metres (clipped to [0, max_width])."""
-        w = width.clamp(0.0, self.max_width) if hasattr(width, "clamp") else np.clip(
-            width, 0.0, self.max_width)
-        return self.closed_angle + w / self.max_width * (self.open_angle - self.closed_angle)
-
-
-@dataclass(frozen=True)
 class G1Config:
     """How HuMI's G1 differs from the stock model."""
 
