@@ -32,6 +32,25 @@ def mocap_dir() -> Path:
 SAMPLE_WALK = REPO / "data" / "sample" / "cmu_12_01_walk.bvh"
 
 
+def free_port_pair() -> int:
+    """A loopback TCP port whose next port is free too (the robot's node binds both)."""
+    import socket
+
+    for _ in range(50):
+        with socket.socket() as a:
+            a.bind(("127.0.0.1", 0))
+            port = a.getsockname()[1]
+        if port >= 65534:
+            continue
+        with socket.socket() as b:
+            try:
+                b.bind(("127.0.0.1", port + 1))
+            except OSError:
+                continue
+        return port
+    raise RuntimeError("no free port pair")
+
+
 def run_cli(*args: str, timeout: float = 900):
     """``humi ARGS`` in a subprocess; asserts success and returns the CompletedProcess."""
     import subprocess

@@ -23,7 +23,7 @@ from humi.deploy.protocol import (
     encode,
 )
 from humi.highlevel.actions import Chunk
-from tests.conftest import REPO, run_cli
+from tests.conftest import REPO, free_port_pair, run_cli
 
 SAMPLE = REPO / "data" / "sample" / "session"
 
@@ -335,15 +335,6 @@ def test_a_non_finite_sensor_reading_holds_the_damped_posture(node_parts, tmp_pa
     assert "non-finite observation" in node.reason
 
 
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    return port if port % 2 == 0 else port + 2
-
-
 def _wait_for(predicate, timeout):
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
@@ -356,7 +347,7 @@ def _wait_for(predicate, timeout):
 def start_lowlevel(chain, log, seconds: float, *extra: str):
     """``humi deploy lowlevel`` (sim) on a free loopback port, starting at the first motion's
     first frame; returns the process, its port and that motion."""
-    port = _free_port()
+    port = free_port_pair()
     motion = sorted(chain["motions"].glob("*.npz"))[0]
     ll = subprocess.Popen([sys.executable, "-m", "humi.cli", "deploy", "lowlevel", "--policy",
                            str(chain["policy"]), "--start", str(motion), "--port", str(port),

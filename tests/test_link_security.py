@@ -1,6 +1,5 @@
 """The robot link: loopback by default, CURVE keys, refused peers logged (loopback only)."""
 
-import socket
 import subprocess
 import sys
 import time
@@ -10,22 +9,7 @@ import pytest
 from humi.deploy.keys import RobotKeys, WorkstationKeys, create_keys
 from humi.deploy.links import RobotLink, WorkstationLink
 from humi.errors import HumiError
-
-
-def _free_port_pair() -> int:
-    for _ in range(50):
-        with socket.socket() as a:
-            a.bind(("127.0.0.1", 0))
-            port = a.getsockname()[1]
-        if port >= 65534:
-            continue
-        with socket.socket() as b:
-            try:
-                b.bind(("127.0.0.1", port + 1))
-            except OSError:
-                continue
-        return port
-    raise RuntimeError("no free port pair")
+from tests.conftest import free_port_pair
 
 
 def _exchange(robot: RobotLink, station: WorkstationLink, seconds: float = 1.5
@@ -63,7 +47,7 @@ def test_keys_are_written_once_in_pyzmq_format(keys, tmp_path):
 
 def test_the_listed_workstation_talks_others_are_refused_and_logged(keys):
     good, other = keys
-    port = _free_port_pair()
+    port = free_port_pair()
     refused: list[str] = []
     robot = RobotLink(port, "127.0.0.1", RobotKeys.load(good), refused=refused.append)
     try:
@@ -96,7 +80,7 @@ def test_a_workstation_without_keys_gets_a_clear_line_within_seconds(keys):
     from humi.deploy.highlevel_node import HighLevelNode, OracleSource
 
     good, _ = keys
-    port = _free_port_pair()
+    port = free_port_pair()
     robot = RobotLink(port, "127.0.0.1", RobotKeys.load(good))
     station = WorkstationLink(f"tcp://127.0.0.1:{port}")
     node = HighLevelNode(OracleSource.__new__(OracleSource), station)
@@ -112,7 +96,7 @@ def test_a_workstation_without_keys_gets_a_clear_line_within_seconds(keys):
 
 def test_binding_beyond_loopback_needs_keys_or_insecure(keys):
     good, _ = keys
-    port = _free_port_pair()
+    port = free_port_pair()
     with pytest.raises(HumiError, match="--keys DIR"):
         RobotLink(port, "0.0.0.0")
     RobotLink(port, "0.0.0.0", insecure=True).close()  # the user's explicit choice

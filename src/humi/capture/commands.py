@@ -94,14 +94,16 @@ def _add_calibrate(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "calibrate",
         help="tracker-to-frame offsets, floor and standing height from a session's standing "
-        "pose",
+        "pose; `humi calibrate robot`: the robot's pelvis tracker",
         description="Find the calmest second of SESSION (or --standing), where the "
         "demonstrator stands upright with the feet apart, and derive the floor height, the "
         "waist-to-pelvis and foot-to-sole offsets, the standing pelvis height and the "
         "pelvis-height scale; check which tracker is on which limb; store it all in "
         "session.json.",
     )
-    p.add_argument("session", type=Path, metavar="SESSION")
+    p.add_argument("session", type=Path, metavar="SESSION|robot",
+                   help="a recorded session folder, or the word robot (the robot-side "
+                   "pelvis tracker; see its options below)")
     p.add_argument("--standing", default=None, metavar="START:END",
                    help="seconds from the start of the session where the demonstrator stands "
                    "still (default: the calmest second)")
@@ -111,6 +113,9 @@ def _add_calibrate(sub: argparse._SubParsersAction) -> None:
                    help="floor height on the tracker clock's z axis, if known (else from "
                    "the feet)")
     p.add_argument("--json", action="store_true")
+    from humi.deploy.commands import add_robot_calibration_arguments
+
+    add_robot_calibration_arguments(p)
     p.set_defaults(func=_run_calibrate)
 
 
@@ -120,6 +125,10 @@ def _run_calibrate(args: argparse.Namespace) -> int:
     from humi.capture.calibration import CalibrationConfig, calibrate
     from humi.capture.session import Session
 
+    if str(args.session) == "robot" and not args.session.is_dir():
+        from humi.deploy.commands import run_calibrate_robot
+
+        return run_calibrate_robot(args)
     standing = None
     if args.standing:
         try:

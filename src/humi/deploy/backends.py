@@ -17,6 +17,7 @@ from typing import Protocol
 import numpy as np
 
 from humi.deploy.controller import RobotState
+from humi.deploy.localisation import Localiser, PelvisTrackerCalibration
 from humi.errors import HumiError
 
 
@@ -35,18 +36,66 @@ class Backend(Protocol):
     def close(self) -> None: ...
 
 
+class SimTracker:
+    """A Vive tracker on the simulated pelvis: the pelvis pose through a mount (the tracker's
+    pose in the pelvis frame), in a tracker world whose floor is at ``floor_z``; offset on
+    purpose, to test the calibration (``humi calibrate robot --backend sim``)."""
+
+    def __init__(self, sim, mount_pos: np.ndarray, mount_quat: np.ndarray,
+                 floor_z: float = 0.0) -> None:
+        self.sim = sim
+        self.mount_pos, self.mount_quat = np.asarray(mount_pos, float), np.asarray(mount_quat,
+                                                                                   float)
+        self.floor_z = float(floor_z)
+
+    @classmethod
+    def parse(cls, sim, text: str, floor_z: float = 0.0) -> SimTracker:
+        """From ``X,Y,Z,ROLL,PITCH,YAW`` (metres, degrees)."""
+        from humi.geometry import quat_from_euler
+
+        try:
+            x, y, z, roll, pitch, yaw = (float(v) for v in text.split(","))
+        except ValueError:
+            raise HumiError(f"--sim-tracker {text!r}: six numbers X,Y,Z,ROLL,PITCH,YAW (m, "
+                            "deg)") from None
+        return cls(sim, [x, y, z], quat_from_euler([roll, pitch, yaw], "xyz", degrees=True),
+                   floor_z)
+
+    def __call__(self) -> tuple[np.ndarray, np.ndarray]:
+        from humi.geometry import quat_multiply, quat_rotate
+
+        d = self.sim.data
+        pos, quat = d.xpos[self.sim.pelvis], d.xquat[self.sim.pelvis]
+        return (pos + quat_rotate(quat, self.mount_pos) + [0.0, 0.0, self.floor_z],
+                quat_multiply(quat, self.mount_quat))
+
+
 class SimBackend:
-    """The plain-MuJoCo G1 (:class:`humi.deploy.sim.SimulatedG1`), gains as commanded."""
+    """The plain-MuJoCo G1 (:class:`humi.deploy.sim.SimulatedG1`), gains as commanded. With a
+    ``tracker`` and its ``localiser`` the pelvis pose and base velocity are the calibrated
+    tracker's and the IMU's, as on the real robot; without, the simulator's own."""
 
     def __init__(self, sim, joint_pos: np.ndarray, base_pos: np.ndarray,
-                 base_quat: np.ndarray) -> None:
+                 base_quat: np.ndarray, tracker: SimTracker | None = None,
+                 localiser: Localiser | None = None) -> None:
         self.sim = sim
         self.joint_names = sim.joint_names
         sim.reset(joint_pos, base_pos, base_quat)
         self._gains: tuple[np.ndarray, np.ndarray] | None = None
+        self.tracker, self.localiser = tracker, localiser
+        if (tracker is None) != (localiser is None):
+            raise HumiError("a simulated pelvis tracker needs its calibration, and back")
 
     def read(self, now: float) -> RobotState:
-        return self.sim.state(time=now)
+        state = self.sim.state(time=now)
+        if self.localiser is not None:
+            # The simulator's pelvis orientation stands in for the IMU's estimate.
+            pos, quat, vel = self.localiser(now, *self.tracker(), imu_quat=state.base_quat)
+            state.base_pos, state.base_quat, state.imu_lin_vel = pos, quat, vel
+        return state
+
+    def imu_quat(self) -> np.ndarray:
+        return self.sim.data.xquat[self.sim.pelvis].copy()
 
     def idle(self) -> bool:
         """Before the first resume the simulated robot hangs still (no physics step), as a
@@ -111,13 +160,19 @@ class UnitreeBackend:
     (PR mode, every motor enabled, CRC) and ``rt/lowstate`` (motors and the pelvis IMU).
 
     The student also needs the pelvis pose in the world, which the robot does not know: the
-    pelvis tracker provides it (``pose_source``), and its finite difference, smoothed and
-    rotated into the pelvis frame, is the base linear velocity. Not run in this project (no
-    robot, no SDK in the test environment).
+    pelvis tracker provides it (``pose_source``) through its calibration (``localiser``:
+    heading and position from the tracker, roll and pitch from the IMU, the base linear
+    velocity as the calibrated pelvis point's smoothed finite difference in the pelvis
+    frame). Not run in this project (no robot, no SDK in the test environment).
     """
 
     def __init__(self, joint_names: list[str], network_interface: str,
-                 pose_source: PoseSource, velocity_smoothing: float = 0.2) -> None:
+                 pose_source: PoseSource, localiser: Localiser | None = None,
+                 release_motion_mode: bool = True) -> None:
+        """``localiser``: the pelvis tracker's calibration applied with the IMU
+        (:mod:`humi.deploy.localisation`); without one the raw tracker pose is used.
+        ``release_motion_mode=False`` only reads the robot (``humi calibrate robot``, while
+        Unitree's own controller keeps it standing); ``send`` is then refused."""
         try:
             from unitree_sdk2py.core.channel import (
                 ChannelFactoryInitialize,
@@ -132,17 +187,23 @@ class UnitreeBackend:
                             f"'humi[unitree]' ({exc})") from None
         self.joint_names = list(joint_names)
         self.pose_source = pose_source
-        self.alpha = velocity_smoothing
+        self.localiser = localiser or Localiser(PelvisTrackerCalibration(
+            [0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0], 0.0, tracker="uncalibrated"))
+        self._fuse_imu = localiser is not None
         ChannelFactoryInitialize(0, network_interface)
-        switcher = _motion_switcher()
-        for _ in range(20):  # release Unitree's locomotion so low-level commands take effect
+        self.commanding = release_motion_mode
+        for _ in range(20 if release_motion_mode else 0):
+            # Release Unitree's locomotion so low-level commands take effect.
+            switcher = getattr(self, "_switcher", None) or _motion_switcher()
+            self._switcher = switcher
             _, result = switcher.CheckMode()
             if not result or not result.get("name"):
                 break
             switcher.ReleaseMode()
             time.sleep(0.5)
         else:
-            raise HumiError("Unitree's motion mode did not release; stop it from the app")
+            if release_motion_mode:
+                raise HumiError("Unitree's motion mode did not release; stop it from the app")
         self._crc = CRC()
         self._cmd = unitree_hg_msg_dds__LowCmd_()
         self._lock = threading.Lock()
@@ -156,8 +217,6 @@ class UnitreeBackend:
             if time.monotonic() > deadline:
                 raise HumiError("no rt/lowstate from the robot in 3 s (network interface?)")
             time.sleep(0.01)
-        self._last_pose: tuple[float, np.ndarray] | None = None
-        self._velocity = np.zeros(3)
 
     def _on_state(self, message) -> None:
         with self._lock:
@@ -167,26 +226,26 @@ class UnitreeBackend:
         """The real robot is held on PD while it waits (the node sends its posture)."""
         return False
 
-    def read(self, now: float) -> RobotState:
-        from humi.geometry import quat_conjugate, quat_rotate
+    def imu_quat(self) -> np.ndarray:
+        """The IMU's orientation estimate (wxyz, as rt/lowstate reports it)."""
+        with self._lock:
+            return np.array(self._low_state.imu_state.quaternion, float)
 
+    def read(self, now: float) -> RobotState:
         with self._lock:
             low = self._low_state
         n = len(self.joint_names)
         q = np.array([low.motor_state[i].q for i in range(n)])
         dq = np.array([low.motor_state[i].dq for i in range(n)])
         gyro = np.array(low.imu_state.gyroscope, float)
-        pos, quat = self.pose_source()
-        if self._last_pose is not None and now > self._last_pose[0]:
-            raw = (pos - self._last_pose[1]) / (now - self._last_pose[0])
-            self._velocity = (1 - self.alpha) * self._velocity + self.alpha * raw
-        self._last_pose = (now, np.array(pos, float))
-        return RobotState(time=now, joint_pos=q, joint_vel=dq,
-                          imu_lin_vel=quat_rotate(quat_conjugate(quat), self._velocity),
-                          imu_ang_vel=gyro, base_pos=np.asarray(pos, float),
-                          base_quat=np.asarray(quat, float))
+        imu = np.array(low.imu_state.quaternion, float) if self._fuse_imu else None
+        pos, quat, vel = self.localiser(now, *self.pose_source(), imu_quat=imu)
+        return RobotState(time=now, joint_pos=q, joint_vel=dq, imu_lin_vel=vel,
+                          imu_ang_vel=gyro, base_pos=pos, base_quat=quat)
 
     def send(self, targets: np.ndarray, kp: np.ndarray, kd: np.ndarray) -> None:
+        if not self.commanding:
+            raise HumiError("this unitree backend only reads the robot (motion mode kept)")
         cmd = self._cmd
         with self._lock:
             cmd.mode_machine = self._low_state.mode_machine

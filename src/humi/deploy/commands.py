@@ -69,6 +69,15 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                    help="unitree: the interface on the robot's network")
     p.add_argument("--pelvis-tracker", default=None, metavar="SERIAL",
                    help="unitree: the Vive tracker on the pelvis (global localisation)")
+    p.add_argument("--robot-calibration", type=Path, default=None, metavar="FILE",
+                   help="`humi calibrate robot`'s file: the pelvis tracker's mount and the "
+                   "floor; the pelvis pose is then the calibrated tracker's, with roll and "
+                   "pitch from the IMU (unitree; sim with --sim-tracker)")
+    p.add_argument("--sim-tracker", type=mount_pose, default=None, metavar="X,Y,Z,R,P,Y",
+                   help="sim: read the pelvis from a simulated tracker mounted at this pose in "
+                   "the pelvis frame (m, deg), through --robot-calibration, as on the robot")
+    p.add_argument("--sim-tracker-floor", type=finite_float, default=0.0, metavar="Z",
+                   help="sim: the floor's height in the simulated tracker's world (default 0)")
     p.add_argument("--heartbeat-timeout", type=positive_float, default=0.2, metavar="S")
     p.add_argument("--joint-limit-margin", type=positive_float, default=0.02, metavar="RAD",
                    help="how far past a joint limit counts as an excursion")
@@ -187,7 +196,19 @@ def _run_lowlevel(args: argparse.Namespace) -> int:
         else:
             pose = (controller.default_joint_pos, np.array([0.0, 0.0, 0.8]),
                     np.array([1.0, 0.0, 0.0, 0.0]))
-        backend = SimBackend(sim, *pose)
+        tracker = localiser = None
+        if args.sim_tracker is not None:
+            from humi.deploy.backends import SimTracker
+
+            if args.robot_calibration is None:
+                raise HumiError("--sim-tracker needs --robot-calibration (write one with "
+                                "humi calibrate robot --backend sim --sim-tracker ...)")
+            tracker = SimTracker(sim, *args.sim_tracker, floor_z=args.sim_tracker_floor)
+            localiser = _localiser(args.robot_calibration)
+        elif args.robot_calibration is not None:
+            raise HumiError("--robot-calibration with --backend sim needs --sim-tracker "
+                            "(the simulator's own pelvis pose needs no calibration)")
+        backend = SimBackend(sim, *pose, tracker=tracker, localiser=localiser)
     else:
         import importlib.util
 
@@ -197,8 +218,15 @@ def _run_lowlevel(args: argparse.Namespace) -> int:
         if importlib.util.find_spec("unitree_sdk2py") is None:
             raise HumiError("the unitree backend needs Unitree's SDK: pip install "
                             "'humi[unitree]'")
+        localiser = None
+        if args.robot_calibration is not None:
+            localiser = _localiser(args.robot_calibration)
+        else:
+            print("humi deploy lowlevel: WARNING: no --robot-calibration: the pelvis pose is "
+                  "the raw tracker's (off by its mount; run humi calibrate robot)",
+                  file=sys.stderr)
         backend = UnitreeBackend(meta["joint_names"], args.network_interface,
-                                 _pelvis_pose_source(args.pelvis_tracker))
+                                 _pelvis_pose_source(args.pelvis_tracker), localiser)
     log = EventLog(args.log)
     keys = None
     if args.keys is not None:
@@ -249,6 +277,124 @@ def _stop_on_signals():
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     return stop
+
+
+def mount_pose(text: str):
+    """``X,Y,Z,ROLL,PITCH,YAW`` (metres, degrees) as a position and a wxyz quaternion."""
+    import numpy as np
+
+    from humi.geometry import quat_from_euler
+
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) != 6 or not np.isfinite(values).all():
+        raise argparse.ArgumentTypeError(f"{text!r}: six numbers X,Y,Z,ROLL,PITCH,YAW (m, deg)")
+    return (np.array(values[:3]),
+            quat_from_euler(values[3:], "xyz", degrees=True))
+
+
+def _localiser(path: Path):
+    from humi.deploy.localisation import Localiser, PelvisTrackerCalibration
+
+    return Localiser(PelvisTrackerCalibration.load(path))
+
+
+def add_robot_calibration_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of ``humi calibrate robot`` (on ``humi calibrate``'s parser)."""
+    g = p.add_argument_group(
+        "humi calibrate robot",
+        "The robot stands still in its default pose, feet flat (Unitree's stand mode, or the "
+        "simulation at rest), the tracker on its pelvis: one second of tracker poses, joint "
+        "angles and IMU gives the mount's tilt and height and the pelvis height (forward "
+        "kinematics), stored for humi deploy lowlevel --robot-calibration. A still pose "
+        "cannot tell the mount's heading and horizontal offset from where the robot faces "
+        "and stands: those come from --mount, the mount's design.")
+    g.add_argument("--backend", choices=("sim", "unitree"), default="sim")
+    g.add_argument("--policy", type=Path, default=None,
+                   help="sim: stand in this exported policy's default pose (default: the "
+                   "natural posture)")
+    g.add_argument("--pelvis-tracker", default=None, metavar="SERIAL",
+                   help="unitree: the Vive tracker on the pelvis")
+    g.add_argument("--network-interface", default="eth0",
+                   help="unitree: the interface on the robot's network")
+    g.add_argument("--mount", type=mount_pose, default="-0.10,0,0.05,0,0,0",
+                   metavar="X,Y,Z,R,P,Y",
+                   help="the tracker's pose in the pelvis frame as designed (m, deg; default "
+                   "-0.10,0,0.05,0,0,0: on the back; write --mount=-0.1,...); its x, y and "
+                   "heading are used")
+    g.add_argument("--floor-z", type=finite_float, default=0.0, metavar="Z",
+                   help="the floor's height in the tracker world (default 0: SteamVR's floor)")
+    g.add_argument("--seconds", type=positive_float, default=1.0, help="still window, s")
+    g.add_argument("--sim-tracker", type=mount_pose, default="-0.10,0,0.05,0,0,0",
+                   metavar="X,Y,Z,R,P,Y",
+                   help="sim: the simulated tracker's true mount (offset it to test)")
+    g.add_argument("--sim-tracker-floor", type=finite_float, default=0.0, metavar="Z",
+                   help="sim: the floor's height in the simulated tracker's world")
+    g.add_argument("--out", type=Path, default=Path("robot_calibration.json"),
+                   help="where to write it (default robot_calibration.json)")
+
+
+def run_calibrate_robot(args: argparse.Namespace) -> int:
+    """``humi calibrate robot``."""
+    import numpy as np
+
+    from humi.deploy.localisation import (
+        PelvisMount,
+        calibrate_pelvis_tracker,
+        record_standing,
+        standing_pelvis,
+        with_heading,
+    )
+    from humi.robot import default_robot
+
+    output_file(args.out)
+    robot = default_robot()
+    mount = PelvisMount(tuple(float(v) for v in args.mount[0]),
+                        tuple(float(v) for v in args.mount[1]))
+    if args.backend == "sim":
+        from humi.deploy.backends import SimBackend, SimTracker
+        from humi.deploy.sim import SimulatedG1
+
+        if args.policy is not None:
+            _, controller = _controller(args.policy)
+            joints = controller.default_joint_pos
+        else:
+            joints = robot.natural_qpos[robot.joint_qpos_adr]
+        with contextlib.redirect_stdout(sys.stderr):
+            sim = SimulatedG1(list(robot.joint_names))
+        height, tilt = standing_pelvis(robot.model, robot.joint_qpos_adr, joints)
+        backend = SimBackend(sim, joints, np.array([0.0, 0.0, height]), with_heading(tilt, 0.0))
+        tracker = SimTracker(sim, *args.sim_tracker, floor_z=args.sim_tracker_floor)
+        name, control_dt, pace = "sim", sim.control_dt, False
+    else:
+        from humi.deploy.backends import UnitreeBackend
+
+        if args.pelvis_tracker is None:
+            raise HumiError("humi calibrate robot --backend unitree needs --pelvis-tracker "
+                            "SERIAL")
+        tracker = _pelvis_pose_source(args.pelvis_tracker)
+        backend = UnitreeBackend(list(robot.joint_names), args.network_interface, tracker,
+                                 release_motion_mode=False)
+        name, control_dt, pace = args.pelvis_tracker, 0.02, True
+    try:
+        pos, quat, joint_pos, imu = record_standing(backend, tracker, control_dt, args.seconds,
+                                                    pace=pace)
+    finally:
+        backend.close()
+    if not (np.isfinite(pos).all() and np.isfinite(quat).all()):
+        raise HumiError("the pelvis tracker lost tracking during the calibration; try again")
+    calibration = calibrate_pelvis_tracker(pos, quat, joint_pos, robot.model,
+                                           robot.joint_qpos_adr, args.floor_z, mount, imu,
+                                           tracker=name)
+    calibration.save(args.out)
+    print(json.dumps({"out": str(args.out), **calibration.__dict__}, indent=2))
+    if (calibration.imu_tilt_disagreement_deg or 0.0) > 3.0:
+        print(f"humi calibrate robot: WARNING: the IMU's up direction is "
+              f"{calibration.imu_tilt_disagreement_deg:.1f} deg from the kinematics' (is a "
+              "foot off the floor?)", file=sys.stderr)
+    return 0
 
 
 def _pelvis_pose_source(serial: str):
