@@ -22,8 +22,9 @@ def standing():
     """The simulated G1 at rest in its natural posture, feet flat at 0.3, -0.2 facing 0.7 rad,
     with a tracker mounted off the nominal mount (8 deg roll, -5 deg pitch, 7 cm up)."""
     from humi.deploy.backends import SimBackend, SimTracker
-    from humi.deploy.localisation import standing_pelvis, with_heading
+    from humi.deploy.localisation import standing_pelvis
     from humi.deploy.sim import SimulatedG1
+    from humi.geometry import with_heading
     from humi.robot import default_robot
 
     robot = default_robot()
@@ -110,7 +111,8 @@ def test_the_deployed_pelvis_is_the_calibrated_one(standing, calibrated, walk_mo
 
 def test_roll_and_pitch_come_from_the_imu_heading_from_the_tracker(standing, calibrated):
     """An IMU's yaw is on its own arbitrary reference: it never reaches the pose."""
-    from humi.deploy.localisation import Localiser, heading
+    from humi.deploy.localisation import Localiser
+    from humi.geometry import heading
 
     _, sim, _, tracker = standing
     truth = sim.data.xquat[sim.pelvis].copy()

@@ -16,6 +16,7 @@ from humi.cliutil import output_dir, output_file, positive_float, rate_hz
 from humi.deploy import commands as deploy_commands
 from humi.errors import HumiError
 from humi.highlevel import commands as highlevel_commands
+from humi.interop import commands as interop_commands
 from humi.lowlevel import commands as lowlevel_commands
 from humi.process import commands as process_commands
 from humi.process import sensor_commands
@@ -162,6 +163,7 @@ def build_parser() -> argparse.ArgumentParser:
     sensor_commands.add_commands(sub)
     process_commands.add_commands(sub)
     capture_commands.add_commands(sub)
+    interop_commands.add_commands(sub)
     train = sub.add_parser("train", help="train a policy (highlevel, lowlevel, "
                            "lowlevel-student)")
     train_sub = train.add_subparsers(dest="train_command", metavar="POLICY")

@@ -262,3 +262,29 @@ def quat_between(a: ArrayLike, b: ArrayLike) -> Array:
         axis /= np.linalg.norm(axis, axis=-1, keepdims=True)
         q = np.where(opposite[..., None], np.concatenate([np.zeros_like(w), axis], -1), q)
     return quat_normalize(q)
+
+
+def heading(quat: ArrayLike) -> float:
+    """Yaw of a frame: the angle of its x axis projected on the floor (of its y axis where x
+    points straight up or down); ``atan2(R[1, 0], R[0, 0])``, the yaw of a ZYX roll-pitch-yaw
+    decomposition."""
+    x = quat_rotate(quat, [1.0, 0.0, 0.0])
+    if np.hypot(x[0], x[1]) < 1e-6:
+        y = quat_rotate(quat, [0.0, 1.0, 0.0])
+        return float(np.arctan2(y[1], y[0]) - np.pi / 2)
+    return float(np.arctan2(x[1], x[0]))
+
+
+def with_heading(quat: ArrayLike, yaw: float) -> Array:
+    """``quat`` turned about the world's z axis so that its heading is ``yaw``."""
+    turn = quat_from_euler([0.0, 0.0, yaw - heading(quat)], "xyz")
+    return quat_normalize(quat_multiply(turn, quat))
+
+
+def quat_mean(quat: ArrayLike) -> Array:
+    r"""Mean of unit quaternions, sign-free: the principal eigenvector of
+    :math:`\sum_i q_i q_i^\top` (Markley et al.), with :math:`w \ge 0`."""
+    q = np.asarray(quat, dtype=float).reshape(-1, 4)
+    _, vectors = np.linalg.eigh(q.T @ q)
+    mean = vectors[:, -1]
+    return mean if mean[0] >= 0 else -mean

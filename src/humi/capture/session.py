@@ -109,9 +109,12 @@ class RoleStream:
 
     @property
     def rate(self) -> float:
+        """The native sample rate: one over the median interval (gaps between recordings,
+        as in an imported session, do not count)."""
         if len(self.time) < 2:
             return 0.0
-        return float((len(self.time) - 1) / (self.time[-1] - self.time[0]))
+        step = float(np.median(np.diff(self.time)))
+        return 1.0 / step if step > 0 else 0.0
 
 
 class SessionWriter:
@@ -162,6 +165,14 @@ class SessionWriter:
         now = time.monotonic()
         if now - self._last_flush >= self.flush_interval:
             self.flush(sync=now - self._last_sync >= 1.0)
+
+    def add_many(self, role: str, t: np.ndarray, pos: np.ndarray, quat: np.ndarray,
+                 valid: np.ndarray) -> None:
+        """A whole stretch of one role's samples at once (an import)."""
+        records = np.zeros(len(t), dtype=RECORD)
+        records["time"], records["pos"], records["quat"], records["valid"] = t, pos, quat, valid
+        self._buffers[role].append(records)
+        self.flush()
 
     def add_frame(self, t: float, pos: np.ndarray, quat: np.ndarray, valid: np.ndarray) -> None:
         """All roles at one time (a :class:`~humi.capture.source.PoseFrame`'s content)."""

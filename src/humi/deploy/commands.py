@@ -345,8 +345,8 @@ def run_calibrate_robot(args: argparse.Namespace) -> int:
         calibrate_pelvis_tracker,
         record_standing,
         standing_pelvis,
-        with_heading,
     )
+    from humi.geometry import with_heading
     from humi.robot import default_robot
 
     output_file(args.out)

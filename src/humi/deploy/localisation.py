@@ -39,12 +39,14 @@ import numpy as np
 
 from humi.errors import HumiError
 from humi.geometry import (
+    heading,
     quat_conjugate,
-    quat_from_euler,
+    quat_mean,
     quat_multiply,
     quat_normalize,
     quat_rotate,
     quat_to_matrix,
+    with_heading,
 )
 
 SCHEMA = "humi.robot_calibration/1"
@@ -115,30 +117,6 @@ class PelvisTrackerCalibration:
         return out
 
 
-def heading(quat: np.ndarray) -> float:
-    """Yaw of a frame: the angle of its x axis projected on the floor (of its y axis where x
-    points straight up or down)."""
-    x = quat_rotate(quat, [1.0, 0.0, 0.0])
-    if np.hypot(x[0], x[1]) < 1e-6:
-        y = quat_rotate(quat, [0.0, 1.0, 0.0])
-        return float(np.arctan2(y[1], y[0]) - np.pi / 2)
-    return float(np.arctan2(x[1], x[0]))
-
-
-def with_heading(quat: np.ndarray, yaw: float) -> np.ndarray:
-    """``quat`` turned about the world's z axis so that its heading is ``yaw``."""
-    turn = quat_from_euler([0.0, 0.0, yaw - heading(quat)], "xyz")
-    return quat_normalize(quat_multiply(turn, quat))
-
-
-def mean_pose(pos: np.ndarray, quat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Mean position and the principal-eigenvector mean of unit quaternions (sign-free)."""
-    q = np.asarray(quat, float)
-    _, v = np.linalg.eigh(q.T @ q)
-    mean = v[:, -1]
-    return np.asarray(pos, float).mean(axis=0), mean if mean[0] >= 0 else -mean
-
-
 def standing_pelvis(model: mujoco.MjModel, joint_qpos_adr: np.ndarray, joint_pos: np.ndarray
                     ) -> tuple[float, np.ndarray]:
     """Pelvis height above the soles and the pelvis tilt (wxyz, heading zero) with both feet
@@ -160,7 +138,7 @@ def standing_pelvis(model: mujoco.MjModel, joint_qpos_adr: np.ndarray, joint_pos
                     [0, 0, 1.0]))
     if not soles:
         raise HumiError("the robot model has no foot collision geometry to stand on")
-    _, tilt = mean_pose(np.zeros((2, 3)), np.stack(tilts))
+    tilt = quat_mean(np.stack(tilts))
     tilt = with_heading(tilt, 0.0)
     sole_in_ankle_z = np.mean([s[2] for s in soles])
     # The pelvis origin's height above the sole plane, measured along the level ankle z.
@@ -181,7 +159,7 @@ def calibrate_pelvis_tracker(tracker_pos: np.ndarray, tracker_quat: np.ndarray,
     if len(tracker_pos) < 2:
         raise HumiError("the calibration needs a still window of tracker samples, got "
                         f"{len(tracker_pos)}")
-    p_wt, q_wt = mean_pose(tracker_pos, tracker_quat)
+    p_wt, q_wt = np.asarray(tracker_pos, float).mean(axis=0), quat_mean(tracker_quat)
     spread = float(np.linalg.norm(np.asarray(tracker_pos) - p_wt, axis=1).max())
     if spread > 0.02:
         raise HumiError(f"the pelvis tracker moved {100 * spread:.1f} cm during the "
@@ -195,7 +173,7 @@ def calibrate_pelvis_tracker(tracker_pos: np.ndarray, tracker_quat: np.ndarray,
     p_pt = quat_rotate(quat_conjugate(q_wp), p_wt - p_wp)
     disagreement = None
     if imu_quat is not None:
-        _, q_imu = mean_pose(np.zeros((len(imu_quat), 3)), imu_quat)
+        q_imu = quat_mean(imu_quat)
         up_imu, up_fk = quat_rotate(q_imu, [0, 0, 1.0]), quat_rotate(q_wp, [0, 0, 1.0])
         disagreement = float(np.degrees(np.arccos(np.clip(up_imu @ up_fk, -1.0, 1.0))))
     return PelvisTrackerCalibration(

@@ -1,0 +1,89 @@
+"""``humi import humi-recordings`` and ``humi import humi-ik``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import asdict
+from pathlib import Path
+
+from humi.cliutil import output_dir
+from humi.errors import HumiError
+
+
+def add_commands(sub: argparse._SubParsersAction) -> None:
+    from humi.interop.humi_recordings import PRESETS
+
+    imp = sub.add_parser("import", help="bring other HuMI pipelines' data into humi "
+                         "(humi-recordings, humi-ik)")
+    imp_sub = imp.add_subparsers(dest="import_command", metavar="FORMAT")
+    p = imp_sub.add_parser(
+        "humi-recordings",
+        help="the public HuMI recorder's episode files (record-pose) as one humi session",
+        description="Every recording_*.json of DIR (the HuMI4OpenHLM recorder's episodes: "
+        "Unix timestamps, five role poses at 120 Hz, a prompt) becomes one episode of a new "
+        "humi session, labelled with its prompt, on its Unix clock. Poses are converted to "
+        "humi's keypoint frames by that pipeline's own first-frame calibration (hand site to "
+        "gripper TCP, the pelvis behind the waist tracker, the ankles behind the foot "
+        "trackers: --preset picks the task's offsets); the session is calibrated (floor, "
+        "pelvis-height scale), so humi process, humi retarget SESSION and the preview take "
+        "it as it is. A file with a missing role, time going back or a non-unit quaternion "
+        "is named with its frame and skipped; the others import.",
+        epilog="example: humi import humi-recordings data/recordings_htc --out sessions/pick "
+        "--preset pick --tracker-config tracker_config.json")
+    p.add_argument("directory", type=Path, metavar="DIR")
+    p.add_argument("--out", type=Path, required=True, metavar="SESSION",
+                   help="the new session folder (must not hold a session)")
+    p.add_argument("--preset", choices=tuple(PRESETS), default="default",
+                   help="their IK task config whose tracker offsets apply (default: their "
+                   "IKConfig() defaults, 0.10 m for the waist and the feet)")
+    p.add_argument("--tracker-config", type=Path, default=None, metavar="FILE",
+                   help="their tracker_config.json ({role: serial}), to keep the serials")
+    p.add_argument("--json", action="store_true", help="print the report as JSON")
+    p.set_defaults(func=_run_recordings)
+    p = imp_sub.add_parser(
+        "humi-ik",
+        help="the public HuMI pipeline's offline-IK output as humi motion files",
+        description="Every IK JSON of DIR (offline-ik's output: per frame the G1 "
+        "configuration q, 7 base + 29 joints) becomes DIR_OUT/episode_NNNN.npz, resampled to "
+        "50 Hz with every body's pose and velocity from humi's G1, beside episode_NNNN.json "
+        "(source file, prompt); humi train lowlevel takes the folder.")
+    p.add_argument("directory", type=Path, metavar="DIR")
+    p.add_argument("--out", type=Path, required=True, metavar="MOTIONS")
+    p.add_argument("--json", action="store_true", help="print the report as JSON")
+    p.set_defaults(func=_run_ik)
+
+
+def _run_recordings(args: argparse.Namespace) -> int:
+    from humi.interop.humi_recordings import import_recordings
+
+    output_dir(args.out, args.directory)
+    if (args.out / "session.json").exists():
+        raise HumiError(f"{args.out}: a session already exists there; choose a new path")
+    report = import_recordings(args.directory, args.out, args.preset, args.tracker_config)
+    for line in report.skipped:
+        print(f"humi import: skipped {line}", file=sys.stderr)
+    if args.json:
+        print(json.dumps(asdict(report), indent=2))
+        return 0
+    seconds = sum(e["seconds"] for e in report.episodes)
+    print(f"{report.session}: {len(report.episodes)} episode(s), {seconds:.1f} s, preset "
+          f"{report.preset}, pelvis-height scale {report.pelvis_height_scale:.3f}; "
+          f"{len(report.skipped)} file(s) skipped")
+    return 0
+
+
+def _run_ik(args: argparse.Namespace) -> int:
+    from humi.interop.humi_ik import import_ik
+
+    output_dir(args.out, args.directory)
+    report = import_ik(args.directory, args.out)
+    for line in report["skipped"]:
+        print(f"humi import: skipped {line}", file=sys.stderr)
+    if args.json:
+        print(json.dumps(report, indent=2))
+        return 0
+    print(f"{report['out']}: {len(report['motions'])} motion(s); {len(report['skipped'])} "
+          "file(s) skipped")
+    return 0

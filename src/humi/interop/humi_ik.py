@@ -1,0 +1,130 @@
+"""The public HuMI pipeline's offline IK (``offline-ik``: ``src/scripts/offline_ik.py``) as humi
+motion files: ``humi import humi-ik DIR --out MOTIONS``.
+
+**Their files** (``ikumi/episodes.py: save_ik_episode``): one JSON per recording, the
+recording's name, ``{"mjcf_path": str, "episode": [frame, ...], "prompt": str}``; each frame
+is the recorder's frame (``timestamp``, Unix s, and the five ``*_pose``) extended with ``q``,
+the G1's configuration as mink holds it: the floating base's position (3, m) and orientation
+(4, wxyz), then the 29 joints in the MJCF order, which is humi's (and Unitree's). Their IK
+ran at the recording's rate (the frame times' differences) after trimming the first frames.
+
+**The motion.** The configurations resampled onto humi's 50 Hz grid (joints and base
+position linearly, the base orientation by slerp), then every body's pose and velocity by
+forward kinematics of humi's G1 (:func:`humi.datasets.motion.motion_from_qpos`), one
+``episode_NNNN.npz`` per file in time order, beside ``episode_NNNN.json`` with the source file,
+its prompt and frame count. Gripper widths are not in their IK files (their processing
+measures them from the videos), so the motions carry none. A file that cannot be read
+(wrong ``q`` length, non-finite values, a non-unit base quaternion, time going back) is named
+with the frame and skipped.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from humi.errors import HumiError
+from humi.geometry import quat_normalize, quat_slerp
+from humi.robot import G1Robot
+
+FILE_GLOB = "*.json"
+NQ = 36
+
+
+@dataclass
+class IKEpisode:
+    path: Path
+    time: np.ndarray
+    """(T,) Unix seconds."""
+    qpos: np.ndarray
+    """(T, 36) base position, base wxyz, 29 joints."""
+    prompt: str
+
+
+def read_ik_episode(path: str | Path) -> IKEpisode:
+    """One of their IK files, every frame checked."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise HumiError(f"{path}: not a HuMI IK file ({exc})") from None
+    frames = data.get("episode") if isinstance(data, dict) else None
+    if not isinstance(frames, list) or not frames:
+        raise HumiError(f"{path}: no frames (expected {{\"episode\": [frame, ...]}})")
+    time, qpos = np.empty(len(frames)), np.empty((len(frames), NQ))
+    for i, frame in enumerate(frames):
+        try:
+            q = np.asarray(frame["q"], dtype=float)
+            time[i] = float(frame["timestamp"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise HumiError(f"{path}: frame {i} has no usable q and timestamp "
+                            f"({type(exc).__name__}: {exc})") from None
+        if q.shape != (NQ,):
+            raise HumiError(f"{path}: frame {i}: q has {q.size} numbers, the G1 has {NQ} "
+                            "(base 7 + 29 joints)")
+        qpos[i] = q
+    bad = ~np.isfinite(qpos).all(axis=1) | ~np.isfinite(time)
+    if bad.any():
+        raise HumiError(f"{path}: frame {int(np.argmax(bad))}: not finite")
+    norm = np.linalg.norm(qpos[:, 3:7], axis=1)
+    off = np.abs(norm - 1.0) > 1e-3
+    if off.any():
+        i = int(np.argmax(off))
+        raise HumiError(f"{path}: frame {i}: base quaternion has norm {norm[i]:.4f}, not 1")
+    back = np.flatnonzero(np.diff(time) <= 0)
+    if len(back):
+        raise HumiError(f"{path}: frame {int(back[0]) + 1}: time goes back")
+    if len(time) < 2:
+        raise HumiError(f"{path}: one frame is no motion")
+    return IKEpisode(path, time, qpos, str(data.get("prompt") or ""))
+
+
+def resample(episode: IKEpisode, fps: float) -> np.ndarray:
+    """``(T', 36)`` configurations on a grid at ``fps`` from the first frame's time."""
+    t = episode.time - episode.time[0]
+    grid = np.arange(0.0, t[-1] + 1e-9, 1.0 / fps)
+    j = np.clip(np.searchsorted(t, grid, side="right") - 1, 0, len(t) - 2)
+    f = np.clip((grid - t[j]) / (t[j + 1] - t[j]), 0.0, 1.0)
+    q0, q1 = episode.qpos[j], episode.qpos[j + 1]
+    out = q0 + f[:, None] * (q1 - q0)
+    out[:, 3:7] = quat_normalize(quat_slerp(q0[:, 3:7], q1[:, 3:7], f))
+    return out
+
+
+def import_ik(directory: str | Path, out: str | Path, fps: float = 50.0,
+              robot: G1Robot | None = None) -> dict:
+    """Every IK file of ``directory`` as a motion file in ``out``; returns a report."""
+    from humi.datasets.motion import motion_from_qpos
+    from humi.robot import default_robot
+
+    robot = robot or default_robot()
+    if robot.model.nq != NQ:
+        raise HumiError(f"humi's G1 has nq {robot.model.nq}, their IK files {NQ}")
+    files = sorted(p for p in Path(directory).glob(FILE_GLOB) if p.is_file())
+    if not files:
+        raise HumiError(f"{directory}: no .json files (offline-ik's output folder)")
+    episodes, skipped = [], []
+    for path in files:
+        try:
+            episodes.append(read_ik_episode(path))
+        except HumiError as exc:
+            skipped.append(str(exc))
+    if not episodes:
+        raise HumiError(f"{directory}: no IK file could be imported:\n  " + "\n  ".join(skipped))
+    episodes.sort(key=lambda e: e.time[0])
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    for n, episode in enumerate(episodes, start=1):
+        name = f"episode_{n:04d}"
+        motion = motion_from_qpos(robot, resample(episode, fps), fps)
+        motion.save(out / f"{name}.npz")
+        info = {"source": episode.path.name, "prompt": episode.prompt,
+                "start_unix_s": float(episode.time[0]), "frames_in": len(episode.time),
+                "frames": motion.num_frames, "fps": fps}
+        (out / f"{name}.json").write_text(json.dumps(info, indent=2) + "\n")
+        written.append({"motion": f"{name}.npz", **info})
+    return {"out": str(out), "motions": written, "skipped": skipped}

@@ -1,0 +1,335 @@
+r"""The public HuMI recorder's files (``record-pose`` in ``packages/htc_interface``) as a humi
+session: ``humi import humi-recordings DIR --out SESSION``.
+
+**Their files.** One episode per ``recording_%Y.%m.%d_%H.%M.%S.%f.json`` (named by its start,
+local time): ``{"episode": [{"timestamp": Unix s, "<role>_pose": {"position": [m],
+"quaternion_wxyz": [...]}}, ...], "prompt": str}`` at 120 Hz, roles ``root``, ``left_hand``,
+``right_hand``, ``left_foot``, ``right_foot``. The recorder has already put every pose in
+their robot world (SteamVR's standing universe turned z-up: robot x, y, z = OpenVR z, x, y)
+and through a fixed per-role tracker transform (``htc/pose_common.py``):
+
+* ``left_hand`` / ``right_hand``: their ``hand_site``, the wrist-yaw link plus
+  (0.235, 0, −0.0425) m with its axes (:data:`HAND_SITE_IN_WRIST_YAW`);
+* ``root``, ``left_foot``, ``right_foot``: the trackers' own frames (waist, shoes), turned.
+
+**Their calibration** (``ikumi/solver.py``, at each episode's first frame), which this import
+follows so that their recordings mean here what they mean there:
+
+* feet: the ankle-pitch link is ``foot_tracker_x_offset`` behind the foot tracker along the
+  foot's x axis, the foot level with the feet midpoint's heading at the first frame:
+  :math:`T_{ankle} = T_{tracker} (R_f^\top R_{t,0},\ (x_f, 0, 0))^{-1}`,
+  :math:`R_f = R_z(\operatorname{yaw}(\operatorname{slerp}(R_{l,0}, R_{r,0}, ½)))`;
+* pelvis: ``root_tracker_x_offset`` behind the waist tracker along the tracker's x axis,
+  level at the first frame but for the preset's ``standing_pelvis_pitch``:
+  :math:`T_{pelvis} = T_{tracker} (R_{t,0}^\top R_z(\psi_0) R_y(\theta),\ (-x_r, 0, 0))`.
+
+Those offsets differ per task, hence ``--preset`` (their ``ikumi/config.py`` task configs,
+:data:`PRESETS`). Their IK then scales the pelvis height to the preset's standing height; humi
+keeps the demonstrator's and records the scale (robot standing pelvis height over the
+demonstrator's, median over the episodes' first frames) in the session's calibration, as
+``humi calibrate`` does. The floor is where the feet stand at the first frames.
+
+**The session.** Streams in humi's keypoint frames (the gripper TCP, the sole site, the
+pelvis), on their Unix clock as recorded; the calibration's offsets are identity (each
+episode's own calibration is already applied); one episode per file, labelled with its
+prompt, accepted. A file that cannot be read (a missing role, time going back, a non-unit
+quaternion, no frames) is named with the frame and skipped; the others still import.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from humi.errors import HumiError
+from humi.geometry import (
+    heading,
+    pose_compose,
+    quat_conjugate,
+    quat_from_euler,
+    quat_multiply,
+    quat_rotate,
+    quat_slerp,
+)
+from humi.robot import KEYPOINT_NAMES, G1Robot
+
+ROLES = {"root": "pelvis", "left_hand": "left_gripper", "right_hand": "right_gripper",
+         "left_foot": "left_foot", "right_foot": "right_foot"}
+"""Their role name to humi's keypoint."""
+HAND_SITE_IN_WRIST_YAW = (0.235, 0.0, -0.0425)
+"""Their ``hand_site``, in the wrist-yaw link (their ``g1_29dof_rev_1_0.xml``; no rotation)."""
+FILE_GLOB = "recording_*.json"
+QUAT_NORM_TOLERANCE = 1e-3
+
+
+@dataclass(frozen=True)
+class Preset:
+    """One of their IK task configs, as far as the tracker calibration goes."""
+
+    root_tracker_x_offset: float = 0.10
+    """Pelvis behind the waist tracker along the tracker's x axis, m."""
+    foot_tracker_x_offset: float = 0.10
+    """Ankle (pitch link) behind the foot tracker along the foot's x axis, m."""
+    standing_pelvis_pitch: float = 0.0
+    """Pelvis pitch taken as the first frame's, rad."""
+    standing_pelvis_height: float = 0.763
+    """The robot's standing pelvis height their IK scales the pelvis to, m."""
+
+
+PRESETS: dict[str, Preset] = {
+    "default": Preset(),
+    "proposal": Preset(),
+    "walk": Preset(standing_pelvis_height=0.793),
+    "squat_pick_ground": Preset(standing_pelvis_pitch=0.1),
+    "pick-low": Preset(root_tracker_x_offset=-0.3, standing_pelvis_pitch=0.1,
+                       standing_pelvis_height=0.6),
+    "toss": Preset(),
+    "unsheathe": Preset(standing_pelvis_height=0.793),
+    "pick": Preset(root_tracker_x_offset=-0.22, foot_tracker_x_offset=0.18,
+                   standing_pelvis_height=0.793),
+    "shelf": Preset(root_tracker_x_offset=-0.22, foot_tracker_x_offset=0.18,
+                    standing_pelvis_height=0.793),
+}
+"""Their ``ikumi/config.py`` task configs (``default`` is their ``IKConfig()``)."""
+
+
+@dataclass
+class Recording:
+    """One of their episode files, read and checked."""
+
+    path: Path
+    time: np.ndarray
+    """(T,) Unix seconds."""
+    pos: dict[str, np.ndarray]
+    """Per their role, (T, 3) metres."""
+    quat: dict[str, np.ndarray]
+    """Per their role, (T, 4) wxyz."""
+    prompt: str
+
+
+def read_recording(path: str | Path) -> Recording:
+    """One file, every frame checked; :class:`HumiError` names the file and the frame."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise HumiError(f"{path}: not a HuMI recording ({exc})") from None
+    frames = data.get("episode") if isinstance(data, dict) else None
+    if not isinstance(frames, list) or not frames:
+        raise HumiError(f"{path}: no frames (expected {{\"episode\": [frame, ...]}})")
+    n = len(frames)
+    time = np.empty(n)
+    pos = {r: np.empty((n, 3)) for r in ROLES}
+    quat = {r: np.empty((n, 4)) for r in ROLES}
+    for i, frame in enumerate(frames):
+        try:
+            time[i] = float(frame["timestamp"])
+            for role in ROLES:
+                pose = frame.get(f"{role}_pose")
+                if pose is None:
+                    raise HumiError(f"{path}: frame {i} has no {role}_pose")
+                pos[role][i] = pose["position"]
+                quat[role][i] = pose["quaternion_wxyz"]
+        except HumiError:
+            raise
+        except (KeyError, TypeError, ValueError) as exc:
+            raise HumiError(f"{path}: frame {i} is malformed ({type(exc).__name__}: {exc})"
+                            ) from None
+    _check(path, time, pos, quat)
+    prompt = data.get("prompt") or ""
+    return Recording(path, time, pos, quat, str(prompt))
+
+
+def _check(path: Path, time: np.ndarray, pos: dict, quat: dict) -> None:
+    bad = ~np.isfinite(time)
+    if bad.any():
+        raise HumiError(f"{path}: frame {int(np.argmax(bad))}: timestamp is not finite")
+    back = np.flatnonzero(np.diff(time) <= 0)
+    if len(back):
+        i = int(back[0]) + 1
+        raise HumiError(f"{path}: frame {i}: time goes back ({time[i]:.6f} after "
+                        f"{time[i - 1]:.6f})")
+    for role in ROLES:
+        finite = np.isfinite(pos[role]).all(axis=1) & np.isfinite(quat[role]).all(axis=1)
+        if not finite.all():
+            raise HumiError(f"{path}: frame {int(np.argmax(~finite))}: {role} pose is not "
+                            "finite")
+        norm = np.linalg.norm(quat[role], axis=1)
+        off = np.abs(norm - 1.0) > QUAT_NORM_TOLERANCE
+        if off.any():
+            i = int(np.argmax(off))
+            raise HumiError(f"{path}: frame {i}: {role} quaternion has norm {norm[i]:.4f}, "
+                            "not 1")
+
+
+def _rotate_frame(pos: np.ndarray, quat: np.ndarray, offset_pos, offset_quat
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Every pose composed with one fixed offset (given in the pose's own frame)."""
+    n = len(pos)
+    return pose_compose(pos, quat, np.tile(offset_pos, (n, 1)), np.tile(offset_quat, (n, 1)))
+
+
+def keypoints(recording: Recording, preset: Preset, robot: G1Robot
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """``(T, 5, 3)`` positions and ``(T, 5, 4)`` orientations of humi's keypoints
+    (:data:`humi.robot.KEYPOINT_NAMES`) in their world, by their first-frame calibration
+    (see the module docstring)."""
+    identity = np.array([1.0, 0.0, 0.0, 0.0])
+    p, q = recording.pos, recording.quat
+    out_pos = np.empty((len(recording.time), len(KEYPOINT_NAMES), 3))
+    out_quat = np.empty((len(recording.time), len(KEYPOINT_NAMES), 4))
+    # Grippers: their hand site to humi's TCP (both in the wrist-yaw link at yaw zero).
+    tcp = np.asarray(robot.config.gripper_tcp_offset) - HAND_SITE_IN_WRIST_YAW
+    feet_yaw = heading(quat_slerp(q["left_foot"][0], q["right_foot"][0], 0.5))
+    foot_level = quat_from_euler([0.0, 0.0, feet_yaw], "xyz")
+    # Pelvis: behind the waist tracker, level (but for the preset's pitch) at the first frame.
+    # (scipy's extrinsic "xyz": R_z(yaw) R_y(pitch) R_x(roll).)
+    pelvis_rot = quat_from_euler([0.0, preset.standing_pelvis_pitch, heading(q["root"][0])],
+                                 "xyz")
+    tracker_to_pelvis = quat_multiply(quat_conjugate(q["root"][0]), pelvis_rot)
+    for role, name in ROLES.items():
+        k = KEYPOINT_NAMES.index(name)
+        if role == "root":
+            pos, quat = _rotate_frame(p[role], q[role], [-preset.root_tracker_x_offset, 0, 0],
+                                      tracker_to_pelvis)
+        elif role.endswith("hand"):
+            pos, quat = _rotate_frame(p[role], q[role], tcp, identity)
+        else:
+            # foot-to-tracker: rotation R_f^T R_t0, tracker at (x_f, 0, 0) in the foot frame.
+            f_to_t_quat = quat_multiply(quat_conjugate(foot_level), q[role][0])
+            t_to_f_quat = quat_conjugate(f_to_t_quat)
+            t_to_f_pos = -quat_rotate(t_to_f_quat, [preset.foot_tracker_x_offset, 0.0, 0.0])
+            pos, quat = _rotate_frame(p[role], q[role], t_to_f_pos, t_to_f_quat)
+            # The ankle-pitch link to humi's sole site (the ankle-roll joint at zero).
+            pos, quat = _rotate_frame(pos, quat, _ankle_pitch_to_sole(robot, name), identity)
+        out_pos[:, k], out_quat[:, k] = pos, quat
+    return out_pos, out_quat
+
+
+def _ankle_pitch_to_sole(robot: G1Robot, foot: str) -> np.ndarray:
+    """humi's foot keypoint (a site on the ankle-roll link) in the ankle-pitch link's frame
+    with the ankle-roll joint at zero; the model's offsets, no rotation between them."""
+    m = robot.model
+    link = robot.keypoint_links[foot]
+    roll = m.body(link.link)
+    side = foot.split("_")[0]
+    if m.body(int(roll.parentid[0])).name != f"{side}_ankle_pitch_link":
+        raise HumiError("the G1 model's foot keypoint is not on the ankle-roll link")
+    return np.asarray(roll.pos) + quat_rotate(roll.quat, link.pos)
+
+
+@dataclass
+class ImportReport:
+    """What ``humi import humi-recordings`` did."""
+
+    session: str
+    episodes: list[dict]
+    """Per imported file: its name, frames, seconds, prompt."""
+    skipped: list[str]
+    """One line per file that did not import, naming the file and the frame."""
+    preset: str
+    pelvis_height_scale: float
+    floor_height: float
+
+
+def recording_files(directory: Path) -> list[Path]:
+    files = sorted(Path(directory).glob(FILE_GLOB))
+    if not files:
+        raise HumiError(f"{directory}: no {FILE_GLOB} files (the HuMI recorder's episodes)")
+    return files
+
+
+def import_recordings(directory: str | Path, out: str | Path, preset: str = "default",
+                      tracker_config: str | Path | None = None,
+                      robot: G1Robot | None = None) -> ImportReport:
+    """Every recording of ``directory`` into one new humi session at ``out`` (see the module
+    docstring); files that cannot be read are skipped and reported."""
+    from humi.capture.session import SessionWriter
+    from humi.robot import default_robot
+
+    if preset not in PRESETS:
+        raise HumiError(f"--preset {preset!r}: one of {', '.join(PRESETS)}")
+    robot = robot or default_robot()
+    serial_to_role = _serials(tracker_config) if tracker_config is not None else {}
+    readable, skipped = [], []
+    for path in recording_files(Path(directory)):
+        try:
+            readable.append(read_recording(path))
+        except HumiError as exc:
+            skipped.append(str(exc))
+    readable.sort(key=lambda r: r.time[0])
+    kept: list[Recording] = []
+    for rec in readable:
+        if kept and rec.time[0] <= kept[-1].time[-1]:
+            skipped.append(f"{rec.path}: starts at {rec.time[0]:.3f}, inside "
+                           f"{kept[-1].path.name} (ends {kept[-1].time[-1]:.3f})")
+            continue
+        kept.append(rec)
+    if not kept:
+        raise HumiError(f"{directory}: no recording could be imported:\n  " +
+                        "\n  ".join(skipped))
+    converted = [(rec, *keypoints(rec, PRESETS[preset], robot)) for rec in kept]
+    floor, pelvis = _standing(converted)
+    scale = robot.standing_pelvis_height / pelvis
+    writer = SessionWriter(out, source=f"humi-recordings:{Path(directory).resolve()}",
+                           serial_to_role=serial_to_role)
+    try:
+        for rec, pos, quat in converted:
+            for k, role in enumerate(KEYPOINT_NAMES):
+                writer.add_many(role, rec.time, pos[:, k], quat[:, k],
+                                np.ones(len(rec.time), bool))
+        for rec, _, _ in converted:
+            writer.start_episode(float(rec.time[0]), rec.prompt)
+            writer.stop_episode(float(rec.time[-1]))
+            writer.mark_last(True)
+        identity = ([0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0])
+        t0 = float(kept[0].time[0])
+        writer.set_calibration({
+            "offsets": {role: identity for role in KEYPOINT_NAMES},
+            "floor_height": floor, "standing_pelvis_height": pelvis,
+            "pelvis_height_scale": scale,
+            "standing_window": [t0, min(t0 + 1.0, float(kept[0].time[-1]))]})
+        writer.meta["imported"] = {
+            "from": "HuMI4OpenHLM record-pose", "preset": preset,
+            "files": [rec.path.name for rec in kept], "skipped": skipped,
+            "calibration": "each episode's first frame (their IK's convention)"}
+        writer.write_meta()
+    finally:
+        writer.close()
+    episodes = [{"file": rec.path.name, "frames": len(rec.time),
+                 "seconds": float(rec.time[-1] - rec.time[0]), "prompt": rec.prompt}
+                for rec in kept]
+    return ImportReport(str(out), episodes, skipped, preset, float(scale), float(floor))
+
+
+def _standing(converted) -> tuple[float, float]:
+    """The floor (where the soles are at the episodes' first frames) and the demonstrator's
+    standing pelvis height above it, medians over the episodes."""
+    feet = [KEYPOINT_NAMES.index("left_foot"), KEYPOINT_NAMES.index("right_foot")]
+    pelvis = KEYPOINT_NAMES.index("pelvis")
+    floors = [float(pos[0, feet, 2].mean()) for _, pos, _ in converted]
+    floor = float(np.median(floors))
+    heights = [float(pos[0, pelvis, 2]) - floor for _, pos, _ in converted]
+    height = float(np.median(heights))
+    if not 0.3 < height < 1.5:
+        raise HumiError(f"the pelvis stands {height:.2f} m above the feet at the episodes' "
+                        "first frames: not a standing start (wrong --preset, or roles?)")
+    return floor, height
+
+
+def _serials(path: str | Path) -> dict[str, str]:
+    """Their ``tracker_config.json`` (``{role: serial}``) as humi's serial-to-keypoint map."""
+    try:
+        data = json.loads(Path(path).read_text())
+    except (OSError, ValueError) as exc:
+        raise HumiError(f"{path}: not a tracker config ({exc})") from None
+    if not isinstance(data, dict):
+        raise HumiError(f"{path}: a tracker config is {{role: serial}}")
+    out = {}
+    for role, serial in data.items():
+        if role in ROLES:
+            out[str(serial)] = ROLES[role]
+    return out
