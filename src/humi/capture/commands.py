@@ -15,7 +15,8 @@ def _add_capture(sub: argparse._SubParsersAction) -> None:
         "record",
         help="record a session headless from a source",
         description="Record every role of SOURCE (openvr[:MAP.json], bvh:FILE played at real "
-        "time, replay:SESSION) into a new session directory, as one episode. Writes are "
+        "time, replay:SESSION, humi-rpc:tcp://HOST:4242 for the public HuMI recorder, which "
+        "then records the episode too) into a new session directory, as one episode. Writes are "
         "append-only: a crash or kill -9 loses at most the last quarter second and leaves the "
         "episode marked incomplete.",
     )
@@ -66,7 +67,9 @@ def _add_preview(sub: argparse._SubParsersAction) -> None:
         "Record / stop marks episodes in the session; accept or discard the last one.",
     )
     p.add_argument("--source", required=True, metavar="SRC",
-                   help="openvr[:MAP.json], bvh:FILE or replay:SESSION")
+                   help="openvr[:MAP.json], bvh:FILE, replay:SESSION or "
+                   "humi-rpc:tcp://HOST:4242[#PRESET] (the public HuMI recorder's link; its "
+                   "Record/Stop/Discard follow the page's)")
     p.add_argument("--session", type=Path, default=None, metavar="OUT",
                    help="session directory to record into (default: sessions/<time> on the "
                    "first Record)")
@@ -177,9 +180,13 @@ def _run_record(args: argparse.Namespace) -> int:
             if end is None:
                 writer.start_episode(frame.time, args.label)
                 end = frame.time + args.duration
+                if hasattr(source, "start_recording"):  # the HuMI recorder records too
+                    source.start_recording(args.label)
             writer.add_frame(frame.time, frame.pos, frame.quat, frame.valid)
             if frame.time >= end:
                 writer.stop_episode(frame.time)
+                if hasattr(source, "stop_recording"):
+                    source.stop_recording()
                 break
     finally:
         writer.close()

@@ -3,7 +3,10 @@
 * ``bvh:FILE``: a mocap clip played at real time on the wall clock, looping (a stand-in for a
   demonstrator wearing trackers);
 * ``replay:SESSION``: a recorded session played back at real time (``speed`` > 1 faster);
-* ``openvr``: Vive trackers through SteamVR (:mod:`humi.capture.openvr`).
+* ``openvr``: Vive trackers through SteamVR (:mod:`humi.capture.openvr`);
+* ``humi-rpc:tcp://HOST:4242[#PRESET]``: the public HuMI recorder's tracker link
+  (:mod:`humi.interop.humi_rpc`), its poses in humi's keypoint frames by that pipeline's
+  first-frame calibration (``PRESET``: its task config, default ``default``).
 """
 
 from __future__ import annotations
@@ -135,4 +138,12 @@ def make_source(spec: str, speed: float = 1.0) -> Source:
         from humi.capture.openvr import OpenVRSource
 
         return OpenVRSource.from_session_config(arg or None)
-    raise HumiError(f"unknown source {spec!r}: use openvr, bvh:FILE or replay:SESSION")
+    if kind == "humi-rpc":
+        from humi.interop.humi_rpc import HumiRpcSource
+
+        endpoint, _, preset = arg.partition("#")
+        if not endpoint.startswith("tcp://"):
+            raise HumiError(f"--source {spec!r}: humi-rpc:tcp://HOST:PORT[#PRESET]")
+        return HumiRpcSource(endpoint, preset=preset or "default")
+    raise HumiError(f"unknown source {spec!r}: use openvr, bvh:FILE, replay:SESSION or "
+                    "humi-rpc:tcp://HOST:PORT")

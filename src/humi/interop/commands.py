@@ -8,7 +8,7 @@ import sys
 from dataclasses import asdict
 from pathlib import Path
 
-from humi.cliutil import output_dir
+from humi.cliutil import output_dir, positive_float, tcp_port
 from humi.errors import HumiError
 
 
@@ -53,6 +53,30 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, required=True, metavar="MOTIONS")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.set_defaults(func=_run_ik)
+    p = sub.add_parser(
+        "serve-trackers",
+        help="serve the public HuMI recorder's tracker RPC from a humi source",
+        description="Serve SOURCE's poses over that recorder's ZeroMQ RPC (ROUTER; ping, "
+        "get_pose_data, start_recording, stop_recording, delete_last_episode, is_recording) "
+        "in its role frames, so its clients, and humi's --source humi-rpc:, take humi's "
+        "sources. Recordings started over the RPC are written in its episode format into "
+        "--out. Keypoint sources (bvh:, replay: of a calibrated session) are served as "
+        "they are; raw trackers (openvr) need --calibration, a session humi calibrate has "
+        "calibrated with these trackers.")
+    p.add_argument("--source", required=True, metavar="SRC",
+                   help="openvr[:MAP.json], bvh:FILE or replay:SESSION")
+    p.add_argument("--port", type=tcp_port, default=4242)
+    p.add_argument("--bind", default="127.0.0.1", metavar="ADDRESS",
+                   help="interface to listen on (default 127.0.0.1; 0.0.0.0 for every one: "
+                   "the RPC has no authentication)")
+    p.add_argument("--out", type=Path, default=Path("recordings_htc"), metavar="DIR",
+                   help="where start/stop_recording write episode files (default "
+                   "recordings_htc)")
+    p.add_argument("--calibration", type=Path, default=None, metavar="SESSION",
+                   help="raw-tracker sources: the calibrated session whose offsets apply")
+    p.add_argument("--duration", type=positive_float, default=None, metavar="SECONDS",
+                   help="stop after this long (default: until Ctrl-C)")
+    p.set_defaults(func=_run_serve)
 
 
 def _run_recordings(args: argparse.Namespace) -> int:
@@ -87,3 +111,64 @@ def _run_ik(args: argparse.Namespace) -> int:
     print(f"{report['out']}: {len(report['motions'])} motion(s); {len(report['skipped'])} "
           "file(s) skipped")
     return 0
+
+
+def _run_serve(args: argparse.Namespace) -> int:
+    from humi.capture.sources import make_source
+    from humi.interop.humi_rpc import TrackerServer
+
+    output_dir(args.out)
+    source = make_source(args.source)
+    if getattr(source, "raw_trackers", False):
+        source = _calibrated(source, args.calibration, args.source)
+    elif args.calibration is not None:
+        raise HumiError(f"--calibration: {args.source} already gives keypoint frames")
+    server = TrackerServer(source, f"tcp://{args.bind}:{args.port}", args.out)
+    print(f"humi serve-trackers: {args.source} on {server.endpoint} (no authentication); "
+          f"recordings into {args.out}", file=sys.stderr)
+    try:
+        server.serve(args.duration)
+    finally:
+        server.close()
+    print(json.dumps({"served": server.served}))
+    return 0
+
+
+def _calibrated(source, session_dir: Path | None, spec: str):
+    """A raw-tracker source seen through a session's calibration (keypoint frames)."""
+    import numpy as np
+
+    from humi.capture.calibration import Calibration
+    from humi.capture.session import Session
+    from humi.capture.source import PoseFrame, Source
+    from humi.robot import KEYPOINT_NAMES
+
+    if session_dir is None:
+        source.close()
+        raise HumiError(f"{spec} gives raw tracker poses: pass --calibration SESSION (a "
+                        "session humi calibrate has calibrated with these trackers)")
+    data = Session.open(session_dir).meta.get("calibration", {})
+    if "offsets" not in data:
+        source.close()
+        raise HumiError(f"{session_dir}: not calibrated (run humi calibrate {session_dir})")
+    calibration = Calibration.from_dict(data)
+
+    class Calibrated(Source):
+        rate = source.rate
+
+        def frames(self):
+            for f in source.frames():
+                pos, quat = np.array(f.pos, float), np.array(f.quat, float)
+                for k, role in enumerate(KEYPOINT_NAMES):
+                    pos[k], quat[k] = calibration.apply(role, pos[k], quat[k])
+                yield PoseFrame(f.time, pos, quat, f.valid)
+
+        def stop(self) -> None:
+            stop = getattr(source, "stop", None)
+            if stop is not None:
+                stop()
+
+        def close(self) -> None:
+            source.close()
+
+    return Calibrated()

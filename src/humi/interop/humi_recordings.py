@@ -165,11 +165,89 @@ def _check(path: Path, time: np.ndarray, pos: dict, quat: dict) -> None:
                             "not 1")
 
 
-def _rotate_frame(pos: np.ndarray, quat: np.ndarray, offset_pos, offset_quat
-                  ) -> tuple[np.ndarray, np.ndarray]:
-    """Every pose composed with one fixed offset (given in the pose's own frame)."""
-    n = len(pos)
-    return pose_compose(pos, quat, np.tile(offset_pos, (n, 1)), np.tile(offset_quat, (n, 1)))
+@dataclass(frozen=True)
+class RoleCalibration:
+    r"""Their calibration as one fixed offset per role: humi's keypoint frame in the role's
+    frame, :math:`T_k = T_{role}\,T_{offset}` (see the module docstring)."""
+
+    offsets: dict[str, tuple[np.ndarray, np.ndarray]]
+    """Per their role: (position, wxyz) of the humi keypoint in the role frame."""
+
+    @classmethod
+    def from_first_frame(cls, quat: dict[str, np.ndarray], preset: Preset, robot: G1Robot
+                         ) -> RoleCalibration:
+        """Their IK's calibration from the role orientations at an episode's first frame
+        (the demonstrator standing, body frames level)."""
+        feet_yaw = heading(quat_slerp(quat["left_foot"], quat["right_foot"], 0.5))
+        foot_level = quat_from_euler([0.0, 0.0, feet_yaw], "xyz")
+        # (scipy's extrinsic "xyz": R_z(yaw) R_y(pitch) R_x(roll).)
+        pelvis = quat_from_euler([0.0, preset.standing_pelvis_pitch, heading(quat["root"])],
+                                 "xyz")
+        mounts = {"root": quat_multiply(quat_conjugate(quat["root"]), pelvis)}
+        for foot in ("left_foot", "right_foot"):
+            # foot-to-tracker rotation R_f^T R_t0; its inverse is the tracker-to-foot one.
+            mounts[foot] = quat_conjugate(quat_multiply(quat_conjugate(foot_level), quat[foot]))
+        return cls.with_mounts(mounts, preset, robot)
+
+    @classmethod
+    def nominal(cls, preset: Preset, robot: G1Robot) -> RoleCalibration:
+        """Trackers mounted square to the body (what ``humi serve-trackers`` serves from
+        keypoint frames)."""
+        identity = np.array([1.0, 0.0, 0.0, 0.0])
+        return cls.with_mounts({r: identity for r in ("root", "left_foot", "right_foot")},
+                               preset, robot)
+
+    @classmethod
+    def with_mounts(cls, mounts: dict[str, np.ndarray], preset: Preset, robot: G1Robot
+                    ) -> RoleCalibration:
+        """The offsets for given tracker-to-body rotations of the waist and foot trackers."""
+        identity = np.array([1.0, 0.0, 0.0, 0.0])
+        # Grippers: their hand site to humi's TCP (both in the wrist-yaw link at yaw zero).
+        tcp = np.asarray(robot.config.gripper_tcp_offset) - HAND_SITE_IN_WRIST_YAW
+        offsets = {"left_hand": (tcp, identity), "right_hand": (tcp, identity),
+                   "root": (np.array([-preset.root_tracker_x_offset, 0.0, 0.0]),
+                            np.asarray(mounts["root"], float))}
+        for foot in ("left_foot", "right_foot"):
+            # The tracker is at (x_f, 0, 0) in the foot (ankle-pitch) frame.
+            t_to_f = np.asarray(mounts[foot], float)
+            t_to_f_pos = -quat_rotate(t_to_f, [preset.foot_tracker_x_offset, 0.0, 0.0])
+            # Then the ankle-pitch link to humi's sole site (the ankle-roll joint at zero).
+            offsets[foot] = pose_compose(t_to_f_pos, t_to_f, _ankle_pitch_to_sole(robot, foot),
+                                         identity)
+        return cls({r: (np.asarray(p, float), np.asarray(q, float))
+                    for r, (p, q) in offsets.items()})
+
+    def apply(self, pos: dict[str, np.ndarray], quat: dict[str, np.ndarray]
+              ) -> tuple[np.ndarray, np.ndarray]:
+        """Role poses (each ``(..., 3)``, ``(..., 4)``) to humi's keypoints, stacked in
+        :data:`humi.robot.KEYPOINT_NAMES` order on the second-to-last axis."""
+        out_pos, out_quat = [], []
+        for name in KEYPOINT_NAMES:
+            role = THEIR_ROLE[name]
+            p, q = self.offsets[role]
+            kp, kq = pose_compose(pos[role], quat[role], np.broadcast_to(p, pos[role].shape),
+                                  np.broadcast_to(q, quat[role].shape))
+            out_pos.append(kp)
+            out_quat.append(kq)
+        return np.stack(out_pos, axis=-2), np.stack(out_quat, axis=-2)
+
+    def roles(self, pos: np.ndarray, quat: np.ndarray
+              ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+        """The inverse: humi keypoints ``(..., 5, 3)``, ``(..., 5, 4)`` to role poses."""
+        out_pos, out_quat = {}, {}
+        for k, name in enumerate(KEYPOINT_NAMES):
+            role = THEIR_ROLE[name]
+            p, q = self.offsets[role]
+            q_inv = quat_conjugate(q)
+            p_inv = -quat_rotate(q_inv, p)
+            out_pos[role], out_quat[role] = pose_compose(
+                pos[..., k, :], quat[..., k, :], np.broadcast_to(p_inv, pos[..., k, :].shape),
+                np.broadcast_to(q_inv, quat[..., k, :].shape))
+        return out_pos, out_quat
+
+
+THEIR_ROLE = {v: k for k, v in ROLES.items()}
+"""humi's keypoint to their role name."""
 
 
 def keypoints(recording: Recording, preset: Preset, robot: G1Robot
@@ -177,36 +255,9 @@ def keypoints(recording: Recording, preset: Preset, robot: G1Robot
     """``(T, 5, 3)`` positions and ``(T, 5, 4)`` orientations of humi's keypoints
     (:data:`humi.robot.KEYPOINT_NAMES`) in their world, by their first-frame calibration
     (see the module docstring)."""
-    identity = np.array([1.0, 0.0, 0.0, 0.0])
-    p, q = recording.pos, recording.quat
-    out_pos = np.empty((len(recording.time), len(KEYPOINT_NAMES), 3))
-    out_quat = np.empty((len(recording.time), len(KEYPOINT_NAMES), 4))
-    # Grippers: their hand site to humi's TCP (both in the wrist-yaw link at yaw zero).
-    tcp = np.asarray(robot.config.gripper_tcp_offset) - HAND_SITE_IN_WRIST_YAW
-    feet_yaw = heading(quat_slerp(q["left_foot"][0], q["right_foot"][0], 0.5))
-    foot_level = quat_from_euler([0.0, 0.0, feet_yaw], "xyz")
-    # Pelvis: behind the waist tracker, level (but for the preset's pitch) at the first frame.
-    # (scipy's extrinsic "xyz": R_z(yaw) R_y(pitch) R_x(roll).)
-    pelvis_rot = quat_from_euler([0.0, preset.standing_pelvis_pitch, heading(q["root"][0])],
-                                 "xyz")
-    tracker_to_pelvis = quat_multiply(quat_conjugate(q["root"][0]), pelvis_rot)
-    for role, name in ROLES.items():
-        k = KEYPOINT_NAMES.index(name)
-        if role == "root":
-            pos, quat = _rotate_frame(p[role], q[role], [-preset.root_tracker_x_offset, 0, 0],
-                                      tracker_to_pelvis)
-        elif role.endswith("hand"):
-            pos, quat = _rotate_frame(p[role], q[role], tcp, identity)
-        else:
-            # foot-to-tracker: rotation R_f^T R_t0, tracker at (x_f, 0, 0) in the foot frame.
-            f_to_t_quat = quat_multiply(quat_conjugate(foot_level), q[role][0])
-            t_to_f_quat = quat_conjugate(f_to_t_quat)
-            t_to_f_pos = -quat_rotate(t_to_f_quat, [preset.foot_tracker_x_offset, 0.0, 0.0])
-            pos, quat = _rotate_frame(p[role], q[role], t_to_f_pos, t_to_f_quat)
-            # The ankle-pitch link to humi's sole site (the ankle-roll joint at zero).
-            pos, quat = _rotate_frame(pos, quat, _ankle_pitch_to_sole(robot, name), identity)
-        out_pos[:, k], out_quat[:, k] = pos, quat
-    return out_pos, out_quat
+    first = {role: q[0] for role, q in recording.quat.items()}
+    return RoleCalibration.from_first_frame(first, preset, robot).apply(recording.pos,
+                                                                        recording.quat)
 
 
 def _ankle_pitch_to_sole(robot: G1Robot, foot: str) -> np.ndarray:

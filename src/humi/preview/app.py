@@ -271,17 +271,33 @@ class PreviewApp:
                 self._episode_started = None
                 self.record_button.label = "Record"
                 self.accept_button.disabled = self.discard_button.disabled = False
+                note = self._remote("stop_recording")
             else:
                 writer.start_episode(self._last_time, self.label_text.value)
                 self._episode_started = time.monotonic()
                 self.record_button.label = "Stop"
                 self.accept_button.disabled = self.discard_button.disabled = True
-            self._update_status()
+                note = self._remote("start_recording", self.label_text.value)
+            self._update_status(note)
+
+    def _remote(self, method: str, *args) -> str:
+        """Drive a source's own recorder too (``humi-rpc``: the HuMI recorder writes its
+        episode files); a failure is shown, never fatal: humi's session has the data."""
+        hook = getattr(self.source, method, None)
+        if hook is None:
+            return ""
+        try:
+            hook(*args)
+        except HumiError as exc:
+            return f"remote recorder: {exc}"
+        return ""
 
     def judge_last(self, accepted: bool) -> None:
         with self._lock:
             if self.writer is not None and self.writer.episode:
                 self.writer.mark_last(accepted)
+                if not accepted:
+                    self._remote("discard_last")
                 self.accept_button.disabled = self.discard_button.disabled = True
                 self._update_status(f"episode {self.writer.episode} "
                                     f"{'accepted' if accepted else 'discarded'}")
