@@ -86,15 +86,20 @@ def _run_recordings(args: argparse.Namespace) -> int:
     if (args.out / "session.json").exists():
         raise HumiError(f"{args.out}: a session already exists there; choose a new path")
     report = import_recordings(args.directory, args.out, args.preset, args.tracker_config)
-    for line in report.skipped:
-        print(f"humi import: skipped {line}", file=sys.stderr)
-    if args.json:
-        print(json.dumps(asdict(report), indent=2))
-        return 0
     seconds = sum(e["seconds"] for e in report.episodes)
-    print(f"{report.session}: {len(report.episodes)} episode(s), {seconds:.1f} s, preset "
-          f"{report.preset}, pelvis-height scale {report.pelvis_height_scale:.3f}; "
-          f"{len(report.skipped)} file(s) skipped")
+    return _report(args, asdict(report), f"{report.session}: {len(report.episodes)} "
+                   f"episode(s), {seconds:.1f} s, preset {report.preset}, pelvis-height scale "
+                   f"{report.pelvis_height_scale:.3f}")
+
+
+def _report(args: argparse.Namespace, report: dict, line: str) -> int:
+    """Skipped files on stderr, then the report as JSON or one line."""
+    for skipped in report["skipped"]:
+        print(f"humi import: skipped {skipped}", file=sys.stderr)
+    if args.json:
+        print(json.dumps(report, indent=2))
+    else:
+        print(f"{line}; {len(report['skipped'])} file(s) skipped")
     return 0
 
 
@@ -103,14 +108,7 @@ def _run_ik(args: argparse.Namespace) -> int:
 
     output_dir(args.out, args.directory)
     report = import_ik(args.directory, args.out)
-    for line in report["skipped"]:
-        print(f"humi import: skipped {line}", file=sys.stderr)
-    if args.json:
-        print(json.dumps(report, indent=2))
-        return 0
-    print(f"{report['out']}: {len(report['motions'])} motion(s); {len(report['skipped'])} "
-          "file(s) skipped")
-    return 0
+    return _report(args, report, f"{report['out']}: {len(report['motions'])} motion(s)")
 
 
 def _run_serve(args: argparse.Namespace) -> int:

@@ -46,14 +46,10 @@ class IKEpisode:
 
 def read_ik_episode(path: str | Path) -> IKEpisode:
     """One of their IK files, every frame checked."""
+    from humi.interop.humi_recordings import episode_json
+
     path = Path(path)
-    try:
-        data = json.loads(path.read_text())
-    except (OSError, ValueError) as exc:
-        raise HumiError(f"{path}: not a HuMI IK file ({exc})") from None
-    frames = data.get("episode") if isinstance(data, dict) else None
-    if not isinstance(frames, list) or not frames:
-        raise HumiError(f"{path}: no frames (expected {{\"episode\": [frame, ...]}})")
+    data, frames = episode_json(path, "HuMI IK file")
     time, qpos = np.empty(len(frames)), np.empty((len(frames), NQ))
     for i, frame in enumerate(frames):
         try:

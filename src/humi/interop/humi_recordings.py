@@ -110,16 +110,23 @@ class Recording:
     prompt: str
 
 
-def read_recording(path: str | Path) -> Recording:
-    """One file, every frame checked; :class:`HumiError` names the file and the frame."""
-    path = Path(path)
+def episode_json(path: Path, what: str) -> tuple[dict, list]:
+    """Their episode file's JSON object and its non-empty ``episode`` list of frames (the
+    recorder's and the offline IK's share the shape)."""
     try:
         data = json.loads(path.read_text())
     except (OSError, ValueError) as exc:
-        raise HumiError(f"{path}: not a HuMI recording ({exc})") from None
+        raise HumiError(f"{path}: not a {what} ({exc})") from None
     frames = data.get("episode") if isinstance(data, dict) else None
     if not isinstance(frames, list) or not frames:
         raise HumiError(f"{path}: no frames (expected {{\"episode\": [frame, ...]}})")
+    return data, frames
+
+
+def read_recording(path: str | Path) -> Recording:
+    """One file, every frame checked; :class:`HumiError` names the file and the frame."""
+    path = Path(path)
+    data, frames = episode_json(path, "HuMI recording")
     n = len(frames)
     time = np.empty(n)
     pos = {r: np.empty((n, 3)) for r in ROLES}
