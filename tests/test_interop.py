@@ -206,6 +206,7 @@ def test_their_ik_files_become_motion_files(robot, tmp_path):
     motion = Motion.load(out / "episode_0001.npz")
     assert motion.fps == 50.0 and len(MotionLibrary(out)) == 1
     assert json.loads((out / "episode_0001.json").read_text())["prompt"] == "pick up the ring"
+    assert motion.prompt == "pick up the ring"
     # On the 50 Hz grid the joints are the 120 Hz ones interpolated; the bodies follow by FK.
     t_in = np.arange(len(q)) / 120.0
     for j in (0, 3, 15, 22):

@@ -67,6 +67,16 @@ def test_widths_are_calibrated_finger_openings(processed):
             assert np.median(np.abs(measured - gt[np.clip(frame, 0, len(gt) - 1)])) < 2e-3
 
 
+def test_the_episode_prompts_reach_the_datasets(processed):
+    """The session's per-episode label is the prompt of the high-level episode and of its
+    motion file."""
+    out, result, _ = processed
+    ds = HighLevelDataset(out / "highlevel.zarr")
+    for i, e in enumerate(result.kept):
+        assert ds.prompt(i) == e["label"] == f"walk {e['episode']}"
+        assert Motion.load(out / "motions" / e["motion"]).prompt == e["label"]
+
+
 def test_images_are_the_rectified_pinhole_view(processed):
     out, _, _ = processed
     ds = HighLevelDataset(out / "highlevel.zarr")

@@ -3,10 +3,12 @@
 import shutil
 import socket
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from humi.capture.mocap import BVHSource
 from humi.capture.session import Session
 from humi.capture.sources import PacedSource, make_source
 from humi.ik import KeypointTargets, forward_keypoints
@@ -159,3 +161,43 @@ def test_calibrate_on_live_trackers_shows_applies_and_saves_it(tmp_path):
     # The preview's robot follows the scaled pelvis, not the demonstrator's height.
     z = app.ik.configuration.q[2]
     assert z < 0.85, z
+
+
+def test_prompts_are_shown_per_episode_and_stored(tmp_path):
+    """--prompt-file: the page shows episode N's line, the session stores it as the
+    episode's prompt, the file wraps."""
+    from humi.capture.prompts import Prompts
+
+    prompts_file = tmp_path / "prompts.txt"
+    prompts_file.write_text("pick up the ring\n\nput it on the shelf\n")
+    prompts = Prompts.from_args(None, prompts_file)
+    targets = BVHSource(SAMPLE).targets()
+    app = PreviewApp(PacedSource(targets, loop=True), tmp_path / "s", port=0, prompts=prompts)
+    assert app.label_text.value == "pick up the ring"
+    app.start()
+    try:
+        deadline = time.monotonic() + 30
+        while app._last_time is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        for _ in range(3):  # three episodes: the third wraps to the first line
+            app.toggle_recording()
+            time.sleep(0.2)
+            app.toggle_recording()
+        assert app.label_text.value == "put it on the shelf"  # episode 4's, ready
+    finally:
+        app.stop()
+    episodes = Session.open(tmp_path / "s").episodes
+    assert [e.label for e in episodes] == ["pick up the ring", "put it on the shelf",
+                                           "pick up the ring"]
+
+
+def test_prompt_arguments():
+    from humi.capture.prompts import Prompts
+    from humi.errors import HumiError
+
+    assert Prompts.from_args("toss", None).for_episode(7) == "toss"
+    assert Prompts.from_args(None, None).for_episode(1) == ""
+    with pytest.raises(HumiError, match="give one"):
+        Prompts.from_args("a", Path("b.txt"))
+    with pytest.raises(HumiError, match=r"b\.txt"):
+        Prompts.from_args(None, Path("b.txt"))

@@ -142,6 +142,7 @@ def _retarget_session(args: argparse.Namespace, config) -> int:
     for (name, targets, info), (out, report_path) in zip(episodes, outs, strict=True):
         result = retarget_targets(targets, info, f"{args.input}#{name}", config,
                                   progress=not args.quiet and sys.stderr.isatty())
+        result.motion.prompt = info.get("label", "")
         result.motion.save(out)
         if report_path is not None:
             write_report(result.report, report_path)

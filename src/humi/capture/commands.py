@@ -23,7 +23,7 @@ def _add_capture(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--source", required=True, metavar="SRC")
     r.add_argument("--out", type=Path, required=True, metavar="SESSION")
     r.add_argument("--duration", type=positive_float, required=True, metavar="SECONDS")
-    r.add_argument("--label", default="", help="task label of the episode")
+    _add_prompt_arguments(r)
     r.set_defaults(func=_run_record)
     s = sub.add_parser("session", help="inspect a recorded session, add its GoPro videos")
     ssub = s.add_subparsers(dest="session_command", metavar="COMMAND")
@@ -58,6 +58,15 @@ def _add_capture(sub: argparse._SubParsersAction) -> None:
     add.set_defaults(func=_run_add_videos)
 
 
+def _add_prompt_arguments(p: argparse.ArgumentParser) -> None:
+    """``--prompt`` / ``--prompt-file`` (see :mod:`humi.capture.prompts`)."""
+    p.add_argument("--prompt", "--label", dest="prompt", default=None, metavar="TEXT",
+                   help="the episodes' language prompt (the task in words; --label is the old "
+                   "name)")
+    p.add_argument("--prompt-file", type=Path, default=None, metavar="FILE",
+                   help="one prompt a line: episode N takes line N, wrapping")
+
+
 def _add_preview(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "preview",
@@ -78,16 +87,19 @@ def _add_preview(sub: argparse._SubParsersAction) -> None:
                    help="address to serve on (0.0.0.0 to reach it from another device)")
     p.add_argument("--speed", type=positive_float, default=1.0,
                    help="replay/BVH playback speed (default real time)")
+    _add_prompt_arguments(p)
     p.set_defaults(func=_run_preview)
 
 
 def _run_preview(args: argparse.Namespace) -> int:
+    from humi.capture.prompts import Prompts
     from humi.capture.sources import make_source
     from humi.preview import PreviewApp
 
+    prompts = Prompts.from_args(args.prompt, args.prompt_file)
     source = make_source(args.source, speed=args.speed)
     app = PreviewApp(source, args.session, port=args.port, host=args.host,
-                     source_name=args.source)
+                     source_name=args.source, prompts=prompts)
     print(f"humi preview: open {app.url}", flush=True)
     app.serve_until_interrupted()
     return 0
@@ -165,10 +177,12 @@ def _run_calibrate(args: argparse.Namespace) -> int:
 
 
 def _run_record(args: argparse.Namespace) -> int:
+    from humi.capture.prompts import Prompts
     from humi.capture.session import SessionWriter
     from humi.capture.sources import make_source
 
     output_dir(args.out)
+    prompt = Prompts.from_args(args.prompt, args.prompt_file).for_episode(1)
     source = make_source(args.source)
     writer = SessionWriter(args.out, source=args.source,
                            serial_to_role=getattr(source, "serial_to_role", None))
@@ -178,10 +192,10 @@ def _run_record(args: argparse.Namespace) -> int:
     try:
         for frame in source.frames():
             if end is None:
-                writer.start_episode(frame.time, args.label)
+                writer.start_episode(frame.time, prompt)
                 end = frame.time + args.duration
                 if hasattr(source, "start_recording"):  # the HuMI recorder records too
-                    source.start_recording(args.label)
+                    source.start_recording(prompt)
             writer.add_frame(frame.time, frame.pos, frame.quat, frame.valid)
             if frame.time >= end:
                 writer.stop_episode(frame.time)
@@ -229,7 +243,7 @@ def _run_session_info(args: argparse.Namespace) -> int:
     for e in info["episodes"]:
         state = "complete" if e["complete"] else "INCOMPLETE"
         verdict = {True: "accepted", False: "discarded", None: "undecided"}[e["accepted"]]
-        print(f"  episode {e['episode']}: {state}, {verdict}, label {e['label']!r}")
+        print(f"  episode {e['episode']}: {state}, {verdict}, prompt {e['label']!r}")
     for r in info["recordings"]:
         print(f"  recording {r['name']} ({r['role']}; {r['role_source']}): "
               f"{len(r['chapters'])} chapter(s)")

@@ -11,9 +11,10 @@ One group::
     meta/episode_ends                    (E,) int64, exclusive ends (UMI's convention)
 
 attributes: ``schema``, ``fps`` (20 Hz default, the policy's rate), ``keypoints``, ``cameras``,
-``joint_names``, ``sources`` and ``episodes`` (one entry per episode: label, videos, whether
-each gripper's widths are calibrated), and what the producer adds (``humi process``: the
-image model, whether the trackers were calibrated, the gripper layout, the clock).
+``joint_names``, ``sources`` and ``episodes`` (one entry per episode: label, its language
+``prompt``, videos, whether each gripper's widths are calibrated), and what the producer
+adds (``humi process``: the image model, whether the trackers were calibrated, the gripper
+layout, the clock).
 
 :class:`HighLevelDataset` yields training windows without loading the images (the small
 per-step arrays are read into memory once): each key is read over
@@ -191,6 +192,11 @@ class HighLevelDataset:
         """What the producer recorded about episode ``e`` (empty for older datasets)."""
         episodes = self.group.attrs.get("episodes", [])
         return dict(episodes[e]) if e < len(episodes) else {}
+
+    def prompt(self, e: int) -> str:
+        """Episode ``e``'s language prompt (its label in datasets from before prompts)."""
+        info = self.episode_info(e)
+        return str(info.get("prompt", info.get("label", "")))
 
     def episode(self, e: int, key: str) -> np.ndarray:
         """All steps of one episode for one key."""

@@ -69,6 +69,8 @@ class Motion:
     unreachable: np.ndarray | None = None
     gripper_width: np.ndarray | None = None
     """(T, 2) left and right gripper widths, m (the command the wrist-yaw drives follow)."""
+    prompt: str = ""
+    """The episode's language prompt (:mod:`humi.capture.prompts`), empty when none."""
 
     @property
     def num_frames(self) -> int:
@@ -102,6 +104,8 @@ class Motion:
             arrays["unreachable"] = self.unreachable
         if self.gripper_width is not None:
             arrays["gripper_width"] = np.asarray(self.gripper_width, dtype=np.float32)
+        if self.prompt:
+            arrays["prompt"] = np.array(self.prompt)
         save_npz_atomic(path, **arrays)
 
     @classmethod
@@ -128,6 +132,7 @@ class Motion:
             keypoint_valid=d.get("keypoint_valid"),
             unreachable=d.get("unreachable"),
             gripper_width=d.get("gripper_width"),
+            prompt=str(d["prompt"]) if "prompt" in d else "",
         )
 
 

@@ -117,6 +117,7 @@ def import_ik(directory: str | Path, out: str | Path, fps: float = 50.0,
     for n, episode in enumerate(episodes, start=1):
         name = f"episode_{n:04d}"
         motion = motion_from_qpos(robot, resample(episode, fps), fps)
+        motion.prompt = episode.prompt
         motion.save(out / f"{name}.npz")
         info = {"source": episode.path.name, "prompt": episode.prompt,
                 "start_unix_s": float(episode.time[0]), "frames_in": len(episode.time),

@@ -27,6 +27,7 @@ import mujoco
 import numpy as np
 
 from humi.capture.calibration import Calibration
+from humi.capture.prompts import Prompts
 from humi.capture.session import SessionWriter
 from humi.capture.source import Source
 from humi.errors import HumiError
@@ -109,10 +110,11 @@ class PreviewApp:
     def __init__(self, source: Source, session_path: str | Path | None = None,
                  port: int = 8080, host: str = "127.0.0.1", robot: G1Robot | None = None,
                  ik_config: IKConfig | None = None, source_name: str = "",
-                 draw_rate: float = 30.0) -> None:
+                 draw_rate: float = 30.0, prompts: Prompts | None = None) -> None:
         import viser
 
         self.source = source
+        self.prompts = prompts or Prompts([])
         self.robot = robot or default_robot()
         # Frames reach the IK in the robot's convention (calibrated, pelvis height scaled:
         # _keypoint_frame), so the IK itself scales nothing.
@@ -173,7 +175,7 @@ class PreviewApp:
         self.record_button = gui.add_button("Record", color="red")
         self.accept_button = gui.add_button("Accept last episode", disabled=True)
         self.discard_button = gui.add_button("Discard last episode", disabled=True)
-        self.label_text = gui.add_text("Task label", initial_value="")
+        self.label_text = gui.add_text("Prompt", initial_value=self.prompts.for_episode(1))
         self.calibrate_button = gui.add_button("Calibrate (stand still 1 s)")
         self.calibration_md = gui.add_markdown(self._calibration_text())
         self.calibrate_button.on_click(lambda _: self.calibrate())
@@ -272,12 +274,15 @@ class PreviewApp:
                 self.record_button.label = "Record"
                 self.accept_button.disabled = self.discard_button.disabled = False
                 note = self._remote("stop_recording")
+                if self.prompts.lines:  # the next episode's prompt, ready on the page
+                    self.label_text.value = self.prompts.for_episode(writer.episode + 1)
             else:
-                writer.start_episode(self._last_time, self.label_text.value)
+                prompt = self.label_text.value
+                writer.start_episode(self._last_time, prompt)
                 self._episode_started = time.monotonic()
                 self.record_button.label = "Stop"
                 self.accept_button.disabled = self.discard_button.disabled = True
-                note = self._remote("start_recording", self.label_text.value)
+                note = self._remote("start_recording", prompt)
             self._update_status(note)
 
     def _remote(self, method: str, *args) -> str:

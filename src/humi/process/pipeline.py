@@ -576,6 +576,7 @@ def _solve_episodes(plans: list[EpisodePlan], ctx: _Context, pool: Executor,
 def _write_outputs(plans: list[EpisodePlan], errors: dict[int, str], ctx: _Context,
                    result: ProcessResult, staging: Path) -> None:
     """The zarr, motion files and report plots of the kept episodes, into ``staging``."""
+    from humi.datasets import Motion
     from humi.datasets.highlevel import HighLevelDatasetWriter
     from humi.robot import default_robot
 
@@ -615,10 +616,13 @@ def _write_outputs(plans: list[EpisodePlan], errors: dict[int, str], ctx: _Conte
             images[cam] = np.load(ctx.cache / f"{r.key}.npy", mmap_mode="r")[rows]
         writer.add_episode(times, images, plan.keypoints.pos, plan.keypoints.quat, plan.widths,
                            joint_pos, source=f"{ctx.session.path}#{plan.episode.index}",
-                           info={"label": plan.episode.label, "videos": entry["videos"],
+                           info={"label": plan.episode.label, "prompt": plan.episode.label,
+                                 "videos": entry["videos"],
                                  "width_calibrated": plan.width_calibrated})
         motion_name = f"episode_{plan.episode.index:04d}.npz"
-        shutil.copyfile(_motion_path(plan), motions / motion_name)
+        motion = Motion.load(_motion_path(plan))  # the cached IK, with today's prompt
+        motion.prompt = plan.episode.label
+        motion.save(motions / motion_name)
         plot_name = f"episode_{plan.episode.index:04d}.png"
         shutil.copyfile(plan.stem.parent / (plan.stem.name + ".png"), report_dir / plot_name)
         result.kept.append({**entry, "steps": len(plan.steps),
