@@ -373,3 +373,36 @@ def test_the_seams_agree_from_process_to_deployment(processed, tiny_highlevel, l
         np.testing.assert_allclose(history, expected, atol=1e-9)
         if obs["time"] >= times[0] + 0.1:
             assert np.abs(np.diff(history, axis=0)).max() > 1e-4
+
+
+def test_export_openhlm_writes_their_final_data(processed, tmp_path):
+    """humi export openhlm: their final_data episodes (generate_final.py's layout), read
+    back against the zarr."""
+    import av
+
+    out, _, _ = processed
+    ds = HighLevelDataset(out / "highlevel.zarr")
+    final = tmp_path / "final_data"
+    run_cli("export", "openhlm", str(out), "--out", str(final))
+    episodes = sorted(final.glob("episode_*"))
+    assert [p.name for p in episodes] == [f"episode_{e:04d}" for e in range(ds.num_episodes)]
+    for e, directory in enumerate(episodes):
+        doc = json.loads((directory / "data.json").read_text())
+        steps = len(ds.episode(e, "timestamp")) - round(0.2 * ds.fps)  # the action delay
+        assert doc["text"] == {"goal": ds.prompt(e), "desc": ds.prompt(e)}
+        assert len(doc["data"]) == steps and doc["info"]["video"]["fps"] == 20
+        joints = ds.episode(e, "joint_pos")
+        first, last = doc["data"][0], doc["data"][-1]
+        np.testing.assert_allclose(first["state_body"][3:], joints[0], atol=1e-6)
+        np.testing.assert_allclose(last["action_body"][3:], joints[-1], atol=1e-6)
+        assert 0.0 <= first["state_hand_left"] <= 1.0
+        assert first["action_hand_right"] in (0.0, 1.0)
+        for name, key in (("wrist_rgb_left", "camera0_rgb"), ("wrist_rgb_right",
+                                                             "camera1_rgb")):
+            assert first[name] == {"video_path": f"videos/{name}.mp4", "frame_index": 0}
+            with av.open(str(directory / "videos" / f"{name}.mp4")) as container:
+                frames = [f.to_ndarray(format="rgb24") for f in container.decode(video=0)]
+            assert len(frames) == steps == doc["info"]["video"]["cameras"][name]["frames"]
+            stored = ds.episode(e, key)[:steps]
+            error = np.abs(np.stack(frames).astype(float) - stored.astype(float)).mean()
+            assert error < 12, (name, error)  # mp4v is lossy; a wrong frame is far off

@@ -177,9 +177,11 @@ def build_parser() -> argparse.ArgumentParser:
     lowlevel_commands.add_eval(eval_sub)
     deploy_commands.add_eval(eval_sub)
     deploy_commands.add_commands(sub)
-    export = sub.add_parser("export", help="export a trained policy for deployment (lowlevel)")
+    export = sub.add_parser("export", help="export a trained policy for deployment (lowlevel), "
+                            "or a dataset for another pipeline (openhlm)")
     export_sub = export.add_subparsers(dest="export_command", metavar="POLICY")
     lowlevel_commands.add_export(export_sub)
+    interop_commands.add_export(export_sub)
     return parser
 
 

@@ -34,6 +34,10 @@ def nonnegative_float(text: str) -> float:
     return _checked(text, float, lambda v: v >= 0, "0 or more")
 
 
+def unit_fraction(text: str) -> float:
+    return _checked(text, float, lambda v: 0.0 <= v <= 1.0, "a fraction in [0, 1]")
+
+
 def positive_int(text: str) -> int:
     return _checked(text, int, lambda v: v > 0, "a positive whole number")
 

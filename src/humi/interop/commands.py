@@ -8,7 +8,13 @@ import sys
 from dataclasses import asdict
 from pathlib import Path
 
-from humi.cliutil import output_dir, positive_float, tcp_port
+from humi.cliutil import (
+    nonnegative_float,
+    output_dir,
+    positive_float,
+    tcp_port,
+    unit_fraction,
+)
 from humi.errors import HumiError
 
 
@@ -77,6 +83,42 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--duration", type=positive_float, default=None, metavar="SECONDS",
                    help="stop after this long (default: until Ctrl-C)")
     p.set_defaults(func=_run_serve)
+
+
+def add_export(export_sub: argparse._SubParsersAction) -> None:
+    """``humi export openhlm`` (under ``humi export``)."""
+    p = export_sub.add_parser(
+        "openhlm",
+        help="a humi process dataset as the public HuMI pipeline's final_data episodes",
+        description="Each episode of DATASET_DIR (humi process's output, or its "
+        "highlevel.zarr) becomes DIR/episode_NNNN/{data.json, videos/wrist_rgb_left.mp4, "
+        "videos/wrist_rgb_right.mp4} as that pipeline's generate_final.py writes them "
+        "(state_body: root roll, pitch, yaw rate and the 29 joints; hands as opening "
+        "fractions; actions --delay later; the prompt as goal and desc), so its openpi "
+        "conversion takes humi data.")
+    p.add_argument("dataset", type=Path, metavar="DATASET_DIR")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR")
+    p.add_argument("--delay", type=nonnegative_float, default=0.2, metavar="S",
+                   help="action = state this much later (their teleop_delay_sec, 0.2)")
+    p.add_argument("--hand-threshold", type=unit_fraction, default=0.7,
+                   help="opening fraction above which the hand action is open (their 0.7)")
+    p.add_argument("--full-opening", type=positive_float, default=None, metavar="M",
+                   help="the gripper opening that counts as 1.0 (default the drive's "
+                   "widest, 0.1 m)")
+    p.set_defaults(func=_run_export)
+
+
+def _run_export(args: argparse.Namespace) -> int:
+    from humi.interop.openhlm_export import export_openhlm
+    from humi.robot import GRIPPER_MAX_WIDTH_M
+
+    output_dir(args.out, args.dataset)
+    report = export_openhlm(args.dataset, args.out, args.delay, args.hand_threshold,
+                            args.full_opening or GRIPPER_MAX_WIDTH_M,
+                            progress=sys.stderr.isatty())
+    frames = sum(e["frames"] for e in report["episodes"])
+    print(f"{report['out']}: {len(report['episodes'])} episode(s), {frames} steps")
+    return 0
 
 
 def _run_recordings(args: argparse.Namespace) -> int:
