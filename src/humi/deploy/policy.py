@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from humi.errors import HumiError
-from humi.lowlevel.export import read_onnx_metadata
+from humi.lowlevel.policy_metadata import read_onnx_metadata
 
 
 class OnnxPolicy:

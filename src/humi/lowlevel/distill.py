@@ -26,9 +26,8 @@ from rsl_rl.runners import DistillationRunner
 
 from humi.devices import pick_device
 from humi.errors import HumiError
+from humi.lowlevel.policy_metadata import POLICY_SCHEMA
 from humi.lowlevel.student import StudentObservationConfig
-
-POLICY_SCHEMA = "humi.lowlevel_policy/1"
 
 
 @dataclass

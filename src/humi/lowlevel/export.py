@@ -20,7 +20,9 @@ from pathlib import Path
 import torch
 
 from humi.errors import HumiError
-from humi.lowlevel.distill import POLICY_SCHEMA
+from humi.lowlevel.policy_metadata import POLICY_SCHEMA, read_onnx_metadata
+
+__all__ = ["check_export", "export_lowlevel", "load_student", "read_onnx_metadata"]
 
 MJLAB_KEYS = ("joint_names", "joint_stiffness", "joint_damping", "default_joint_pos",
               "action_scale")
@@ -87,28 +89,6 @@ def onnx_metadata_entries(meta: dict) -> dict[str, str]:
         entries[key] = ",".join(v if isinstance(v, str) else repr(float(v)) for v in value)
     entries["humi"] = json.dumps(meta)
     return entries
-
-
-def read_onnx_metadata(path: str | Path) -> dict:
-    """The ``humi`` metadata of an exported policy."""
-    import onnx
-
-    path = Path(path)
-    if not path.is_file():
-        raise HumiError(f"{path}: no such policy file")
-    try:
-        proto = onnx.load(str(path), load_external_data=False)
-    except Exception as exc:  # protobuf's DecodeError and friends
-        raise HumiError(f"{path}: not an ONNX model ({exc})") from None
-    props = {p.key: p.value for p in proto.metadata_props}
-    if "humi" not in props:
-        raise HumiError(f"{path}: an ONNX model without humi metadata (export it with "
-                        "`humi export lowlevel`)")
-    meta = json.loads(props["humi"])
-    if meta.get("schema") != POLICY_SCHEMA:
-        raise HumiError(f"{path}: metadata schema {meta.get('schema')!r}, expected "
-                        f"{POLICY_SCHEMA!r}")
-    return meta
 
 
 def check_export(checkpoint: str | Path, onnx_path: str | Path, samples: int = 8,

@@ -1,0 +1,40 @@
+"""The exported low-level policy's metadata, readable without torch or rsl-rl: what the
+robot needs of ``humi export lowlevel``'s ONNX file besides the graph.
+
+The file's ``metadata_props`` hold mjlab's keys (``joint_names``, ``joint_stiffness``,
+``joint_damping``, ``default_joint_pos``, ``action_scale``) and ``humi``: the deployment
+description as JSON, schema :data:`POLICY_SCHEMA` (written by
+:func:`humi.lowlevel.distill.deployment_metadata`).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from humi.errors import HumiError
+
+POLICY_SCHEMA = "humi.lowlevel_policy/1"
+
+
+def read_onnx_metadata(path: str | Path) -> dict:
+    """The ``humi`` metadata of an exported policy, read by onnxruntime (what the robot has;
+    the ``onnx`` package is for exporting)."""
+    import onnxruntime as ort
+
+    path = Path(path)
+    if not path.is_file():
+        raise HumiError(f"{path}: no such policy file")
+    try:
+        session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    except Exception as exc:  # onnxruntime raises its own exception types
+        raise HumiError(f"{path}: not an ONNX model ({exc})") from None
+    props = dict(session.get_modelmeta().custom_metadata_map)
+    if "humi" not in props:
+        raise HumiError(f"{path}: an ONNX model without humi metadata (export it with "
+                        "`humi export lowlevel`)")
+    meta = json.loads(props["humi"])
+    if meta.get("schema") != POLICY_SCHEMA:
+        raise HumiError(f"{path}: metadata schema {meta.get('schema')!r}, expected "
+                        f"{POLICY_SCHEMA!r}")
+    return meta
