@@ -168,7 +168,10 @@ class Flooder:
         return self
 
     def join(self, timeout: float | None = None) -> None:
+        """Wait for the last message, then for ZeroMQ to hand over what it still queues (a
+        slow node takes it later; ``sent`` counts it, so it must arrive)."""
         self._thread.join(timeout)
+        self.socket.setsockopt(self._zmq.LINGER, 30_000)
         self.socket.close()
 
     @property
@@ -188,3 +191,48 @@ class Flooder:
                 self.sent[kind] += 1
             except self._zmq.Again:
                 self.dropped += 1
+
+
+def _flood_in_child(endpoint: str, seed: int, session: int, replays: list[bytes], count: int,
+                    rate: float, results) -> None:
+    flooder = Flooder(endpoint, HostileMessages(seed, lambda: session, deque(replays)),
+                      count=count, rate=rate)
+    flooder.start().join(timeout=count / rate + 60)
+    results.put((flooder.sent, flooder.dropped))
+
+
+class FloodProcess:
+    """A :class:`Flooder` in its own process (spawned), so that the hostile traffic never
+    shares a GIL with the real high level under test: a starved heartbeat would end the live
+    session, after which a takeover is rightly adopted. ``replays`` is a snapshot of what the
+    real high level sent before the flood; ``session`` the live session."""
+
+    def __init__(self, endpoint: str, seed: int, session: int, replays: list[bytes],
+                 count: int, rate: float = 1000.0) -> None:
+        import multiprocessing
+
+        ctx = multiprocessing.get_context("spawn")
+        self._results = ctx.Queue()
+        self.count = count
+        self.sent = dict.fromkeys(KINDS, 0)
+        self.dropped = 0
+        self._process = ctx.Process(target=_flood_in_child, daemon=True, args=(
+            endpoint, seed, session, list(replays), count, rate, self._results))
+
+    def start(self) -> FloodProcess:
+        self._process.start()
+        return self
+
+    def join(self, timeout: float) -> None:
+        import contextlib
+        import queue
+
+        with contextlib.suppress(queue.Empty):  # a flooder that never reported sent nothing
+            self.sent, self.dropped = self._results.get(timeout=timeout)
+        self._process.join(10)
+        if self._process.is_alive():
+            self._process.kill()
+
+    @property
+    def total(self) -> int:
+        return sum(self.sent.values())

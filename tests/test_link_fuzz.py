@@ -8,7 +8,7 @@ import time
 from collections import deque
 
 from humi.deploy.links import WorkstationLink
-from tests.link_fuzz import KINDS, REASONS, Flooder, HostileMessages
+from tests.link_fuzz import KINDS, REASONS, FloodProcess
 from tests.test_deploy import _wait_for, start_lowlevel
 
 
@@ -40,9 +40,9 @@ def test_hostile_traffic_moves_no_joint_and_locks_nobody_out(lowlevel_chain, tmp
 
     log = tmp_path / "ll.jsonl"
     # The smoke student may fall: keep it running past its joint limits. The heartbeat
-    # timeout is 1 s, not 0.2 s: this process runs the real high level and the flooder under
-    # one GIL on a loaded 2-core machine, and a late beat would end the live session (after
-    # which a takeover is rightly adopted); the refusal logic is the same at any timeout.
+    # timeout is 1 s, not 0.2 s: on a loaded 2-core machine a late beat would end the live
+    # session (after which a takeover is rightly adopted); the refusal logic is the same at
+    # any timeout.
     ll, port, motion = start_lowlevel(lowlevel_chain, log, 90, "--joint-limit-margin", "10",
                                       "--heartbeat-timeout", "1.0")
     keypoints = INTERFACES["ee_pelvis"]
@@ -61,13 +61,16 @@ def test_hostile_traffic_moves_no_joint_and_locks_nobody_out(lowlevel_chain, tmp
         thread.start()
         assert _wait_for(lambda: '"event": "resume"' in log.read_text(), 30), \
             "the hierarchy never started"
-        flooder = Flooder(f"tcp://127.0.0.1:{port}",
-                          HostileMessages(18, lambda: node.session, link.sent),
-                          count=300 * len(KINDS), rate=1000.0)
+        # The flood comes from its own process, as an attacker's would: under one GIL with
+        # the real high level it could starve that high level's heartbeats.
+        flooder = FloodProcess(f"tcp://127.0.0.1:{port}", 18, node.session, list(link.sent),
+                               count=300 * len(KINDS), rate=1000.0).start()
         flood_start = time.monotonic()
-        flooder.start().join(timeout=60)
+        flooder.join(timeout=120)
         flood_end = time.monotonic()
-        time.sleep(1.0)  # the node drains its queue
+        # The node takes what was sent as fast as its ticks leave time for (a slow machine
+        # is slower): wait until every sent message has been refused, at most 60 s.
+        _wait_for(lambda: log.read_text().count('"event": "rejected"') >= flooder.total, 60)
     finally:
         stop.set()
         if thread is not None:

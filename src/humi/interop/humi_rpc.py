@@ -220,6 +220,8 @@ class TrackerServer:
         self._files: list[Path] = []
         self._lock = threading.Lock()
         self._stop = threading.Event()
+        self._idle = threading.Event()
+        self._idle.set()
         self.served = 0
         self._reader = threading.Thread(target=self._read, daemon=True)
 
@@ -243,15 +245,19 @@ class TrackerServer:
         """Answer requests until :meth:`stop` (or ``duration`` seconds)."""
         self._reader.start()
         end = None if duration is None else time.monotonic() + duration
-        while not self._stop.is_set() and (end is None or time.monotonic() < end):
-            if not self._socket.poll(50):
-                continue
-            frames = self._socket.recv_multipart()
-            if len(frames) < 3 or frames[-2] != b"":
-                continue  # not their framing: nothing to answer
-            self._socket.send_multipart([frames[0], b"", json.dumps(
-                self.handle(frames[-1])).encode()])
-            self.served += 1
+        self._idle.clear()
+        try:
+            while not self._stop.is_set() and (end is None or time.monotonic() < end):
+                if not self._socket.poll(50):
+                    continue
+                frames = self._socket.recv_multipart()
+                if len(frames) < 3 or frames[-2] != b"":
+                    continue  # not their framing: nothing to answer
+                self._socket.send_multipart([frames[0], b"", json.dumps(
+                    self.handle(frames[-1])).encode()])
+                self.served += 1
+        finally:
+            self._idle.set()
 
     def handle(self, payload: bytes) -> dict:
         """One request's response (or error), as their server words them."""
@@ -326,6 +332,8 @@ class TrackerServer:
             stop()
 
     def close(self) -> None:
+        """Stop serving (from any thread), then release the socket and the source."""
         self.stop()
+        self._idle.wait(5.0)  # the serving loop has left the socket
         self._socket.close(linger=0)
         self.source.close()
