@@ -48,19 +48,6 @@ class SimTracker:
                                                                                    float)
         self.floor_z = float(floor_z)
 
-    @classmethod
-    def parse(cls, sim, text: str, floor_z: float = 0.0) -> SimTracker:
-        """From ``X,Y,Z,ROLL,PITCH,YAW`` (metres, degrees)."""
-        from humi.geometry import quat_from_euler
-
-        try:
-            x, y, z, roll, pitch, yaw = (float(v) for v in text.split(","))
-        except ValueError:
-            raise HumiError(f"--sim-tracker {text!r}: six numbers X,Y,Z,ROLL,PITCH,YAW (m, "
-                            "deg)") from None
-        return cls(sim, [x, y, z], quat_from_euler([roll, pitch, yaw], "xyz", degrees=True),
-                   floor_z)
-
     def __call__(self) -> tuple[np.ndarray, np.ndarray]:
         from humi.geometry import quat_multiply, quat_rotate
 
