@@ -421,7 +421,7 @@ def test_unitree_backend_says_what_it_needs(lowlevel_chain):
     if importlib.util.find_spec("unitree_sdk2py") is None:
         proc = subprocess.run([*base, "--pelvis-tracker", "LHR-0"], capture_output=True,
                               text=True, timeout=300)
-        assert proc.returncode == 2 and "humi[unitree]" in proc.stderr
+        assert proc.returncode == 2 and "humi[robot]" in proc.stderr
 
 
 def test_simulated_wrist_cameras_ride_on_the_grippers():
@@ -439,17 +439,3 @@ def test_simulated_wrist_cameras_ride_on_the_grippers():
         assert "OpenGL" in str(exc)
     else:
         assert [i.shape for i in images] == [(32, 32, 3)] * 2
-
-
-def test_the_policy_file_is_read_without_the_training_stack(lowlevel_chain):
-    """The robot reads an exported policy and its metadata with onnxruntime alone: importing
-    humi.deploy.policy pulls in neither torch, rsl-rl nor mjlab (issue 19's first step; the
-    controller's observation math still uses torch)."""
-    code = ("import sys; from humi.deploy.policy import OnnxPolicy; "
-            f"p = OnnxPolicy({str(lowlevel_chain['policy'])!r}); "
-            "print(p.num_actions, sorted(m for m in ('torch', 'rsl_rl', 'mjlab', 'warp') "
-            "if m in sys.modules))")
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          timeout=120)
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    assert proc.stdout.split(maxsplit=1) == ["27", "[]\n"], proc.stdout

@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from humi.geometry import quat_from_euler
+from humi.lowlevel import student_torch
 from humi.lowlevel.student import (
     ObservationHistory,
     StudentObservationConfig,
@@ -31,7 +32,16 @@ def _t(x) -> torch.Tensor:
     return torch.as_tensor(np.asarray(x, np.float64))[None]
 
 
-def test_keypoint_command_equals_a_hand_built_vector():
+def _numpy_command(config, *args) -> np.ndarray:
+    return keypoint_command(config, *(a.numpy() for a in args))
+
+
+def _torch_command(config, *args) -> np.ndarray:
+    return student_torch.keypoint_command(config, *args).numpy()
+
+
+@pytest.mark.parametrize("command", [_numpy_command, _torch_command], ids=["numpy", "torch"])
+def test_keypoint_command_equals_a_hand_built_vector(command):
     c = StudentObservationConfig(interface="ee_pelvis", waypoints=2)
     yaw90 = quat_from_euler([0, 0, math.pi / 2], "xyz")
     base_pos = np.array([1.0, 2.0, 0.8])
@@ -45,10 +55,9 @@ def test_keypoint_command_equals_a_hand_built_vector():
                        [1, 0, 0, 0], quat_from_euler([0.3, 0, 0], "xyz")]
     kp_pos = np.array([base_pos, [1.4, 2, 1], [1.5, 1.6, 1.0]])
     kp_quat = np.array([yaw90, [1, 0, 0, 0], [1, 0, 0, 0]])
-    got = keypoint_command(c, _t(ref_pos), _t(ref_quat),
-                           _t([ref_now[k][0] for k in c.keypoints]),
-                           _t([ref_now[k][1] for k in c.keypoints]), _t(kp_pos), _t(kp_quat),
-                           _t(base_pos), _t(yaw90))[0].numpy()
+    got = command(c, _t(ref_pos), _t(ref_quat), _t([ref_now[k][0] for k in c.keypoints]),
+                  _t([ref_now[k][1] for k in c.keypoints]), _t(kp_pos), _t(kp_quat),
+                  _t(base_pos), _t(yaw90))[0]
     # The pelvis frame turned 90 deg: world x is its -y, world y its +x.
     to_base = np.array([[0, 1, 0], [-1, 0, 0], [0, 0, 1]])  # R_b^T
     cols_identity_in_base = to_base[:, :2].reshape(-1)  # first two columns of R_b^T I
@@ -64,6 +73,27 @@ def test_keypoint_command_equals_a_hand_built_vector():
                      *(to_base @ quat_to_matrix(r_ref))[:, :2].reshape(-1),
                      0, 0, 0, *(to_base @ [0.3, 0, 0])]  # right gripper, rolled 0.3 rad
     np.testing.assert_allclose(got, expected, atol=1e-9)
+
+
+@pytest.mark.parametrize("interface", ["ee", "ee_pelvis", "ee_pelvis_feet"])
+@pytest.mark.parametrize("blind_mode", ["relative", "absolute"])
+def test_the_robot_numpy_command_equals_the_training_torch_one(interface, blind_mode):
+    """The robot computes the command in NumPy, training in torch: the same numbers for
+    random poses (rotations past a half turn included)."""
+    config = StudentObservationConfig(interface=interface, blind_mode=blind_mode)
+    rng = np.random.default_rng(7)
+    n, w, m = 4, config.waypoints, len(config.keypoints)
+
+    def quats(*shape):
+        q = rng.normal(size=(*shape, 4))
+        return torch.as_tensor(q / np.linalg.norm(q, axis=-1, keepdims=True))
+
+    args = (torch.as_tensor(rng.normal(size=(n, w, m, 3))), quats(n, w, m),
+            torch.as_tensor(rng.normal(size=(n, m, 3))), quats(n, m),
+            torch.as_tensor(rng.normal(size=(n, m, 3))), quats(n, m),
+            torch.as_tensor(rng.normal(size=(n, 3))), quats(n))
+    np.testing.assert_allclose(_numpy_command(config, *args), _torch_command(config, *args),
+                               atol=1e-9)
 
 
 def test_history_matches_mjlab_circular_buffer():
@@ -140,8 +170,9 @@ def _start(env, frame: int) -> None:
 
 
 def test_student_observation_in_mjlab_equals_the_runtime_one(student_env, tmp_path):
-    """The same state and reference give the same vector in training (mjlab) and on the
-    robot (humi.deploy.controller), on any shared clock."""
+    """The same state and reference give the same vector in training (mjlab, torch) and on
+    the robot (humi.deploy.controller: NumPy, the policy file's own robot model), on any
+    shared clock."""
     from humi.deploy.controller import LowLevelController
 
     env = student_env
@@ -169,10 +200,13 @@ def test_student_observation_in_mjlab_equals_the_runtime_one(student_env, tmp_pa
 
 
 def _metadata(env) -> dict:
+    """What an exported policy carries, the mesh-free robot model included."""
     from humi.lowlevel.distill import deployment_metadata
+    from humi.lowlevel.export import robot_model_entry
 
     dim = int(env.observation_manager.group_obs_dim["student"][0])
-    return deployment_metadata(env, StudentObservationConfig(), {"hidden_dims": [8]}, dim)
+    meta = deployment_metadata(env, StudentObservationConfig(), {"hidden_dims": [8]}, dim)
+    return {**meta, "robot_model": robot_model_entry()}
 
 
 def test_student_never_reads_privileged_state(student_env):
@@ -233,6 +267,33 @@ def test_distil_export_and_sim2sim_end_to_end(lowlevel_chain, tmp_path):
     assert motion["success"] == (motion["fell_at_s"] is None)
 
 
+def test_the_policy_files_robot_model_simulates_as_the_training_scene(lowlevel_chain):
+    """The mesh-free scene the exported policy carries (no mjlab on the robot) and the
+    training scene mjlab builds give the same closed-loop motion."""
+    from humi.datasets import Motion
+    from humi.deploy.controller import LowLevelController
+    from humi.deploy.evaluate import run_episode
+    from humi.deploy.policy import OnnxPolicy
+    from humi.deploy.sim import SimulatedG1
+
+    policy = OnnxPolicy(lowlevel_chain["policy"])
+    meta = policy.metadata
+    assert meta["robot_model"]["prefix"] == "robot/" and "<mesh" not in meta[
+        "robot_model"]["mjcf"]
+    motion = Motion.load(sorted(lowlevel_chain["motions"].glob("*.npz"))[0])
+    runs = []
+    for sim in (SimulatedG1(meta["joint_names"], meta["joint_stiffness"],
+                            meta["joint_damping"]), SimulatedG1.from_policy(meta)):
+        assert sim.decimation == meta["robot_model"]["decimation"]
+        r = run_episode(LowLevelController(policy), sim, motion, "target", 1.0,
+                        keypoints_from="reference")
+        runs.append((r["ee_errors_m"], sim.data.qpos.copy(), r["fell_at_s"]))
+    (errors_a, qpos_a, fell_a), (errors_b, qpos_b, fell_b) = runs
+    assert len(errors_a) >= 50 and fell_a == fell_b
+    np.testing.assert_allclose(errors_a, errors_b, atol=1e-5)  # per step, gripper TCPs
+    np.testing.assert_allclose(qpos_a, qpos_b, atol=1e-4)
+
+
 def test_sim_starts_exactly_on_the_demonstration(lowlevel_chain):
     from humi.datasets import MotionLibrary
     from humi.deploy.controller import LowLevelController
@@ -286,8 +347,8 @@ def test_absolute_blind_ablation_tracks_the_pelvis_in_the_world():
             _t(rng.normal(size=(3, 3))), _t(np.tile([1.0, 0, 0, 0], (3, 1))),
             _t([0.0, 0, 0.8]), _t([1.0, 0, 0, 0])]
     args[0], args[1] = args[0][None], args[1][None]
-    absolute = keypoint_command(ab, *args)[0].numpy()
-    relative = keypoint_command(rel, *args)[0].numpy()
+    absolute = _numpy_command(ab, *args)[0]
+    relative = _numpy_command(rel, *args)[0]
     # The grippers are encoded alike; the pelvis gets the sighted (world) encoding.
     np.testing.assert_allclose(absolute[15:], relative[6:], atol=1e-12)
     assert absolute.shape == (45,) and relative.shape == (36,)

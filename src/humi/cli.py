@@ -185,6 +185,18 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+EXTRA_OF_MODULE: dict[str, str] = {
+    **dict.fromkeys(("mink", "daqp", "viser", "tqdm"), "capture"),
+    **dict.fromkeys(("av", "cv2", "yaml", "zarr", "matplotlib", "py_gpmf_parser"),
+                    "process"),
+    **dict.fromkeys(("torch", "mjlab", "rsl_rl", "warp", "tensordict", "timm", "onnx"),
+                    "learn"),
+    "unitree_sdk2py": "robot",
+    "openvr": "robot",
+}
+"""Which extra of pyproject.toml brings a module that the base (robot) install lacks."""
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -199,6 +211,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     except OSError as exc:  # an unreadable input, an unwritable output, a full disk
         where = f"{exc.filename}: " if exc.filename else ""
         print(f"humi: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return 2
+    except ModuleNotFoundError as exc:  # a workstation command on a lean (robot) install
+        extra = EXTRA_OF_MODULE.get((exc.name or "").split(".")[0])
+        if extra is None:
+            raise
+        print(f"humi: error: this command needs the {extra!r} extra, which is not installed "
+              f"here (no module {exc.name!r}): pip install 'humi[{extra}]'", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("humi: interrupted", file=sys.stderr)

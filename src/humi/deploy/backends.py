@@ -171,7 +171,7 @@ class UnitreeBackend:
             from unitree_sdk2py.utils.crc import CRC
         except ImportError as exc:
             raise HumiError(f"the unitree backend needs Unitree's SDK: pip install "
-                            f"'humi[unitree]' ({exc})") from None
+                            f"'humi[robot]' ({exc})") from None
         self.joint_names = list(joint_names)
         self.pose_source = pose_source
         self.localiser = localiser or Localiser(PelvisTrackerCalibration(

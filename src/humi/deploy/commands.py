@@ -188,8 +188,7 @@ def _run_lowlevel(args: argparse.Namespace) -> int:
         from humi.deploy.sim import SimulatedG1
 
         with contextlib.redirect_stdout(sys.stderr):
-            sim = SimulatedG1(meta["joint_names"], meta["joint_stiffness"],
-                              meta["joint_damping"])
+            sim = SimulatedG1.from_policy(meta)
         if args.start is not None:
             m = Motion.load(args.start)
             pose = (m.joint_pos[0], m.body_pos_w[0, 0], m.body_quat_w[0, 0])
@@ -217,7 +216,7 @@ def _run_lowlevel(args: argparse.Namespace) -> int:
                             "needs the pelvis pose in the world")
         if importlib.util.find_spec("unitree_sdk2py") is None:
             raise HumiError("the unitree backend needs Unitree's SDK: pip install "
-                            "'humi[unitree]'")
+                            "'humi[robot]'")
         localiser = None
         if args.robot_calibration is not None:
             localiser = _localiser(args.robot_calibration)

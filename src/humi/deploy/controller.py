@@ -21,23 +21,22 @@ limits of the metadata.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 
 import mujoco
 import numpy as np
-import torch
 
 from humi.errors import HumiError
-from humi.geometry import quat_conjugate, quat_rotate
-from humi.geometry_torch import frame_points
+from humi.geometry import pose_compose, quat_conjugate, quat_rotate
 from humi.highlevel.actions import Chunk
+from humi.lowlevel.policy_metadata import robot_model
 from humi.lowlevel.student import (
     STATE_TERMS,
     ObservationHistory,
     StudentObservationConfig,
     keypoint_command,
 )
-from humi.robot import G1Robot, GripperTransmission, default_robot
+from humi.robot import GripperTransmission, KinematicModel, default_robot
 
 
 @dataclass
@@ -77,45 +76,48 @@ class KeypointKinematics:
     kinematics of the G1 model and the keypoints' link offsets."""
 
     def __init__(self, keypoints: tuple[str, ...], links: dict[str, dict] | None = None,
-                 robot: G1Robot | None = None) -> None:
-        self.robot = robot or default_robot()
-        if links is None:
-            from dataclasses import asdict
-
-            links = {k: asdict(v) for k, v in self.robot.keypoint_links.items()}
+                 model: KinematicModel | None = None,
+                 joint_names: tuple[str, ...] | None = None) -> None:
+        """``model``: the exported policy's robot model (:meth:`KinematicModel.from_xml`) or,
+        when None, humi's G1 from the installed mjlab; ``joint_names``: the order of
+        :attr:`RobotState.joint_pos` (the G1's MJCF order when None)."""
+        if links is None or model is None or joint_names is None:
+            robot = default_robot()
+            links = links or {k: asdict(v) for k, v in robot.keypoint_links.items()}
+            model = model or KinematicModel.from_robot(robot)
+            joint_names = joint_names or robot.joint_names
         chosen = [links[k] for k in keypoints]
         self.keypoints = tuple(keypoints)
-        self._link_ids = [self.robot.model.body(k["link"]).id for k in chosen]
-        self._offset_pos = torch.tensor([k["pos"] for k in chosen], dtype=torch.float64)
-        self._offset_quat = torch.tensor([k["quat"] for k in chosen], dtype=torch.float64)
-        self._data = mujoco.MjData(self.robot.model)
+        self.model = model
+        self._joint_adr = model.joint_qpos_adr(joint_names)
+        self._link_ids = [model.body_id(k["link"]) for k in chosen]
+        self._offset_pos = np.array([k["pos"] for k in chosen], float)
+        self._offset_quat = np.array([k["quat"] for k in chosen], float)
+        self._data = mujoco.MjData(model.model)
 
     def poses(self, state: RobotState) -> tuple[np.ndarray, np.ndarray]:
         """``(M, 3)`` positions and ``(M, 4)`` wxyz rotations in the world."""
         d = self._data
-        d.qpos[:] = self.robot.joint_pos_to_qpos(state.joint_pos, state.base_pos,
-                                                 state.base_quat)
-        mujoco.mj_kinematics(self.robot.model, d)
-        pos, quat = frame_points(torch.from_numpy(d.xpos[self._link_ids].copy()),
-                                 torch.from_numpy(d.xquat[self._link_ids].copy()),
-                                 self._offset_pos, self._offset_quat)
-        return pos.numpy(), quat.numpy()
+        d.qpos[:] = self.model.qpos(self._joint_adr, state.joint_pos, state.base_pos,
+                                    state.base_quat)
+        mujoco.mj_kinematics(self.model.model, d)
+        return pose_compose(d.xpos[self._link_ids], d.xquat[self._link_ids],
+                            self._offset_pos, self._offset_quat)
 
 
 class LowLevelController:
     """One robot's student policy and observation state."""
 
-    def __init__(self, policy, robot: G1Robot | None = None) -> None:
+    def __init__(self, policy, model: KinematicModel | None = None) -> None:
         """``policy``: an :class:`humi.deploy.policy.OnnxPolicy` (anything with a
-        ``metadata`` dict and ``__call__(obs) -> action``)."""
+        ``metadata`` dict and ``__call__(obs) -> action``); ``model``: the robot model for
+        the keypoints' forward kinematics, by default the one the policy file carries."""
         self.policy = policy
         meta = policy.metadata
         obs = meta["observation"]
         self.config = StudentObservationConfig.from_metadata(obs)
-        self.robot = robot or default_robot()
+        self.model = model or robot_model(meta)
         names = list(meta["joint_names"])
-        if names != list(self.robot.joint_names):
-            raise HumiError("the policy's joint order differs from the robot model's")
         self.joint_names = names
         self.default_joint_pos = np.asarray(meta["default_joint_pos"], float)
         self.action_index = np.array([names.index(n) for n in meta["action_joint_names"]])
@@ -137,7 +139,7 @@ class LowLevelController:
         self.history = ObservationHistory(sizes, self.config.history)
         self._order = (*STATE_TERMS, "actions")
         self.kinematics = KeypointKinematics(self.config.keypoints, meta["keypoint_links"],
-                                             self.robot)
+                                             self.model, tuple(names))
         self._offsets = np.concatenate([[0.0], self.config.waypoint_offsets_s])
         self.last_action = np.zeros(len(self.action_index))
 
@@ -158,13 +160,10 @@ class LowLevelController:
         ref = chunk.select(self.config.keypoints)
         ref_pos, ref_quat = ref.at(state.time + self._offsets)
         kp_pos, kp_quat = self.keypoint_poses(state)
-
-        def t(x) -> torch.Tensor:
-            return torch.as_tensor(np.asarray(x, np.float64))[None]
-
         command = keypoint_command(
-            self.config, t(ref_pos[1:]), t(ref_quat[1:]), t(ref_pos[0]), t(ref_quat[0]),
-            t(kp_pos), t(kp_quat), t(state.base_pos), t(state.base_quat))[0].numpy()
+            self.config, ref_pos[None, 1:], ref_quat[None, 1:], ref_pos[None, 0],
+            ref_quat[None, 0], kp_pos[None], kp_quat[None], np.asarray(state.base_pos)[None],
+            np.asarray(state.base_quat)[None])[0]
         return np.concatenate([self.history.flat(self._order), command]).astype(np.float32)
 
     def step(self, state: RobotState, chunk: Chunk) -> ControlOutput:

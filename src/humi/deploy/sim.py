@@ -1,9 +1,10 @@
 """A simulated G1 in plain MuJoCo on the CPU (not MuJoCo Warp): the sim-to-sim check and
 the deployment runtime's ``sim`` backend.
 
-The model is the one training simulates, compiled by mjlab's scene builder from the task's
-own scene (robot, flat terrain) and solver options (200 Hz, implicit-fast, Newton), then
-stepped with ``mujoco.mj_step``. The joints are driven by MuJoCo position actuators whose
+The model is the one training simulates (:mod:`humi.lowlevel.scene`): on the workstation
+compiled by mjlab's scene builder, meshes included; from an exported policy
+(:meth:`SimulatedG1.from_policy`) the mesh-free copy the file carries, which needs no mjlab.
+It is stepped with ``mujoco.mj_step``. The joints are driven by MuJoCo position actuators whose
 gains are set from the policy's metadata (stiffness, damping), as the real robot's built-in
 PD is: :math:`\\tau = k_p (q^* - q) - k_d \\dot q`, clipped to the actuators' force range.
 One control step holds the targets for ``decimation`` physics steps (4: 50 Hz control).
@@ -12,7 +13,6 @@ One control step holds the targets for ``decimation`` physics steps (4: 50 Hz co
 from __future__ import annotations
 
 import atexit
-import contextlib
 import sys
 
 import mujoco
@@ -20,46 +20,24 @@ import numpy as np
 
 from humi.deploy.controller import RobotState
 from humi.errors import HumiError
-from humi.process.camera import PinholeView
-from humi.robot import UmiGripperBody
+from humi.lowlevel.scene import PREFIX, WRIST_CAMERA_FOVY, WRIST_CAMERAS
 
-PREFIX = "robot/"
-WRIST_CAMERAS = ("left_wrist_camera", "right_wrist_camera")
-WRIST_CAMERA_POS = UmiGripperBody().camera_pos
-"""The GoPro on the gripper, in the wrist-pitch link (:class:`humi.robot.UmiGripperBody`)."""
-WRIST_CAMERA_FOVY = PinholeView().fov_deg
-"""Vertical field of view, deg: the dataset's pinhole view (humi.process.camera.PinholeView),
-so the simulated cameras show what the processed frames show."""
-
-
-def compile_task_model() -> tuple[mujoco.MjModel, int]:
-    """The training scene (one robot with HuMI's grippers on flat ground) as a CPU
-    ``MjModel`` with the two wrist cameras, and the decimation."""
-    from mjlab.scene import Scene
-
-    from humi.lowlevel.task import humi_tracking_env_cfg
-
-    cfg = humi_tracking_env_cfg(play=True)
-    cfg.scene.num_envs = 1
-    cfg.scene.sensors = ()  # contact sensors are for rewards, not for control
-    with contextlib.redirect_stdout(sys.stderr):
-        spec = Scene(cfg.scene, "cpu").spec
-        for side, name in zip(("left", "right"), WRIST_CAMERAS, strict=True):
-            # MuJoCo cameras look along their -z with +y up: x_cam = -y, y_cam = +z of the link.
-            spec.body(f"{PREFIX}{side}_wrist_pitch_link").add_camera(
-                name=name, pos=list(WRIST_CAMERA_POS), xyaxes=[0, -1, 0, 0, 0, 1],
-                fovy=WRIST_CAMERA_FOVY)
-        model = spec.compile()
-    cfg.sim.mujoco.apply(model)
-    return model, cfg.decimation
+__all__ = ["PREFIX", "WRIST_CAMERAS", "SimulatedG1"]
 
 
 class SimulatedG1:
     """One G1, stepped at the physics rate, read as the real robot is (:class:`RobotState`)."""
 
     def __init__(self, joint_names: list[str], stiffness: np.ndarray | None = None,
-                 damping: np.ndarray | None = None) -> None:
-        self.model, self.decimation = compile_task_model()
+                 damping: np.ndarray | None = None,
+                 scene: tuple[mujoco.MjModel, int] | None = None) -> None:
+        """``scene``: the model and its control decimation; the training scene compiled by
+        mjlab (:func:`humi.lowlevel.scene.compile_scene`) when None."""
+        if scene is None:
+            from humi.lowlevel.scene import compile_scene
+
+            scene = compile_scene()
+        self.model, self.decimation = scene
         m = self.model
         self.data = mujoco.MjData(m)
         self.joint_names = list(joint_names)
@@ -79,6 +57,18 @@ class SimulatedG1:
         self.physics_dt = float(m.opt.timestep)
         self.control_dt = self.physics_dt * self.decimation
         self._renderer = None
+
+    @classmethod
+    def from_policy(cls, meta: dict) -> SimulatedG1:
+        """The G1 of an exported policy's metadata: its robot model when the file carries one
+        (no mjlab needed), the training scene otherwise; its joints and gains."""
+        carried = meta.get("robot_model")
+        scene = None
+        if carried is not None:
+            from humi.lowlevel.policy_metadata import robot_model
+
+            scene = (robot_model(meta).model, int(carried["decimation"]))
+        return cls(meta["joint_names"], meta["joint_stiffness"], meta["joint_damping"], scene)
 
     def set_gains(self, stiffness: np.ndarray, damping: np.ndarray) -> None:
         """Position actuators with :math:`k_p`, :math:`k_d` per joint."""

@@ -6,7 +6,10 @@ axis of 1 (the robot runs one). Its metadata holds, as mjlab's exporter records 
 ``joint_names``, ``joint_stiffness``, ``joint_damping``, ``default_joint_pos`` and
 ``action_scale`` (comma-separated), and under ``humi`` the whole deployment description as
 JSON (:func:`humi.lowlevel.distill.deployment_metadata`): the observation layout and
-interface, the action joints, the gripper transmission, the keypoint offsets.
+interface, the action joints, the gripper transmission, the keypoint offsets, and the robot
+model (:func:`robot_model_entry`: the training scene as mesh-free MJCF). The file is all the
+robot's computer needs: it reads neither mjlab nor its asset files
+(:func:`humi.lowlevel.policy_metadata.robot_model`).
 """
 
 from __future__ import annotations
@@ -65,6 +68,7 @@ def export_lowlevel(checkpoint: str | Path, out: str | Path) -> Path:
     import onnx
 
     model, meta = load_student(checkpoint)
+    meta = {**meta, "robot_model": robot_model_entry()}
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     graph = model.as_onnx(verbose=False).to("cpu").eval()
@@ -79,6 +83,16 @@ def export_lowlevel(checkpoint: str | Path, out: str | Path) -> Path:
     onnx.save(proto, str(tmp))
     tmp.replace(out)
     return out
+
+
+def robot_model_entry() -> dict:
+    """The ``robot_model`` metadata: the training scene without meshes
+    (:func:`humi.lowlevel.scene.mesh_free_scene_xml`), its robot name prefix and the control
+    decimation."""
+    from humi.lowlevel.scene import PREFIX, mesh_free_scene_xml
+
+    xml, decimation = mesh_free_scene_xml()
+    return {"mjcf": xml, "prefix": PREFIX, "decimation": decimation}
 
 
 def onnx_metadata_entries(meta: dict) -> dict[str, str]:

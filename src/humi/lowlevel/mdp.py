@@ -21,7 +21,8 @@ from mjlab.utils.lab_api.math import (
 from humi.geometry_torch import frame_points
 from humi.lowlevel import rewards as r
 from humi.lowlevel.schedules import Curriculum, iteration
-from humi.lowlevel.student import StudentObservationConfig, keypoint_command
+from humi.lowlevel.student import StudentObservationConfig
+from humi.lowlevel.student_torch import keypoint_command
 
 if TYPE_CHECKING:
     from mjlab.envs import ManagerBasedRlEnv
@@ -130,7 +131,7 @@ def student_keypoint_command(env: ManagerBasedRlEnv, interface: str = "ee_pelvis
                              waypoints: int = 10, horizon_s: float = 2.0,
                              blind_mode: str = "relative", command_name: str = "motion"
                              ) -> torch.Tensor:
-    """The student's command :math:`c_t` (:func:`humi.lowlevel.student.keypoint_command`)
+    """The student's command :math:`c_t` (:func:`humi.lowlevel.student_torch.keypoint_command`)
     from the motion's keypoint frames at the waypoint times of the reference timeline."""
     config = StudentObservationConfig(interface=interface, waypoints=waypoints,
                                       horizon_s=horizon_s, control_dt=env.step_dt,

@@ -4,7 +4,10 @@ robot needs of ``humi export lowlevel``'s ONNX file besides the graph.
 The file's ``metadata_props`` hold mjlab's keys (``joint_names``, ``joint_stiffness``,
 ``joint_damping``, ``default_joint_pos``, ``action_scale``) and ``humi``: the deployment
 description as JSON, schema :data:`POLICY_SCHEMA` (written by
-:func:`humi.lowlevel.distill.deployment_metadata`).
+:func:`humi.lowlevel.distill.deployment_metadata`), and since the self-contained export,
+``robot_model``: the training scene as mesh-free MJCF (``mjcf``), the robot's name prefix
+in it (``prefix``) and the control decimation (``decimation``), so that the robot's computer
+reads no file of mjlab's (:func:`robot_model`).
 """
 
 from __future__ import annotations
@@ -13,6 +16,7 @@ import json
 from pathlib import Path
 
 from humi.errors import HumiError
+from humi.robot.kinematic_model import KinematicModel
 
 POLICY_SCHEMA = "humi.lowlevel_policy/1"
 
@@ -38,3 +42,18 @@ def read_onnx_metadata(path: str | Path) -> dict:
         raise HumiError(f"{path}: metadata schema {meta.get('schema')!r}, expected "
                         f"{POLICY_SCHEMA!r}")
     return meta
+
+
+def robot_model(meta: dict) -> KinematicModel:
+    """The robot model an exported policy carries; a policy exported before it did falls
+    back to humi's G1 from the installed mjlab (an error where mjlab is absent)."""
+    carried = meta.get("robot_model")
+    if carried is not None:
+        return KinematicModel.from_xml(carried["mjcf"], carried["prefix"])
+    import importlib.util
+
+    if importlib.util.find_spec("mjlab") is None:
+        raise HumiError("this policy file carries no robot model (it was exported by an "
+                        "older humi) and mjlab is not installed here: re-export it with "
+                        "`humi export lowlevel`")
+    return KinematicModel.from_robot()

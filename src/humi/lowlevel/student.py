@@ -23,6 +23,10 @@ the pelvis frame, and of the last 25 actions. The command :math:`c_t` holds 10 w
 Nothing here reads privileged state: the inputs are the robot's proprioception, its pelvis
 pose and keypoint poses (forward kinematics of its joint angles), and the keypoint reference
 (the high-level chunk at deployment, the motion's keypoint frames in training).
+
+This module is NumPy only (the robot's computer runs it without torch);
+:mod:`humi.lowlevel.student_torch` holds the command's batched torch twin that mjlab's
+observation term calls in training.
 """
 
 from __future__ import annotations
@@ -31,16 +35,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import torch
 
 from humi.errors import HumiError
-from humi.geometry_torch import (
-    quat_conj,
-    quat_mul,
-    quat_rotate_inverse,
-    quat_to_matrix,
-    quat_to_rotvec,
-)
+from humi.geometry import quat_conjugate, quat_multiply, quat_rotate, quat_to_matrix, so3_log
 from humi.robot import INTERFACES, SIGHTED_KEYPOINTS
 
 SIGHTED_DIM = 15
@@ -119,11 +116,13 @@ class StudentObservationConfig:
         return terms
 
 
-def keypoint_command(config: StudentObservationConfig, ref_pos: torch.Tensor,
-                     ref_quat: torch.Tensor, ref_now_pos: torch.Tensor,
-                     ref_now_quat: torch.Tensor, kp_pos: torch.Tensor, kp_quat: torch.Tensor,
-                     base_pos: torch.Tensor, base_quat: torch.Tensor) -> torch.Tensor:
-    """The command :math:`c_t`, ``(N, command_dim)``.
+def keypoint_command(config: StudentObservationConfig, ref_pos: np.ndarray,
+                     ref_quat: np.ndarray, ref_now_pos: np.ndarray, ref_now_quat: np.ndarray,
+                     kp_pos: np.ndarray, kp_quat: np.ndarray, base_pos: np.ndarray,
+                     base_quat: np.ndarray) -> np.ndarray:
+    """The command :math:`c_t`, ``(N, command_dim)``, in NumPy: what the robot computes.
+    :func:`humi.lowlevel.student_torch.keypoint_command` is its batched torch twin for
+    training (tested equal).
 
     Args:
         ref_pos, ref_quat: ``(N, W, M, 3|4)`` the reference keypoint poses at the W
@@ -132,26 +131,35 @@ def keypoint_command(config: StudentObservationConfig, ref_pos: torch.Tensor,
         kp_pos, kp_quat: ``(N, M, 3|4)`` the robot's keypoint poses now.
         base_pos, base_quat: ``(N, 3|4)`` the robot's pelvis pose.
     """
-    n, w, m = ref_pos.shape[:3]
-    if m != len(config.keypoints) or w != config.waypoints:
-        raise HumiError(f"reference has {w} waypoints x {m} keypoints; the config wants "
-                        f"{config.waypoints} x {len(config.keypoints)}")
-    qb = base_quat[:, None, None, :].expand(n, w, m, 4)
-    local_pos = quat_rotate_inverse(qb, ref_pos - base_pos[:, None, None, :])
-    local_rot = quat_to_matrix(quat_mul(quat_conj(qb), ref_quat))[..., :2].flatten(-2)
-    delta_pos = quat_rotate_inverse(qb, ref_pos - kp_pos[:, None])
-    delta_rot = quat_rotate_inverse(
-        qb, quat_to_rotvec(quat_mul(ref_quat, quat_conj(kp_quat[:, None].expand_as(ref_quat)))))
-    sighted = torch.cat([local_pos, local_rot, delta_pos, delta_rot], dim=-1)  # (N, W, M, 15)
+    ref_pos, ref_quat = np.asarray(ref_pos, float), np.asarray(ref_quat, float)
+    n, w, m = check_reference_shape(config, ref_pos.shape)
+    qb_inv = quat_conjugate(np.asarray(base_quat, float))[:, None, None, :]
+    local_pos = quat_rotate(qb_inv, ref_pos - np.asarray(base_pos, float)[:, None, None, :])
+    local_rot = quat_to_matrix(quat_multiply(qb_inv, ref_quat))[..., :2].reshape(n, w, m, 6)
+    kp_pos, kp_quat = np.asarray(kp_pos, float)[:, None], np.asarray(kp_quat, float)[:, None]
+    delta_pos = quat_rotate(qb_inv, ref_pos - kp_pos)
+    delta_rot = quat_rotate(qb_inv, so3_log(quat_multiply(ref_quat, quat_conjugate(kp_quat))))
+    sighted = np.concatenate([local_pos, local_rot, delta_pos, delta_rot], axis=-1)
 
-    q_now = ref_now_quat[:, None].expand_as(ref_quat)
-    blind_pos = quat_rotate_inverse(q_now, ref_pos - ref_now_pos[:, None])
-    blind_rot = quat_to_rotvec(quat_mul(quat_conj(q_now), ref_quat))
-    blind = torch.cat([blind_pos, blind_rot], dim=-1)  # (N, W, M, 6)
+    q_now_inv = quat_conjugate(np.asarray(ref_now_quat, float))[:, None]
+    blind_pos = quat_rotate(q_now_inv, ref_pos - np.asarray(ref_now_pos, float)[:, None])
+    blind_rot = so3_log(quat_multiply(q_now_inv, ref_quat))
+    blind = np.concatenate([blind_pos, blind_rot], axis=-1)
 
     parts = [sighted[:, :, i] if s else blind[:, :, i]
              for i, s in enumerate(config.tracked_absolute)]
-    return torch.cat(parts, dim=-1).reshape(n, -1)
+    return np.concatenate(parts, axis=-1).reshape(n, -1)
+
+
+def check_reference_shape(config: StudentObservationConfig,
+                          shape: tuple[int, ...]) -> tuple[int, int, int]:
+    """``(N, W, M)`` of a ``(N, W, M, 3)`` reference; raises unless ``W`` and ``M`` are the
+    config's waypoints and keypoints."""
+    n, w, m = shape[:3]
+    if m != len(config.keypoints) or w != config.waypoints:
+        raise HumiError(f"reference has {w} waypoints x {m} keypoints; the config wants "
+                        f"{config.waypoints} x {len(config.keypoints)}")
+    return n, w, m
 
 
 class ObservationHistory:

@@ -15,6 +15,7 @@ from humi.robot.g1 import (
     default_robot,
     mjlab_g1_xml_path,
 )
+from humi.robot.kinematic_model import KinematicModel
 from humi.robot.umi_gripper import (
     GRIPPER_GEAR_RAD_PER_M,
     GRIPPER_MAX_WIDTH_M,
@@ -39,6 +40,7 @@ __all__ = [
     "GripperTransmission",
     "KeypointFrame",
     "KeypointLink",
+    "KinematicModel",
     "UmiGripperBody",
     "add_umi_grippers",
     "default_robot",
