@@ -1,6 +1,9 @@
 # Two commands on a fresh machine: `make demo` and `make test`.
 # Both create .venv when it is missing and install humi with its dev extras.
-PYTHON ?= python3.11
+# Python 3.12: python3.12 on the PATH, else pyenv's 3.12 (its shim answers only when selected).
+PYTHON ?= $(shell for p in python3.12 $${PYENV_ROOT:-$$HOME/.pyenv}/versions/3.12*/bin/python3.12; do \
+	$$p -c 'import sys; sys.exit(sys.version_info[:2] != (3, 12))' 2>/dev/null && echo $$p && break; \
+	done)
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.humi-installed
@@ -8,9 +11,13 @@ STAMP := $(VENV)/.humi-installed
 .PHONY: demo test lint bench clean
 
 $(STAMP): pyproject.toml
-	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	@test -n "$(PYTHON)" || { echo "humi needs Python 3.12 (python3.12 or pyenv's 3.12)" >&2; exit 1; }
+	@# A venv of another Python (humi was on 3.11 before) is made anew.
+	@$(BIN)/python -c 'import sys; sys.exit(sys.version_info[:2] != (3, 12))' 2>/dev/null \
+		|| { rm -rf $(VENV) && $(PYTHON) -m venv $(VENV); }
 	$(BIN)/python -m pip install -q --upgrade pip
-	# torch first, from the wheel on disk, so mjlab's dependency resolves to it.
+	# torch first, pinned, so that mjlab's and lerobot's ranges resolve to it (on Python 3.12
+	# PyPI's build, about 3 GB; the README's Start section).
 	$(BIN)/python -m pip install -q "torch==2.14.1"
 	$(BIN)/python -m pip install -q -e ".[dev]"
 	@touch $(STAMP)

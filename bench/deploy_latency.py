@@ -59,9 +59,10 @@ def codec_cost(count: int = 2000) -> tuple[float, float]:
 
 
 def smoke_policy(root: Path) -> Path:
-    from humi.lowlevel.distill import StudentTrainConfig, train_student
+    from humi.lowlevel.config import LowLevelTrainConfig, StudentTrainConfig
+    from humi.lowlevel.distill import train_student
     from humi.lowlevel.export import export_lowlevel
-    from humi.lowlevel.train import LowLevelTrainConfig, train_lowlevel
+    from humi.lowlevel.train import train_lowlevel
 
     motions = root / "motions"
     motions.mkdir()

@@ -375,6 +375,60 @@ def test_the_seams_agree_from_process_to_deployment(processed, tiny_highlevel, l
             assert np.abs(np.diff(history, axis=0)).max() > 1e-4
 
 
+def test_export_lerobot_reads_back_through_lerobot(processed, tmp_path):
+    """humi export lerobot: written by lerobot's LeRobotDataset and read back with
+    LeRobotDataset(repo_id, root=DIR): frames, episodes, tasks, state, action and images
+    against the zarr."""
+    pytest.importorskip("lerobot", reason="lerobot (humi[lerobot], Python 3.12) is missing")
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from humi.interop.lerobot_export import action_names, state_names
+    from humi.robot import INTERFACES, KEYPOINT_NAMES
+
+    out, _, _ = processed
+    ds = HighLevelDataset(out / "highlevel.zarr")
+    target = tmp_path / "lerobot"
+    run_cli("export", "lerobot", str(out), "--out", str(target), "--repo-id", "humi/sample")
+    assert not (tmp_path / "lerobot.partial").exists()
+    lr = LeRobotDataset("humi/sample", root=target, video_backend="pyav")
+    lengths = [len(ds.episode(e, "timestamp")) for e in range(ds.num_episodes)]
+    assert lr.num_episodes == ds.num_episodes and lr.num_frames == sum(lengths)
+    assert lr.fps == 20 and lr.meta.robot_type == "unitree_g1"
+    assert set(lr.meta.tasks.index) == {ds.prompt(e) for e in range(ds.num_episodes)}
+    joint_names = list(ds.group.attrs["joint_names"])
+    assert lr.meta.features["observation.state"]["names"] == state_names(joint_names)
+    assert lr.meta.features["action"]["names"] == action_names(INTERFACES["ee_pelvis"])
+    start = 0
+    for e, n in enumerate(lengths):
+        for t in (0, n // 2, n - 1):
+            frame = lr[start + t]
+            assert int(frame["episode_index"]) == e and int(frame["frame_index"]) == t
+            assert frame["task"] == ds.prompt(e)
+            state = frame["observation.state"].numpy()
+            np.testing.assert_allclose(state[:29], ds.episode(e, "joint_pos")[t], atol=1e-5)
+            pelvis = 31 + 7 * KEYPOINT_NAMES.index("pelvis")
+            np.testing.assert_allclose(state[pelvis:pelvis + 3],
+                                       ds.episode(e, "pelvis_pos")[t], atol=1e-4)
+            nxt = min(t + 1, n - 1)  # the action is the next step's target
+            action = frame["action"].numpy()
+            np.testing.assert_allclose(action[7:10], ds.episode(e, "left_gripper_pos")[nxt],
+                                       atol=1e-4)
+            np.testing.assert_allclose(action[-2:], [
+                ds.episode(e, "left_gripper_width")[nxt, 0],
+                ds.episode(e, "right_gripper_width")[nxt, 0]], atol=1e-6)
+            for name, key in (("observation.images.left_wrist", "camera0_rgb"),
+                              ("observation.images.right_wrist", "camera1_rgb")):
+                image = (frame[name].permute(1, 2, 0).numpy() * 255.0)
+                stored = ds.episode(e, key)[t].astype(float)
+                assert image.shape == stored.shape
+                assert np.abs(image - stored).mean() < 12, (name, e, t)  # lossy video
+        start += n
+    # A second export into the same folder is refused before any work.
+    proc = subprocess.run([sys.executable, "-m", "humi.cli", "export", "lerobot", str(out),
+                           "--out", str(target)], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2 and "not empty" in proc.stderr
+
+
 def test_export_openhlm_writes_their_final_data(processed, tmp_path):
     """humi export openhlm: their final_data episodes (generate_final.py's layout), read
     back against the zarr."""

@@ -12,7 +12,9 @@ from pathlib import Path
 
 from humi import __version__
 from humi.capture import commands as capture_commands
-from humi.cliutil import output_dir, output_file, positive_float, rate_hz
+from humi.capture.mocap import MOCAP_CALIBRATED, MocapConfig
+from humi.cliutil import output_dir, output_file
+from humi.config_arguments import add_config_arguments, config_from_args
 from humi.deploy import commands as deploy_commands
 from humi.errors import HumiError
 from humi.highlevel import commands as highlevel_commands
@@ -20,6 +22,7 @@ from humi.interop import commands as interop_commands
 from humi.lowlevel import commands as lowlevel_commands
 from humi.process import commands as process_commands
 from humi.process import sensor_commands
+from humi.retarget import RetargetConfig
 
 
 def _add_retarget(sub: argparse._SubParsersAction) -> None:
@@ -51,41 +54,12 @@ def _add_retarget(sub: argparse._SubParsersAction) -> None:
         help="write the feasibility report (residuals, collisions, limits) as JSON (for "
         "several episodes: beside each motion, episode_NNNN.report.json, instead)",
     )
-    p.add_argument(
-        "--fps",
-        type=rate_hz,
-        default=50.0,
-        help="output rate in Hz (default 50, the low-level controller's rate)",
-    )
-    p.add_argument(
-        "--mode",
-        choices=("batch", "streaming"),
-        default="batch",
-        help="batch: every frame iterated to tolerance (default); "
-        "streaming: the live preview's fixed budget",
-    )
-    p.add_argument(
-        "--pelvis-scale",
-        type=positive_float,
-        default=None,
-        help="pelvis height scale (default: robot over demonstrator standing "
-        "pelvis height for BVH, 1 for keypoint files)",
-    )
-    p.add_argument(
-        "--hand-to-tcp",
-        type=positive_float,
-        default=None,
-        metavar="M",
-        help="BVH only: wrist joint to gripper TCP distance in metres (default 0.18)",
-    )
-    p.add_argument(
-        "--bvh-scale",
-        type=positive_float,
-        default=None,
-        metavar="METRES_PER_UNIT",
-        help="BVH only: the file's length unit in metres (default: found from the skeleton's "
-        "leg length; centimetres 0.01, inches 0.0254, CMU's 0.0564)",
-    )
+    add_config_arguments(p, RetargetConfig, skip=("ik", "mocap"),
+                         aliases={"pelvis_height_scale": ("--pelvis-scale",)},
+                         metavars={"fps": "HZ", "pelvis_height_scale": "SCALE"})
+    add_config_arguments(p, MocapConfig, skip=MOCAP_CALIBRATED,
+                         aliases={"metres_per_unit": ("--bvh-scale",)},
+                         metavars={"metres_per_unit": "M_PER_UNIT", "hand_to_tcp": "M"})
     p.add_argument(
         "--no-collision",
         action="store_true",
@@ -96,13 +70,11 @@ def _add_retarget(sub: argparse._SubParsersAction) -> None:
 
 
 def _run_retarget(args: argparse.Namespace) -> int:
-    from humi.retarget import RetargetConfig, format_summary, is_session, retarget, write_report
+    from humi.retarget import format_summary, is_session, retarget, write_report
 
-    config = RetargetConfig(fps=args.fps, mode=args.mode, pelvis_height_scale=args.pelvis_scale)
+    config = config_from_args(RetargetConfig, args,
+                              mocap=config_from_args(MocapConfig, args))
     config.ik.collision.enabled = not args.no_collision
-    if args.hand_to_tcp is not None:
-        config.mocap.hand_to_tcp = args.hand_to_tcp
-    config.mocap.metres_per_unit = args.bvh_scale
     if is_session(args.input):
         return _retarget_session(args, config)
     if args.out.suffix != ".npz":
@@ -178,8 +150,8 @@ def build_parser() -> argparse.ArgumentParser:
     deploy_commands.add_eval(eval_sub)
     deploy_commands.add_commands(sub)
     export = sub.add_parser("export", help="export a trained policy for deployment (lowlevel), "
-                            "or a dataset for another pipeline (openhlm)")
-    export_sub = export.add_subparsers(dest="export_command", metavar="POLICY")
+                            "or a dataset for another pipeline (lerobot, openhlm)")
+    export_sub = export.add_subparsers(dest="export_command", metavar="FORMAT")
     lowlevel_commands.add_export(export_sub)
     interop_commands.add_export(export_sub)
     return parser

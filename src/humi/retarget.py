@@ -14,24 +14,33 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
 from humi import __version__
 from humi.capture.mocap import BVHSource, MocapConfig
+from humi.cliutil import positive_float, rate_hz
 from humi.datasets.motion import Motion, motion_from_qpos
 from humi.errors import HumiError
-from humi.ik import IKConfig, IKResult, KeypointTargets, WholeBodyIK
+from humi.ik.config import IKConfig
+from humi.ik.targets import KeypointTargets
 from humi.robot import G1Robot, default_robot
+
+if TYPE_CHECKING:
+    from humi.ik.solver import IKResult
 
 
 @dataclass
 class RetargetConfig:
-    fps: float = 50.0
-    mode: str = "batch"
-    """``batch`` (offline quality) or ``streaming`` (what the live preview shows)."""
-    pelvis_height_scale: float | None = None
-    """None: robot over demonstrator standing pelvis height for BVH input, 1 for keypoints."""
+    fps: float = field(default=50.0, metadata={"parse": rate_hz})
+    """Output rate, Hz (the low-level controller's 50)."""
+    mode: Literal["batch", "streaming"] = "batch"
+    """batch: every frame iterated to tolerance (offline quality); streaming: the live
+    preview's fixed budget."""
+    pelvis_height_scale: float | None = field(default=None, metadata={"parse": positive_float})
+    """Pelvis height scale; None: the robot's over the demonstrator's standing pelvis height
+    for BVH input, 1 for keypoint files."""
     ik: IKConfig = field(default_factory=IKConfig)
     mocap: MocapConfig = field(default_factory=MocapConfig)
 
@@ -141,6 +150,8 @@ def retarget_targets(
         scale = robot.standing_pelvis_height / standing if standing else 1.0
     config = replace(config, ik=replace(config.ik, pelvis_height_scale=float(scale)))
     targets = targets.resampled(config.fps)
+    from humi.ik.solver import WholeBodyIK
+
     solver = WholeBodyIK(robot, config.ik)
     result = (
         solver.solve_batch(targets, progress=progress)

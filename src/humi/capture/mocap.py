@@ -35,6 +35,7 @@ import numpy as np
 
 from humi.capture.bvh import BVHClip, read_bvh
 from humi.capture.source import PoseFrame, Source, frames_of
+from humi.cliutil import positive_float
 from humi.errors import HumiError
 from humi.geometry import (
     matrix_to_quat,
@@ -187,11 +188,12 @@ class MocapConfig:
     """None: detected from the joint names."""
     up_axis: str = "y"
     """The BVH up axis: ``"y"`` (all three families) or ``"z"``."""
-    metres_per_unit: float | None = None
-    """The file's length unit in metres (``--bvh-scale``); None: found from the skeleton
-    (:func:`detect_unit`)."""
-    hand_to_tcp: float = 0.18
-    """Wrist joint to the gripper TCP (between the fingertips of a hand-held UMI gripper)."""
+    metres_per_unit: float | None = field(default=None, metadata={"parse": positive_float})
+    """BVH only: the file's length unit in metres (centimetres 0.01, inches 0.0254, CMU's
+    0.0564); None: found from the skeleton's leg length (detect_unit)."""
+    hand_to_tcp: float = field(default=0.18, metadata={"parse": positive_float})
+    """BVH only: wrist joint to the gripper TCP, m (between the fingertips of a hand-held UMI
+    gripper)."""
     sole_forward: float = 0.04
     """Sole point ahead of the ankle (the robot's foot site is 4 cm ahead of its ankle)."""
     ankle_height: float | None = None
@@ -202,6 +204,11 @@ class MocapConfig:
     """The demonstrator's standing pelvis height; None: calibrated."""
     planted_speed: float = 0.25
     """A foot slower than this (m/s) and near its lowest counts as planted."""
+
+
+MOCAP_CALIBRATED = ("mapping", "up_axis", "sole_forward", "ankle_height", "floor_height",
+                    "standing_pelvis_height", "planted_speed")
+"""MocapConfig fields found from the recording (or fixed by the skeleton), not options."""
 
 
 @dataclass(frozen=True)

@@ -6,7 +6,9 @@ import argparse
 import json
 from pathlib import Path
 
-from humi.cliutil import nonnegative_float, nonnegative_int, positive_float, positive_int
+from humi.cliutil import positive_int
+from humi.config_arguments import add_config_arguments, config_from_args
+from humi.highlevel.config import POLICY_SHAPE_FIELDS, PolicyConfig, TrainConfig
 from humi.robot import INTERFACES
 
 
@@ -22,38 +24,14 @@ def add_train(sub: argparse._SubParsersAction) -> None:
         "disk); without them training stops unless --random-init. Multi-GPU: launch with "
         "`torchrun --nproc-per-node N -m humi.cli train highlevel ...`.",
     )
-    p.add_argument("--dataset", type=Path, required=True, metavar="DATASET.zarr")
-    p.add_argument("--out", type=Path, default=Path("runs/highlevel"), metavar="RUN_DIR")
-    p.add_argument("--backbone", default="vit_base_patch14_dinov2.lvd142m",
-                   help="any timm model name (default %(default)s)")
-    p.add_argument("--backbone-weights", default=None, metavar="FILE|cache",
-                   help="a local weights file, or 'cache' (the default: the local Hugging "
-                   "Face cache, looked up on disk only); without weights training stops")
-    p.add_argument("--random-init", action="store_true",
-                   help="start the backbone from random weights (not the paper's model: "
-                   "tests, timing, ablations); the checkpoint records where it started")
-    p.add_argument("--backbone-kwargs", type=json.loads, default={}, metavar="JSON",
-                   help="extra timm.create_model arguments, e.g. '{\"depth\": 2}'")
-    p.add_argument("--image-size", type=positive_int, default=224,
-                   help="backbone input size")
-    p.add_argument("--down-dims", type=lambda t: tuple(int(x) for x in t.split(",")),
-                   default=(256, 512, 1024), metavar="A,B,C", help="U-Net widths")
-    p.add_argument("--epochs", type=positive_int, default=200)
-    p.add_argument("--batch-size", type=positive_int, default=256)
-    p.add_argument("--lr", type=positive_float, default=3e-4)
-    p.add_argument("--backbone-lr", type=nonnegative_float, default=3e-5,
-                   help="0 freezes the backbone's weights in effect")
+    add_config_arguments(p, TrainConfig, skip=("policy", "actions"), metavars={
+        "dataset": "DATASET.zarr", "out": "RUN_DIR", "checkpoint_every": "EPOCHS"},
+        aliases={"num_workers": ("--workers",)}, required=("dataset",))
+    add_config_arguments(p, PolicyConfig, skip=POLICY_SHAPE_FIELDS, metavars={
+        "backbone_weights": "FILE|cache", "backbone_kwargs": "JSON", "down_dims": "A,B,C"})
     p.add_argument("--interface", choices=sorted(INTERFACES), default="ee_pelvis",
-                   help="keypoints the policy commands (default grippers + pelvis)")
-    p.add_argument("--workers", type=nonnegative_int, default=4,
-                   help="data-loader processes (0: load in the training process)")
-    p.add_argument("--device", default="auto", help="auto, cpu, cuda, cuda:1, ...")
-    p.add_argument("--seed", type=int, default=42)
-    p.add_argument("--checkpoint-every", type=positive_int, default=10, metavar="EPOCHS")
-    p.add_argument("--max-steps", type=positive_int, default=None,
-                   help="stop after N steps (smoke)")
-    p.add_argument("--resume", action="store_true", help="continue RUN_DIR's latest checkpoint")
-    p.add_argument("--no-progress", action="store_true")
+                   help="keypoints the policy commands (default ee_pelvis: grippers + pelvis)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_run_train)
 
 
@@ -80,19 +58,10 @@ def _run_train(args: argparse.Namespace) -> int:
     import sys
 
     from humi.highlevel.actions import ActionConfig
-    from humi.highlevel.policy import PolicyConfig
-    from humi.highlevel.train import TrainConfig, train
+    from humi.highlevel.train import train
 
-    config = TrainConfig(
-        dataset=str(args.dataset), out=str(args.out), epochs=args.epochs,
-        batch_size=args.batch_size, lr=args.lr, backbone_lr=args.backbone_lr,
-        seed=args.seed, num_workers=args.workers, device=args.device,
-        checkpoint_every=args.checkpoint_every, resume=args.resume, max_steps=args.max_steps,
-        policy=PolicyConfig(backbone=args.backbone, backbone_weights=args.backbone_weights,
-                            random_init=args.random_init,
-                            backbone_kwargs=args.backbone_kwargs, image_size=args.image_size,
-                            down_dims=args.down_dims),
-        actions=ActionConfig(keypoints=INTERFACES[args.interface]))
+    config = config_from_args(TrainConfig, args, policy=config_from_args(PolicyConfig, args),
+                              actions=ActionConfig(keypoints=INTERFACES[args.interface]))
     summary = train(config, progress=not args.no_progress and sys.stderr.isatty())
     losses = summary["epoch_losses"]
     trend = f"loss {losses[0]:.4f} -> {losses[-1]:.4f}" if losses else "no epoch left to run"

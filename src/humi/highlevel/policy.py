@@ -30,41 +30,13 @@ from __future__ import annotations
 
 import itertools
 import math
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
 from torch import nn
 
 from humi.errors import HumiError
-
-DEFAULT_BACKBONE = "vit_base_patch14_dinov2.lvd142m"
-
-
-@dataclass
-class PolicyConfig:
-    backbone: str = DEFAULT_BACKBONE
-    backbone_weights: str | None = None
-    """A local weights file (.pth/.bin/.safetensors) or "cache" (the local Hugging Face
-    cache, offline); None looks in the cache too, and stops when they are not there."""
-    random_init: bool = False
-    """Start the backbone from random weights instead (not the paper's model: for tests,
-    timing and ablations; a checkpoint's own weights are loaded this way)."""
-    backbone_kwargs: dict = field(default_factory=dict)
-    """Extra timm.create_model arguments (tests use a tiny ViT at a small size)."""
-    image_size: int = 224
-    """Backbone input; dataset images are resized to it when they differ."""
-    share_backbone: bool = True
-    cameras: int = 2
-    proprio_dim: int = 15
-    proprio_horizon: int = 3
-    action_dim: int = 29
-    horizon: int = 48
-    down_dims: tuple[int, ...] = (256, 512, 1024)
-    kernel_size: int = 5
-    n_groups: int = 8
-    time_embed_dim: int = 128
-    sampling_steps: int = 10
+from humi.highlevel.config import PolicyConfig
 
 
 def create_backbone(name: str, weights: str | None, image_size: int,

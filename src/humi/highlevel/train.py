@@ -18,7 +18,7 @@ import math
 import os
 import random
 import sys
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
@@ -27,33 +27,11 @@ import torch
 from humi.devices import pick_device
 from humi.errors import HumiError
 from humi.highlevel.actions import ActionConfig
+from humi.highlevel.config import PolicyConfig, TrainConfig
 from humi.highlevel.data import Normalizer, PolicyDataset
-from humi.highlevel.policy import EMA, FlowMatchingPolicy, PolicyConfig, backbone_origin
+from humi.highlevel.policy import EMA, FlowMatchingPolicy, backbone_origin
 
 CHECKPOINT_SCHEMA = "humi.highlevel_checkpoint/1"
-
-
-@dataclass
-class TrainConfig:
-    dataset: str = ""
-    out: str = "runs/highlevel"
-    epochs: int = 200
-    batch_size: int = 256
-    lr: float = 3e-4
-    backbone_lr: float = 3e-5
-    weight_decay: float = 1e-6
-    warmup_steps: int = 500
-    val_fraction: float = 0.1
-    seed: int = 42
-    num_workers: int = 4
-    device: str = "auto"
-    checkpoint_every: int = 10
-    resume: bool = False
-    augment: bool = True
-    max_steps: int | None = None
-    """Stop after this many optimiser steps (smoke tests); None: all epochs."""
-    policy: PolicyConfig = field(default_factory=PolicyConfig)
-    actions: ActionConfig = field(default_factory=ActionConfig)
 
 
 def seed_everything(seed: int) -> None:

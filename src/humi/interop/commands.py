@@ -86,7 +86,32 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
 
 
 def add_export(export_sub: argparse._SubParsersAction) -> None:
-    """``humi export openhlm`` (under ``humi export``)."""
+    """``humi export openhlm`` and ``humi export lerobot`` (under ``humi export``)."""
+    from humi.robot import INTERFACES
+
+    p = export_sub.add_parser(
+        "lerobot",
+        help="a humi process dataset as a LeRobot v3 dataset (lerobot's own writer, offline)",
+        description="Each episode of DATASET_DIR (humi process's output, or its "
+        "highlevel.zarr) becomes a LeRobot episode at the dataset's rate (20 Hz), its prompt "
+        "the task: the wrist cameras as videos (observation.images.left_wrist, "
+        "right_wrist), observation.state = the 29 joints, the two gripper openings and the "
+        "five keypoint poses (x y z qw qx qy qz, world), action = the next step's poses of "
+        "the --keypoints and the two openings. Written by lerobot's LeRobotDataset, read "
+        "back with LeRobotDataset(REPO_ID, root=DIR); the hub is never contacted.",
+        epilog="example: humi export lerobot demo_out/dataset --out demo_out/lerobot "
+        "--repo-id humi/demo")
+    p.add_argument("dataset", type=Path, metavar="DATASET_DIR")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR",
+                   help="a new (or empty) folder for the LeRobot dataset")
+    p.add_argument("--repo-id", default="humi/dataset", metavar="USER/NAME",
+                   help="the dataset's repo id, recorded in it (default humi/dataset); "
+                   "nothing is pushed")
+    p.add_argument("--keypoints", choices=sorted(INTERFACES), default="ee_pelvis",
+                   help="which keypoints the action holds (default ee_pelvis, the paper's "
+                   "interface: pelvis and grippers)")
+    p.set_defaults(func=_run_export_lerobot)
+
     p = export_sub.add_parser(
         "openhlm",
         help="a humi process dataset as the public HuMI pipeline's final_data episodes",
@@ -106,6 +131,20 @@ def add_export(export_sub: argparse._SubParsersAction) -> None:
                    help="the gripper opening that counts as 1.0 (default the drive's "
                    "widest, 0.1 m)")
     p.set_defaults(func=_run_export)
+
+
+def _run_export_lerobot(args: argparse.Namespace) -> int:
+    from humi.interop.lerobot_export import export_lerobot
+
+    output_dir(args.out, args.dataset)
+    if "/" not in args.repo_id.strip("/"):
+        raise HumiError(f"--repo-id {args.repo_id!r}: use USER/NAME")
+    report = export_lerobot(args.dataset, args.out, args.repo_id, args.keypoints,
+                            progress=sys.stderr.isatty())
+    frames = sum(e["frames"] for e in report["episodes"])
+    print(f"{report['out']}: LeRobot dataset {report['repo_id']}, "
+          f"{len(report['episodes'])} episode(s), {frames} frames at {report['fps']} Hz")
+    return 0
 
 
 def _run_export(args: argparse.Namespace) -> int:

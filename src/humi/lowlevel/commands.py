@@ -10,7 +10,9 @@ import sys
 from pathlib import Path
 
 from humi.cliutil import output_file, positive_float, positive_int
-from humi.robot import INTERFACES
+from humi.config_arguments import add_config_arguments, config_from_args
+from humi.lowlevel.config import LowLevelTrainConfig, StudentTrainConfig
+from humi.lowlevel.student import StudentObservationConfig
 from humi.stats import figure
 
 
@@ -24,11 +26,7 @@ def add_train(sub: argparse._SubParsersAction) -> None:
         "pose shift and domain randomisation. TensorBoard logs and model_<iteration>.pt in "
         "RUN_DIR. On CPU it is a smoke test (about 100 env-steps/s here); train on a GPU.",
     )
-    p.add_argument("--motions", type=Path, required=True, metavar="DIR")
-    _add_run_arguments(p, iterations=30_000, out="runs/lowlevel")
-    p.add_argument("--resume", action="store_true", help="continue RUN_DIR's latest checkpoint")
-    p.add_argument("--gpus", type=int, default=1,
-                   help="GPUs on this host (one worker each, torchrunx as mjlab does)")
+    add_config_arguments(p, LowLevelTrainConfig, metavars=METAVARS)
     p.set_defaults(func=_run_train)
 
     p = sub.add_parser(
@@ -42,26 +40,16 @@ def add_train(sub: argparse._SubParsersAction) -> None:
         "the chunk). Checkpoints model_<iteration>.pt in RUN_DIR carry the deployment "
         "metadata; `humi export lowlevel` turns one into ONNX.",
     )
-    p.add_argument("--teacher", type=Path, required=True, metavar="CKPT",
-                   help="a `humi train lowlevel` checkpoint (model_<iteration>.pt)")
-    p.add_argument("--motions", type=Path, required=True, metavar="DIR")
-    p.add_argument("--interface", choices=sorted(INTERFACES), default="ee_pelvis",
-                   help="keypoints the command carries (default: grippers and pelvis)")
-    p.add_argument("--absolute-blind", action="store_true",
-                   help="the paper's ablation: blind keypoints tracked in the world frame "
-                   "instead of relative within the chunk")
-    _add_run_arguments(p, iterations=5_000, out="runs/lowlevel_student")
+    add_config_arguments(p, StudentTrainConfig, skip=("student",), metavars=METAVARS)
+    add_config_arguments(p, StudentObservationConfig,
+                         skip=("history", "waypoints", "horizon_s", "control_dt"))
+    p.add_argument("--absolute-blind", action="store_const", const="absolute",
+                   dest="blind_mode", help="the same as --blind-mode absolute")
     p.set_defaults(func=_run_train_student)
 
 
-def _add_run_arguments(p: argparse.ArgumentParser, iterations: int, out: str) -> None:
-    """What both low-level trainings take: environments, iterations, device, run folder."""
-    p.add_argument("--num-envs", type=positive_int, default=4096)
-    p.add_argument("--max-iterations", type=positive_int, default=iterations)
-    p.add_argument("--device", default="auto", help="auto, cpu, cuda, cuda:1, ...")
-    p.add_argument("--out", type=Path, default=Path(out), metavar="RUN_DIR")
-    p.add_argument("--save-interval", type=positive_int, default=500, metavar="ITERATIONS")
-    p.add_argument("--seed", type=int, default=42)
+METAVARS = {"motions": "DIR", "out": "RUN_DIR", "teacher": "CKPT",
+            "save_interval": "ITERATIONS"}
 
 
 def add_export(sub: argparse._SubParsersAction) -> None:
@@ -122,12 +110,9 @@ def add_eval(sub: argparse._SubParsersAction) -> None:
 
 
 def _run_train(args: argparse.Namespace) -> int:
-    from humi.lowlevel.train import LowLevelTrainConfig, train_lowlevel
+    from humi.lowlevel.train import train_lowlevel
 
-    last = train_lowlevel(LowLevelTrainConfig(
-        motions=str(args.motions), out=str(args.out), num_envs=args.num_envs,
-        max_iterations=args.max_iterations, device=args.device, seed=args.seed,
-        resume=args.resume, save_interval=args.save_interval, gpus=args.gpus))
+    last = train_lowlevel(config_from_args(LowLevelTrainConfig, args))
     print(f"trained; checkpoint {last}")
     return 0
 
@@ -150,17 +135,10 @@ def _run_eval(args: argparse.Namespace) -> int:
 
 
 def _run_train_student(args: argparse.Namespace) -> int:
-    from humi.lowlevel.distill import StudentTrainConfig, train_student
-    from humi.lowlevel.student import StudentObservationConfig
+    from humi.lowlevel.distill import train_student
 
-    last = train_student(StudentTrainConfig(
-        teacher=str(args.teacher), motions=str(args.motions), out=str(args.out),
-        student=StudentObservationConfig(
-            interface=args.interface,
-            blind_mode="absolute" if args.absolute_blind else "relative"),
-        num_envs=args.num_envs,
-        max_iterations=args.max_iterations, device=args.device, seed=args.seed,
-        save_interval=args.save_interval))
+    last = train_student(config_from_args(
+        StudentTrainConfig, args, student=config_from_args(StudentObservationConfig, args)))
     print(f"distilled; checkpoint {last}")
     return 0
 

@@ -18,7 +18,7 @@ default pose), so ``humi export lowlevel`` needs no environment.
 from __future__ import annotations
 
 import copy
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from pathlib import Path
 
 import torch
@@ -26,26 +26,9 @@ from rsl_rl.runners import DistillationRunner
 
 from humi.devices import pick_device
 from humi.errors import HumiError
+from humi.lowlevel.config import StudentTrainConfig
 from humi.lowlevel.policy_metadata import POLICY_SCHEMA
 from humi.lowlevel.student import StudentObservationConfig
-
-
-@dataclass
-class StudentTrainConfig:
-    teacher: str
-    motions: str
-    out: str = "runs/lowlevel_student"
-    student: StudentObservationConfig = field(default_factory=StudentObservationConfig)
-    num_envs: int = 4096
-    max_iterations: int = 5_000
-    device: str = "auto"
-    seed: int = 42
-    save_interval: int = 500
-    hidden_dims: tuple[int, ...] = (1024, 512, 256)
-    """The student is wider than the teacher (its observation is five times longer)."""
-    learning_rate: float = 1e-3
-    action_noise_std: float = 0.1
-    """Std of the student's exploration noise in the rollouts (DAgger's visited states)."""
 
 
 def runner_cfg(config: StudentTrainConfig) -> dict:

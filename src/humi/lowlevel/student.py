@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
@@ -50,15 +51,20 @@ STATE_TERMS: tuple[str, ...] = ("joint_pos", "base_lin_vel", "base_ang_vel",
 
 @dataclass(frozen=True)
 class StudentObservationConfig:
-    interface: str = "ee_pelvis"
-    """Which keypoints the command carries: ``ee``, ``ee_pelvis`` (default), ``ee_pelvis_feet``."""
+    interface: Literal["ee", "ee_pelvis", "ee_pelvis_feet"] = "ee_pelvis"
+    """Which keypoints the command carries: the grippers (ee), with the pelvis (ee_pelvis,
+    the paper's), or with the pelvis and feet (ee_pelvis_feet)."""
     history: int = 25
+    """Steps of proprioception and actions."""
     waypoints: int = 10
+    """Command waypoints."""
     horizon_s: float = 2.0
+    """Seconds the waypoints span."""
     control_dt: float = 0.02
-    blind_mode: str = "relative"
-    """``relative`` (the paper): blind keypoints as displacements within the chunk;
-    ``absolute`` (the paper's ablation): tracked in the world like the sighted ones."""
+    """The control period, s."""
+    blind_mode: Literal["relative", "absolute"] = "relative"
+    """relative (the paper): blind keypoints as displacements within the chunk; absolute
+    (the paper's ablation): tracked in the world like the sighted ones."""
 
     def __post_init__(self) -> None:
         if self.blind_mode not in ("relative", "absolute"):

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import contextlib
 import sys
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -27,22 +27,9 @@ import torch
 
 from humi.devices import pick_device
 from humi.errors import HumiError
+from humi.lowlevel.config import LowLevelTrainConfig
 from humi.lowlevel.student import StudentObservationConfig
 from humi.stats import mean_p95
-
-
-@dataclass
-class LowLevelTrainConfig:
-    motions: str
-    out: str = "runs/lowlevel"
-    num_envs: int = 4096
-    max_iterations: int = 30_000
-    device: str = "auto"
-    seed: int = 42
-    resume: bool = False
-    save_interval: int = 500
-    gpus: int = 1
-    """Above 1: one worker per GPU through torchrunx (mjlab's launcher), rsl-rl's DDP."""
 
 
 def make_env(motions: str, num_envs: int, device: str, play: bool = False, seed: int = 42,
