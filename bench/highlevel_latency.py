@@ -21,7 +21,7 @@ import numpy as np
 import torch
 
 from humi.devices import pick_device
-from humi.highlevel.policy import FlowMatchingPolicy, PolicyConfig
+from humi.highlevel.flow_policy import FlowMatchingPolicy, PolicyConfig
 
 BACKBONES = {"vit_b14_dinov2": ("vit_base_patch14_dinov2.lvd142m", {}),
              "vit_tiny": ("vit_tiny_patch16_224", {})}

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from humi.capture.mocap import BVHSource
-from humi.capture.sources import PacedSource
+from humi.capture.source import PacedSource
 from humi.preview import PreviewApp
 from humi.robot import default_robot
 

@@ -128,7 +128,7 @@ def test_retarget_a_session_gives_one_motion_per_accepted_episode(tmp_path):
     """The offline-IK step for a recorded session: each complete, accepted episode becomes a
     motion in the robot's keypoint convention (pelvis height scaled by the calibration)."""
     from humi.capture.session import Session
-    from humi.capture.sources import session_targets
+    from humi.capture.source import session_targets
     from tests.conftest import REPO
 
     sample = REPO / "data" / "sample" / "session"

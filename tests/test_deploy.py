@@ -100,7 +100,7 @@ def test_clock_offset_takes_the_fastest_exchange():
 def node_parts(lowlevel_chain):
     from humi.datasets import MotionLibrary
     from humi.deploy.controller import LowLevelController
-    from humi.deploy.policy import OnnxPolicy
+    from humi.deploy.onnx_policy import OnnxPolicy
     from humi.deploy.sim import SimulatedG1
 
     policy = OnnxPolicy(lowlevel_chain["policy"])

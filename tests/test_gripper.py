@@ -7,9 +7,10 @@ import sys
 import numpy as np
 import pytest
 
+from humi.bundled import umi_file
 from humi.errors import HumiError
-from humi.process.camera import ArucoConfig, FisheyeIntrinsics, bundled
-from humi.process.gripper import (
+from humi.process.camera import ArucoConfig, FisheyeIntrinsics
+from humi.process.gripper_width import (
     GripperCalibration,
     GripperWidthConfig,
     calibrate_gripper,
@@ -111,7 +112,7 @@ def test_video_without_tags_gives_all_invalid_and_a_message(tmp_path):
 
 
 def test_umi_files_and_scaling():
-    intr = FisheyeIntrinsics.from_umi_json(bundled("gopro_intrinsics_2_7k.json"))
+    intr = FisheyeIntrinsics.from_umi_json(umi_file("gopro_intrinsics_2_7k.json"))
     assert (intr.width, intr.height) == (2704, 2028)
     assert intr.K[0, 0] == pytest.approx(796.85, abs=0.01)
     half = intr.scaled_to(1352, 1014)
@@ -123,7 +124,7 @@ def test_umi_files_and_scaling():
                                atol=1e-9)
     with pytest.raises(HumiError, match="aspect ratio"):
         intr.scaled_to(1920, 1080)
-    aruco = ArucoConfig.from_umi_yaml(bundled("aruco_config.yaml"))
+    aruco = ArucoConfig.from_umi_yaml(umi_file("aruco_config.yaml"))
     assert aruco.dictionary == "DICT_4X4_50"
     assert aruco.size(0) == aruco.size(7) == 0.016 and aruco.size(99) == 0.16
 
@@ -133,15 +134,15 @@ def test_full_resolution_tags_are_found_on_a_reduced_copy(tmp_path):
     corners refined at full resolution, with the same sub-millimetre error."""
     import av
 
-    from humi.process.gripper import FingerTagMeter, _luma
+    from humi.process.gripper_width import FingerTagMeter, _luma
 
     t = np.arange(16) / 60.0
     widths = 0.03 + 0.02 * (1 - np.cos(2 * np.pi * t / 0.5))
     path = tmp_path / "gx.mp4"
     truth = render_gripper_video(path, widths, fps=60.0, resolution=(2704, 2028), seed=5,
                                  crf=20, texture_noise=3.0)
-    cam = FisheyeIntrinsics.from_umi_json(bundled("gopro_intrinsics_2_7k.json"))
-    meter = FingerTagMeter(cam, ArucoConfig.from_umi_yaml(bundled("aruco_config.yaml")),
+    cam = FisheyeIntrinsics.from_umi_json(umi_file("gopro_intrinsics_2_7k.json"))
+    meter = FingerTagMeter(cam, ArucoConfig.from_umi_yaml(umi_file("aruco_config.yaml")),
                            GripperWidthConfig())
     with av.open(str(path)) as container:
         raw = np.array([meter.measure(_luma(f))[0] for f in container.decode(video=0)])
@@ -151,7 +152,7 @@ def test_full_resolution_tags_are_found_on_a_reduced_copy(tmp_path):
 
 
 def test_segments_start_at_key_frames():
-    from humi.process.gripper import segment_bounds
+    from humi.process.gripper_width import segment_bounds
 
     keys = np.array([0, 22, 52, 69, 99, 129, 159, 189, 219])
     assert segment_bounds(240, 2, keys).tolist() == [0, 129, 240]

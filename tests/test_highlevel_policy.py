@@ -11,8 +11,8 @@ import torch
 
 from humi.highlevel.actions import ActionConfig
 from humi.highlevel.data import PolicyDataset
+from humi.highlevel.flow_policy import FlowMatchingPolicy, PolicyConfig, create_backbone
 from humi.highlevel.inference import Policy, evaluate
-from humi.highlevel.policy import FlowMatchingPolicy, PolicyConfig, create_backbone
 from humi.highlevel.train import TrainConfig, lr_factor, split_episodes, train
 from tests.highlevel_data import write_dataset
 

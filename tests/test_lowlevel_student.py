@@ -273,7 +273,7 @@ def test_the_policy_files_robot_model_simulates_as_the_training_scene(lowlevel_c
     from humi.datasets import Motion
     from humi.deploy.controller import LowLevelController
     from humi.deploy.evaluate import run_episode
-    from humi.deploy.policy import OnnxPolicy
+    from humi.deploy.onnx_policy import OnnxPolicy
     from humi.deploy.sim import SimulatedG1
 
     policy = OnnxPolicy(lowlevel_chain["policy"])
@@ -297,8 +297,8 @@ def test_the_policy_files_robot_model_simulates_as_the_training_scene(lowlevel_c
 def test_sim_starts_exactly_on_the_demonstration(lowlevel_chain):
     from humi.datasets import MotionLibrary
     from humi.deploy.controller import LowLevelController
+    from humi.deploy.onnx_policy import OnnxPolicy
     from humi.deploy.oracle import Demonstration
-    from humi.deploy.policy import OnnxPolicy
     from humi.deploy.sim import SimulatedG1
 
     policy = OnnxPolicy(lowlevel_chain["policy"])

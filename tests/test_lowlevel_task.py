@@ -89,7 +89,7 @@ def test_task_registered_with_the_paper_terms():
     from mjlab.tasks.registry import list_tasks, load_env_cfg
 
     from humi.lowlevel import register
-    from humi.lowlevel.command import HumiMotionCommandCfg
+    from humi.lowlevel.motion_command import HumiMotionCommandCfg
     from humi.lowlevel.task import PLAY_TASK_ID, TASK_ID
 
     register()
@@ -204,3 +204,13 @@ def test_mjlab_finds_the_task_through_its_entry_point():
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "Humi-Tracking-G1" in proc.stdout and "Humi-Tracking-G1-Play" in proc.stdout
+
+
+@pytest.mark.parametrize("module", ["humi.lowlevel.motion_command", "humi.lowlevel.mdp"])
+def test_each_task_module_imports_first(module):
+    """A task module imported first in a fresh interpreter: its own ``import mjlab`` loads
+    humi's mjlab entry point, which must not import the half-made module again (it had
+    failed for the command and the mdp terms, each needing the other)."""
+    proc = subprocess.run([sys.executable, "-c", f"import {module}"], capture_output=True,
+                          text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]

@@ -317,7 +317,7 @@ def test_the_seams_agree_from_process_to_deployment(processed, tiny_highlevel, l
     convention, the camera view and the joint-history spacing it was trained on."""
     from humi.deploy.controller import LowLevelController, RobotState
     from humi.deploy.evaluate import policy_source
-    from humi.deploy.policy import OnnxPolicy
+    from humi.deploy.onnx_policy import OnnxPolicy
     from humi.deploy.sim import WRIST_CAMERAS, SimulatedG1
     from humi.highlevel.inference import Policy
     from humi.process.camera import PinholeView

@@ -10,7 +10,7 @@ import pytest
 
 from humi.capture.mocap import BVHSource
 from humi.capture.session import Session
-from humi.capture.sources import PacedSource, make_source
+from humi.capture.source import PacedSource, make_source
 from humi.ik import KeypointTargets, forward_keypoints
 from humi.preview import PreviewApp
 from tests.conftest import REPO
@@ -131,7 +131,7 @@ def test_calibrate_on_live_trackers_shows_applies_and_saves_it(tmp_path):
     `humi calibrate` gets for that second, scales the preview's pelvis, and saves it into the
     session being recorded."""
     from humi.capture.calibration import CalibrationConfig, calibrate
-    from humi.capture.sources import session_targets
+    from humi.capture.source import session_targets
 
     sample = Session.open(REPO / "data" / "sample" / "session")
     lo, _ = calibrate(sample).standing_window  # where `humi calibrate` finds the standing pose

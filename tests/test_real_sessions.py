@@ -206,7 +206,7 @@ def test_processing_and_deployment_make_the_same_pixels(tmp_path):
 
     from humi.deploy.cameras import prepare_frame
     from humi.process.camera import PinholeRectifier, PinholeView, default_intrinsics
-    from humi.process.gripper import GripperWidthConfig, Thumbnails, measure_gripper_widths
+    from humi.process.gripper_width import GripperWidthConfig, Thumbnails, measure_gripper_widths
 
     thumbs = Thumbnails(np.array([5, 40]), tmp_path / "thumbs.npy", PinholeView())
     measure_gripper_widths(SAMPLE_VIDEO, config=GripperWidthConfig(workers=1),

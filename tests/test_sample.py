@@ -8,11 +8,11 @@ import pytest
 
 from humi.capture.mocap import BVHSource
 from humi.capture.session import Session
-from humi.capture.sources import session_targets
+from humi.capture.source import session_targets
 from humi.geometry import quat_distance
 from humi.process.clock_prior import video_start_prior
 from humi.process.gopro_metadata import read_gopro_metadata
-from humi.process.gripper import GripperWidthConfig, measure_gripper_widths
+from humi.process.gripper_width import GripperWidthConfig, measure_gripper_widths
 from humi.process.sample import CAMERAS, GRIPPER_IDS, SampleConfig, build_sample_session
 from humi.process.sync import synchronize
 from humi.process.telemetry import join_chapters, read_telemetry

@@ -10,7 +10,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from humi import __version__
+from humi import __version__, demo
 from humi.capture import commands as capture_commands
 from humi.capture.mocap import MOCAP_CALIBRATED, MocapConfig
 from humi.cliutil import output_dir, output_file
@@ -135,6 +135,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_retarget(sub)
     sensor_commands.add_commands(sub)
     process_commands.add_commands(sub)
+    demo.add_commands(sub)
     capture_commands.add_commands(sub)
     interop_commands.add_commands(sub)
     train = sub.add_parser("train", help="train a policy (highlevel, lowlevel, "

@@ -52,11 +52,6 @@ def rate_hz(text: str) -> float:
     return _checked(text, float, lambda v: 0 < v <= 1000, "in (0, 1000] Hz")
 
 
-def fraction(text: str) -> float:
-    """A number in [0, 1]."""
-    return _checked(text, float, lambda v: 0.0 <= v <= 1.0, "in [0, 1]")
-
-
 def tcp_port(text: str) -> int:
     """A port to serve on; 0 lets the system pick a free one."""
     return _checked(text, int, lambda v: 0 <= v <= 65535, "in 0..65535")

@@ -6,8 +6,9 @@ CLI from its config the same way, with tyro).
 annotation: ``int``, ``float`` (finite), ``str``, ``Path``, a ``Literal`` (choices),
 ``tuple[int, ...]`` (one or more values), ``X | None`` (``X``, default None) and ``bool``
 (``--flag`` when it defaults to False, ``--flag/--no-flag`` when True). A field's
-``metadata["parse"]`` replaces the type's parser (e.g. ``cliutil.positive_int``); a field
-without a default is a required option. :func:`config_from_args` builds the config back.
+``metadata["parse"]`` replaces the type's parser (e.g. ``cliutil.positive_int``),
+``metadata["append"]`` makes a tuple field a repeatable option; a field without a default
+is a required option. :func:`config_from_args` builds the config back.
 """
 
 from __future__ import annotations
@@ -70,8 +71,8 @@ def add_config_arguments(parser: argparse.ArgumentParser, cls: type, *,
         kind = _kind(hints[f.name], f, default)
         if default is dataclasses.MISSING or f.name in required:
             kind["required"] = True
-        elif default is None:
-            kind["default"] = None  # the docstring says what None means
+        elif default is None or kind.get("action") == "append":
+            kind["default"] = None  # None: the docstring says what it means; append: unset
         elif kind.get("action") != "store_true":
             shown = ", ".join(map(str, default)) if isinstance(default, tuple) else default
             text = f"{text} (default {shown})" if text else f"default {shown}"
@@ -92,6 +93,8 @@ def config_from_args(cls: type, args: argparse.Namespace, prefix: str = "", **va
         dest = prefix + f.name
         if f.init and f.name not in values and hasattr(args, dest):
             value = getattr(args, dest)
+            if value is None and f.metadata.get("append"):
+                continue  # never given: the field's default
             kwargs[f.name] = tuple(value) if isinstance(value, list) else value
     return cls(**kwargs, **values)
 
@@ -114,6 +117,9 @@ def _kind(hint, f: dataclasses.Field, default) -> dict:
             raise TypeError(f"{f.name}: only X | None unions have an option")
         hint, optional = args[0], True
     origin = typing.get_origin(hint)
+    if f.metadata.get("append"):  # a repeatable option gathering one value each time
+        item = typing.get_args(hint)[0] if origin is tuple else hint
+        return {"action": "append", "type": parse or _parser(item, f.name)}
     if parse is not None:
         return {"type": parse}
     if hint is bool and not optional:

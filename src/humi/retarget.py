@@ -88,7 +88,7 @@ def session_episodes(path: str | Path) -> list[tuple[str, KeypointTargets, dict]
     session: its tracker samples from start to stop, in the keypoint frames (the pelvis height
     is scaled later, by :func:`retarget_targets`, with the session's scale in ``info``)."""
     from humi.capture.session import Session
-    from humi.capture.sources import session_targets
+    from humi.capture.source import session_targets
 
     session = Session.open(path)
     calibration = session.meta.get("calibration", {})

@@ -93,7 +93,7 @@ def _add_preview(sub: argparse._SubParsersAction) -> None:
 
 def _run_preview(args: argparse.Namespace) -> int:
     from humi.capture.prompts import Prompts
-    from humi.capture.sources import make_source
+    from humi.capture.source import make_source
     from humi.preview import PreviewApp
 
     prompts = Prompts.from_args(args.prompt, args.prompt_file)
@@ -179,7 +179,7 @@ def _run_calibrate(args: argparse.Namespace) -> int:
 def _run_record(args: argparse.Namespace) -> int:
     from humi.capture.prompts import Prompts
     from humi.capture.session import SessionWriter
-    from humi.capture.sources import make_source
+    from humi.capture.source import make_source
 
     output_dir(args.out)
     prompt = Prompts.from_args(args.prompt, args.prompt_file).for_episode(1)

@@ -5,18 +5,34 @@ IK preview and the recorder treat them alike. Poses are the world poses of the *
 keypoint frames (tracker-to-frame offsets already applied), z-up, wxyz, on the source's
 clock, with a validity flag per keypoint (a tracker that lost tracking is invalid, never
 a made-up pose).
+
+The sources themselves, and ``--source`` parsing (:func:`make_source`):
+
+* ``bvh:FILE``: a mocap clip played at real time on the wall clock, looping (a stand-in for a
+  demonstrator wearing trackers; :class:`PacedSource`);
+* ``replay:SESSION``: a recorded session played back at real time (``speed`` > 1 faster);
+* ``openvr``: Vive trackers through SteamVR (:mod:`humi.capture.openvr`);
+* ``humi-rpc:tcp://HOST:4242[#PRESET]``: the public HuMI recorder's tracker link
+  (:mod:`humi.interop.humi_rpc`), its poses in humi's keypoint frames by that pipeline's
+  first-frame calibration (``PRESET``: its task config, default ``default``).
 """
 
 from __future__ import annotations
 
 import abc
+import time
 from collections.abc import Iterator
 from dataclasses import dataclass
+from pathlib import Path
 from types import TracebackType
 
 import numpy as np
 
+from humi.capture.session import Session
+from humi.errors import HumiError
+from humi.geometry import interpolate_poses
 from humi.ik.targets import KeypointTargets
+from humi.robot import KEYPOINT_NAMES
 
 
 @dataclass(frozen=True)
@@ -60,3 +76,127 @@ def frames_of(targets: KeypointTargets) -> Iterator[PoseFrame]:
     """Iterate a :class:`KeypointTargets` clip as :class:`PoseFrame`."""
     for t in range(targets.num_frames):
         yield PoseFrame(float(targets.time[t]), targets.pos[t], targets.quat[t], targets.valid[t])
+
+
+class PacedSource(Source):
+    """Plays keypoint targets at real time (or ``speed`` times faster), optionally looping.
+
+    Frame times are wall-clock seconds (``time.time()`` at the start plus the clip time), so a
+    recording made from it looks like a live tracker stream.
+    """
+
+    def __init__(self, targets: KeypointTargets, loop: bool = True, speed: float = 1.0,
+                 name: str = "clip", pelvis_height_scale: float = 1.0,
+                 raw_trackers: bool = False) -> None:
+        if not speed > 0:
+            raise HumiError(f"speed must be positive, got {speed}")
+        self.targets = targets
+        self.loop = loop
+        self.speed = speed
+        self.name = name
+        self.pelvis_height_scale = pelvis_height_scale
+        """Robot over demonstrator standing pelvis height, when the source knows it."""
+        self.raw_trackers = raw_trackers
+        span = float(targets.time[-1] - targets.time[0])
+        self.rate = (targets.num_frames - 1) / span if span > 0 else 1.0
+        self._stop = False
+
+    def stop(self) -> None:
+        self._stop = True
+
+    def frames(self) -> Iterator[PoseFrame]:
+        t = self.targets
+        rel = t.time - t.time[0]
+        period = rel[-1] + 1.0 / self.rate
+        start_wall = time.time()
+        start_mono = time.monotonic()
+        cycle = 0
+        while not self._stop:
+            for i in range(t.num_frames):
+                clip_time = cycle * period + rel[i]
+                wait = start_mono + clip_time / self.speed - time.monotonic()
+                if wait > 0:
+                    time.sleep(wait)
+                if self._stop:
+                    return
+                yield PoseFrame(start_wall + clip_time / self.speed, t.pos[i], t.quat[i],
+                                t.valid[i])
+            if not self.loop:
+                return
+            cycle += 1
+
+
+def session_targets(session: Session, times: np.ndarray | None = None,
+                    calibrated: bool = True, max_gap: float | None = None) -> KeypointTargets:
+    """A recorded session's streams as keypoint targets at ``times`` (tracker clock).
+
+    Each role is interpolated (linear positions, slerp rotations, no bridge over a gap
+    longer than ``max_gap``, by default three of the role's median sample intervals: two
+    missed samples are bridged, a dropout is not) onto ``times``, by default the first
+    role's sample times, so every role keeps its own validity; with ``calibrated`` and a
+    calibration in the session, tracker poses become keypoint-frame poses
+    (:meth:`Calibration.apply`).
+    """
+    from humi.capture.calibration import Calibration
+
+    streams = [session.streams.get(r) for r in KEYPOINT_NAMES]
+    if any(s is None for s in streams):
+        missing = [r for r, s in zip(KEYPOINT_NAMES, streams, strict=True) if s is None]
+        raise HumiError(f"{session.path}: no stream for {missing}")
+    empty = [r for r, s in zip(KEYPOINT_NAMES, streams, strict=True) if len(s.time) < 2]
+    if empty:
+        raise HumiError(f"{session.path}: fewer than two samples recorded for {empty}")
+    if times is None:
+        times = streams[0].time[np.concatenate([[True], np.diff(streams[0].time) > 0])]
+    calib_data = session.meta.get("calibration", {})
+    calibration = (Calibration.from_dict(calib_data)
+                   if calibrated and "offsets" in calib_data else None)
+    n = len(times)
+    pos = np.full((n, 5, 3), np.nan)
+    quat = np.full((n, 5, 4), np.nan)
+    valid = np.zeros((n, 5), dtype=bool)
+    for k, (role, s) in enumerate(zip(KEYPOINT_NAMES, streams, strict=True)):
+        gap = max_gap if max_gap is not None else (
+            3.0 * float(np.median(np.diff(s.time))) if len(s.time) > 1 else 0.0)
+        p, q, ok = interpolate_poses(s.time, s.pos, s.quat, s.valid, times, gap)
+        if calibration is not None and role in calibration.offsets and ok.any():
+            p[ok], q[ok] = calibration.apply(role, p[ok], q[ok])
+        pos[:, k], quat[:, k], valid[:, k] = p, q, ok
+    return KeypointTargets.create(np.asarray(times, dtype=float), pos, quat, valid)
+
+
+def make_source(spec: str, speed: float = 1.0) -> Source:
+    """A source from its ``--source`` spelling (see the module docstring)."""
+    kind, _, arg = spec.partition(":")
+    if kind == "bvh":
+        if not arg:
+            raise HumiError("--source bvh:FILE needs a file")
+        from humi.capture.mocap import BVHSource
+        from humi.robot import default_robot
+
+        clip = BVHSource(Path(arg))
+        scale = clip.calibration.pelvis_height_scale(default_robot().standing_pelvis_height)
+        return PacedSource(clip.targets(), loop=True, speed=speed, name=f"bvh:{arg}",
+                           pelvis_height_scale=scale)
+    if kind == "replay":
+        if not arg:
+            raise HumiError("--source replay:SESSION needs a session directory")
+        session = Session.open(arg)
+        calibration = session.meta.get("calibration", {})
+        scale = float(calibration.get("pelvis_height_scale", 1.0))
+        return PacedSource(session_targets(session), loop=False, speed=speed,
+                           name=f"replay:{arg}", pelvis_height_scale=scale,
+                           raw_trackers="offsets" not in calibration)
+    if kind == "openvr":
+        from humi.capture.openvr import OpenVRSource
+
+        return OpenVRSource.from_session_config(arg or None)
+    if kind == "humi-rpc":
+        from humi.interop.humi_rpc import HumiRpcSource
+
+        endpoint, _, preset = arg.partition("#")
+        if not endpoint.startswith("tcp://"):
+            raise HumiError(f"--source {spec!r}: humi-rpc:tcp://HOST:PORT[#PRESET]")
+        return HumiRpcSource(endpoint, preset=preset or "default")
+    raise HumiError(f"unknown source {spec!r}: use openvr, bvh:FILE, replay:SESSION or "
+                    "humi-rpc:tcp://HOST:PORT")

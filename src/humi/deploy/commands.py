@@ -166,7 +166,7 @@ def add_eval(sub: argparse._SubParsersAction) -> None:
 
 def _controller(policy_path: Path):
     from humi.deploy.controller import LowLevelController
-    from humi.deploy.policy import OnnxPolicy
+    from humi.deploy.onnx_policy import OnnxPolicy
 
     policy = OnnxPolicy(policy_path)
     return policy, LowLevelController(policy)

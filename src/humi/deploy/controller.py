@@ -109,7 +109,7 @@ class LowLevelController:
     """One robot's student policy and observation state."""
 
     def __init__(self, policy, model: KinematicModel | None = None) -> None:
-        """``policy``: an :class:`humi.deploy.policy.OnnxPolicy` (anything with a
+        """``policy``: an :class:`humi.deploy.onnx_policy.OnnxPolicy` (anything with a
         ``metadata`` dict and ``__call__(obs) -> action``); ``model``: the robot model for
         the keypoints' forward kinematics, by default the one the policy file carries."""
         self.policy = policy

@@ -236,7 +236,7 @@ def evaluate_hierarchy(policies: list[str | Path], episodes: str | Path,
 
     from humi.datasets import Motion
     from humi.deploy.controller import LowLevelController
-    from humi.deploy.policy import OnnxPolicy
+    from humi.deploy.onnx_policy import OnnxPolicy
     from humi.deploy.sim import SimulatedG1
 
     files = episode_files(Path(episodes))

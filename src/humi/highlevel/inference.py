@@ -20,7 +20,7 @@ from humi.devices import pick_device
 from humi.errors import HumiError
 from humi.highlevel.actions import ActionConfig, Chunk, chunk_times, decode_chunk
 from humi.highlevel.data import LOWER_BODY, Normalizer
-from humi.highlevel.policy import FlowMatchingPolicy, PolicyConfig
+from humi.highlevel.flow_policy import FlowMatchingPolicy, PolicyConfig
 from humi.highlevel.train import configs_from_state, load_checkpoint, prepare_images
 from humi.process.camera import PinholeView
 from humi.stats import mean_p95

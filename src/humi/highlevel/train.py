@@ -29,7 +29,7 @@ from humi.errors import HumiError
 from humi.highlevel.actions import ActionConfig
 from humi.highlevel.config import PolicyConfig, TrainConfig
 from humi.highlevel.data import Normalizer, PolicyDataset
-from humi.highlevel.policy import EMA, FlowMatchingPolicy, backbone_origin
+from humi.highlevel.flow_policy import EMA, FlowMatchingPolicy, backbone_origin
 
 CHECKPOINT_SCHEMA = "humi.highlevel_checkpoint/1"
 

@@ -4,11 +4,9 @@ Names load on first use: the configurations and targets import without mink, so 
 command line can build its options from them on an install without the capture extra.
 """
 
-from __future__ import annotations
+from humi.lazy import lazy_exports
 
-import importlib
-
-_EXPORTS = {
+__getattr__, __all__ = lazy_exports(__name__, {
     "DEFAULT_COLLISION_PAIRS": "config", "BatchConfig": "config", "CollisionConfig": "config",
     "FeasibilityConfig": "config", "IKConfig": "config", "KeypointCost": "config",
     "StreamingConfig": "config",
@@ -16,11 +14,4 @@ _EXPORTS = {
     "FrameFeasibility": "feasibility",
     "IKResult": "solver", "WholeBodyIK": "solver", "forward_keypoints": "solver",
     "KeypointTargets": "targets",
-}
-__all__ = sorted(_EXPORTS)
-
-
-def __getattr__(name: str):
-    if name in _EXPORTS:
-        return getattr(importlib.import_module(f"humi.ik.{_EXPORTS[name]}"), name)
-    raise AttributeError(f"module 'humi.ik' has no attribute {name!r}")
+})

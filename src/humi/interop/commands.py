@@ -193,7 +193,7 @@ def _run_ik(args: argparse.Namespace) -> int:
 
 
 def _run_serve(args: argparse.Namespace) -> int:
-    from humi.capture.sources import make_source
+    from humi.capture.source import make_source
     from humi.interop.humi_rpc import TrackerServer
 
     output_dir(args.out)

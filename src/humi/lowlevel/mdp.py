@@ -12,14 +12,15 @@ from typing import TYPE_CHECKING
 import torch
 from mjlab.utils.lab_api.math import (
     matrix_from_quat,
-    quat_apply,
     quat_apply_inverse,
     quat_inv,
     quat_mul,
 )
 
 from humi.geometry_torch import frame_points
+from humi.lowlevel import metrics
 from humi.lowlevel import rewards as r
+from humi.lowlevel.metrics import ee_state
 from humi.lowlevel.schedules import Curriculum, iteration
 from humi.lowlevel.student import StudentObservationConfig
 from humi.lowlevel.student_torch import keypoint_command
@@ -27,37 +28,10 @@ from humi.lowlevel.student_torch import keypoint_command
 if TYPE_CHECKING:
     from mjlab.envs import ManagerBasedRlEnv
 
-    from humi.lowlevel.command import HumiMotionCommand
-
-END_EFFECTORS = ("left_wrist_pitch_link", "right_wrist_pitch_link")
-"""The links the gripper TCPs are measured from. Not the wrist-yaw links: their yaw is the
-gripper drive (it follows the commanded width, while the IK's reference holds it at zero), so
-a TCP on them would turn with every opening of the gripper."""
-
-
-@functools.cache
-def tcp_in_wrist_pitch() -> tuple[float, float, float]:
-    """The gripper TCP in ``*_wrist_pitch_link`` (humi.robot's keypoint link of the gripper;
-    the same on both sides)."""
-    from humi.robot import default_robot
-
-    links = default_robot().keypoint_links
-    if links["left_gripper"].link != END_EFFECTORS[0]:
-        raise RuntimeError("the gripper keypoint is not on the wrist-pitch link")
-    return links["left_gripper"].pos
-
+    from humi.lowlevel.motion_command import HumiMotionCommand
 
 def _command(env: ManagerBasedRlEnv, name: str = "motion") -> HumiMotionCommand:
     return env.command_manager.get_term(name)
-
-
-def _ee_index(cmd: HumiMotionCommand) -> list[int]:
-    return [cmd.cfg.body_names.index(b) for b in END_EFFECTORS]
-
-
-def _tcp(pos: torch.Tensor, quat: torch.Tensor) -> torch.Tensor:
-    offset = torch.tensor(tcp_in_wrist_pitch(), device=pos.device).expand_as(pos)
-    return pos + quat_apply(quat, offset)
 
 
 # ------------------------------------------------------------------------- observations
@@ -151,29 +125,15 @@ def student_keypoint_command(env: ManagerBasedRlEnv, interface: str = "ee_pelvis
 # ------------------------------------------------------------------------- rewards
 
 
-def _ee_state(cmd: HumiMotionCommand) -> dict[str, torch.Tensor]:
-    idx = _ee_index(cmd)
-    ref_q = cmd.body_quat_relative_w[:, idx]
-    q = cmd.robot_body_quat_w[:, idx]
-    ref_p = _tcp(cmd.body_pos_relative_w[:, idx], ref_q)
-    p = _tcp(cmd.robot_body_pos_w[:, idx], q)
-    lin, ang = cmd.body_lin_vel_w[:, idx], cmd.body_ang_vel_w[:, idx]
-    lever = quat_apply(cmd.body_quat_w[:, idx],
-                       torch.tensor(tcp_in_wrist_pitch(), device=lin.device).expand_as(lin))
-    return {"ref_p": ref_p, "p": p, "ref_q": ref_q, "q": q,
-            "v_ee": lin + torch.cross(ang, lever, dim=-1),
-            "v_base": cmd.body_lin_vel_w[:, cmd.cfg.body_names.index("pelvis")]}
-
-
 def adaptive_ee_position(env: ManagerBasedRlEnv, command_name: str = "motion",
                          sigma_min: float = 0.01) -> torch.Tensor:
-    s = _ee_state(_command(env, command_name))
+    s = ee_state(_command(env, command_name))
     return r.adaptive_ee_position(s["ref_p"], s["p"], s["v_ee"], s["v_base"],
                                   r.AdaptiveTolerance(), sigma_min=sigma_min)
 
 
 def adaptive_ee_rotation(env: ManagerBasedRlEnv, command_name: str = "motion") -> torch.Tensor:
-    s = _ee_state(_command(env, command_name))
+    s = ee_state(_command(env, command_name))
     return r.adaptive_ee_rotation(s["ref_q"], s["q"], s["v_ee"], s["v_base"],
                                   r.AdaptiveTolerance())
 
@@ -194,9 +154,8 @@ def undesired_contact_count(env: ManagerBasedRlEnv, sensor_name: str,
 
 def ee_tracking_error(env: ManagerBasedRlEnv, command_name: str = "motion"
                       ) -> tuple[torch.Tensor, torch.Tensor]:
-    """(N, 2) TCP position error (m) and rotation error (rad): the evaluation's figures."""
-    s = _ee_state(_command(env, command_name))
-    return (s["ref_p"] - s["p"]).norm(dim=-1), r.quat_error_angle(s["ref_q"], s["q"])
+    """:func:`humi.lowlevel.metrics.ee_tracking_error` of the environment's command."""
+    return metrics.ee_tracking_error(_command(env, command_name))
 
 
 # ------------------------------------------------------------------------- curriculum

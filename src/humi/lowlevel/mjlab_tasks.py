@@ -4,14 +4,24 @@
 registers ``Humi-Tracking-G1`` and its play variant (:func:`humi.lowlevel.task.register`,
 idempotent), so mjlab's own scripts list and train them without importing humi first:
 ``python -m mjlab.scripts.train Humi-Tracking-G1 ...``.
+
+When a humi module is itself half-way through its import and its own ``import mjlab``
+brought us here (``import humi.lowlevel.motion_command`` first, say), registering now would
+import that module again, half-made: the task then registers when asked instead
+(``humi.lowlevel.register()``, as humi's commands do).
 """
 
 import sys
 
-_task = sys.modules.get("humi.lowlevel.task")
-if _task is None or hasattr(_task, "register"):
+
+def _humi_mid_import() -> bool:
+    """Whether a humi module is being imported right now (importlib marks its spec)."""
+    return any(getattr(getattr(module, "__spec__", None), "_initializing", False)
+               for name, module in list(sys.modules.items())
+               if name.startswith("humi.") and name != __name__)
+
+
+if not _humi_mid_import():
     from humi.lowlevel.task import register
 
     register()
-# Otherwise humi.lowlevel.task is being imported and its first ``import mjlab`` brought us
-# here: the task registers when asked (``humi.lowlevel.register()``), as humi's commands do.

@@ -35,7 +35,7 @@ def evaluate_sim2sim(policy_path: str | Path, motions: str | Path, max_seconds: 
     from humi.datasets.motion import check_joint_order
     from humi.deploy.controller import LowLevelController
     from humi.deploy.evaluate import episode_files, run_episode
-    from humi.deploy.policy import OnnxPolicy
+    from humi.deploy.onnx_policy import OnnxPolicy
     from humi.deploy.sim import SimulatedG1
 
     policy = OnnxPolicy(policy_path)

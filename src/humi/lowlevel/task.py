@@ -5,10 +5,10 @@ actuators, the 200 Hz simulation with decimation 4 (50 Hz control), the 14 track
 the torso anchor, the terminations (anchor height, anchor orientation, end-effector height),
 the PPO runner. Changed, after the paper's appendix:
 
-* the command: :class:`~humi.lowlevel.command.HumiMotionCommand` (a motion library, variable
+* the command: :class:`~humi.lowlevel.motion_command.HumiMotionCommand` (a motion library, variable
   speed, the reset pose shift; reset perturbations of the table);
 * the actions: every joint but the two wrist-yaw joints, which drive HuMI's grippers and
-  follow the motion's gripper width through the transmission (:mod:`humi.lowlevel.gripper`);
+  follow the motion's gripper width through the transmission (:mod:`humi.lowlevel.gripper_action`);
 * the teacher observation, actor and critic alike: joint positions and velocities, base
   angular velocity, projected gravity, last action, reference joint positions and
   velocities, reference link positions and orientations and their deviations from the
@@ -44,8 +44,8 @@ from mjlab.tasks.tracking.config.g1.rl_cfg import unitree_g1_tracking_ppo_runner
 from mjlab.utils.noise import UniformNoiseCfg as Unoise
 
 from humi.lowlevel import mdp
-from humi.lowlevel.command import HumiMotionCommandCfg
-from humi.lowlevel.gripper import GripperActionCfg
+from humi.lowlevel.gripper_action import GripperActionCfg
+from humi.lowlevel.motion_command import HumiMotionCommandCfg
 from humi.lowlevel.randomization import DomainRandomization
 from humi.lowlevel.rewards import WHOLE_BODY_SIGMA
 from humi.lowlevel.schedules import Curriculum

@@ -1,5 +1,7 @@
 """The browser IK preview (viser)."""
 
-from humi.preview.app import PreviewApp
+from humi.lazy import lazy_exports
 
-__all__ = ["PreviewApp"]
+__getattr__, __all__ = lazy_exports(__name__, {
+    "PreviewApp": "app",
+})

@@ -11,17 +11,12 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass, replace
-from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
+from humi.bundled import umi_file
 from humi.errors import HumiError
-
-
-def bundled(name: str) -> Path:
-    """Path of a bundled UMI calibration file (``humi/data/umi``)."""
-    return Path(str(resources.files("humi") / "data" / "umi" / name))
 
 
 @dataclass(frozen=True)
@@ -216,4 +211,4 @@ class PinholeRectifier:
 
 def default_intrinsics() -> FisheyeIntrinsics:
     """UMI's GoPro (Max Lens Mod) 2.7K intrinsics, the default for every humi camera."""
-    return FisheyeIntrinsics.from_umi_json(bundled("gopro_intrinsics_2_7k.json"))
+    return FisheyeIntrinsics.from_umi_json(umi_file("gopro_intrinsics_2_7k.json"))

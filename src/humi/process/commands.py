@@ -1,4 +1,4 @@
-"""The processing stage's subcommands: ``humi process``, ``humi make-sample``, ``humi demo``."""
+"""The processing stage's subcommands: ``humi process`` and ``humi make-sample``."""
 
 from __future__ import annotations
 
@@ -6,13 +6,12 @@ import argparse
 import sys
 from pathlib import Path
 
-from humi.cliutil import fraction, nonnegative_int, output_dir, tcp_port
+from humi.bundled import SAMPLE_BVH
+from humi.cliutil import output_dir
+from humi.config_arguments import add_config_arguments, config_from_args
 from humi.errors import HumiError
+from humi.process.config import ProcessConfig
 from humi.process.sensor_commands import add_camera_utc_offset
-
-REPO = Path(__file__).resolve().parents[3]
-SAMPLE_SESSION = REPO / "data" / "sample" / "session"
-SAMPLE_BVH = REPO / "data" / "sample" / "cmu_12_01_walk.bvh"
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
@@ -33,7 +32,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("session", type=Path, metavar="SESSION")
     p.add_argument("--out", type=Path, required=True, metavar="DATASET_DIR")
-    _add_process_options(p)
+    add_process_options(p)
     p.set_defaults(func=_run_process)
 
     s = sub.add_parser(
@@ -48,62 +47,30 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     )
     s.add_argument("out", type=Path, metavar="OUT")
     s.add_argument("--bvh", type=Path, default=SAMPLE_BVH,
-                   help=f"mocap clip (default {SAMPLE_BVH.relative_to(REPO)})")
+                   help="mocap clip (default the bundled CMU 12_01 walk)")
     s.add_argument("--episodes", type=int, default=3)
     s.add_argument("--seed", type=int, default=0)
     s.set_defaults(func=_run_make_sample)
 
-    d = sub.add_parser(
-        "demo",
-        help="process the bundled sample session, print the summary, serve the preview",
-        description="Runs `humi process` on the bundled sample session (or --session), "
-        "prints what came out, writes the report, then serves the browser preview replaying "
-        "the processed episodes on the G1 (Ctrl-C ends it; --no-serve to stop after the "
-        "report).",
-    )
-    d.add_argument("--session", type=Path, default=SAMPLE_SESSION,
-                   help="session to process (default: the bundled sample)")
-    d.add_argument("--out", type=Path, default=Path("demo_out/dataset"), metavar="DATASET_DIR")
-    d.add_argument("--no-serve", action="store_true", help="do not serve the preview")
-    d.add_argument("--port", type=tcp_port, default=8080)
-    d.add_argument("--host", default="127.0.0.1")
-    _add_process_options(d)
-    d.set_defaults(func=_run_demo)
 
-
-def _add_process_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--workers", type=nonnegative_int, default=0,
-                   help="worker processes (default 0: one per core)")
-    p.add_argument("--force", action="store_true",
-                   help="ignore the cache, redo everything (and replace a dataset even by one "
-                   "with fewer episodes)")
-    p.add_argument("--min-feasible", type=fraction, default=0.5, metavar="FRACTION",
-                   help="reject episodes the robot can follow for less than this fraction of "
-                   "the frames (default 0.5)")
-    p.add_argument("--uncalibrated", action="store_true",
-                   help="process a session without `humi calibrate` (raw tracker poses); the "
-                   "dataset records that it is uncalibrated")
-    p.add_argument("--no-gripper-calibration", action="store_true",
-                   help="keep raw finger-tag separations instead of calibrating each camera "
-                   "from its first clip (flagged in the report and the dataset)")
-    p.add_argument("--calibration-clip", action="append", default=[], metavar="RECORDING",
-                   help="calibrate this recording's camera from it (a name from the report, "
-                   "e.g. C3353424500199/GX010001) instead of from its first clip; repeatable")
+def add_process_options(p: argparse.ArgumentParser) -> None:
+    """What ``humi process`` and ``humi demo`` take (:class:`ProcessConfig`'s fields)."""
+    add_config_arguments(p, ProcessConfig, skip=("progress", "camera_utc_offset"), aliases={
+        "min_feasible_fraction": ("--min-feasible",),
+        "calibration_clips": ("--calibration-clip",)}, metavars={
+        "min_feasible_fraction": "FRACTION", "calibration_clips": "RECORDING"})
     add_camera_utc_offset(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
-def _process(args: argparse.Namespace, session: Path, out: Path):
-    from humi.process.pipeline import ProcessConfig, process_session
+def run_process(args: argparse.Namespace, session: Path, out: Path):
+    """Process ``session`` into ``out`` with the options of :func:`add_process_options`,
+    print the summary; the result."""
+    from humi.process.pipeline import process_session
 
     output_dir(out, session)
-    config = ProcessConfig(workers=args.workers, force=args.force,
-                           min_feasible_fraction=args.min_feasible,
-                           uncalibrated=args.uncalibrated,
-                           gripper_calibration=not args.no_gripper_calibration,
-                           calibration_clips=tuple(args.calibration_clip),
-                           camera_utc_offset=args.camera_utc_offset,
-                           progress=not args.no_progress and sys.stderr.isatty())
+    config = config_from_args(ProcessConfig, args, camera_utc_offset=args.camera_utc_offset,
+                              progress=not args.no_progress and sys.stderr.isatty())
     result = process_session(session, out, config)
     print_summary(result, out)
     return result
@@ -143,7 +110,7 @@ def print_summary(result, out: Path) -> None:
 
 
 def _run_process(args: argparse.Namespace) -> int:
-    _process(args, args.session, args.out)
+    run_process(args, args.session, args.out)
     return 0
 
 
@@ -157,45 +124,4 @@ def _run_make_sample(args: argparse.Namespace) -> int:
                                  SampleConfig(episodes=args.episodes, seed=args.seed))
     print(f"wrote {args.out}: {args.episodes} episode(s), {len(truth['recordings'])} recordings; "
           f"ground truth in {args.out / 'ground_truth.json'}")
-    return 0
-
-
-def _run_demo(args: argparse.Namespace) -> int:
-    if not (args.session / "session.json").is_file():
-        raise HumiError(f"{args.session}: no session here (the bundled sample lives in the "
-                        "repository's data/sample/session; pass --session, or write one with "
-                        "humi make-sample)")
-    if not args.no_serve:  # before the minutes of processing, not after
-        from humi.preview.app import check_can_serve
-
-        check_can_serve(args.host, args.port)
-    result = _process(args, args.session, args.out)
-    if args.no_serve:
-        return 0
-    return _serve_episodes(args, result)
-
-
-def _serve_episodes(args: argparse.Namespace, result) -> int:
-    """The preview replaying every kept episode's keypoint targets, in a loop."""
-    import numpy as np
-
-    from humi.capture.sources import PacedSource
-    from humi.datasets import Motion
-    from humi.ik import KeypointTargets
-    from humi.preview import PreviewApp
-
-    parts, start = [], 0.0
-    for e in result.kept:
-        m = Motion.load(args.out / "motions" / e["motion"])
-        t = np.arange(len(m.joint_pos)) / m.fps
-        parts.append((start + t, m.keypoint_pos_w, m.keypoint_quat_w, m.keypoint_valid))
-        start += t[-1] + 1.0 / m.fps
-    targets = KeypointTargets.create(*(np.concatenate(x) for x in zip(*parts, strict=True)))
-    # The motion files hold the targets as solved (pelvis height already scaled).
-    source = PacedSource(targets, loop=True, name="processed episodes", pelvis_height_scale=1.0)
-    app = PreviewApp(source, None, port=args.port, host=args.host,
-                     source_name=f"{len(result.kept)} processed episode(s)")
-    print(f"humi demo: the preview replays the processed episodes at {app.url} (Ctrl-C ends)",
-          flush=True)
-    app.serve_until_interrupted()
     return 0

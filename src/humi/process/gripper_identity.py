@@ -16,10 +16,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from humi.bundled import umi_file
 from humi.errors import HumiError
-from humi.process.camera import ArucoConfig, FisheyeIntrinsics, bundled
-from humi.process.gripper import tag_x_depth
+from humi.process.camera import ArucoConfig, FisheyeIntrinsics
 from humi.process.gripper_layout import GripperLayout
+from humi.process.gripper_width import tag_x_depth
 
 
 @dataclass(frozen=True)
@@ -42,8 +43,8 @@ def identify_gripper(video: str | Path, layout: GripperLayout,
     import cv2
 
     video = Path(video)
-    aruco = aruco or ArucoConfig.from_umi_yaml(bundled("aruco_config.yaml"))
-    base = intrinsics or FisheyeIntrinsics.from_umi_json(bundled("gopro_intrinsics_2_7k.json"))
+    aruco = aruco or ArucoConfig.from_umi_yaml(umi_file("aruco_config.yaml"))
+    base = intrinsics or FisheyeIntrinsics.from_umi_json(umi_file("gopro_intrinsics_2_7k.json"))
     params = cv2.aruco.DetectorParameters()
     params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
     detector = cv2.aruco.ArucoDetector(aruco.dictionary_object(), params)

@@ -48,67 +48,16 @@ from pathlib import Path
 import numpy as np
 
 from humi.capture.session import Episode, Session, VideoRecording
-from humi.capture.sources import session_targets
+from humi.capture.source import session_targets
 from humi.errors import HumiError
 from humi.ik.targets import KeypointTargets
 from humi.io import load_npz, save_npz_atomic
 from humi.process.camera import PinholeView
+from humi.process.config import ProcessConfig
 from humi.process.gripper_layout import GRIPPER_ROLES, GripperLayout
 from humi.robot import KEYPOINT_NAMES
 
 SCHEMA = "humi.process/5"
-
-
-@dataclass
-class ProcessConfig:
-    fps: float = 20.0
-    """Rate of the high-level dataset (the policy's)."""
-    motion_fps: float = 50.0
-    """Rate of the low-level motion files (the controller's)."""
-    image_size: int = 224
-    """Side of the dataset's wrist images (pixels)."""
-    image_fov_deg: float = 90.0
-    """Field of view of the pinhole view the fisheye frames are rectified to (degrees)."""
-    min_feasible_fraction: float = 0.5
-    """Episodes the robot can follow for less than this fraction are rejected."""
-    min_covered: float = 1.0
-    """Episodes whose videos cover less than this many seconds are rejected."""
-    max_episode_seconds: float = 3600.0
-    """Episode marks further apart than this are refused as implausible."""
-    uncalibrated: bool = False
-    """Process a session that has no tracker calibration (``humi calibrate``); the dataset
-    records that it is uncalibrated."""
-    gripper_calibration: bool = True
-    """Calibrate each camera's widths from its calibration clip; off: raw separations,
-    flagged."""
-    calibration_clips: tuple[str, ...] = ()
-    """Recording names (``camera/GX01nnnn``) whose cameras calibrate from them instead of from
-    their first recording."""
-    camera_utc_offset: str | None = None
-    """The cameras' UTC offset (``±HH:MM`` or an IANA zone) for their clock prior."""
-    workers: int = 0
-    """Worker processes (0: one per core)."""
-    force: bool = False
-    """Recompute everything, ignoring the cache; also replace a dataset by an emptier one."""
-    progress: bool = False
-
-    @property
-    def view(self) -> PinholeView:
-        return PinholeView(self.image_size, self.image_fov_deg)
-
-    def settings(self) -> dict:
-        """What the outputs depend on (not how they are computed)."""
-        return {k: v for k, v in asdict(self).items()
-                if k not in ("force", "progress", "workers")}
-
-    def check(self) -> None:
-        if not 0.0 <= self.min_feasible_fraction <= 1.0:
-            raise HumiError(f"min feasible fraction {self.min_feasible_fraction} not in [0, 1]")
-        if self.workers < 0:
-            raise HumiError("workers must be 0 (all cores) or more")
-        if not (self.fps > 0 and self.motion_fps > 0 and self.min_covered >= 0):
-            raise HumiError("fps and motion fps must be positive, min covered at least 0")
-        self.view  # noqa: B018 (validates the image settings)
 
 
 @dataclass
@@ -191,7 +140,7 @@ def _nearest_frames(frame_times: np.ndarray, times: np.ndarray) -> np.ndarray:
 def _recording_step(task: _RecordingTask) -> RecordingResult:
     """Telemetry, sync, raw widths and thumbnails of one recording (a worker process)."""
     from humi.process.clock_prior import video_prior
-    from humi.process.gripper import (
+    from humi.process.gripper_width import (
         GripperWidthConfig,
         Thumbnails,
         allocate_thumbnails,
@@ -286,7 +235,7 @@ def _load_recording(cache: Path) -> RecordingResult | None:
 def _gripper_calibrations(recordings: list[RecordingResult], data: dict[str, dict],
                           layout: GripperLayout, config: ProcessConfig) -> dict[str, dict]:
     """Per camera: the calibration clip and closed/open raw separations, or why none."""
-    from humi.process.gripper import calibration_from_raw
+    from humi.process.gripper_width import calibration_from_raw
 
     cameras: dict[str, list[RecordingResult]] = {}
     for r in recordings:
@@ -315,7 +264,7 @@ def _gripper_calibrations(recordings: list[RecordingResult], data: dict[str, dic
 
 def _widths_m(raw: np.ndarray, calibration: dict | None, gripper_id: int) -> np.ndarray:
     """Finger opening (m) from raw separations, or the raw separations if uncalibrated."""
-    from humi.process.gripper import GripperCalibration
+    from humi.process.gripper_width import GripperCalibration
 
     if not calibration or not calibration["calibrated"]:
         return raw

@@ -21,9 +21,10 @@ from pathlib import Path
 
 import numpy as np
 
+from humi.bundled import umi_file
 from humi.errors import HumiError
 from humi.geometry import quat_from_euler, quat_to_matrix
-from humi.process.camera import ArucoConfig, FisheyeIntrinsics, bundled
+from humi.process.camera import ArucoConfig, FisheyeIntrinsics
 
 
 @dataclass
@@ -110,9 +111,9 @@ def render_gripper_video(
     import cv2
 
     scene = scene or TagScene()
-    aruco = aruco or ArucoConfig.from_umi_yaml(bundled("aruco_config.yaml"))
+    aruco = aruco or ArucoConfig.from_umi_yaml(umi_file("aruco_config.yaml"))
     intrinsics = (intrinsics or FisheyeIntrinsics.from_umi_json(
-        bundled("gopro_intrinsics_2_7k.json"))).scaled_to(*resolution)
+        umi_file("gopro_intrinsics_2_7k.json"))).scaled_to(*resolution)
     if resolution[0] % 2 or resolution[1] % 2:
         raise HumiError(f"H.264 (yuv420p) needs even frame sizes, got {resolution}")
     widths = np.asarray(widths, dtype=float)

@@ -192,7 +192,7 @@ def _add_gripper(sub: argparse._SubParsersAction) -> None:
 
 def _measure(args: argparse.Namespace, calibration=None):
     from humi.process.camera import ArucoConfig, FisheyeIntrinsics
-    from humi.process.gripper import GripperWidthConfig, measure_gripper_widths
+    from humi.process.gripper_width import GripperWidthConfig, measure_gripper_widths
 
     intrinsics = FisheyeIntrinsics.from_umi_json(args.intrinsics) if args.intrinsics else None
     aruco = ArucoConfig.from_umi_yaml(args.aruco_config) if args.aruco_config else None
@@ -204,7 +204,7 @@ def _measure(args: argparse.Namespace, calibration=None):
 def _run_gripper_width(args: argparse.Namespace) -> int:
     import json
 
-    from humi.process.gripper import GripperCalibration
+    from humi.process.gripper_width import GripperCalibration
 
     output_file(args.out, args.video, args.calibration)
     if args.plot is not None:
@@ -235,7 +235,7 @@ def _run_gripper_width(args: argparse.Namespace) -> int:
 
 
 def _run_gripper_calibrate(args: argparse.Namespace) -> int:
-    from humi.process.gripper import calibrate_gripper
+    from humi.process.gripper_width import calibrate_gripper
 
     output_file(args.out, args.video)
     widths = _measure(args)

@@ -28,6 +28,7 @@ from mjlab.utils.lab_api.math import quat_from_euler_xyz, quat_mul, sample_unifo
 
 from humi.datasets.motion import MJLAB_KEYS, Motion, check_joint_order
 from humi.errors import HumiError
+from humi.lowlevel.metrics import ee_tracking_error
 from humi.lowlevel.speed import reference_at, reset_shift, sample_speed
 from humi.robot import default_robot
 
@@ -161,13 +162,11 @@ class HumiMotionCommand(MotionCommand):
         return self._ref["body_ang_vel_w"][:, self.motion_anchor_body_index]
 
     def _update_metrics(self) -> None:
-        from humi.lowlevel.mdp import ee_tracking_error
-
         super()._update_metrics()
         if "motion" in getattr(self._env.command_manager, "active_terms", ["motion"]):
             # Running means over the episode (mjlab logs a metric's value at reset, which
             # for an instantaneous error is the moment of the fall).
-            pos, rot = ee_tracking_error(self._env)
+            pos, rot = ee_tracking_error(self)
             self._ee_count += 1
             self._ee_sum[:, 0] += pos.mean(-1)
             self._ee_sum[:, 1] += rot.mean(-1)

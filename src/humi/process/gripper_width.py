@@ -33,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
+from humi.bundled import umi_file
 from humi.errors import HumiError
 from humi.io import save_npz_atomic
 from humi.process.camera import (
@@ -40,7 +41,6 @@ from humi.process.camera import (
     FisheyeIntrinsics,
     PinholeRectifier,
     PinholeView,
-    bundled,
 )
 from humi.process.gripper_layout import GripperLayout
 
@@ -448,8 +448,8 @@ def measure_gripper_widths(
     if not video.is_file():
         raise HumiError(f"{video}: no such file")
     config = config or GripperWidthConfig()
-    aruco = aruco or ArucoConfig.from_umi_yaml(bundled("aruco_config.yaml"))
-    base = intrinsics or FisheyeIntrinsics.from_umi_json(bundled("gopro_intrinsics_2_7k.json"))
+    aruco = aruco or ArucoConfig.from_umi_yaml(umi_file("aruco_config.yaml"))
+    base = intrinsics or FisheyeIntrinsics.from_umi_json(umi_file("gopro_intrinsics_2_7k.json"))
     t0 = _time.perf_counter()
     pts, time_base, width, height, keyframes = _frame_pts(video)
     times = pts * time_base
