@@ -12,9 +12,8 @@ parser reads them back unchanged (to the int16 quantisation of ``SCAL``).
 ``ORIN`` the axis order, ``SIUN`` its unit, ``SCAL`` the divisor) before the samples.
 
 **The MP4**: one payload per second in a data track whose codec tag is ``gpmd`` and whose
-handler is "GoPro MET" (FFmpeg's mp4 muxer names it so for a ``bin_data`` stream), with a
-1 ms time base, interleaved with the video packets in decoding order (a track written after
-all video packets leaves payloads the parser cannot read).
+handler is "GoPro MET", 1 ms time base, its samples at the end of the file's media data
+(written box by box, :mod:`humi.process.mp4_track`: PyAV 15 cannot write such a stream).
 
 **Camera metadata** (:class:`GoProFileInfo`), as a GoPro writes it: ``creation_time`` (the
 camera's local wall clock with a ``Z``), the first frame's ``timecode`` (FFmpeg writes a
@@ -25,7 +24,6 @@ samples) and the user-data GPMF block with ``CASN`` (serial) and ``MINF`` (model
 
 from __future__ import annotations
 
-import fractions
 import struct
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from humi.errors import HumiError
+from humi.process.mp4_track import append_gpmd_track
 from humi.process.telemetry import from_camera_frame
 
 ORIN = "XzY"
@@ -218,22 +217,15 @@ def write_gopro_mp4(pictures: str | Path, out: str | Path, gyro: np.ndarray, gyr
             video.metadata["timecode"] = info.timecode
         if info is not None and info.creation_time:
             dst.metadata["creation_time"] = info.creation_time
-        met = dst.add_data_stream(codec_name="bin_data")
-        met.time_base = fractions.Fraction(1, 1000)
-        packets = [(float(p.dts * p.time_base), 0, p) for p in src.demux(src.streams.video[0])
-                   if p.dts is not None]
-        span = len(gyro) / gyro_rate
-        for i, payload in enumerate(payloads):
-            packet = av.Packet(payload)
-            packet.pts = packet.dts = 1000 * i
-            # The last payload is usually partial: its duration must say so, since GoPro's
-            # parser fits the sample rate to the payload times.
-            packet.duration = round(1000 * min(1.0, span - i))
-            packet.time_base = met.time_base
-            packets.append((float(i), 1, packet))
-        for _, kind, packet in sorted(packets, key=lambda x: (x[0], x[1])):
-            packet.stream = video if kind == 0 else met
-            dst.mux(packet)
+        for packet in src.demux(src.streams.video[0]):
+            if packet.dts is not None:
+                packet.stream = video
+                dst.mux(packet)
+    span = len(gyro) / gyro_rate
+    # The last payload is usually partial: its duration must say so, since GoPro's parser
+    # fits the sample rate to the payload times.
+    durations = [round(1000 * min(1.0, span - i)) for i in range(len(payloads))]
+    append_gpmd_track(tmp, payloads, durations)
     if info is not None:
         _add_user_data(tmp, _udta_gpmf(info))
     tmp.replace(out)
