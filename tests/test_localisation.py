@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from humi.geometry import quat_distance, quat_from_euler, quat_multiply
+from humi.robot import KinematicModel
 from tests.conftest import free_port_pair, run_cli
 
 TRUE_MOUNT_POS = np.array([-0.12, 0.01, 0.07])
@@ -30,7 +31,7 @@ def standing():
     robot = default_robot()
     sim = SimulatedG1(list(robot.joint_names))
     joints = robot.natural_qpos[robot.joint_qpos_adr]
-    height, tilt = standing_pelvis(robot.model, robot.joint_qpos_adr, joints)
+    height, tilt = standing_pelvis(KinematicModel.from_robot(robot), robot.joint_names, joints)
     backend = SimBackend(sim, joints, np.array([0.3, -0.2, height]), with_heading(tilt, 0.7))
     tracker = SimTracker(sim, TRUE_MOUNT_POS, TRUE_MOUNT_QUAT, floor_z=TRACKER_FLOOR)
     return robot, sim, backend, tracker
@@ -47,8 +48,9 @@ def calibrated(standing):
     # The mount as designed: right in x, y and heading; its tilt and height are unknown.
     nominal = PelvisMount(pos=(-0.12, 0.01, 0.0),
                           quat=tuple(quat_from_euler([0, 0, 3.0], "xyz", degrees=True)))
-    return calibrate_pelvis_tracker(pos, quat, joints, robot.model, robot.joint_qpos_adr,
-                                    TRACKER_FLOOR, nominal, imu, tracker="sim")
+    return calibrate_pelvis_tracker(pos, quat, joints, KinematicModel.from_robot(robot),
+                                    robot.joint_names, TRACKER_FLOOR, nominal, imu,
+                                    tracker="sim")
 
 
 def test_the_calibration_recovers_the_mount_and_the_floor(standing, calibrated):
@@ -71,7 +73,8 @@ def test_a_moving_tracker_is_refused(standing):
     pos[:, 0] = np.linspace(0, 0.1, 10)
     with pytest.raises(HumiError, match="must stand still"):
         calibrate_pelvis_tracker(pos, np.tile([1.0, 0, 0, 0], (10, 1)),
-                                 np.zeros((10, 29)), robot.model, robot.joint_qpos_adr)
+                                 np.zeros((10, 29)), KinematicModel.from_robot(robot),
+                                 robot.joint_names)
 
 
 def test_the_deployed_pelvis_is_the_calibrated_one(standing, calibrated, walk_motions,

@@ -13,6 +13,8 @@ import sys
 import textwrap
 import time
 
+import numpy as np
+
 from tests.conftest import free_port_pair
 
 UNAVAILABLE = ("torch", "rsl_rl", "mjlab", "warp", "mujoco_warp", "tensordict", "timm",
@@ -114,3 +116,23 @@ def test_a_workstation_command_on_the_robot_profile_names_its_extra(tmp_path):
     assert proc.returncode == 2, err[-2000:]
     assert "needs the 'capture' extra" in err and "pip install 'humi[capture]'" in err
     assert not (tmp_path / "walk.npz").exists()
+
+
+def test_the_pelvis_tracker_calibrates_from_the_policy_file_alone(lowlevel_chain, tmp_path):
+    """humi calibrate robot with --policy: the kinematics from the file's robot model (the
+    sim backend stands in for the robot here), nothing of the training stack loaded."""
+    out = tmp_path / "robot.json"
+    proc = _run_robot_side("""
+        import json, sys
+        from humi.cli import main
+        code = main(sys.argv[1:])
+        print(json.dumps(sorted(m for m in sys.modules if m.split(".")[0] in UNAVAILABLE)))
+        sys.exit(code)
+    """.replace("UNAVAILABLE", repr(UNAVAILABLE)), "calibrate", "robot", "--backend", "sim",
+        "--policy", str(lowlevel_chain["policy"]), "--sim-tracker=-0.12,0.01,0.07,8,-5,3",
+        "--mount=-0.12,0.01,0,0,0,3", "--out", str(out))
+    stdout, err = proc.communicate(timeout=180)
+    assert proc.returncode == 0, err[-3000:]
+    assert json.loads(stdout.strip().splitlines()[-1]) == []
+    calibration = json.loads(out.read_text())
+    np.testing.assert_allclose(calibration["tracker_pos"], [-0.12, 0.01, 0.07], atol=1e-3)

@@ -312,8 +312,9 @@ def add_robot_calibration_arguments(p: argparse.ArgumentParser) -> None:
         "and stands: those come from --mount, the mount's design.")
     g.add_argument("--backend", choices=("sim", "unitree"), default="sim")
     g.add_argument("--policy", type=Path, default=None,
-                   help="sim: stand in this exported policy's default pose (default: the "
-                   "natural posture)")
+                   help="the exported policy: its robot model for the kinematics (what the "
+                   "robot's computer has; without it, mjlab's G1) and, for sim, its default "
+                   "pose to stand in (default: the natural posture)")
     g.add_argument("--pelvis-tracker", default=None, metavar="SERIAL",
                    help="unitree: the Vive tracker on the pelvis")
     g.add_argument("--network-interface", default="eth0",
@@ -346,25 +347,29 @@ def run_calibrate_robot(args: argparse.Namespace) -> int:
         standing_pelvis,
     )
     from humi.geometry import with_heading
-    from humi.robot import default_robot
+    from humi.robot import KinematicModel, default_robot
 
     output_file(args.out)
-    robot = default_robot()
     mount = PelvisMount(tuple(float(v) for v in args.mount[0]),
                         tuple(float(v) for v in args.mount[1]))
+    if args.policy is not None:  # the robot model the policy carries: no mjlab needed
+        policy, controller = _controller(args.policy)
+        model, joint_names = controller.model, tuple(policy.metadata["joint_names"])
+        standing = controller.default_joint_pos
+    else:
+        robot = default_robot()
+        model, joint_names = KinematicModel.from_robot(robot), robot.joint_names
+        standing = robot.natural_qpos[robot.joint_qpos_adr]
     if args.backend == "sim":
         from humi.deploy.backends import SimBackend, SimTracker
         from humi.deploy.sim import SimulatedG1
 
-        if args.policy is not None:
-            _, controller = _controller(args.policy)
-            joints = controller.default_joint_pos
-        else:
-            joints = robot.natural_qpos[robot.joint_qpos_adr]
         with contextlib.redirect_stdout(sys.stderr):
-            sim = SimulatedG1(list(robot.joint_names))
-        height, tilt = standing_pelvis(robot.model, robot.joint_qpos_adr, joints)
-        backend = SimBackend(sim, joints, np.array([0.0, 0.0, height]), with_heading(tilt, 0.0))
+            sim = (SimulatedG1.from_policy(policy.metadata) if args.policy is not None
+                   else SimulatedG1(list(joint_names)))
+        height, tilt = standing_pelvis(model, joint_names, standing)
+        backend = SimBackend(sim, standing, np.array([0.0, 0.0, height]),
+                             with_heading(tilt, 0.0))
         tracker = SimTracker(sim, *args.sim_tracker, floor_z=args.sim_tracker_floor)
         name, control_dt, pace = "sim", sim.control_dt, False
     else:
@@ -374,7 +379,7 @@ def run_calibrate_robot(args: argparse.Namespace) -> int:
             raise HumiError("humi calibrate robot --backend unitree needs --pelvis-tracker "
                             "SERIAL")
         tracker = _pelvis_pose_source(args.pelvis_tracker)
-        backend = UnitreeBackend(list(robot.joint_names), args.network_interface, tracker,
+        backend = UnitreeBackend(list(joint_names), args.network_interface, tracker,
                                  release_motion_mode=False)
         name, control_dt, pace = args.pelvis_tracker, 0.02, True
     try:
@@ -384,9 +389,8 @@ def run_calibrate_robot(args: argparse.Namespace) -> int:
         backend.close()
     if not (np.isfinite(pos).all() and np.isfinite(quat).all()):
         raise HumiError("the pelvis tracker lost tracking during the calibration; try again")
-    calibration = calibrate_pelvis_tracker(pos, quat, joint_pos, robot.model,
-                                           robot.joint_qpos_adr, args.floor_z, mount, imu,
-                                           tracker=name)
+    calibration = calibrate_pelvis_tracker(pos, quat, joint_pos, model, joint_names,
+                                           args.floor_z, mount, imu, tracker=name)
     calibration.save(args.out)
     print(json.dumps({"out": str(args.out), **calibration.__dict__}, indent=2))
     if (calibration.imu_tilt_disagreement_deg or 0.0) > 3.0:

@@ -48,6 +48,7 @@ from humi.geometry import (
     quat_to_matrix,
     with_heading,
 )
+from humi.robot.kinematic_model import KinematicModel
 
 SCHEMA = "humi.robot_calibration/1"
 SIDES = ("left", "right")
@@ -117,24 +118,27 @@ class PelvisTrackerCalibration:
         return out
 
 
-def standing_pelvis(model: mujoco.MjModel, joint_qpos_adr: np.ndarray, joint_pos: np.ndarray
+def standing_pelvis(model: KinematicModel, joint_names: tuple[str, ...], joint_pos: np.ndarray
                     ) -> tuple[float, np.ndarray]:
     """Pelvis height above the soles and the pelvis tilt (wxyz, heading zero) with both feet
-    flat, from the joint angles: the pelvis frame as seen from the mean ankle-roll frame."""
-    data = mujoco.MjData(model)
-    data.qpos[:7] = [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]  # the pelvis at the origin, upright
-    data.qpos[joint_qpos_adr] = joint_pos
-    mujoco.mj_kinematics(model, data)
+    flat, from the joint angles (in ``joint_names`` order): the pelvis frame as seen from the
+    mean ankle-roll frame."""
+    m = model.model
+    data = mujoco.MjData(m)
+    # The pelvis at the origin, upright.
+    data.qpos[:] = model.qpos(model.joint_qpos_adr(joint_names), joint_pos, np.zeros(3),
+                              np.array([1.0, 0.0, 0.0, 0.0]))
+    mujoco.mj_kinematics(m, data)
     tilts, soles = [], []
     for side in SIDES:
-        ankle = data.body(f"{side}_ankle_roll_link")
-        tilts.append(quat_conjugate(ankle.xquat))  # pelvis in the (level) ankle frame
-        r = quat_to_matrix(ankle.xquat)
-        for g in range(model.ngeom):
-            name = model.geom(g).name
+        ankle = data.xquat[model.body_id(f"{side}_ankle_roll_link")]
+        tilts.append(quat_conjugate(ankle))  # pelvis in the (level) ankle frame
+        r = quat_to_matrix(ankle)
+        for g in range(m.ngeom):
+            name = m.geom(g).name.removeprefix(model.prefix)
             if name.startswith(f"{side}_foot") and name.endswith("_collision"):
                 # The capsule's lowest point, along the ankle frame's down axis.
-                soles.append(r.T @ data.geom_xpos[g] - model.geom_size[g, 0] * np.array(
+                soles.append(r.T @ data.geom_xpos[g] - m.geom_size[g, 0] * np.array(
                     [0, 0, 1.0]))
     if not soles:
         raise HumiError("the robot model has no foot collision geometry to stand on")
@@ -147,14 +151,14 @@ def standing_pelvis(model: mujoco.MjModel, joint_qpos_adr: np.ndarray, joint_pos
 
 
 def calibrate_pelvis_tracker(tracker_pos: np.ndarray, tracker_quat: np.ndarray,
-                             joint_pos: np.ndarray, model: mujoco.MjModel,
-                             joint_qpos_adr: np.ndarray, floor_z: float = 0.0,
+                             joint_pos: np.ndarray, model: KinematicModel,
+                             joint_names: tuple[str, ...], floor_z: float = 0.0,
                              mount: PelvisMount | None = None,
                              imu_quat: np.ndarray | None = None,
                              tracker: str = "") -> PelvisTrackerCalibration:
     """The mount and the floor from a still window (see the module docstring):
     ``tracker_pos`` (N, 3) and ``tracker_quat`` (N, 4) in the tracker world, the joint angles
-    (N, 29) in the model's order, optionally the IMU orientation (N, 4)."""
+    (N, 29) in ``joint_names`` order, optionally the IMU orientation (N, 4)."""
     mount = mount or PelvisMount()
     if len(tracker_pos) < 2:
         raise HumiError("the calibration needs a still window of tracker samples, got "
@@ -164,7 +168,7 @@ def calibrate_pelvis_tracker(tracker_pos: np.ndarray, tracker_quat: np.ndarray,
     if spread > 0.02:
         raise HumiError(f"the pelvis tracker moved {100 * spread:.1f} cm during the "
                         "calibration: the robot must stand still")
-    height, tilt = standing_pelvis(model, joint_qpos_adr, np.mean(joint_pos, axis=0))
+    height, tilt = standing_pelvis(model, joint_names, np.mean(joint_pos, axis=0))
     psi = heading(quat_multiply(q_wt, quat_conjugate(mount.quat)))
     q_wp = with_heading(tilt, psi)
     p_wp = p_wt - quat_rotate(q_wp, mount.pos)

@@ -60,8 +60,10 @@ def add_export(sub: argparse._SubParsersAction) -> None:
         "(opset 18, batch 1). Metadata: joint_names, joint_stiffness, joint_damping, "
         "default_joint_pos, action_scale (comma-separated, as mjlab's exporter records them) "
         "and `humi` (JSON: observation layout and interface, action joints, gripper "
-        "transmission, keypoint offsets). Checks onnxruntime against torch on random "
-        "observations before it reports success.",
+        "transmission, keypoint offsets, and the robot model: the training scene as mesh-free "
+        "MJCF), so the robot's computer needs this file alone (`pip install humi`, no torch "
+        "or mjlab). Checks onnxruntime against torch on random observations before it "
+        "reports success.",
     )
     p.add_argument("--checkpoint", type=Path, required=True,
                    help="a `humi train lowlevel-student` checkpoint")
