@@ -159,11 +159,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 EXTRA_OF_MODULE: dict[str, str] = {
-    **dict.fromkeys(("mink", "daqp", "viser", "tqdm"), "capture"),
+    # mjlab (humi's G1 model, torch) comes with capture, process and learn: capture is the
+    # least that brings it.
+    **dict.fromkeys(("mjlab", "mink", "daqp", "viser", "tqdm"), "capture"),
     **dict.fromkeys(("av", "cv2", "yaml", "zarr", "matplotlib", "py_gpmf_parser"),
                     "process"),
-    **dict.fromkeys(("torch", "mjlab", "rsl_rl", "warp", "tensordict", "timm", "onnx"),
-                    "learn"),
+    **dict.fromkeys(("torch", "rsl_rl", "warp", "tensordict", "timm", "onnx"), "learn"),
+    **dict.fromkeys(("lerobot", "datasets"), "lerobot"),
     "unitree_sdk2py": "robot",
     "openvr": "robot",
 }

@@ -26,12 +26,13 @@ from __future__ import annotations
 
 import struct
 from dataclasses import dataclass
+from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
 
 from humi.errors import HumiError
-from humi.process.mp4_track import append_gpmd_track
+from humi.process.mp4_track import append_track, gpmd_track, timecode_track
 from humi.process.telemetry import from_camera_frame
 
 ORIN = "XzY"
@@ -213,19 +214,22 @@ def write_gopro_mp4(pictures: str | Path, out: str | Path, gyro: np.ndarray, gyr
     tmp = out.with_name(out.name + ".partial.mp4")
     with av.open(str(pictures)) as src, av.open(str(tmp), "w", format="mp4") as dst:
         video = dst.add_stream_from_template(src.streams.video[0])
-        if info is not None and info.timecode:
-            video.metadata["timecode"] = info.timecode
+        rate = src.streams.video[0].average_rate
         if info is not None and info.creation_time:
             dst.metadata["creation_time"] = info.creation_time
+        frames = 0
         for packet in src.demux(src.streams.video[0]):
             if packet.dts is not None:
                 packet.stream = video
                 dst.mux(packet)
+                frames += 1
     span = len(gyro) / gyro_rate
     # The last payload is usually partial: its duration must say so, since GoPro's parser
     # fits the sample rate to the payload times.
     durations = [round(1000 * min(1.0, span - i)) for i in range(len(payloads))]
-    append_gpmd_track(tmp, payloads, durations)
+    append_track(tmp, gpmd_track(payloads, durations))
+    if info is not None and info.timecode:
+        append_track(tmp, timecode_track(info.timecode, Fraction(rate), frames))
     if info is not None:
         _add_user_data(tmp, _udta_gpmf(info))
     tmp.replace(out)

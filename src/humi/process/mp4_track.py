@@ -1,15 +1,19 @@
-"""A GoPro timed-metadata (GPMF) track appended to an MP4, written box by box.
+"""Tracks appended to an MP4 box by box: GoPro's timed metadata (GPMF) and a timecode.
 
 GoPro keeps its telemetry in a ``meta`` track whose handler is "GoPro MET" and whose samples
 (``gpmd``) are one GPMF payload each, about one a second. PyAV 15 (the release lerobot runs
 on) cannot open such a stream for writing (it has no ``bin_data`` data codec), so humi writes
-the track itself, the boxes as FFmpeg's mp4 muxer and GoPro's cameras lay them out:
+the track itself, the boxes as FFmpeg's mp4 muxer and GoPro's cameras lay them out. Nor
+does PyAV 15 write the ``tmcd`` timecode track of a remuxed video (FFmpeg needs a frame
+rate on the stream that PyAV 15 cannot set), so that track is written the same way:
 
 ``trak`` = ``tkhd`` (track id, duration in the movie's timescale), ``edts/elst`` (the track
-from time 0), ``mdia`` = ``mdhd`` (timescale, duration), ``hdlr`` (``meta``, "GoPro MET"),
-``minf`` = ``gmhd`` (``gmin``, ``text``, ``gpmd``), ``dinf/dref`` (data in this file),
-``stbl`` = ``stsd`` (one ``gpmd`` entry), ``stts`` (each sample's duration), ``stsc`` (one
-sample a chunk), ``stsz`` (sizes), ``stco`` (or ``co64``: offsets).
+from time 0), ``mdia`` = ``mdhd`` (timescale, duration), ``hdlr`` (``meta`` "GoPro MET", or
+``tmcd`` "TimeCodeHandler"),
+``minf`` = the media header (GPMF: ``gmhd`` with ``gmin``, ``text``, ``gpmd``; timecode:
+``nmhd``), ``dinf/dref`` (data in this file), ``stbl`` = ``stsd`` (one ``gpmd`` or ``tmcd``
+entry), ``stts`` (each sample's duration), ``stsc`` (one sample a chunk), ``stsz`` (sizes),
+``stco`` (or ``co64``: offsets).
 
 The samples go at the end of the media data in front of ``moov``, whose ``mdat`` grows
 (GoPro's parser does not read a second ``mdat``); ``moov`` must be the file's last box (what
@@ -20,6 +24,8 @@ PyAV writes without fast start), so the video's own offsets stay as they are.
 from __future__ import annotations
 
 import struct
+from dataclasses import dataclass
+from fractions import Fraction
 from pathlib import Path
 
 from humi.errors import HumiError
@@ -61,12 +67,48 @@ def top_level_boxes(data: bytes | bytearray) -> list[tuple[bytes, int, int]]:
     return out
 
 
-def append_gpmd_track(path: str | Path, samples: list[bytes], durations_ms: list[int]) -> None:
-    """Append a GoPro MET track of ``samples`` (one GPMF payload each, at times 0, d0,
-    d0 + d1, ... ms) to the MP4 at ``path``, in place."""
+@dataclass(frozen=True)
+class Track:
+    """What a track holds: its handler, media header, one sample entry, its timescale and
+    its samples with their durations (in that timescale)."""
+
+    handler: bytes
+    handler_name: bytes
+    media_header: bytes
+    sample_entry: bytes
+    timescale: int
+    samples: list[bytes]
+    durations: list[int]
+    language: int = 0x55C4  # "und"
+
+
+def gpmd_track(samples: list[bytes], durations_ms: list[int]) -> Track:
+    """A GoPro MET track: one GPMF payload a sample, at times 0, d0, d0 + d1, ... ms."""
+    return Track(b"meta", b"GoPro MET", GMHD, box(b"gpmd", bytes(6), struct.pack(">H", 1),
+                                                    bytes(4)), 1000, samples, durations_ms)
+
+
+def timecode_track(timecode: str, rate: Fraction, frames: int) -> Track:
+    """A ``tmcd`` track: the first frame's ``HH:MM:SS:FF`` at ``rate`` frames a second (one
+    sample, the frame number since midnight, lasting the video's ``frames``), which is how
+    FFmpeg and GoPro store a video's start time of day."""
+    try:
+        h, m, sec, ff = (int(x) for x in timecode.replace(";", ":").split(":"))
+    except ValueError:
+        raise HumiError(f"timecode {timecode!r}: use HH:MM:SS:FF") from None
+    per_second = round(rate)
+    number = ((h * 60 + m) * 60 + sec) * per_second + ff
+    entry = box(b"tmcd", bytes(6), struct.pack(">H", 1), bytes(4),
+                struct.pack(">IIIB3x", 0, rate.numerator, rate.denominator, per_second))
+    return Track(b"tmcd", b"TimeCodeHandler", full_box(b"nmhd", 0, 0), entry,
+                 rate.numerator, [struct.pack(">I", number)], [frames * rate.denominator], 0)
+
+
+def append_track(path: str | Path, track: Track) -> None:
+    """Append ``track`` to the MP4 at ``path``, in place (see the module docstring)."""
     path = Path(path)
-    if len(samples) != len(durations_ms) or not samples:
-        raise HumiError(f"{path.name}: a metadata track needs one duration per sample")
+    if len(track.samples) != len(track.durations) or not track.samples:
+        raise HumiError(f"{path.name}: a track needs one duration per sample")
     data = bytearray(path.read_bytes())
     boxes = top_level_boxes(data)
     if not boxes or boxes[-1][0] != b"moov":
@@ -74,7 +116,7 @@ def append_gpmd_track(path: str | Path, samples: list[bytes], durations_ms: list
     _, moov_at, moov_size = boxes[-1]
     moov = bytes(data[moov_at:moov_at + moov_size])
     offsets, at = [], moov_at
-    for sample in samples:
+    for sample in track.samples:
         offsets.append(at)
         at += len(sample)
     head = bytearray(data[:moov_at])
@@ -85,12 +127,11 @@ def append_gpmd_track(path: str | Path, samples: list[bytes], durations_ms: list
         raise HumiError(f"{path.name}: over 4 GB of media data; cannot add a track")
     # The samples join the video's media data (GoPro's parser reads one mdat).
     struct.pack_into(">I", head, mdat_at, mdat_size + at - moov_at)
-    moov = _with_track(moov, offsets, samples, durations_ms, path.name)
-    path.write_bytes(bytes(head) + b"".join(samples) + moov)
+    moov = _with_track(moov, offsets, track, path.name)
+    path.write_bytes(bytes(head) + b"".join(track.samples) + moov)
 
 
-def _with_track(moov: bytes, offsets: list[int], samples: list[bytes],
-                durations_ms: list[int], name: str) -> bytes:
+def _with_track(moov: bytes, offsets: list[int], track: Track, name: str) -> bytes:
     children = moov[8:]
     at = children.find(b"mvhd") - 4
     if at < 0:
@@ -103,11 +144,11 @@ def _with_track(moov: bytes, offsets: list[int], samples: list[bytes],
     dur_fmt, dur_at = (">I", ts_at + 4) if version == 0 else (">Q", ts_at + 4)
     movie_duration = struct.unpack(dur_fmt, mvhd[dur_at:dur_at + struct.calcsize(dur_fmt)])[0]
     next_id = struct.unpack(">I", mvhd[-4:])[0]
-    media_duration = int(sum(durations_ms))
-    track_duration = round(media_duration * timescale / 1000)
+    media_duration = int(sum(track.durations))
+    track_duration = round(media_duration * timescale / track.timescale)
     struct.pack_into(dur_fmt, mvhd, dur_at, max(movie_duration, track_duration))
     struct.pack_into(">I", mvhd, len(mvhd) - 4, next_id + 1)
-    trak = _trak(next_id, track_duration, media_duration, offsets, samples, durations_ms)
+    trak = _trak(next_id, track_duration, media_duration, offsets, track)
     children = children[:at] + bytes(mvhd) + children[at + len(mvhd):]
     # After the other tracks, before the user data (GoPro's parser reads the tracks that
     # come before it).
@@ -117,25 +158,25 @@ def _with_track(moov: bytes, offsets: list[int], samples: list[bytes],
 
 
 def _trak(track_id: int, track_duration: int, media_duration: int, offsets: list[int],
-          samples: list[bytes], durations_ms: list[int]) -> bytes:
+          track: Track) -> bytes:
     tkhd = full_box(b"tkhd", 0, 2, struct.pack(">IIIII", 0, 0, track_id, 0, track_duration),
                     bytes(8), struct.pack(">hhhH", 0, 0, 0, 0), MATRIX, struct.pack(">II", 0, 0))
     elst = full_box(b"elst", 0, 0, struct.pack(">IIiI", 1, track_duration, 0, 0x10000))
-    mdhd = full_box(b"mdhd", 0, 0, struct.pack(">IIIIHH", 0, 0, 1000, media_duration, 0x55C4,
-                                               0))
-    hdlr = full_box(b"hdlr", 0, 0, struct.pack(">I4s", 0, b"meta"), bytes(12), b"GoPro MET\0")
+    mdhd = full_box(b"mdhd", 0, 0, struct.pack(">IIIIHH", 0, 0, track.timescale,
+                                               media_duration, track.language, 0))
+    hdlr = full_box(b"hdlr", 0, 0, struct.pack(">I4s", 0, track.handler), bytes(12),
+                    track.handler_name + b"\0")
     dinf = box(b"dinf", full_box(b"dref", 0, 0, struct.pack(">I", 1), full_box(b"url ", 0, 1)))
-    entry = box(b"gpmd", bytes(6), struct.pack(">H", 1), bytes(4))
-    stts_rows = _runs(durations_ms)
+    stts_rows = _runs(track.durations)
     stbl = box(b"stbl",
-               full_box(b"stsd", 0, 0, struct.pack(">I", 1), entry),
+               full_box(b"stsd", 0, 0, struct.pack(">I", 1), track.sample_entry),
                full_box(b"stts", 0, 0, struct.pack(">I", len(stts_rows)),
                         *(struct.pack(">II", n, d) for n, d in stts_rows)),
                full_box(b"stsc", 0, 0, struct.pack(">IIII", 1, 1, 1, 1)),
-               full_box(b"stsz", 0, 0, struct.pack(">II", 0, len(samples)),
-                        *(struct.pack(">I", len(s)) for s in samples)),
+               full_box(b"stsz", 0, 0, struct.pack(">II", 0, len(track.samples)),
+                        *(struct.pack(">I", len(s)) for s in track.samples)),
                _chunk_offsets(offsets))
-    minf = box(b"minf", GMHD, dinf, stbl)
+    minf = box(b"minf", track.media_header, dinf, stbl)
     return box(b"trak", tkhd, box(b"edts", elst), box(b"mdia", mdhd, hdlr, minf))
 
 

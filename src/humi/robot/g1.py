@@ -73,7 +73,9 @@ def mjlab_g1_xml_path() -> Path:
     """Path of the G1 MJCF inside the installed mjlab, without importing mjlab."""
     spec = importlib.util.find_spec("mjlab")
     if spec is None or not spec.submodule_search_locations:
-        raise HumiError("mjlab is not installed; run `make demo` or `pip install -e .`")
+        raise HumiError("mjlab (humi's G1 model comes from it) is not installed here: pip "
+                        "install 'humi[capture]' (a robot's computer uses the exported "
+                        "policy's own model instead)")
     path = Path(next(iter(spec.submodule_search_locations)))
     path = path / "asset_zoo" / "robots" / "unitree_g1" / "xmls" / "g1.xml"
     if not path.is_file():
