@@ -195,9 +195,15 @@ class Flooder:
 
 def _flood_in_child(endpoint: str, seed: int, session: int, replays: list[bytes], count: int,
                     rate: float, results) -> None:
+    import zmq
+
     flooder = Flooder(endpoint, HostileMessages(seed, lambda: session, deque(replays)),
                       count=count, rate=rate)
     flooder.start().join(timeout=count / rate + 60)
+    # A spawned process ends with os._exit, which never runs ZeroMQ's linger: what its I/O
+    # thread still queued would vanish (a run lost the last 8% of a flood that way). End the
+    # context here, which waits (up to the linger) until everything sent was handed over.
+    zmq.Context.instance().term()
     results.put((flooder.sent, flooder.dropped))
 
 

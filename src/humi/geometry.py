@@ -58,8 +58,8 @@ def quat_multiply(a: ArrayLike, b: ArrayLike) -> Array:
     r"""Hamilton product :math:`a \otimes b` (rotation ``b`` first, then ``a``), broadcasting."""
     a = np.asarray(a, dtype=float)
     b = np.asarray(b, dtype=float)
-    aw, ax, ay, az = np.moveaxis(a, -1, 0)
-    bw, bx, by, bz = np.moveaxis(b, -1, 0)
+    aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
+    bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
     return np.stack(
         [
             aw * bw - ax * bx - ay * by - az * bz,
@@ -85,8 +85,16 @@ def quat_rotate(quat: ArrayLike, vec: ArrayLike) -> Array:
     w = q[..., :1]
     u = q[..., 1:]
     # v' = v + 2 w (u x v) + 2 u x (u x v), the expanded sandwich product q v q*.
-    uv = np.cross(u, v)
-    return v + 2.0 * w * uv + 2.0 * np.cross(u, uv)
+    uv = _cross(u, v)
+    return v + 2.0 * w * uv + 2.0 * _cross(u, uv)
+
+
+def _cross(a: Array, b: Array) -> Array:
+    """``a x b`` over the last axis, broadcasting (component-wise: ``np.cross`` costs ten
+    times as much on the small arrays of the 50 Hz loop)."""
+    ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
+    bx, by, bz = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx], axis=-1)
 
 
 def quat_to_matrix(quat: ArrayLike) -> Array:

@@ -15,6 +15,7 @@ that joint's ``qpos`` address, the hinges at theirs.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import mujoco
@@ -61,7 +62,7 @@ class KinematicModel:
         except KeyError as exc:
             raise HumiError(f"the robot model has no joint {exc}") from None
 
-    @property
+    @functools.cached_property
     def base_qpos_adr(self) -> int:
         """The free joint's first ``qpos`` address."""
         m = self.model
