@@ -53,6 +53,24 @@ def test_the_blocker_refuses_what_the_robot_lacks():
     assert "robot profile" in out, err
 
 
+def test_a_run_directory_is_read_without_the_training_stack(tmp_path):
+    """humi.lowlevel.checkpoint imports neither torch nor rsl-rl: the latest checkpoint is the
+    highest iteration (model_10 after model_9), and a reader names the stack it lacks."""
+    for name in ("model_9.pt", "model_10.pt", "model_2.pt", "notes.txt"):
+        (tmp_path / name).write_bytes(b"")
+    proc = _run_robot_side(f"""
+        from humi.lowlevel.checkpoint import latest_checkpoint, read_checkpoint
+        print(latest_checkpoint({str(tmp_path)!r}).name)
+        print(latest_checkpoint({str(tmp_path / "missing")!r}))
+        try:
+            read_checkpoint({str(tmp_path / "model_10.pt")!r})
+        except ModuleNotFoundError as exc:
+            print(exc.name)
+    """)
+    out, err = proc.communicate(timeout=60)
+    assert out.split() == ["model_10.pt", "None", "torch"], err
+
+
 def test_the_low_level_node_runs_from_the_policy_file_alone(lowlevel_chain, tmp_path):
     """The sim backend on the policy's own mesh-free robot model, the student in NumPy and
     onnxruntime, driven by the oracle high level: the node resumes and runs the chunks, and

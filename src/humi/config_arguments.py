@@ -50,19 +50,21 @@ def field_docs(cls: type) -> dict[str, str]:
 
 
 def add_config_arguments(parser: argparse.ArgumentParser, cls: type, *,
-                         skip: tuple[str, ...] = (), prefix: str = "",
+                         skip: tuple[str, ...] = (), only: tuple[str, ...] | None = None,
+                         prefix: str = "",
                          metavars: dict[str, str] | None = None,
                          helps: dict[str, str] | None = None,
                          aliases: dict[str, tuple[str, ...]] | None = None,
                          required: tuple[str, ...] = ()) -> None:
-    """``--<prefix><field>`` for each init field of ``cls`` not in ``skip``; ``helps``
+    """``--<prefix><field>`` for each init field of ``cls`` not in ``skip`` (and in ``only``,
+    when given); ``helps``
     replaces a docstring where the command line says it better, ``aliases`` adds other
     spellings of an option (kept from earlier versions); ``required`` makes options of
     fields with a default required on the command line."""
     hints = typing.get_type_hints(cls)
     docs = field_docs(cls)
     for f in dataclasses.fields(cls):
-        if not f.init or f.name in skip:
+        if not f.init or f.name in skip or (only is not None and f.name not in only):
             continue
         dest = prefix + f.name
         flag = "--" + dest.replace("_", "-")

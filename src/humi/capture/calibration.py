@@ -44,6 +44,8 @@ class CalibrationConfig:
     foot_tracker_height: float = 0.07
     """Foot tracker (strapped on the instep) above the sole, metres."""
     floor_height: float | None = None
+    """The floor's height on the tracker clock's z axis, metres, if known (None: from the
+    feet)."""
     waist_to_pelvis: tuple[float, float, float] = (0.0, 0.0, 0.0)
     foot_to_sole: tuple[float, float, float] = (0.0, 0.0, 0.0)
     gripper_tcp_in_tracker: dict[str, tuple[tuple[float, ...], tuple[float, ...]]] = field(
@@ -89,6 +91,14 @@ class Calibration:
         p = np.array(p, dtype=float)
         p[..., 2] -= self.floor_height
         return p, q
+
+    def apply_frame(self, pos: np.ndarray, quat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`apply` to a whole frame: ``(5, 3)`` and ``(5, 4)`` raw poses in
+        ``KEYPOINT_NAMES`` order (new arrays; the inputs are left as they are)."""
+        pos, quat = np.array(pos, float), np.array(quat, float)
+        for k, role in enumerate(KEYPOINT_NAMES):
+            pos[k], quat[k] = self.apply(role, pos[k], quat[k])
+        return pos, quat
 
 
 def _standing_windows(session: Session, config: CalibrationConfig) -> list[tuple[float, float]]:

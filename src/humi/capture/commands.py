@@ -7,6 +7,7 @@ import argparse
 from pathlib import Path
 
 from humi.cliutil import output_dir, positive_float, tcp_port
+from humi.config_arguments import add_config_arguments, config_from_args
 from humi.errors import HumiError
 
 
@@ -122,13 +123,12 @@ def _add_calibrate(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--standing", default=None, metavar="START:END",
                    help="seconds from the start of the session where the demonstrator stands "
                    "still (default: the calmest second)")
-    p.add_argument("--foot-tracker-height", type=float, default=0.07,
-                   help="foot tracker height above the sole, m (default 0.07)")
-    p.add_argument("--floor-height", type=float, default=None,
-                   help="floor height on the tracker clock's z axis, if known (else from "
-                   "the feet)")
-    p.add_argument("--json", action="store_true")
+    from humi.capture.calibration import CalibrationConfig
     from humi.deploy.commands import add_robot_calibration_arguments
+
+    add_config_arguments(p, CalibrationConfig, only=("foot_tracker_height", "floor_height"),
+                         metavars={"foot_tracker_height": "M", "floor_height": "Z"})
+    p.add_argument("--json", action="store_true", help="print the calibration as JSON")
 
     add_robot_calibration_arguments(p)
     p.set_defaults(func=_run_calibrate)
@@ -156,9 +156,8 @@ def _run_calibrate(args: argparse.Namespace) -> int:
     first = session.streams["pelvis"].time[0] if len(session.streams["pelvis"].time) else 0.0
     if standing is not None:
         standing = (first + standing[0], first + standing[1])
-    calibration = calibrate(session, CalibrationConfig(
-        foot_tracker_height=args.foot_tracker_height, floor_height=args.floor_height,
-        standing=standing))
+    calibration = calibrate(session, config_from_args(CalibrationConfig, args,
+                                                      standing=standing))
     meta = dict(session.meta)
     meta["calibration"] = calibration.to_dict()
     tmp = args.session / "session.json.tmp"

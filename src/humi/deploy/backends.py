@@ -22,11 +22,21 @@ from humi.errors import HumiError
 
 
 class Backend(Protocol):
+    """What the low-level node and ``humi calibrate robot`` need of a robot."""
+
     joint_names: list[str]
 
-    def read(self, now: float) -> RobotState: ...
+    def read(self, now: float) -> RobotState:
+        """The robot's state at ``now`` (the shared clock), in ``joint_names`` order."""
+        ...
 
-    def send(self, targets: np.ndarray, kp: np.ndarray, kd: np.ndarray) -> None: ...
+    def send(self, targets: np.ndarray, kp: np.ndarray, kd: np.ndarray) -> None:
+        """Joint position targets with PD gains, for the next control period."""
+        ...
+
+    def imu_quat(self) -> np.ndarray:
+        """The pelvis IMU's orientation estimate, wxyz (the robot calibration's up)."""
+        ...
 
     def idle(self) -> bool:
         """Before the first resume: True if the backend waits by itself (nothing is sent),
@@ -82,6 +92,7 @@ class SimBackend:
         return state
 
     def imu_quat(self) -> np.ndarray:
+        """The simulator's pelvis orientation stands in for the IMU's estimate."""
         return self.sim.data.xquat[self.sim.pelvis].copy()
 
     def idle(self) -> bool:

@@ -38,6 +38,7 @@ import contextlib
 import sys
 import time
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -107,6 +108,15 @@ def boundary_metrics(targets: np.ndarray, chunk_ids: np.ndarray, dt: float) -> d
             "boundary_peak_jerk_m_s3": float(np.max(peak)) if peak else 0.0}
 
 
+def check_interfaces(policy, controller) -> None:
+    """The high level must command the keypoints the low-level policy tracks."""
+    keypoints = tuple(policy.action_config.keypoints)
+    if keypoints != tuple(controller.config.keypoints):
+        raise HumiError(f"the high level commands {list(keypoints)}, the low-level policy "
+                        f"tracks {list(controller.config.keypoints)}: train both on one "
+                        "interface")
+
+
 def policy_source(policy, sim, controller, reference: str = "target"):
     """The learned high level in lock step: :class:`~humi.deploy.highlevel_node.PolicySource`
     on the wrist cameras of the simulation that runs the robot, rendered in the training
@@ -114,13 +124,73 @@ def policy_source(policy, sim, controller, reference: str = "target"):
     from humi.deploy.cameras import SimCameras
     from humi.deploy.highlevel_node import PolicySource
 
-    keypoints = tuple(policy.action_config.keypoints)
-    if keypoints != tuple(controller.config.keypoints):
-        raise HumiError(f"the high level commands {list(keypoints)}, the low-level policy "
-                        f"tracks {list(controller.config.keypoints)}: train both on one "
-                        "interface")
+    check_interfaces(policy, controller)
     return PolicySource(policy, SimCameras(sim, policy.image_view), controller.kinematics,
                         reference=reference)
+
+
+class _Wire:
+    """The high level's side of the link in lock step: numbered messages of one session,
+    encoded and handed to the node as its link would hand them."""
+
+    def __init__(self, node, session: int = 1) -> None:
+        self.node, self.session, self.seq = node, session, 0
+
+    def sync(self) -> None:
+        from humi.deploy.protocol import SyncRequest, encode
+
+        self.node.receive(encode(SyncRequest(0, 0.0, 0.0, session=self.session)), 0.0)
+
+    def send(self, kind: type, t: float, *fields) -> None:
+        from humi.deploy.protocol import encode
+
+        self.seq += 1
+        self.node.receive(encode(kind(self.seq, t, *fields, session=self.session)), t)
+
+
+@dataclass
+class _Measures:
+    """What an episode records while the robot runs: gripper TCP errors against the
+    demonstrator and against the command, and the commanded trajectory with its chunks."""
+
+    grippers: list[int]
+    """The grippers' places in the controller's keypoints."""
+    demo_grippers: list[int]
+    """...and in the demonstration's."""
+    errors: list[np.ndarray] = field(default_factory=list)
+    rot_errors: list[np.ndarray] = field(default_factory=list)
+    tracking: list[np.ndarray] = field(default_factory=list)
+    targets: list[np.ndarray] = field(default_factory=list)
+    chunk_ids: list[int] = field(default_factory=list)
+    chunk_ms: list[float] = field(default_factory=list)
+    steps_run: int = 0
+
+    def record(self, controller, node, state, t: float, demo_pos: np.ndarray,
+               demo_quat: np.ndarray) -> None:
+        g, d = self.grippers, self.demo_grippers
+        self.steps_run += 1
+        pos, quat = controller.kinematics.poses(state)
+        self.errors.append(np.linalg.norm(pos[g] - demo_pos[d], axis=-1))
+        self.rot_errors.append(quat_distance(quat[g], demo_quat[d]))
+        commanded, _ = node.chunk.at(t)
+        self.targets.append(commanded[0, g])
+        self.tracking.append(np.linalg.norm(pos[g] - commanded[0, g], axis=-1))
+        self.chunk_ids.append(id(node.chunk))
+
+    def summary(self, steps: int, dt: float) -> dict:
+        nan = np.full(1, np.nan)
+        result = {"run_fraction": self.steps_run / steps,
+                  "ee_errors_m": np.concatenate(self.errors) if self.errors else nan,
+                  "ee_rot_errors_rad": np.concatenate(self.rot_errors) if self.rot_errors
+                  else nan,
+                  "chunks_published": len(self.chunk_ms),
+                  "chunk_ms_mean": float(np.mean(self.chunk_ms)) if self.chunk_ms else None,
+                  **mean_p95(np.concatenate(self.tracking) if self.tracking else np.zeros(0),
+                             "command_tracking", "mm", 1000.0)}
+        if len(self.targets) > 3:
+            result.update(boundary_metrics(np.asarray(self.targets),
+                                           np.asarray(self.chunk_ids), dt))
+        return result
 
 
 def run_episode(controller, sim, motion, reference: str = "target",
@@ -143,7 +213,7 @@ def run_episode(controller, sim, motion, reference: str = "target",
     from humi.deploy.highlevel_node import OracleSource
     from humi.deploy.lowlevel_node import LowLevelNode
     from humi.deploy.oracle import Demonstration, OracleChunker
-    from humi.deploy.protocol import ChunkMessage, Command, Heartbeat, SyncRequest, encode
+    from humi.deploy.protocol import ChunkMessage, Command, Heartbeat
     from humi.highlevel.actions import ActionConfig
 
     keypoints = controller.config.keypoints
@@ -156,72 +226,50 @@ def run_episode(controller, sim, motion, reference: str = "target",
     backend = SimBackend(sim, motion.joint_pos[0], motion.body_pos_w[0, 0],
                          motion.body_quat_w[0, 0])
     node = LowLevelNode(controller, backend)
+    wire = _Wire(node)
+    wire.sync()
     dt = sim.control_dt
-    session, seq = 1, 0
-    node.receive(encode(SyncRequest(0, 0.0, 0.0, session=session)), 0.0)
     duration = demo.duration if max_seconds is None else min(demo.duration, max_seconds)
     every = max(1, round(1.0 / (chunk_hz * dt)))
     grippers = [i for i, k in enumerate(keypoints) if k.endswith("gripper")]
-    demo_g = [demo.keypoints.index(keypoints[i]) for i in grippers]
+    measures = _Measures(grippers, [demo.keypoints.index(keypoints[i]) for i in grippers])
     pelvis = demo.keypoints.index("pelvis")
-    targets, chunk_ids, errors, rot_errors, tracking = [], [], [], [], []
-    steps_run = 0
-    chunk_ms: list[float] = []
     fell_at, held_at = None, None
     for step in range(round(duration / dt)):
         t = step * dt
         state = backend.read(t)
         source.observe(state)
-        seq += 1
-        node.receive(encode(Heartbeat(seq, t, session=session)), t)
+        wire.send(Heartbeat, t)
         if step % every == 0:
-            seq += 1
             started = time.perf_counter()
             chunk = source.chunk(t, state)
-            chunk_ms.append(1000 * (time.perf_counter() - started))
-            node.receive(encode(ChunkMessage(seq, t, chunk, session=session)), t)
+            measures.chunk_ms.append(1000 * (time.perf_counter() - started))
+            wire.send(ChunkMessage, t, chunk)
         if step == 1:  # the node has a state, a chunk and a heartbeat: resume
-            seq += 1
-            node.receive(encode(Command(seq, t, "resume", session=session)), t)
+            wire.send(Command, t, "resume")
         demo_pos, demo_quat, _ = demo.sample([t])
         if fell(state.base_pos, state.base_quat, demo_pos[0, pelvis], demo_quat[0, pelvis]):
             fell_at = t
             break
         if node.mode == "run":
-            steps_run += 1
-            pos, quat = controller.kinematics.poses(state)
-            errors.append(np.linalg.norm(pos[grippers] - demo_pos[0, demo_g], axis=-1))
-            rot_errors.append(quat_distance(quat[grippers], demo_quat[0, demo_g]))
-            commanded, _ = node.chunk.at(t)
-            targets.append(commanded[0, grippers])
-            tracking.append(np.linalg.norm(pos[grippers] - commanded[0, grippers], axis=-1))
-            chunk_ids.append(id(node.chunk))
+            measures.record(controller, node, state, t, demo_pos[0], demo_quat[0])
         node.tick(t)
         if frame_sink is not None:
             frame_sink(sim.render())
         if node.mode == "hold" and held_at is None:
             held_at = t
-    e = np.concatenate(errors) if errors else np.full(1, np.nan)
-    r = np.concatenate(rot_errors) if rot_errors else np.full(1, np.nan)
     final = backend.read(duration)
     demo_end, _, _ = demo.sample([min(sim.time, demo.duration)])
-    steps = max(1, round(duration / dt))
-    result = {"seconds": duration, "run_fraction": steps_run / steps,
-              # Success: the robot ran (its resume was accepted) to the end, never fell, never
-              # held; a high level whose chunks the node refuses has not succeeded.
-              "success": fell_at is None and held_at is None and node.mode == "run",
-              "mode_at_end": node.mode,
-              "fell_at_s": fell_at, "hold_at_s": held_at, "hold_reason": node.reason or None,
-              "ee_errors_m": e, "ee_rot_errors_rad": r,
-              "pelvis_drift_mm": float(1000 * np.linalg.norm(
-                  final.base_pos[:2] - demo_end[0, pelvis, :2])),
-              "rejected_messages": node.rejected, "chunks_published": len(chunk_ms),
-              "chunk_ms_mean": float(np.mean(chunk_ms)) if chunk_ms else None,
-              **mean_p95(np.concatenate(tracking) if tracking else np.zeros(0),
-                         "command_tracking", "mm", 1000.0)}
-    if len(targets) > 3:
-        result.update(boundary_metrics(np.asarray(targets), np.asarray(chunk_ids), dt))
-    return result
+    return {"seconds": duration,
+            # Success: the robot ran (its resume was accepted) to the end, never fell, never
+            # held; a high level whose chunks the node refuses has not succeeded.
+            "success": fell_at is None and held_at is None and node.mode == "run",
+            "mode_at_end": node.mode,
+            "fell_at_s": fell_at, "hold_at_s": held_at, "hold_reason": node.reason or None,
+            "pelvis_drift_mm": float(1000 * np.linalg.norm(
+                final.base_pos[:2] - demo_end[0, pelvis, :2])),
+            "rejected_messages": node.rejected,
+            **measures.summary(max(1, round(duration / dt)), dt)}
 
 
 def evaluate_hierarchy(policies: list[str | Path], episodes: str | Path,
@@ -255,7 +303,7 @@ def evaluate_hierarchy(policies: list[str | Path], episodes: str | Path,
             sim = SimulatedG1(meta["joint_names"], meta["joint_stiffness"],
                               meta["joint_damping"])
         if learned is not None:
-            policy_source(learned, sim, controller)  # a mismatched interface fails here
+            check_interfaces(learned, controller)
             sim.wrist_images(learned.image_view.size, learned.image_view.fov_deg)  # GL?
         for reference in references:
             per_episode = []
@@ -266,32 +314,34 @@ def evaluate_hierarchy(policies: list[str | Path], episodes: str | Path,
                 r = run_episode(controller, sim, motion, reference, max_seconds, blind_drift,
                                 source=source)
                 per_episode.append({"episode": name, **r})
-            for r in per_episode:
-                r.pop("ee_rot_errors_rad")
-            errors = np.concatenate([r.pop("ee_errors_m") for r in per_episode])
-            errors = errors[np.isfinite(errors)]
-            summary = {"policy": str(path), "blind": controller.config.blind_mode,
-                       "reference": reference,
-                       "highlevel": "oracle" if highlevel is None else str(highlevel),
-                       "chunks_published": int(sum(r["chunks_published"]
-                                                   for r in per_episode)),
-                       "success_rate": float(np.mean([r["success"] for r in per_episode])),
-                       **mean_p95(errors, "ee_position", "mm", 1000.0),
-                       "pelvis_drift_mm": float(np.mean([r["pelvis_drift_mm"]
-                                                         for r in per_episode]))}
-            for key in ("boundary_jump_mean_mm", "boundary_jump_max_mm",
-                        "boundary_peak_jerk_m_s3"):
-                values = [r[key] for r in per_episode if key in r]
-                summary[key] = float(np.mean(values)) if values else None
-            summary["direction_reversals"] = int(sum(r.get("direction_reversals", 0)
-                                                     for r in per_episode))
-            summary["boundaries_while_moving"] = int(sum(r.get("boundaries_while_moving", 0)
-                                                         for r in per_episode))
-            tracked = [r["command_tracking_mean_mm"] for r in per_episode
-                       if r["command_tracking_mean_mm"] is not None]
-            summary["command_tracking_mean_mm"] = float(np.mean(tracked)) if tracked else None
-            summary["episodes"] = per_episode
-            runs.append(summary)
+            runs.append(_summary(per_episode, str(path), controller.config.blind_mode,
+                                 reference, highlevel))
     return {"episodes": len(motions), "highlevel": "oracle" if highlevel is None
             else str(highlevel), "blind_drift_m_s": list(blind_drift) if highlevel is None
             else None, "runs": runs}
+
+
+def _summary(per_episode: list[dict], policy: str, blind: str, reference: str,
+             highlevel: str | Path | None) -> dict:
+    """One policy and reference over every episode: the episodes' results (their error
+    arrays pooled into the TCP figures) and their means and sums."""
+    for r in per_episode:
+        r.pop("ee_rot_errors_rad")
+    errors = np.concatenate([r.pop("ee_errors_m") for r in per_episode])
+    errors = errors[np.isfinite(errors)]
+    summary = {"policy": policy, "blind": blind, "reference": reference,
+               "highlevel": "oracle" if highlevel is None else str(highlevel),
+               "chunks_published": int(sum(r["chunks_published"] for r in per_episode)),
+               "success_rate": float(np.mean([r["success"] for r in per_episode])),
+               **mean_p95(errors, "ee_position", "mm", 1000.0),
+               "pelvis_drift_mm": float(np.mean([r["pelvis_drift_mm"] for r in per_episode]))}
+    for key in ("boundary_jump_mean_mm", "boundary_jump_max_mm", "boundary_peak_jerk_m_s3"):
+        values = [r[key] for r in per_episode if key in r]
+        summary[key] = float(np.mean(values)) if values else None
+    for key in ("direction_reversals", "boundaries_while_moving"):
+        summary[key] = int(sum(r.get(key, 0) for r in per_episode))
+    tracked = [r["command_tracking_mean_mm"] for r in per_episode
+               if r["command_tracking_mean_mm"] is not None]
+    summary["command_tracking_mean_mm"] = float(np.mean(tracked)) if tracked else None
+    summary["episodes"] = per_episode
+    return summary

@@ -41,6 +41,7 @@ from humi.errors import HumiError
 from humi.geometry import (
     heading,
     quat_conjugate,
+    quat_from_euler,
     quat_mean,
     quat_multiply,
     quat_normalize,
@@ -64,6 +65,16 @@ class PelvisMount:
     quat: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
     """Tracker orientation in the pelvis frame, wxyz (only its heading is taken from here;
     the tilt is measured)."""
+
+    @classmethod
+    def parse(cls, text: str | None) -> PelvisMount:
+        """From ``X,Y,Z,ROLL,PITCH,YAW`` (m, deg; :func:`humi.deploy.config.mount_text`);
+        None: the designed mount."""
+        if text is None:
+            return cls()
+        values = [float(v) for v in text.split(",")]
+        quat = quat_from_euler(values[3:], "xyz", degrees=True)
+        return cls(tuple(values[:3]), tuple(float(v) for v in quat))
 
 
 @dataclass

@@ -41,6 +41,7 @@ from typing import Literal
 import numpy as np
 
 from humi.deploy.backends import Backend
+from humi.deploy.config import SafetyConfig
 from humi.deploy.controller import LowLevelController, RobotState
 from humi.deploy.links import EventLog, RobotLink
 from humi.deploy.protocol import (
@@ -64,26 +65,6 @@ Mode = Literal["waiting", "run", "hold"]
 HoldKind = Literal["", "stand", "posture"]
 """How the robot holds: ``stand`` (the policy on a stationary command) or ``posture``
 (damped PD towards the default stance); empty outside a hold."""
-
-
-@dataclass
-class SafetyConfig:
-    heartbeat_timeout_s: float = 0.2
-    """Four missed heartbeats at 20 Hz: a hold within 0.22 s of the last one."""
-    max_chunk_age_s: float = 1.0
-    """A chunk made longer ago than this is stale (its source has stopped)."""
-    joint_limit_margin: float = 0.02
-    """Radians past a joint's hard limit that count as an excursion."""
-    hold_damping_scale: float = 2.0
-    hold_blend_s: float = 1.0
-    max_chunk_lead_s: float = 0.5
-    """A chunk made further ahead of the robot's clock than this is refused."""
-    max_target_distance_m: float = 2.0
-    """A chunk whose targets due now lie further than this from the pelvis is refused
-    (the G1's arms reach under 1 m from it)."""
-    max_target_speed_mps: float = 2.0
-    """How much further, per second of a target's lead over the robot's clock, it may lie
-    (a brisk walk)."""
 
 
 @dataclass

@@ -18,7 +18,7 @@ import math
 import os
 import random
 import sys
-from dataclasses import asdict, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -112,48 +112,162 @@ def configs_from_state(state: dict) -> tuple[PolicyConfig, ActionConfig]:
     return PolicyConfig(**p), ActionConfig(**a)
 
 
-def train(config: TrainConfig, progress: bool = True) -> dict:
-    """Train; returns a summary (losses per epoch, steps, checkpoint path)."""
-    from torch.utils.data import DataLoader
-    from tqdm import tqdm
+@dataclass
+class _Process:
+    """This process's place in the run: one process, or one rank under ``torchrun``."""
 
-    distributed = int(os.environ.get("WORLD_SIZE", "1")) > 1
-    rank = int(os.environ.get("RANK", "0"))
-    if distributed:
+    device: torch.device
+    rank: int = 0
+    distributed: bool = False
+
+    @classmethod
+    def start(cls, config: TrainConfig) -> _Process:
+        if int(os.environ.get("WORLD_SIZE", "1")) <= 1:
+            return cls(pick_device(config.device))
         torch.distributed.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
         local = int(os.environ.get("LOCAL_RANK", "0"))
         device = torch.device(f"cuda:{local}" if torch.cuda.is_available() else "cpu")
         if device.type == "cuda":
             torch.cuda.set_device(device)
-    else:
-        device = pick_device(config.device)
-    seed_everything(config.seed + rank)
+        return cls(device, int(os.environ.get("RANK", "0")), True)
+
+
+@dataclass
+class _Data:
+    """The episode split, the normalisers fitted on the training episodes, the training
+    set, and what deployment must reproduce of the data (the cameras' view, the keypoints'
+    frame)."""
+
+    train_episodes: list[int]
+    val_episodes: list[int]
+    action_norm: Normalizer
+    proprio_norm: Normalizer
+    dataset: PolicyDataset
+    image_view: dict
+    keypoints_convention: str | None
+
+
+@dataclass
+class _Run:
+    """The state a checkpoint holds, and the step and epoch it has reached."""
+
+    config: TrainConfig
+    policy: PolicyConfig
+    data: _Data
+    model: FlowMatchingPolicy
+    ema: EMA
+    optimizer: torch.optim.Optimizer
+    origin: str
+    epoch: int = 0
+    step: int = 0
+
+    def state(self, epoch: int) -> dict:
+        """What :func:`save_checkpoint` writes after ``epoch``."""
+        d, config = self.data, self.config
+        return {"policy_config": asdict(self.policy), "action_config": asdict(config.actions),
+                "train_config": asdict(config), "action_norm": d.action_norm.state(),
+                "proprio_norm": d.proprio_norm.state(), "model": self.model.state_dict(),
+                "ema": self.ema.model.state_dict(), "ema_step": self.ema.step,
+                "optimizer": self.optimizer.state_dict(), "epoch": epoch, "step": self.step,
+                "train_episodes": d.train_episodes, "val_episodes": d.val_episodes,
+                "dataset": str(config.dataset), "backbone_origin": self.origin,
+                "image_view": d.image_view, "keypoints_convention": d.keypoints_convention}
+
+    def restore(self, state: dict) -> None:
+        """Continue from a checkpoint: weights, EMA, optimizer, the epoch after its last."""
+        self.model.load_state_dict(state["model"])
+        self.ema.model.load_state_dict(state["ema"])
+        self.ema.step = state["ema_step"]
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.epoch, self.step = state["epoch"] + 1, state["step"]
+
+
+def train(config: TrainConfig, progress: bool = True) -> dict:
+    """Train; returns a summary (losses per epoch, steps, checkpoint path)."""
+    from torch.utils.data import DataLoader
+    from tqdm import tqdm
+
+    process = _Process.start(config)
+    seed_everything(config.seed + process.rank)
     out = Path(config.out)
     ckpt_path = out / "checkpoints" / "latest.pt"
-    resume_state = load_checkpoint(ckpt_path) if config.resume and ckpt_path.exists() else None
-    if config.resume and resume_state is None:
-        raise HumiError(f"--resume: no checkpoint at {ckpt_path}")
-    if not config.resume and ckpt_path.exists():
-        raise HumiError(f"{out} already holds a run ({ckpt_path}): --resume continues it; "
-                        "choose another --out for a new one")
+    resume_state = _resume_state(config, ckpt_path)
+    data = _data(config, resume_state)
+    run = _build(config, data, resume_state, process.device)
+    sampler = (torch.utils.data.distributed.DistributedSampler(data.dataset, seed=config.seed)
+               if process.distributed else None)
+    loader = DataLoader(data.dataset, batch_size=config.batch_size, shuffle=sampler is None,
+                        sampler=sampler, num_workers=config.num_workers, drop_last=False,
+                        generator=torch.Generator().manual_seed(config.seed),
+                        persistent_workers=config.num_workers > 0)
+    total = config.epochs * len(loader)
+    if config.max_steps is not None:
+        total = min(total, config.max_steps)
+    net = (torch.nn.parallel.DistributedDataParallel(
+        run.model, device_ids=[process.device] if process.device.type == "cuda" else None)
+        if process.distributed else run.model)
+    writer = _writer(config, out) if process.rank == 0 else None
+    losses: list[float] = []
+    bar = tqdm(total=total, initial=run.step, desc="train highlevel", unit="step",
+               disable=not progress or process.rank != 0)
+    epoch = run.epoch
+    while epoch < config.epochs and run.step < total:
+        if sampler is not None:
+            sampler.set_epoch(epoch)
+        losses.append(_train_epoch(run, net, loader, total, process.device, writer, bar,
+                                   epoch))
+        if writer is not None:
+            writer.add_scalar("train/epoch_loss", losses[-1], epoch)
+        if process.rank == 0 and ((epoch + 1) % config.checkpoint_every == 0):
+            save_checkpoint(ckpt_path, **run.state(epoch))
+        epoch += 1
+    bar.close()
+    if process.rank == 0:
+        # The last epoch that ran (a resume starts after it).
+        save_checkpoint(ckpt_path, **run.state(epoch - 1))
+        writer.close()
+    if process.distributed:
+        torch.distributed.destroy_process_group()
+    return {"epoch_losses": losses, "steps": run.step, "checkpoint": str(ckpt_path),
+            "train_episodes": data.train_episodes, "val_episodes": data.val_episodes}
 
-    probe = PolicyDataset(config.dataset, config.actions) if resume_state is None else None
+
+def _resume_state(config: TrainConfig, ckpt_path: Path) -> dict | None:
+    """The checkpoint to continue with ``resume``; refuses to start over an existing run."""
+    if config.resume:
+        if not ckpt_path.exists():
+            raise HumiError(f"--resume: no checkpoint at {ckpt_path}")
+        return load_checkpoint(ckpt_path)
+    if ckpt_path.exists():
+        raise HumiError(f"{config.out} already holds a run ({ckpt_path}): --resume continues "
+                        "it; choose another --out for a new one")
+    return None
+
+
+def _data(config: TrainConfig, resume_state: dict | None) -> _Data:
+    """The split and normalisers (a resumed run's own, else drawn and fitted now: statistics
+    from the training episodes only) and the training set."""
     if resume_state is not None:
         train_eps, val_eps = resume_state["train_episodes"], resume_state["val_episodes"]
         action_norm = Normalizer.from_state(resume_state["action_norm"])
         proprio_norm = Normalizer.from_state(resume_state["proprio_norm"])
     else:
+        probe = PolicyDataset(config.dataset, config.actions)
         train_eps, val_eps = split_episodes(probe.data.num_episodes, config.val_fraction,
                                             config.seed)
-        # Statistics from the training episodes only.
         fitted = PolicyDataset(config.dataset, config.actions, train_eps)
         action_norm, proprio_norm = fitted.action_norm, fitted.proprio_norm
     dataset = PolicyDataset(config.dataset, config.actions, train_eps,
                             config.policy.proprio_horizon, action_norm, proprio_norm)
-    # What the deployment must reproduce of the data: the cameras' view, the keypoints' frame.
     attrs = dataset.data.group.attrs
-    image_view = dict(attrs.get("image", {}))
-    keypoints_convention = attrs.get("keypoints_convention")
+    return _Data(train_eps, val_eps, action_norm, proprio_norm, dataset,
+                 dict(attrs.get("image", {})), attrs.get("keypoints_convention"))
+
+
+def _build(config: TrainConfig, data: _Data, resume_state: dict | None,
+           device: torch.device) -> _Run:
+    """The policy (its action shape from the action config), its EMA and AdamW with the
+    backbone's own learning rate; restored from ``resume_state`` when given."""
     pconf = config.policy
     pconf.action_dim, pconf.horizon = config.actions.dim, config.actions.horizon
     if resume_state is not None:  # its weights come from the checkpoint
@@ -165,92 +279,53 @@ def train(config: TrainConfig, progress: bool = True) -> dict:
             print("humi: warning: the backbone starts from random weights (--random-init): "
                   "not the paper's pretrained DINOv2", file=sys.stderr)
     model = FlowMatchingPolicy(pconf).to(device)
-    ema = EMA(model)
     backbone = list(model.encoder.parameters())
     rest = [p for n, p in model.named_parameters() if not n.startswith("encoder.")]
     optimizer = torch.optim.AdamW([{"params": rest, "lr": config.lr},
                                    {"params": backbone, "lr": config.backbone_lr}],
                                   weight_decay=config.weight_decay)
-    sampler = (torch.utils.data.distributed.DistributedSampler(dataset, seed=config.seed)
-               if distributed else None)
-    generator = torch.Generator().manual_seed(config.seed)
-    loader = DataLoader(dataset, batch_size=config.batch_size, shuffle=sampler is None,
-                        sampler=sampler, num_workers=config.num_workers, drop_last=False,
-                        generator=generator, persistent_workers=config.num_workers > 0)
-    steps_per_epoch = len(loader)
-    total = config.epochs * steps_per_epoch
-    if config.max_steps is not None:
-        total = min(total, config.max_steps)
-    start_epoch, step = 0, 0
+    run = _Run(config, pconf, data, model, EMA(model), optimizer, origin)
     if resume_state is not None:
-        model.load_state_dict(resume_state["model"])
-        ema.model.load_state_dict(resume_state["ema"])
-        ema.step = resume_state["ema_step"]
-        optimizer.load_state_dict(resume_state["optimizer"])
-        start_epoch, step = resume_state["epoch"] + 1, resume_state["step"]
-    net = (torch.nn.parallel.DistributedDataParallel(model, device_ids=[device] if
-           device.type == "cuda" else None) if distributed else model)
-    writer = None
-    if rank == 0:
-        from torch.utils.tensorboard import SummaryWriter
+        run.restore(resume_state)
+    return run
 
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "config.json").write_text(json.dumps(asdict(config), indent=2, default=str))
-        writer = SummaryWriter(str(out / "tensorboard"))
-    base_lrs = [config.lr, config.backbone_lr]
-    losses: list[float] = []
 
-    def state(epoch: int) -> dict:
-        return {"policy_config": asdict(pconf), "action_config": asdict(config.actions),
-                "train_config": asdict(config), "action_norm": action_norm.state(),
-                "proprio_norm": proprio_norm.state(), "model": model.state_dict(),
-                "ema": ema.model.state_dict(), "ema_step": ema.step,
-                "optimizer": optimizer.state_dict(), "epoch": epoch, "step": step,
-                "train_episodes": train_eps, "val_episodes": val_eps,
-                "dataset": str(config.dataset), "backbone_origin": origin,
-                "image_view": image_view, "keypoints_convention": keypoints_convention}
+def _writer(config: TrainConfig, out: Path):
+    """TensorBoard's writer under ``out``, with the run's config beside it."""
+    from torch.utils.tensorboard import SummaryWriter
 
-    bar = tqdm(total=total, initial=step, desc="train highlevel", unit="step",
-               disable=not progress or rank != 0)
-    epoch = start_epoch
-    while epoch < config.epochs and step < total:
-        if sampler is not None:
-            sampler.set_epoch(epoch)
-        net.train()
-        epoch_loss, count = 0.0, 0
-        for batch in loader:
-            if step >= total:
-                break
-            for group, base in zip(optimizer.param_groups, base_lrs, strict=True):
-                group["lr"] = base * lr_factor(step, config.warmup_steps, total)
-            images = prepare_images(batch["images"].to(device), True, config.augment)
-            # Through forward (the loss), so DDP all-reduces the gradients.
-            loss = net(images, batch["proprio"].to(device), batch["actions"].to(device))
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            optimizer.step()
-            ema.update(model)
-            step += 1
-            epoch_loss += float(loss.detach()) * len(images)
-            count += len(images)
-            if writer is not None:
-                writer.add_scalar("train/loss", float(loss.detach()), step)
-                writer.add_scalar("train/lr", optimizer.param_groups[0]["lr"], step)
-                writer.add_scalar("train/backbone_lr", optimizer.param_groups[1]["lr"], step)
-            bar.update()
-            bar.set_postfix(loss=f"{float(loss.detach()):.4f}", epoch=epoch)
-        losses.append(epoch_loss / max(count, 1))
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.json").write_text(json.dumps(asdict(config), indent=2, default=str))
+    return SummaryWriter(str(out / "tensorboard"))
+
+
+def _train_epoch(run: _Run, net: torch.nn.Module, loader, total: int, device: torch.device,
+                 writer, bar, epoch: int) -> float:
+    """One pass over ``loader`` (stopping at step ``total``); returns the mean loss."""
+    config, optimizer = run.config, run.optimizer
+    base_lrs = (config.lr, config.backbone_lr)
+    net.train()
+    epoch_loss, count = 0.0, 0
+    for batch in loader:
+        if run.step >= total:
+            break
+        for group, base in zip(optimizer.param_groups, base_lrs, strict=True):
+            group["lr"] = base * lr_factor(run.step, config.warmup_steps, total)
+        images = prepare_images(batch["images"].to(device), True, config.augment)
+        # Through forward (the loss), so DDP all-reduces the gradients.
+        loss = net(images, batch["proprio"].to(device), batch["actions"].to(device))
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        run.ema.update(run.model)
+        run.step += 1
+        value = float(loss.detach())
+        epoch_loss += value * len(images)
+        count += len(images)
         if writer is not None:
-            writer.add_scalar("train/epoch_loss", losses[-1], epoch)
-        if rank == 0 and ((epoch + 1) % config.checkpoint_every == 0):
-            save_checkpoint(ckpt_path, **state(epoch))
-        epoch += 1
-    bar.close()
-    if rank == 0:
-        # The last epoch that ran (a resume starts after it).
-        save_checkpoint(ckpt_path, **state(epoch - 1))
-        writer.close()
-    if distributed:
-        torch.distributed.destroy_process_group()
-    return {"epoch_losses": losses, "steps": step, "checkpoint": str(ckpt_path),
-            "train_episodes": train_eps, "val_episodes": val_eps}
+            writer.add_scalar("train/loss", value, run.step)
+            writer.add_scalar("train/lr", optimizer.param_groups[0]["lr"], run.step)
+            writer.add_scalar("train/backbone_lr", optimizer.param_groups[1]["lr"], run.step)
+        bar.update()
+        bar.set_postfix(loss=f"{value:.4f}", epoch=epoch)
+    return epoch_loss / max(count, 1)

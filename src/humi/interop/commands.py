@@ -215,12 +215,9 @@ def _run_serve(args: argparse.Namespace) -> int:
 
 def _calibrated(source, session_dir: Path | None, spec: str):
     """A raw-tracker source seen through a session's calibration (keypoint frames)."""
-    import numpy as np
-
     from humi.capture.calibration import Calibration
     from humi.capture.session import Session
     from humi.capture.source import PoseFrame, Source
-    from humi.robot import KEYPOINT_NAMES
 
     if session_dir is None:
         source.close()
@@ -237,10 +234,7 @@ def _calibrated(source, session_dir: Path | None, spec: str):
 
         def frames(self):
             for f in source.frames():
-                pos, quat = np.array(f.pos, float), np.array(f.quat, float)
-                for k, role in enumerate(KEYPOINT_NAMES):
-                    pos[k], quat[k] = calibration.apply(role, pos[k], quat[k])
-                yield PoseFrame(f.time, pos, quat, f.valid)
+                yield PoseFrame(f.time, *calibration.apply_frame(f.pos, f.quat), f.valid)
 
         def stop(self) -> None:
             stop = getattr(source, "stop", None)

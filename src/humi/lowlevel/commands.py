@@ -120,7 +120,7 @@ def _run_train(args: argparse.Namespace) -> int:
 
 
 def _run_eval(args: argparse.Namespace) -> int:
-    from humi.lowlevel.train import evaluate_lowlevel
+    from humi.lowlevel.evaluate import evaluate_lowlevel
 
     # mjlab, warp and rsl-rl print progress on stdout; stdout is for the result.
     with contextlib.redirect_stdout(sys.stderr):

@@ -26,6 +26,7 @@ from rsl_rl.runners import DistillationRunner
 
 from humi.devices import pick_device
 from humi.errors import HumiError
+from humi.lowlevel.checkpoint import check_teacher
 from humi.lowlevel.config import StudentTrainConfig
 from humi.lowlevel.policy_metadata import POLICY_SCHEMA
 from humi.lowlevel.student import StudentObservationConfig
@@ -130,30 +131,14 @@ def deployment_metadata(env, student: StudentObservationConfig, model_cfg: dict,
     }
 
 
-def _check_teacher(teacher: Path) -> None:
-    """Refuse, before minutes of set-up, a teacher file that is not an rsl-rl checkpoint."""
-    import torch
-
-    if not teacher.is_file():
-        raise HumiError(f"{teacher}: no such teacher checkpoint")
-    try:
-        state = torch.load(teacher, map_location="cpu", weights_only=False)
-    except Exception as exc:  # torch raises many types for a file that is not a checkpoint
-        raise HumiError(f"{teacher}: not a Humi-Tracking-G1 teacher checkpoint (unreadable: "
-                        f"{type(exc).__name__})") from None
-    if not isinstance(state, dict) or not any(k.endswith("state_dict") for k in state):
-        raise HumiError(f"{teacher}: not a Humi-Tracking-G1 teacher checkpoint (no model "
-                        "weights in it)")
-
-
 def train_student(config: StudentTrainConfig) -> Path:
     """Distil the teacher checkpoint into the student; returns the last checkpoint."""
     from mjlab.rl import RslRlVecEnvWrapper
 
-    from humi.lowlevel.train import make_env
+    from humi.lowlevel.task import make_env
 
     teacher = Path(config.teacher)
-    _check_teacher(teacher)
+    check_teacher(teacher)
     device = str(pick_device(config.device))
     env, _ = make_env(config.motions, config.num_envs, device, seed=config.seed,
                       student=config.student)

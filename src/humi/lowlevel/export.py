@@ -14,53 +14,18 @@ robot's computer needs: it reads neither mjlab nor its asset files
 
 from __future__ import annotations
 
-import contextlib
-import copy
 import json
-import sys
 from pathlib import Path
 
 import torch
 
 from humi.errors import HumiError
-from humi.lowlevel.policy_metadata import POLICY_SCHEMA, read_onnx_metadata
+from humi.lowlevel.checkpoint import load_student
 
-__all__ = ["check_export", "export_lowlevel", "load_student", "read_onnx_metadata"]
+__all__ = ["check_export", "export_lowlevel"]
 
 MJLAB_KEYS = ("joint_names", "joint_stiffness", "joint_damping", "default_joint_pos",
               "action_scale")
-
-
-def load_student(checkpoint: str | Path):
-    """The student ``MLPModel`` of a distillation checkpoint (CPU, eval mode) and its
-    deployment metadata."""
-    from rsl_rl.models import MLPModel
-    from tensordict import TensorDict
-
-    path = Path(checkpoint)
-    if not path.is_file():
-        raise HumiError(f"{path}: no such checkpoint")
-    try:
-        saved = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as exc:  # torch raises many types for a file that is not a checkpoint
-        raise HumiError(f"{path}: not a torch checkpoint ({exc})") from None
-    meta = (saved.get("infos") or {}).get("humi") if isinstance(saved, dict) else None
-    if not meta or "student_state_dict" not in saved:
-        raise HumiError(f"{path}: not a humi student checkpoint (train one with `humi train "
-                        "lowlevel-student`; a teacher checkpoint has no student)")
-    if meta.get("schema") != POLICY_SCHEMA:
-        raise HumiError(f"{path}: metadata schema {meta.get('schema')!r}, expected "
-                        f"{POLICY_SCHEMA!r}")
-    cfg = copy.deepcopy(meta["model"])
-    cfg.pop("class_name", None)
-    cfg["hidden_dims"] = tuple(cfg["hidden_dims"])
-    obs = TensorDict({"student": torch.zeros(1, meta["observation"]["dim"])}, batch_size=[1])
-    with contextlib.redirect_stdout(sys.stderr):
-        model = MLPModel(obs, {"student": ["student"]}, "student",
-                         len(meta["action_joint_names"]), **cfg)
-    model.load_state_dict(saved["student_state_dict"])
-    model.eval()
-    return model, meta
 
 
 def export_lowlevel(checkpoint: str | Path, out: str | Path) -> Path:

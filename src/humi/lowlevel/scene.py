@@ -38,9 +38,10 @@ OPTION_FIELDS = ("timestep", "integrator", "cone", "jacobian", "solver", "iterat
 """The solver options mjlab applies to the compiled model, written back into the spec."""
 
 
-def scene_spec() -> tuple[mujoco.MjSpec, int]:
-    """The task's scene as an ``MjSpec`` (its options set as mjlab sets them on the model)
-    with the wrist cameras, and the control decimation."""
+def _scene() -> tuple[mujoco.MjSpec, mujoco.MjModel, int]:
+    """The task's scene with the wrist cameras: its ``MjSpec`` (the options written back as
+    mjlab sets them on the model), the model compiled from it with mjlab's options applied,
+    and the control decimation."""
     from mjlab.scene import Scene
 
     from humi.lowlevel.task import humi_tracking_env_cfg
@@ -59,20 +60,19 @@ def scene_spec() -> tuple[mujoco.MjSpec, int]:
     cfg.sim.mujoco.apply(model)
     for name in OPTION_FIELDS:
         setattr(spec.option, name, getattr(model.opt, name))
-    return spec, cfg.decimation
+    return spec, model, cfg.decimation
 
 
 def compile_scene() -> tuple[mujoco.MjModel, int]:
-    """The scene with its meshes as a CPU ``MjModel``, and the decimation."""
-    spec, decimation = scene_spec()
-    with contextlib.redirect_stdout(sys.stderr):
-        return spec.compile(), decimation
+    """The scene with its meshes as a CPU ``MjModel`` (compiled once), and the decimation."""
+    _, model, decimation = _scene()
+    return model, decimation
 
 
 def mesh_free_scene_xml() -> tuple[str, int]:
     """The scene's MJCF without mesh geoms or mesh assets (options and cameras kept), and
     the decimation."""
-    spec, decimation = scene_spec()
+    spec, _, decimation = _scene()
     for geom in list(spec.geoms):
         if geom.type == mujoco.mjtGeom.mjGEOM_MESH:
             spec.delete(geom)

@@ -26,6 +26,7 @@ the PPO runner. Changed, after the paper's appendix:
 from __future__ import annotations
 
 from dataclasses import fields
+from pathlib import Path
 
 import mujoco
 from mjlab.asset_zoo.robots.unitree_g1 import g1_constants
@@ -43,6 +44,7 @@ from mjlab.tasks.tracking.config.g1.env_cfgs import unitree_g1_flat_tracking_env
 from mjlab.tasks.tracking.config.g1.rl_cfg import unitree_g1_tracking_ppo_runner_cfg
 from mjlab.utils.noise import UniformNoiseCfg as Unoise
 
+from humi.errors import HumiError
 from humi.lowlevel import mdp
 from humi.lowlevel.gripper_action import GripperActionCfg
 from humi.lowlevel.motion_command import HumiMotionCommandCfg
@@ -76,7 +78,33 @@ def humi_tracking_env_cfg(motions: str = "", play: bool = False,
     curriculum = curriculum or Curriculum()
     cfg = unitree_g1_flat_tracking_env_cfg(play=play)
     cfg.scene.entities["robot"].spec_fn = humi_g1_spec
-    base = cfg.commands["motion"]
+    cfg.commands["motion"] = _motion_command(cfg.commands["motion"], motions, dr_cfg, play)
+    ee_term = cfg.terminations["ee_body_pos"]
+    ee_term.params["body_names"] = _wrist_pitch(ee_term.params["body_names"])
+    _set_actions(cfg)
+    cfg.observations = _observation_groups(student, play)
+    contacts = ContactSensorCfg(
+        name="undesired_contact",
+        primary=ContactMatch(mode="body", pattern=CONTACT_PENALISED, entity="robot"),
+        fields=("found", "force"), reduce="netforce", num_slots=1)
+    cfg.scene.sensors = (*cfg.scene.sensors, contacts)
+    cfg.rewards = _rewards(curriculum)
+    cfg.curriculum = {"humi": CurriculumTermCfg(func=mdp.humi_curriculum,
+                                                params={"curriculum": curriculum})}
+    cfg.events = _events(dr_cfg, play)
+    return cfg
+
+
+def _wrist_pitch(body_names: tuple[str, ...]) -> tuple[str, ...]:
+    """Track the wrist-pitch links, not the wrist-yaw ones: the yaw joint is the gripper
+    drive, so the yaw link's orientation would count every gripper opening as an error."""
+    return tuple(n.replace("wrist_yaw", "wrist_pitch") for n in body_names)
+
+
+def _motion_command(base, motions: str, dr_cfg: DomainRandomization, play: bool
+                    ) -> HumiMotionCommandCfg:
+    """mjlab's tracking command as HuMI's: the motion library, the reset perturbations and
+    pose shift (none in play), the wrist-pitch links tracked."""
     command = HumiMotionCommandCfg(**{f.name: getattr(base, f.name) for f in fields(base)
                                       if f.init and f.name != "class_type"},
                                    motions=motions)
@@ -84,14 +112,13 @@ def humi_tracking_env_cfg(motions: str = "", play: bool = False,
     command.velocity_range = dict(dr_cfg.reset_velocity) if not play else {}
     command.joint_position_range = dr_cfg.reset_joint_position
     command.reset_shift = not play
-    # Track the wrist-pitch links, not the wrist-yaw ones: the yaw joint is the gripper drive,
-    # so the yaw link's orientation would count every gripper opening as a tracking error.
-    command.body_names = tuple(n.replace("wrist_yaw", "wrist_pitch") for n in command.body_names)
-    cfg.commands["motion"] = command
-    ee_term = cfg.terminations["ee_body_pos"]
-    ee_term.params["body_names"] = tuple(n.replace("wrist_yaw", "wrist_pitch")
-                                         for n in ee_term.params["body_names"])
+    command.body_names = _wrist_pitch(command.body_names)
+    return command
 
+
+def _set_actions(cfg) -> None:
+    """Joint positions for every joint but the wrist-yaw (gripper) ones, which the gripper
+    action drives."""
     action = cfg.actions["joint_pos"]
     assert isinstance(action, JointPositionActionCfg)
     action.actuator_names = (POLICY_JOINTS,)
@@ -99,55 +126,59 @@ def humi_tracking_env_cfg(motions: str = "", play: bool = False,
         action.scale = {k: v for k, v in action.scale.items() if "wrist_yaw" not in k}
     cfg.actions["gripper"] = GripperActionCfg(entity_name="robot")
 
-    # Teacher observation (the appendix), for the actor and the critic.
-    def teacher_terms(noisy: bool) -> dict[str, ObservationTermCfg]:
-        del noisy  # the teacher is privileged; corruption is off for both groups
-        return {
-            "joint_pos": ObservationTermCfg(func=envs_mdp.joint_pos_rel),
-            "joint_vel": ObservationTermCfg(func=envs_mdp.joint_vel_rel),
-            "base_ang_vel": ObservationTermCfg(func=envs_mdp.builtin_sensor,
-                                               params={"sensor_name": "robot/imu_ang_vel"}),
-            "projected_gravity": ObservationTermCfg(func=envs_mdp.projected_gravity),
-            "actions": ObservationTermCfg(func=envs_mdp.last_action),
-            "reference_joints": ObservationTermCfg(func=envs_mdp.generated_commands,
-                                                   params={"command_name": "motion"}),
-            "reference_body_pos": ObservationTermCfg(func=mdp.reference_body_pos_b),
-            "reference_body_ori": ObservationTermCfg(func=mdp.reference_body_ori_b),
-            "body_pos_error": ObservationTermCfg(func=mdp.body_pos_error_b),
-            "body_ori_error": ObservationTermCfg(func=mdp.body_ori_error),
-        }
 
-    cfg.observations = {
-        "actor": ObservationGroupCfg(terms=teacher_terms(True), concatenate_terms=True,
+def teacher_terms() -> dict[str, ObservationTermCfg]:
+    """The teacher's observation (the appendix), for the actor and the critic alike: it is
+    privileged, so corruption is off for both groups."""
+    return {
+        "joint_pos": ObservationTermCfg(func=envs_mdp.joint_pos_rel),
+        "joint_vel": ObservationTermCfg(func=envs_mdp.joint_vel_rel),
+        "base_ang_vel": ObservationTermCfg(func=envs_mdp.builtin_sensor,
+                                           params={"sensor_name": "robot/imu_ang_vel"}),
+        "projected_gravity": ObservationTermCfg(func=envs_mdp.projected_gravity),
+        "actions": ObservationTermCfg(func=envs_mdp.last_action),
+        "reference_joints": ObservationTermCfg(func=envs_mdp.generated_commands,
+                                               params={"command_name": "motion"}),
+        "reference_body_pos": ObservationTermCfg(func=mdp.reference_body_pos_b),
+        "reference_body_ori": ObservationTermCfg(func=mdp.reference_body_ori_b),
+        "body_pos_error": ObservationTermCfg(func=mdp.body_pos_error_b),
+        "body_ori_error": ObservationTermCfg(func=mdp.body_ori_error),
+    }
+
+
+def _observation_groups(student: StudentObservationConfig | None, play: bool
+                        ) -> dict[str, ObservationGroupCfg]:
+    """``actor`` and ``critic`` (the teacher's); for distillation ``actor`` (the teacher's
+    labels) and ``student`` (noisy but in play)."""
+    groups = {
+        "actor": ObservationGroupCfg(terms=teacher_terms(), concatenate_terms=True,
                                      enable_corruption=False),
-        "critic": ObservationGroupCfg(terms=teacher_terms(False), concatenate_terms=True,
+        "critic": ObservationGroupCfg(terms=teacher_terms(), concatenate_terms=True,
                                       enable_corruption=False),
     }
     if student is not None:
-        del cfg.observations["critic"]  # distillation has no value function
-        cfg.observations["student"] = ObservationGroupCfg(
+        del groups["critic"]  # distillation has no value function
+        groups["student"] = ObservationGroupCfg(
             terms=student_terms(student), concatenate_terms=True, enable_corruption=not play)
+    return groups
 
-    contacts = ContactSensorCfg(
-        name="undesired_contact",
-        primary=ContactMatch(mode="body", pattern=CONTACT_PENALISED, entity="robot"),
-        fields=("found", "force"), reduce="netforce", num_slots=1)
-    cfg.scene.sensors = (*cfg.scene.sensors, contacts)
 
+def _rewards(curriculum: Curriculum) -> dict[str, RewardTermCfg]:
+    """The paper's reward table: whole-body tracking, the adaptive end-effector terms at
+    the curriculum's starting weight, and the regularisers."""
     sig = WHOLE_BODY_SIGMA
-    cfg.rewards = {
+    motion = {"command_name": "motion"}
+    return {
         "body_pos": RewardTermCfg(func=tracking_mdp.motion_relative_body_position_error_exp,
-                                  weight=1.0, params={"command_name": "motion",
-                                                      "std": sig["position"]}),
+                                  weight=1.0, params={**motion, "std": sig["position"]}),
         "body_ori": RewardTermCfg(func=tracking_mdp.motion_relative_body_orientation_error_exp,
-                                  weight=1.0, params={"command_name": "motion",
-                                                      "std": sig["rotation"]}),
+                                  weight=1.0, params={**motion, "std": sig["rotation"]}),
         "body_lin_vel": RewardTermCfg(
             func=tracking_mdp.motion_global_body_linear_velocity_error_exp, weight=1.0,
-            params={"command_name": "motion", "std": sig["linear_velocity"]}),
+            params={**motion, "std": sig["linear_velocity"]}),
         "body_ang_vel": RewardTermCfg(
             func=tracking_mdp.motion_global_body_angular_velocity_error_exp, weight=1.0,
-            params={"command_name": "motion", "std": sig["angular_velocity"]}),
+            params={**motion, "std": sig["angular_velocity"]}),
         "ee_position": RewardTermCfg(func=mdp.adaptive_ee_position,
                                      weight=curriculum.ee_weight[0],
                                      params={"sigma_min": curriculum.ee_sigma_p_min[0]}),
@@ -159,10 +190,10 @@ def humi_tracking_env_cfg(motions: str = "", play: bool = False,
                                            params={"sensor_name": "undesired_contact",
                                                    "threshold": 1.0}),
     }
-    cfg.curriculum = {"humi": CurriculumTermCfg(func=mdp.humi_curriculum,
-                                                params={"curriculum": curriculum})}
 
-    robot = SceneEntityCfg("robot")
+
+def _events(dr_cfg: DomainRandomization, play: bool) -> dict[str, EventTermCfg]:
+    """The domain randomisation of the paper's table at start-up, and pushes (not in play)."""
     events = {
         "foot_friction": EventTermCfg(
             mode="startup", func=dr.geom_friction,
@@ -180,15 +211,15 @@ def humi_tracking_env_cfg(motions: str = "", play: bool = False,
         "ee_mass": EventTermCfg(  # the grippers: housing, camera, gear and fingers
             mode="startup", func=dr.pseudo_inertia,
             params={"asset_cfg": SceneEntityCfg("robot", body_names=umi_gripper_bodies()),
-                "alpha_range": _mass_scale_to_alpha(dr_cfg.end_effector_mass_scale)}),
+                    "alpha_range": _mass_scale_to_alpha(dr_cfg.end_effector_mass_scale)}),
     }
     if not play:
         events["push_robot"] = EventTermCfg(
             func=envs_mdp.push_by_setting_velocity, mode="interval",
             interval_range_s=dr_cfg.push_interval_s,
-            params={"velocity_range": dict(dr_cfg.push_velocity), "asset_cfg": robot})
-    cfg.events = events
-    return cfg
+            params={"velocity_range": dict(dr_cfg.push_velocity),
+                    "asset_cfg": SceneEntityCfg("robot")})
+    return events
 
 
 STUDENT_NOISE = {"joint_pos": 0.01, "base_lin_vel": 0.5, "base_ang_vel": 0.2,
@@ -230,6 +261,20 @@ def humi_tracking_rl_cfg():
     cfg = unitree_g1_tracking_ppo_runner_cfg()
     cfg.experiment_name = "humi_tracking"
     return cfg
+
+
+def make_env(motions: str | Path, num_envs: int, device: str, play: bool = False,
+             seed: int = 42, student: StudentObservationConfig | None = None):
+    """``Humi-Tracking-G1`` on ``motions`` (a directory of motion files, or one), built;
+    with ``student``, the distillation variant. Returns the environment and its config."""
+    from mjlab.envs import ManagerBasedRlEnv
+
+    if not Path(motions).exists():
+        raise HumiError(f"{motions}: no such motion directory or file")
+    cfg = humi_tracking_env_cfg(motions=str(motions), play=play, student=student)
+    cfg.scene.num_envs = num_envs
+    cfg.seed = seed
+    return ManagerBasedRlEnv(cfg=cfg, device=device), cfg
 
 
 def register() -> None:

@@ -261,8 +261,7 @@ class PreviewApp:
         source gives raw tracker poses, then the pelvis height scaled."""
         pos, quat = np.array(frame.pos, float), np.array(frame.quat, float)
         if self.calibration is not None and getattr(self.source, "raw_trackers", False):
-            for k, role in enumerate(KEYPOINT_NAMES):
-                pos[k], quat[k] = self.calibration.apply(role, pos[k], quat[k])
+            pos, quat = self.calibration.apply_frame(pos, quat)
         return scale_pelvis_height(pos, self.pelvis_height_scale), quat
 
     def toggle_recording(self) -> None:

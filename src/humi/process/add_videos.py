@@ -133,25 +133,13 @@ def _link_or_copy(source: Path, target: Path, copy: bool) -> None:
 def add_videos(session_path: str | Path, folders: list[str | Path],
                config: AddVideosConfig | None = None) -> AddVideosResult:
     """Add the recordings found in ``folders`` to a session (see the module docstring)."""
-    from humi.process.clock_prior import video_prior
-    from humi.process.gripper_identity import identify_gripper
-    from humi.process.gripper_layout import preset
-    from humi.process.telemetry import read_telemetry
-
     config = config or AddVideosConfig()
     if config.role is not None and config.role not in GRIPPER_ROLES:
         raise HumiError(f"--role {config.role!r}: use one of {list(GRIPPER_ROLES)}")
     session = Session.open(session_path)
     existing = session.recordings
     meta = session.meta
-    if config.gripper_layout is not None:
-        layout = preset(config.gripper_layout)
-        if "gripper_layout" in meta and GripperLayout.from_dict(
-                meta["gripper_layout"]) != layout and existing:
-            raise HumiError(f"{session.path}: its recordings were added under another gripper "
-                            "layout; make a new session to change it")
-        meta["gripper_layout"] = layout.to_dict()
-    layout = GripperLayout.from_dict(meta.get("gripper_layout", "umi"))
+    layout = _session_layout(session, config)
     meta["gripper_layout"] = layout.to_dict()
     span = session.tracker_span
     result = AddVideosResult()
@@ -160,49 +148,17 @@ def add_videos(session_path: str | Path, folders: list[str | Path],
         first = chapters[0]
         camera_dir = first.camera or first.path.parent.name
         name = f"{camera_dir}/{first.path.stem}"
-        files = ", ".join(f.path.name for f in chapters)
-        if name in known:
-            result.skipped.append({"file": files, "reason": f"{name} is already in the session"})
-            continue
-        prior = None
         try:
-            durations = []
-            for f in chapters:
-                tel = read_telemetry(f.path)
-                durations.append(tel.duration or 0.0)
-                if f is first:
-                    prior = video_prior(f.path, tel.gps_start_utc, config.camera_utc_offset)
+            if name in known:
+                raise HumiError(f"{name} is already in the session")
+            _check_clock(chapters, span, config)
+            role, source = _role(first, layout, config)
         except HumiError as exc:
-            result.skipped.append({"file": files, "reason": str(exc)})
+            result.skipped.append({"file": ", ".join(f.path.name for f in chapters),
+                                   "reason": str(exc)})
             continue
-        outside = (None if span is None or prior is None
-                   else prior.outside(sum(durations), span))
-        if outside:
-            result.skipped.append({"file": files, "reason": outside})
-            continue
-        role, source = config.role, "given (--role)"
-        if role is None:
-            try:
-                identity = identify_gripper(first.path, layout, seconds=config.identify_seconds)
-                reason = identity.reason
-            except HumiError as exc:
-                identity, reason = None, str(exc)
-            if identity is None or identity.role is None:
-                result.skipped.append({"file": files, "reason": (
-                    f"its gripper is unknown: {reason}; pass --role for this card")})
-                continue
-            role = identity.role
-            source = (f"finger tags of gripper {identity.gripper_id} in "
-                      f"{identity.frames_seen[identity.gripper_id]} of "
-                      f"{identity.frames_checked} frames ({layout.name} layout)")
-        relative = []
-        for f in chapters:
-            target = session.path / "videos" / camera_dir / f.path.name
-            if target.resolve() != f.path.resolve():
-                _link_or_copy(f.path, target, config.copy)
-            relative.append(f"{camera_dir}/{f.path.name}")
-        recording = VideoRecording(name, role, tuple(relative), first.camera, source)
-        result.added.append(recording)
+        relative = _place(chapters, session.path, camera_dir, config.copy)
+        result.added.append(VideoRecording(name, role, relative, first.camera, source))
         known.add(name)
     if existing and "recordings" not in meta:  # a legacy {file: role} map becomes recordings
         meta.pop("videos", None)
@@ -210,3 +166,68 @@ def add_videos(session_path: str | Path, folders: list[str | Path],
     meta["skipped_videos"] = meta.get("skipped_videos", []) + result.skipped
     write_session_meta(session.path, meta)
     return result
+
+
+def _session_layout(session: Session, config: AddVideosConfig) -> GripperLayout:
+    """The session's gripper layout: --gripper-layout's preset (refused when recordings were
+    added under another), else the one recorded, else UMI's."""
+    from humi.process.gripper_layout import preset
+
+    meta = session.meta
+    if config.gripper_layout is not None:
+        layout = preset(config.gripper_layout)
+        if "gripper_layout" in meta and GripperLayout.from_dict(
+                meta["gripper_layout"]) != layout and session.recordings:
+            raise HumiError(f"{session.path}: its recordings were added under another gripper "
+                            "layout; make a new session to change it")
+        return layout
+    return GripperLayout.from_dict(meta.get("gripper_layout", "umi"))
+
+
+def _check_clock(chapters: list, span: tuple[float, float] | None,
+                 config: AddVideosConfig) -> None:
+    """Read every chapter's telemetry; refuse a recording whose metadata clock puts it
+    wholly outside the session's tracker span."""
+    from humi.process.clock_prior import video_prior
+    from humi.process.telemetry import read_telemetry
+
+    prior, duration = None, 0.0
+    for f in chapters:
+        tel = read_telemetry(f.path)
+        duration += tel.duration or 0.0
+        if f is chapters[0]:
+            prior = video_prior(f.path, tel.gps_start_utc, config.camera_utc_offset)
+    outside = None if span is None or prior is None else prior.outside(duration, span)
+    if outside:
+        raise HumiError(outside)
+
+
+def _role(first, layout: GripperLayout, config: AddVideosConfig) -> tuple[str, str]:
+    """The recording's gripper role and how it was known: --role, else the finger tags of
+    the first chapter."""
+    from humi.process.gripper_identity import identify_gripper
+
+    if config.role is not None:
+        return config.role, "given (--role)"
+    try:
+        identity = identify_gripper(first.path, layout, seconds=config.identify_seconds)
+        reason = identity.reason
+    except HumiError as exc:
+        identity, reason = None, str(exc)
+    if identity is None or identity.role is None:
+        raise HumiError(f"its gripper is unknown: {reason}; pass --role for this card")
+    return identity.role, (f"finger tags of gripper {identity.gripper_id} in "
+                           f"{identity.frames_seen[identity.gripper_id]} of "
+                           f"{identity.frames_checked} frames ({layout.name} layout)")
+
+
+def _place(chapters: list, session_path: Path, camera_dir: str, copy: bool
+           ) -> tuple[str, ...]:
+    """Link (or copy) the chapters into ``videos/CAMERA/``; their session-relative paths."""
+    relative = []
+    for f in chapters:
+        target = session_path / "videos" / camera_dir / f.path.name
+        if target.resolve() != f.path.resolve():
+            _link_or_copy(f.path, target, copy)
+        relative.append(f"{camera_dir}/{f.path.name}")
+    return tuple(relative)

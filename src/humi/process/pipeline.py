@@ -138,83 +138,93 @@ def _nearest_frames(frame_times: np.ndarray, times: np.ndarray) -> np.ndarray:
 
 
 def _recording_step(task: _RecordingTask) -> RecordingResult:
-    """Telemetry, sync, raw widths and thumbnails of one recording (a worker process)."""
+    """Telemetry, sync, raw widths and thumbnails of one recording (a worker process). A
+    recording that fails keeps its reason (``error``) and is cached with it."""
+    from humi.process.plots import plot_sync
+
+    r = task.recording
+    out = RecordingResult(r.name, r.role, r.camera, list(r.chapters), r.role_source)
+    t_time, t_quat, t_valid = task.tracker
+    arrays: dict[str, np.ndarray] = {}
+    try:
+        if not len(t_time):
+            raise HumiError(f"no {r.role} tracker stream in the session")
+        parts, tel, chapter_starts, sync = _sync_recording(task, out)
+        frame_times = sync.video_to_tracker(tel.frame_times)
+        out.offset_s, out.drift_ppm = sync.offset_s, sync.drift_ppm
+        out.confidence, out.sync_note = sync.confidence, sync.note
+        out.span = (float(frame_times[0]), float(frame_times[-1]))
+        times = task.grid / task.fps
+        inside = (times >= frame_times[0]) & (times <= frame_times[-1])
+        nearest = _nearest_frames(frame_times, times[inside])
+        frames = np.unique(nearest)
+        raw_width, width_valid = _raw_widths(task, parts, frames)
+        out.valid_width_fraction = float(width_valid.mean())
+        plot_sync(str(task.cache) + "-sync.png", sync, tel.gyro.time, tel.gyro.data, t_time,
+                  t_quat, t_valid, title=f"{r.name} -> {r.role} tracker")
+        arrays = {"frame_times": frame_times, "raw_width": raw_width, "valid": width_valid,
+                  "grid": task.grid[inside], "grid_rows": np.searchsorted(frames, nearest),
+                  "chapter_starts": chapter_starts}
+    except HumiError as exc:
+        out.error = str(exc)
+    save_npz_atomic(task.cache.with_suffix(".npz"), info=np.array(json.dumps(asdict(out))),
+                    **arrays)
+    return out
+
+
+def _sync_recording(task: _RecordingTask, out: RecordingResult):
+    """The chapters' telemetry joined, the clock prior from the metadata (recorded in
+    ``out``; a video wholly outside the session is refused), and the gyro-to-tracker sync."""
     from humi.process.clock_prior import video_prior
+    from humi.process.sync import synchronize
+    from humi.process.telemetry import join_chapters, read_telemetry
+
+    t_time, t_quat, t_valid = task.tracker
+    parts = [read_telemetry(f) for f in task.files]
+    tel, chapter_starts = join_chapters(parts)
+    prior = video_prior(task.files[0], tel.gps_start_utc, task.camera_utc_offset)
+    out.prior = None if prior is None else prior.summary()
+    span = (float(np.nanmin(t_time)), float(np.nanmax(t_time)))
+    outside = None if prior is None else prior.outside(float(tel.duration or 0.0), span)
+    if outside:
+        raise HumiError(outside)
+    sync = synchronize(tel.gyro.time, tel.gyro.data, t_time, t_quat, t_valid, prior=prior)
+    return parts, tel, chapter_starts, sync
+
+
+def _raw_widths(task: _RecordingTask, parts: list, frames: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Raw finger separations and their validity for every frame of the recording, chapter
+    by chapter, with the thumbnails of ``frames`` (recording-wide indices) written to the
+    cache; raises for a chapter that decodes short or tags never seen."""
     from humi.process.gripper_width import (
         GripperWidthConfig,
         Thumbnails,
         allocate_thumbnails,
         measure_gripper_widths,
     )
-    from humi.process.plots import plot_sync
-    from humi.process.sync import synchronize
-    from humi.process.telemetry import join_chapters, read_telemetry
 
-    r = task.recording
-    out = RecordingResult(r.name, r.role, r.camera, list(r.chapters), r.role_source)
-    t_time, t_quat, t_valid = task.tracker
-
-    def done(**arrays: np.ndarray) -> RecordingResult:
-        save_npz_atomic(task.cache.with_suffix(".npz"), info=np.array(json.dumps(asdict(out))),
-                        **arrays)
-        return out
-
-    if not len(t_time):
-        out.error = f"no {r.role} tracker stream in the session"
-        return done()
-    try:
-        parts = [read_telemetry(f) for f in task.files]
-        tel, chapter_starts = join_chapters(parts)
-        prior = video_prior(task.files[0], tel.gps_start_utc, task.camera_utc_offset)
-        out.prior = None if prior is None else prior.summary()
-        span = (float(np.nanmin(t_time)), float(np.nanmax(t_time)))
-        outside = None if prior is None else prior.outside(float(tel.duration or 0.0), span)
-        if outside:
-            raise HumiError(outside)
-        sync = synchronize(tel.gyro.time, tel.gyro.data, t_time, t_quat, t_valid, prior=prior)
-    except HumiError as exc:
-        out.error = str(exc)
-        return done()
-    frame_times = sync.video_to_tracker(tel.frame_times)
-    out.offset_s, out.drift_ppm = sync.offset_s, sync.drift_ppm
-    out.confidence, out.sync_note = sync.confidence, sync.note
-    out.span = (float(frame_times[0]), float(frame_times[-1]))
-    times = task.grid / task.fps
-    inside = (times >= frame_times[0]) & (times <= frame_times[-1])
-    grid = task.grid[inside]
-    nearest = _nearest_frames(frame_times, times[inside])
-    frames = np.unique(nearest)
     allocate_thumbnails(task.cache.with_suffix(".npy"), len(frames), task.view.size)
     counts = np.array([len(p.frame_times) for p in parts])
     first_frame = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    config = GripperWidthConfig.for_role(task.layout, r.role, workers=task.workers)
+    config = GripperWidthConfig.for_role(task.layout, task.recording.role, workers=task.workers)
     raw, valid = [], []
     for c, path in enumerate(task.files):
         mine = (frames >= first_frame[c]) & (frames < first_frame[c] + counts[c])
         thumbs = Thumbnails(frames[mine] - first_frame[c], task.cache.with_suffix(".npy"),
                             task.view, rows=np.flatnonzero(mine), preallocated=True)
-        try:
-            widths = measure_gripper_widths(path, config=config, thumbnails=thumbs)
-        except HumiError as exc:
-            out.error = str(exc)
-            return done()
+        widths = measure_gripper_widths(path, config=config, thumbnails=thumbs)
         if len(widths.time) != counts[c]:
-            out.error = (f"{path.name}: {len(widths.time)} frames decoded, the container "
-                         f"lists {counts[c]} (truncated or corrupt)")
-            return done()
+            raise HumiError(f"{path.name}: {len(widths.time)} frames decoded, the container "
+                            f"lists {counts[c]} (truncated or corrupt)")
         raw.append(widths.width)
         valid.append(widths.valid)
     raw_width, width_valid = np.concatenate(raw), np.concatenate(valid)
     if not width_valid.any():
         left, right = config.tag_ids
-        out.error = (f"gripper {config.gripper_id}'s finger tags (ids {left}, {right}) never "
-                     "seen at the depth gate")
-        return done()
-    out.valid_width_fraction = float(width_valid.mean())
-    plot_sync(str(task.cache) + "-sync.png", sync, tel.gyro.time, tel.gyro.data, t_time,
-              t_quat, t_valid, title=f"{r.name} -> {r.role} tracker")
-    return done(frame_times=frame_times, raw_width=raw_width, valid=width_valid, grid=grid,
-                grid_rows=np.searchsorted(frames, nearest), chapter_starts=chapter_starts)
+        raise HumiError(f"gripper {config.gripper_id}'s finger tags (ids {left}, {right}) "
+                        "never seen at the depth gate")
+    return raw_width, width_valid
 
 
 def _load_recording(cache: Path) -> RecordingResult | None:
