@@ -63,3 +63,12 @@ def test_natural_posture_stands_on_the_floor_clear_of_itself(robot):
     fromto = np.zeros(6)
     clearance = min(mujoco.mj_geomDistance(robot.model, data, a, b, 1.0, fromto) for a, b in pairs)
     assert clearance > IKConfig().collision.margin + 0.01
+
+
+def test_the_interface_names_are_the_interfaces():
+    from typing import get_args
+
+    from humi.robot.keypoints import INTERFACES, InterfaceName
+
+    assert set(get_args(InterfaceName)) == set(INTERFACES)
+    assert all(set(v) <= set(KEYPOINT_NAMES) for v in INTERFACES.values())

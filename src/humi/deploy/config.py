@@ -14,6 +14,7 @@ from typing import Literal
 
 from humi.cliutil import finite_float, port_number, positive_float
 from humi.errors import HumiError
+from humi.robot.keypoints import InterfaceName
 
 __all__ = ["DEFAULT_PORT", "BackendName", "HierarchyEvalConfig", "HighLevelNodeConfig",
            "LowLevelNodeConfig", "RobotCalibrationConfig", "SafetyConfig", "mount_text",
@@ -29,7 +30,6 @@ Unitree's SDK."""
 Reference = Literal["target", "executed"]
 """What each chunk is referenced to: the previous chunk's schedule, or the robot's pose."""
 
-Interface = Literal["ee", "ee_pelvis", "ee_pelvis_feet"]
 
 
 def robot_endpoint(text: str) -> str:
@@ -136,7 +136,7 @@ class HighLevelNodeConfig:
     cameras: str = "0,1"
     """UVC device indices of the left and right gripper cameras, or `sim`: the simulated
     robot's wrist cameras (rendered here from its state; needs OpenGL)."""
-    interface: Interface = "ee_pelvis"
+    interface: InterfaceName = "ee_pelvis"
     """oracle: the keypoints its chunks carry."""
     reference: Reference = "target"
     """What each chunk is referenced to."""

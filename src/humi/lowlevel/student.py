@@ -39,7 +39,7 @@ import numpy as np
 
 from humi.errors import HumiError
 from humi.geometry import quat_conjugate, quat_multiply, quat_rotate, quat_to_matrix, so3_log
-from humi.robot import INTERFACES, SIGHTED_KEYPOINTS
+from humi.robot.keypoints import INTERFACES, SIGHTED_KEYPOINTS, InterfaceName
 
 SIGHTED_DIM = 15
 BLIND_DIM = 6
@@ -51,7 +51,7 @@ STATE_TERMS: tuple[str, ...] = ("joint_pos", "base_lin_vel", "base_ang_vel",
 
 @dataclass(frozen=True)
 class StudentObservationConfig:
-    interface: Literal["ee", "ee_pelvis", "ee_pelvis_feet"] = "ee_pelvis"
+    interface: InterfaceName = "ee_pelvis"
     """Which keypoints the command carries: the grippers (ee), with the pelvis (ee_pelvis,
     the paper's), or with the pelvis and feet (ee_pelvis_feet)."""
     history: int = 25

@@ -86,6 +86,76 @@ def _draw_tag(image: np.ndarray, rays: np.ndarray, intrinsics: FisheyeIntrinsics
     region[inside] = patch[inside]
 
 
+@dataclass
+class _TagPainter:
+    """Draws the finger tags' frames: a textured background that drifts, the two tags at
+    the gripper's width through the fisheye, an optional distractor tag or occluder, blur
+    and sensor noise. Its random draws, in order, make the video (the sample's recipe)."""
+
+    intrinsics: FisheyeIntrinsics
+    aruco: ArucoConfig
+    scene: TagScene
+    rays: np.ndarray
+    textures: dict[int, np.ndarray]
+    ids: tuple[int, int]
+    background: np.ndarray
+    noise_bank: np.ndarray
+    """Sensor noise: a few fields drawn once, each frame a random window of one (drawing 5.5M
+    normals per 2.7K frame cost more than the rest of the frame)."""
+    drift: np.ndarray
+
+    @classmethod
+    def build(cls, rng: np.random.Generator, intrinsics: FisheyeIntrinsics,
+              aruco: ArucoConfig, scene: TagScene, resolution: tuple[int, int],
+              texture_noise: float) -> _TagPainter:
+        import cv2
+
+        ids = (6 * scene.gripper_id, 6 * scene.gripper_id + 1)
+        textures = {i: _marker_texture(aruco, i, scene.margin) for i in ids}
+        w, h = resolution
+        coarse = rng.uniform(40, 215, size=(h // 24 + 2, w // 24 + 2)).astype(np.float32)
+        background = cv2.resize(coarse, (w + 96, h + 96), interpolation=cv2.INTER_CUBIC)
+        background += rng.normal(0, texture_noise, background.shape).astype(np.float32)
+        noise_bank = rng.normal(0, 3.0, (3, h + 32, w + 32)).astype(np.float32)
+        return cls(intrinsics, aruco, scene, _ray_map(intrinsics), textures, ids, background,
+                   noise_bank, np.zeros(2))
+
+    def frame(self, rng: np.random.Generator, width: float, occluded: bool,
+              distractor: bool) -> np.ndarray:
+        """The next grey frame with the tags ``width`` apart."""
+        import cv2
+
+        scene, intrinsics = self.scene, self.intrinsics
+        h, w = self.noise_bank.shape[1] - 32, self.noise_bank.shape[2] - 32
+        self.drift = np.clip(self.drift + rng.normal(0, 3, 2), -45, 45)
+        ox, oy = (48 + self.drift).astype(int)
+        image = self.background[oy:oy + h, ox:ox + w].copy()
+        image = np.clip(image * rng.uniform(0.75, 1.2) + rng.uniform(-15, 15), 0, 255)
+        image = image.astype(np.uint8)
+        left_id, right_id = self.ids
+        for marker_id, sign in ((left_id, -1.0), (right_id, 1.0)):
+            tilt = np.radians(scene.tilt_deg) * np.array([0.6, sign, 0.0])
+            tilt += np.radians(rng.normal(0, 1.0, 3))
+            rotation = quat_to_matrix(quat_from_euler(tilt, "xyz"))
+            center = np.array([sign * width / 2, scene.height,
+                               scene.depth + rng.normal(0, scene.depth_jitter)])
+            _draw_tag(image, self.rays, intrinsics, self.textures[marker_id], center,
+                      rotation, self.aruco.size(marker_id), scene.margin)
+        if distractor:
+            rotation = quat_to_matrix(quat_from_euler(np.radians([5.0, -5.0, 10.0]), "xyz"))
+            _draw_tag(image, self.rays, intrinsics, self.textures[left_id],
+                      np.array([0.05, -0.02, 0.15]), rotation, self.aruco.size(left_id),
+                      scene.margin)
+        if occluded:
+            cy = int(intrinsics.project(np.array([[0.0, scene.height, scene.depth]]))[0, 1])
+            cv2.ellipse(image, (w // 2, cy), (int(0.45 * w), int(0.2 * h)), 0, 0, 360,
+                        int(rng.uniform(20, 60)), -1)
+        image = cv2.GaussianBlur(image, (0, 0), rng.uniform(0.4, 1.1))
+        k, nx, ny = rng.integers(3), rng.integers(32), rng.integers(32)
+        noisy = image.astype(np.float32) + self.noise_bank[k, ny:ny + h, nx:nx + w]
+        return np.clip(noisy, 0, 255).astype(np.uint8)
+
+
 def render_gripper_video(
     path: str | Path,
     widths: np.ndarray,
@@ -108,7 +178,6 @@ def render_gripper_video(
     is slow to search for tags; real rooms seen by a GoPro are smoother (about 3).
     """
     import av
-    import cv2
 
     scene = scene or TagScene()
     aruco = aruco or ArucoConfig.from_umi_yaml(umi_file("aruco_config.yaml"))
@@ -121,19 +190,10 @@ def render_gripper_video(
     occluded = np.zeros(n, bool) if occluded is None else np.asarray(occluded, bool)
     distractor = np.zeros(n, bool) if distractor is None else np.asarray(distractor, bool)
     rng = np.random.default_rng(seed)
-    rays = _ray_map(intrinsics)
-    left_id, right_id = 6 * scene.gripper_id, 6 * scene.gripper_id + 1
-    textures = {i: _marker_texture(aruco, i, scene.margin) for i in (left_id, right_id)}
-    w, h = resolution
-    coarse = rng.uniform(40, 215, size=(h // 24 + 2, w // 24 + 2)).astype(np.float32)
-    background = cv2.resize(coarse, (w + 96, h + 96), interpolation=cv2.INTER_CUBIC)
-    background += rng.normal(0, texture_noise, background.shape).astype(np.float32)
+    painter = _TagPainter.build(rng, intrinsics, aruco, scene, resolution, texture_noise)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    drift = np.zeros(2)
-    # Sensor noise: a few fields drawn once, each frame a random window of one (drawing 5.5M
-    # normals per 2.7K frame cost more than the rest of the frame).
-    noise_bank = rng.normal(0, 3.0, (3, h + 32, w + 32)).astype(np.float32)
+    w, h = resolution
     with av.open(str(path), "w") as container:
         stream = container.add_stream("libx264", rate=round(fps))
         stream.width, stream.height, stream.pix_fmt = w, h, "yuv420p"
@@ -142,32 +202,7 @@ def render_gripper_video(
         # a reader can start decoding anywhere (x264's default is one every 250 frames).
         stream.codec_context.gop_size = max(1, round(fps / 2))
         for f in range(n):
-            drift = np.clip(drift + rng.normal(0, 3, 2), -45, 45)
-            ox, oy = (48 + drift).astype(int)
-            image = background[oy:oy + h, ox:ox + w].copy()
-            image = np.clip(image * rng.uniform(0.75, 1.2) + rng.uniform(-15, 15), 0, 255)
-            image = image.astype(np.uint8)
-            for marker_id, sign in ((left_id, -1.0), (right_id, 1.0)):
-                tilt = np.radians(scene.tilt_deg) * np.array([0.6, sign, 0.0])
-                tilt += np.radians(rng.normal(0, 1.0, 3))
-                rotation = quat_to_matrix(quat_from_euler(tilt, "xyz"))
-                center = np.array([sign * widths[f] / 2, scene.height,
-                                   scene.depth + rng.normal(0, scene.depth_jitter)])
-                _draw_tag(image, rays, intrinsics, textures[marker_id], center, rotation,
-                          aruco.size(marker_id), scene.margin)
-            if distractor[f]:
-                rotation = quat_to_matrix(quat_from_euler(np.radians([5.0, -5.0, 10.0]), "xyz"))
-                _draw_tag(image, rays, intrinsics, textures[left_id],
-                          np.array([0.05, -0.02, 0.15]), rotation, aruco.size(left_id),
-                          scene.margin)
-            if occluded[f]:
-                cy = int(intrinsics.project(np.array([[0.0, scene.height, scene.depth]]))[0, 1])
-                cv2.ellipse(image, (w // 2, cy), (int(0.45 * w), int(0.2 * h)), 0, 0, 360,
-                            int(rng.uniform(20, 60)), -1)
-            image = cv2.GaussianBlur(image, (0, 0), rng.uniform(0.4, 1.1))
-            k, nx, ny = rng.integers(3), rng.integers(32), rng.integers(32)
-            noisy = image.astype(np.float32) + noise_bank[k, ny:ny + h, nx:nx + w]
-            gray = np.clip(noisy, 0, 255).astype(np.uint8)
+            gray = painter.frame(rng, widths[f], bool(occluded[f]), bool(distractor[f]))
             frame = av.VideoFrame.from_ndarray(gray, format="gray").reformat(format="yuv420p")
             for packet in stream.encode(frame):
                 container.mux(packet)

@@ -20,28 +20,14 @@ import mujoco
 import numpy as np
 
 from humi.errors import HumiError
-
-KEYPOINT_NAMES: tuple[str, ...] = (
-    "pelvis",
-    "left_gripper",
-    "right_gripper",
-    "left_foot",
-    "right_foot",
+from humi.robot.keypoints import (  # noqa: F401 (the robot's names, re-exported)
+    BLIND_KEYPOINTS,
+    INTERFACES,
+    KEYPOINT_NAMES,
+    SIGHTED_KEYPOINTS,
 )
-"""The five keypoints in their canonical order (DESIGN §2)."""
-
-SIGHTED_KEYPOINTS: tuple[str, ...] = ("left_gripper", "right_gripper")
-BLIND_KEYPOINTS: tuple[str, ...] = ("pelvis", "left_foot", "right_foot")
 
 GRIPPER_JOINT_NAMES: tuple[str, ...] = ("left_wrist_yaw_joint", "right_wrist_yaw_joint")
-
-INTERFACES: dict[str, tuple[str, ...]] = {
-    "ee": ("left_gripper", "right_gripper"),
-    "ee_pelvis": ("pelvis", "left_gripper", "right_gripper"),
-    "ee_pelvis_feet": KEYPOINT_NAMES,
-}
-"""The keypoint sets the hierarchy can command (the paper's interfaces); ``ee_pelvis``, the
-grippers and the base, is the paper's default."""
 
 # Default gripper TCP: 0.15 m along +x of *_wrist_yaw_link. +x is the forearm axis in the G1
 # model (the stock palm site sits at 0.08 m on it). The UMI-style gripper bolts onto the
