@@ -67,6 +67,21 @@ def test_windows_are_clamped_to_their_episode(dataset_path):
                                episodes[1]["joint_pos"].astype(np.float32)[[0, 0, 0]])
 
 
+def test_images_read_whole_or_per_window_give_the_same_windows(dataset_path):
+    """A dataset within the budget is read into memory at its first window; one beyond it
+    is read per window; the windows are the same."""
+    path, episodes = dataset_path
+    whole, per_window = HighLevelDataset(path), HighLevelDataset(path, whole_read_bytes=0)
+    for i in (0, 17, 29, 30, 41):
+        a, b = whole[i], per_window[i]
+        assert a.keys() == b.keys()
+        for key in a:
+            np.testing.assert_array_equal(a[key], b[key])
+    assert isinstance(whole._arrays["camera0_rgb"], np.ndarray)
+    assert not isinstance(per_window._arrays["camera0_rgb"], np.ndarray)
+    np.testing.assert_array_equal(whole[41]["camera1_rgb"][0], episodes[1]["images"]["camera1"][11])
+
+
 def test_bad_episodes_and_paths(tmp_path, robot):
     writer = HighLevelDatasetWriter(tmp_path / "x.zarr", robot.joint_names)
     bad = episode(5, 0)

@@ -34,6 +34,11 @@ from humi.robot import KEYPOINT_NAMES, SIGHTED_KEYPOINTS
 
 SCHEMA = "humi.highlevel/1"
 LOWDIM_BYTES = 4096
+WHOLE_READ_BYTES = 512 << 20
+"""A dataset whose other arrays (the images) total at most this many bytes is read into
+memory whole, at its first window (one read instead of one per window: the small datasets
+of a first training, and the tests); a larger one is read per window. Each DataLoader worker
+holds its own copy."""
 """Arrays with at most this many bytes per step are held in memory by the reader."""
 CAMERAS = ("camera0", "camera1")
 GRIPPERS = SIGHTED_KEYPOINTS
@@ -137,7 +142,8 @@ class HighLevelDataset:
     """Training windows over a high-level zarr dataset, read lazily, by episode."""
 
     def __init__(self, path: str | Path, windows: dict[str, Window] | None = None,
-                 episodes: list[int] | None = None) -> None:
+                 episodes: list[int] | None = None,
+                 whole_read_bytes: int = WHOLE_READ_BYTES) -> None:
         import zarr
 
         self.path = Path(path)
@@ -162,12 +168,18 @@ class HighLevelDataset:
                               dtype=np.int64).reshape(-1, 2)
         self.fps = float(self.group.attrs["fps"])
         # Low-dimensional arrays (keypoints, widths, joints: bytes per step) are read into
-        # memory once; images stay on disk and are read per window.
+        # memory once; images stay on disk and are read per window, or whole at the first
+        # window when they fit in whole_read_bytes.
         self._arrays = {}
+        large = []
         for k in self.windows:
             array = self.group[f"data/{k}"]
             per_step = int(np.prod(array.shape[1:])) * array.dtype.itemsize
             self._arrays[k] = array[:] if per_step <= LOWDIM_BYTES else array
+            if per_step > LOWDIM_BYTES:
+                large.append(k)
+        total = sum(self._arrays[k].nbytes for k in large)
+        self._read_whole = large if total <= whole_read_bytes else []
 
     @property
     def num_episodes(self) -> int:
@@ -177,6 +189,9 @@ class HighLevelDataset:
         return len(self.index)
 
     def __getitem__(self, i: int) -> dict[str, np.ndarray]:
+        while self._read_whole:
+            key = self._read_whole.pop()
+            self._arrays[key] = self._arrays[key][:]
         episode, step = self.index[i]
         lo, hi = self.episode_starts[episode], self.episode_ends[episode] - 1
         out = {}
