@@ -100,7 +100,8 @@ def test_binding_beyond_loopback_needs_keys_or_insecure(keys):
     with pytest.raises(HumiError, match="--keys DIR"):
         RobotLink(port, "0.0.0.0")
     RobotLink(port, "0.0.0.0", insecure=True).close()  # the user's explicit choice
-    RobotLink(port, "0.0.0.0", RobotKeys.load(good)).close()
+    # Another pair: ZeroMQ closes a socket's listener in its I/O thread, after close returns.
+    RobotLink(free_port_pair(), "0.0.0.0", RobotKeys.load(good)).close()
     with pytest.raises(HumiError, match=r"1\.\.65534"):
         RobotLink(-1)
 

@@ -229,15 +229,9 @@ def test_an_uncalibrated_session_needs_a_flag_and_is_marked(sample, tmp_path):
     assert "uncalibrated" in page and "widths are raw tag separations" in page
 
 
-def test_demo_without_serving(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "humi.cli", "demo", "--no-serve", "--out",
-                           str(tmp_path / "demo")], capture_output=True, text=True, timeout=600)
-    assert proc.returncode == 0, proc.stderr
-    assert "episodes kept 3, rejected 0" in proc.stdout
-    assert (tmp_path / "demo" / "report" / "index.html").exists()
-
-
-def test_demo_serves_the_preview(tmp_path):
+def test_demo_serves_the_preview_then_reruns_from_its_cache(tmp_path):
+    """``humi demo`` processes the sample and serves the preview; run again with --no-serve
+    on the same output it takes every step from the cache and stops after the report."""
     import socket
     import urllib.request
 
@@ -247,18 +241,27 @@ def test_demo_serves_the_preview(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "humi.cli", "demo", "--out",
                              str(tmp_path / "demo"), "--port", str(port)],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines = []
     try:
         url = None
         for line in proc.stdout:
+            lines.append(line)
             if line.startswith("humi demo: the preview"):
                 url = line.split(" at ")[1].split()[0]
                 break
-        assert url == f"http://127.0.0.1:{port}"
+        assert url == f"http://127.0.0.1:{port}", "".join(lines)
         with urllib.request.urlopen(url, timeout=30) as response:
             assert response.status == 200
     finally:
         proc.terminate()
         proc.wait(timeout=30)
+    assert any("episodes kept 3, rejected 0" in line for line in lines), "".join(lines)
+    again = subprocess.run([sys.executable, "-m", "humi.cli", "demo", "--no-serve", "--out",
+                            str(tmp_path / "demo")], capture_output=True, text=True,
+                           timeout=600)
+    assert again.returncode == 0, again.stderr
+    assert "episodes kept 3, rejected 0" in again.stdout
+    assert (tmp_path / "demo" / "report" / "index.html").exists()
 
 
 @pytest.fixture(scope="module")

@@ -87,12 +87,15 @@ def add_config_arguments(parser: argparse.ArgumentParser, cls: type, *,
         parser.add_argument(*names, dest=dest, help=text.replace("%", "%%") or None, **kind)
 
 
-def config_from_args(cls: type, args: argparse.Namespace, prefix: str = "", **values):
+def config_from_args(cls: type, args: argparse.Namespace, prefix: str = "",
+                     only: tuple[str, ...] | None = None, **values):
     """``cls`` from the options :func:`add_config_arguments` added (list values become
-    tuples); ``values`` fill or override fields."""
+    tuples; ``only`` as given to it); ``values`` fill or override fields."""
     kwargs = {}
     for f in dataclasses.fields(cls):
         dest = prefix + f.name
+        if only is not None and f.name not in only:
+            continue
         if f.init and f.name not in values and hasattr(args, dest):
             value = getattr(args, dest)
             if value is None and f.metadata.get("append"):

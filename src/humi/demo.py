@@ -8,8 +8,9 @@ import argparse
 from pathlib import Path
 
 from humi.bundled import SAMPLE_SESSION
-from humi.cliutil import tcp_port
+from humi.config_arguments import add_config_arguments
 from humi.errors import HumiError
+from humi.preview.config import ServeConfig
 from humi.process.commands import add_process_options, run_process
 
 
@@ -26,8 +27,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                    help="session to process (default: the bundled sample)")
     d.add_argument("--out", type=Path, default=Path("demo_out/dataset"), metavar="DATASET_DIR")
     d.add_argument("--no-serve", action="store_true", help="do not serve the preview")
-    d.add_argument("--port", type=tcp_port, default=8080)
-    d.add_argument("--host", default="127.0.0.1")
+    add_config_arguments(d, ServeConfig, metavars={"port": "PORT", "host": "ADDRESS"})
     add_process_options(d)
     d.set_defaults(func=_run_demo)
 

@@ -6,9 +6,10 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from humi.cliutil import output_dir, positive_float, tcp_port
+from humi.cliutil import output_dir, positive_float
 from humi.config_arguments import add_config_arguments, config_from_args
 from humi.errors import HumiError
+from humi.preview.config import ServeConfig
 
 
 def _add_capture(sub: argparse._SubParsersAction) -> None:
@@ -83,9 +84,7 @@ def _add_preview(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--session", type=Path, default=None, metavar="OUT",
                    help="session directory to record into (default: sessions/<time> on the "
                    "first Record)")
-    p.add_argument("--port", type=tcp_port, default=8080)
-    p.add_argument("--host", default="127.0.0.1",
-                   help="address to serve on (0.0.0.0 to reach it from another device)")
+    add_config_arguments(p, ServeConfig, metavars={"port": "PORT", "host": "ADDRESS"})
     p.add_argument("--speed", type=positive_float, default=1.0,
                    help="replay/BVH playback speed (default real time)")
     _add_prompt_arguments(p)
@@ -104,6 +103,11 @@ def _run_preview(args: argparse.Namespace) -> int:
     print(f"humi preview: open {app.url}", flush=True)
     app.serve_until_interrupted()
     return 0
+
+
+CALIBRATION_OPTIONS = ("foot_tracker_height", "floor_height")
+"""CalibrationConfig's fields ``humi calibrate`` offers (--standing is given in session
+seconds and converted)."""
 
 
 def _add_calibrate(sub: argparse._SubParsersAction) -> None:
@@ -126,7 +130,7 @@ def _add_calibrate(sub: argparse._SubParsersAction) -> None:
     from humi.capture.calibration import CalibrationConfig
     from humi.deploy.commands import add_robot_calibration_arguments
 
-    add_config_arguments(p, CalibrationConfig, only=("foot_tracker_height", "floor_height"),
+    add_config_arguments(p, CalibrationConfig, only=CALIBRATION_OPTIONS,
                          metavars={"foot_tracker_height": "M", "floor_height": "Z"})
     p.add_argument("--json", action="store_true", help="print the calibration as JSON")
 
@@ -157,6 +161,7 @@ def _run_calibrate(args: argparse.Namespace) -> int:
     if standing is not None:
         standing = (first + standing[0], first + standing[1])
     calibration = calibrate(session, config_from_args(CalibrationConfig, args,
+                                                      only=CALIBRATION_OPTIONS,
                                                       standing=standing))
     meta = dict(session.meta)
     meta["calibration"] = calibration.to_dict()

@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import argparse
 import json
-from pathlib import Path
 
-from humi.cliutil import positive_int
 from humi.config_arguments import add_config_arguments, config_from_args
-from humi.highlevel.config import POLICY_SHAPE_FIELDS, PolicyConfig, TrainConfig
+from humi.highlevel.config import (
+    POLICY_SHAPE_FIELDS,
+    HighLevelEvalConfig,
+    PolicyConfig,
+    TrainConfig,
+)
 from humi.robot import INTERFACES
 
 
@@ -44,13 +47,8 @@ def add_eval(sub: argparse._SubParsersAction) -> None:
         "reference and reports per keypoint the position (mm) and rotation (deg) error over "
         "the chunk, the gripper-width error, and the time per chunk.",
     )
-    p.add_argument("--checkpoint", type=Path, required=True)
-    p.add_argument("--dataset", type=Path, required=True)
-    p.add_argument("--windows", type=positive_int, default=256)
-    p.add_argument("--all-episodes", action="store_true", help="not only the held-out ones")
-    p.add_argument("--device", default="auto")
-    p.add_argument("--bf16", action="store_true", help="bfloat16 inference")
-    p.add_argument("--json", action="store_true")
+    add_config_arguments(p, HighLevelEvalConfig, metavars={"dataset": "DATASET_DIR",
+                                                           "windows": "N"})
     p.set_defaults(func=_run_eval)
 
 
@@ -73,14 +71,15 @@ def _run_train(args: argparse.Namespace) -> int:
 def _run_eval(args: argparse.Namespace) -> int:
     from humi.highlevel.inference import Policy, evaluate
 
-    policy = Policy.load(args.checkpoint, device=args.device, bf16=args.bf16)
+    config = config_from_args(HighLevelEvalConfig, args)
+    policy = Policy.load(config.checkpoint, device=config.device, bf16=config.bf16)
     episodes = None
-    if args.all_episodes:
+    if config.all_episodes:
         from humi.datasets import HighLevelDataset
 
-        episodes = list(range(HighLevelDataset(args.dataset).num_episodes))
-    result = evaluate(policy, args.dataset, episodes, max_windows=args.windows)
-    if args.json:
+        episodes = list(range(HighLevelDataset(config.dataset).num_episodes))
+    result = evaluate(policy, config.dataset, episodes, max_windows=config.windows)
+    if config.json:
         print(json.dumps(result, indent=2))
         return 0
     print(f"{result['windows']} windows of episodes {result['episodes']}:")

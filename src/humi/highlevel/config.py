@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from humi.cliutil import (
     nonnegative_float,
@@ -101,3 +102,21 @@ class TrainConfig:
     """Stop after this many optimiser steps (smoke tests); None: all epochs."""
     policy: PolicyConfig = field(default_factory=PolicyConfig)
     actions: ActionConfig = field(default_factory=ActionConfig)
+
+
+@dataclass
+class HighLevelEvalConfig:
+    checkpoint: Path
+    """A `humi train highlevel` checkpoint."""
+    dataset: Path
+    """The dataset to draw windows from (humi process's DATASET_DIR or its highlevel.zarr)."""
+    windows: int = field(default=256, metadata={"parse": positive_int})
+    """Windows to predict (drawn at random, seeded, from the chosen episodes)."""
+    all_episodes: bool = False
+    """Every episode, not only the checkpoint's held-out ones."""
+    device: str = "auto"
+    """auto, cpu, cuda or cuda:N."""
+    bf16: bool = False
+    """bfloat16 inference."""
+    json: bool = False
+    """Print the result as JSON."""

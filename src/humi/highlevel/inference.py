@@ -19,6 +19,7 @@ import torch
 from humi.devices import pick_device
 from humi.errors import HumiError
 from humi.highlevel.actions import ActionConfig, Chunk, chunk_times, decode_chunk
+from humi.highlevel.config import HighLevelEvalConfig
 from humi.highlevel.data import LOWER_BODY, Normalizer
 from humi.highlevel.flow_policy import FlowMatchingPolicy, PolicyConfig
 from humi.highlevel.train import configs_from_state, load_checkpoint, prepare_images
@@ -130,7 +131,8 @@ class Policy:
 
 
 def evaluate(policy: Policy, dataset: str | Path, episodes: list[int] | None = None,
-             max_windows: int = 256, batch_size: int = 32, seed: int = 0) -> dict:
+             max_windows: int = HighLevelEvalConfig.windows, batch_size: int = 32,
+             seed: int = 0) -> dict:
     """Action error on dataset windows (by default the checkpoint's held-out episodes, or all
     episodes when it has none): each chunk decoded against its demonstration reference and
     compared with the demonstration's next steps; plus the latency of one chunk."""

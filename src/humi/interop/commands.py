@@ -1,4 +1,5 @@
-"""``humi import humi-recordings`` and ``humi import humi-ik``."""
+"""``humi import humi-recordings``, ``humi import humi-ik``, ``humi serve-trackers``, ``humi
+export lerobot`` and ``humi export openhlm``."""
 
 from __future__ import annotations
 
@@ -8,14 +9,10 @@ import sys
 from dataclasses import asdict
 from pathlib import Path
 
-from humi.cliutil import (
-    nonnegative_float,
-    output_dir,
-    positive_float,
-    tcp_port,
-    unit_fraction,
-)
+from humi.cliutil import output_dir
+from humi.config_arguments import add_config_arguments, config_from_args
 from humi.errors import HumiError
+from humi.interop.config import LeRobotExportConfig, OpenHLMExportConfig, TrackerServerConfig
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
@@ -69,25 +66,15 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "--out. Keypoint sources (bvh:, replay: of a calibrated session) are served as "
         "they are; raw trackers (openvr) need --calibration, a session humi calibrate has "
         "calibrated with these trackers.")
-    p.add_argument("--source", required=True, metavar="SRC",
-                   help="openvr[:MAP.json], bvh:FILE or replay:SESSION")
-    p.add_argument("--port", type=tcp_port, default=4242)
-    p.add_argument("--bind", default="127.0.0.1", metavar="ADDRESS",
-                   help="interface to listen on (default 127.0.0.1; 0.0.0.0 for every one: "
-                   "the RPC has no authentication)")
-    p.add_argument("--out", type=Path, default=Path("recordings_htc"), metavar="DIR",
-                   help="where start/stop_recording write episode files (default "
-                   "recordings_htc)")
-    p.add_argument("--calibration", type=Path, default=None, metavar="SESSION",
-                   help="raw-tracker sources: the calibrated session whose offsets apply")
-    p.add_argument("--duration", type=positive_float, default=None, metavar="SECONDS",
-                   help="stop after this long (default: until Ctrl-C)")
+    add_config_arguments(p, TrackerServerConfig,
+                         metavars={"source": "SRC", "port": "PORT", "bind": "ADDRESS",
+                                   "out": "DIR", "calibration": "SESSION",
+                                   "duration": "SECONDS"})
     p.set_defaults(func=_run_serve)
 
 
 def add_export(export_sub: argparse._SubParsersAction) -> None:
     """``humi export openhlm`` and ``humi export lerobot`` (under ``humi export``)."""
-    from humi.robot import INTERFACES
 
     p = export_sub.add_parser(
         "lerobot",
@@ -104,12 +91,7 @@ def add_export(export_sub: argparse._SubParsersAction) -> None:
     p.add_argument("dataset", type=Path, metavar="DATASET_DIR")
     p.add_argument("--out", type=Path, required=True, metavar="DIR",
                    help="a new (or empty) folder for the LeRobot dataset")
-    p.add_argument("--repo-id", default="humi/dataset", metavar="USER/NAME",
-                   help="the dataset's repo id, recorded in it (default humi/dataset); "
-                   "nothing is pushed")
-    p.add_argument("--keypoints", choices=sorted(INTERFACES), default="ee_pelvis",
-                   help="which keypoints the action holds (default ee_pelvis, the paper's "
-                   "interface: pelvis and grippers)")
+    add_config_arguments(p, LeRobotExportConfig, metavars={"repo_id": "USER/NAME"})
     p.set_defaults(func=_run_export_lerobot)
 
     p = export_sub.add_parser(
@@ -123,24 +105,18 @@ def add_export(export_sub: argparse._SubParsersAction) -> None:
         "conversion takes humi data.")
     p.add_argument("dataset", type=Path, metavar="DATASET_DIR")
     p.add_argument("--out", type=Path, required=True, metavar="DIR")
-    p.add_argument("--delay", type=nonnegative_float, default=0.2, metavar="S",
-                   help="action = state this much later (their teleop_delay_sec, 0.2)")
-    p.add_argument("--hand-threshold", type=unit_fraction, default=0.7,
-                   help="opening fraction above which the hand action is open (their 0.7)")
-    p.add_argument("--full-opening", type=positive_float, default=None, metavar="M",
-                   help="the gripper opening that counts as 1.0 (default the drive's "
-                   "widest, 0.1 m)")
+    add_config_arguments(p, OpenHLMExportConfig,
+                         metavars={"delay": "S", "hand_threshold": "FRACTION",
+                                   "full_opening": "M"})
     p.set_defaults(func=_run_export)
 
 
 def _run_export_lerobot(args: argparse.Namespace) -> int:
     from humi.interop.lerobot_export import export_lerobot
 
+    config = config_from_args(LeRobotExportConfig, args)
     output_dir(args.out, args.dataset)
-    if "/" not in args.repo_id.strip("/"):
-        raise HumiError(f"--repo-id {args.repo_id!r}: use USER/NAME")
-    report = export_lerobot(args.dataset, args.out, args.repo_id, args.keypoints,
-                            progress=sys.stderr.isatty())
+    report = export_lerobot(args.dataset, args.out, config, progress=sys.stderr.isatty())
     frames = sum(e["frames"] for e in report["episodes"])
     print(f"{report['out']}: LeRobot dataset {report['repo_id']}, "
           f"{len(report['episodes'])} episode(s), {frames} frames at {report['fps']} Hz")
@@ -149,11 +125,9 @@ def _run_export_lerobot(args: argparse.Namespace) -> int:
 
 def _run_export(args: argparse.Namespace) -> int:
     from humi.interop.openhlm_export import export_openhlm
-    from humi.robot import GRIPPER_MAX_WIDTH_M
 
     output_dir(args.out, args.dataset)
-    report = export_openhlm(args.dataset, args.out, args.delay, args.hand_threshold,
-                            args.full_opening or GRIPPER_MAX_WIDTH_M,
+    report = export_openhlm(args.dataset, args.out, config_from_args(OpenHLMExportConfig, args),
                             progress=sys.stderr.isatty())
     frames = sum(e["frames"] for e in report["episodes"])
     print(f"{report['out']}: {len(report['episodes'])} episode(s), {frames} steps")
@@ -196,17 +170,18 @@ def _run_serve(args: argparse.Namespace) -> int:
     from humi.capture.source import make_source
     from humi.interop.humi_rpc import TrackerServer
 
-    output_dir(args.out)
-    source = make_source(args.source)
+    config = config_from_args(TrackerServerConfig, args)
+    output_dir(config.out)
+    source = make_source(config.source)
     if getattr(source, "raw_trackers", False):
-        source = _calibrated(source, args.calibration, args.source)
-    elif args.calibration is not None:
-        raise HumiError(f"--calibration: {args.source} already gives keypoint frames")
-    server = TrackerServer(source, f"tcp://{args.bind}:{args.port}", args.out)
-    print(f"humi serve-trackers: {args.source} on {server.endpoint} (no authentication); "
-          f"recordings into {args.out}", file=sys.stderr)
+        source = _calibrated(source, config.calibration, config.source)
+    elif config.calibration is not None:
+        raise HumiError(f"--calibration: {config.source} already gives keypoint frames")
+    server = TrackerServer(source, f"tcp://{config.bind}:{config.port}", config.out)
+    print(f"humi serve-trackers: {config.source} on {server.endpoint} (no authentication); "
+          f"recordings into {config.out}", file=sys.stderr)
     try:
-        server.serve(args.duration)
+        server.serve(config.duration)
     finally:
         server.close()
     print(json.dumps({"served": server.served}))

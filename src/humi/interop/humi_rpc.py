@@ -34,10 +34,11 @@ import numpy as np
 
 from humi.capture.source import PoseFrame, Source
 from humi.errors import HumiError
+from humi.interop.config import RPC_PORT
 from humi.interop.humi_recordings import PRESETS, ROLES, RoleCalibration
 from humi.robot import KEYPOINT_NAMES
 
-DEFAULT_PORT = 4242
+DEFAULT_PORT = RPC_PORT
 ROLE_ORDER = tuple(ROLES)
 """Their ``DEFAULT_ROLES``: the order of ``get_pose_data``'s rows."""
 

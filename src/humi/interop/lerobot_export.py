@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from humi.errors import HumiError
+from humi.interop.config import LeRobotExportConfig
 from humi.robot import INTERFACES, KEYPOINT_NAMES, SIGHTED_KEYPOINTS
 
 CAMERAS = {"observation.images.left_wrist": "camera0_rgb",
@@ -63,13 +64,16 @@ def features(joint_names: list[str], keypoints: tuple[str, ...], image_shape: tu
             "action": {"dtype": "float32", "shape": (len(action),), "names": action}}
 
 
-def export_lerobot(dataset: str | Path, out: str | Path, repo_id: str = "humi/dataset",
-                   interface: str = "ee_pelvis", progress: bool = True) -> dict:
+def export_lerobot(dataset: str | Path, out: str | Path,
+                   config: LeRobotExportConfig | None = None, progress: bool = True) -> dict:
     """Every episode of a ``humi process`` dataset (its folder or ``highlevel.zarr``) into a
     new LeRobot dataset at ``out``; returns what was written."""
     from tqdm import tqdm
 
     from humi.datasets import HighLevelDataset
+
+    config = config or LeRobotExportConfig()
+    repo_id, interface = config.repo_id, config.keypoints
 
     if interface not in INTERFACES:
         raise HumiError(f"unknown keypoints {interface!r}; use one of {sorted(INTERFACES)}")

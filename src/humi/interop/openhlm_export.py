@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from humi.errors import HumiError
+from humi.interop.config import OpenHLMExportConfig
 from humi.robot import GRIPPER_MAX_WIDTH_M
 
 CAMERAS = {"wrist_rgb_left": "camera0_rgb", "wrist_rgb_right": "camera1_rgb"}
@@ -37,13 +38,15 @@ CAMERAS = {"wrist_rgb_left": "camera0_rgb", "wrist_rgb_right": "camera1_rgb"}
 CODEC = "mp4v"
 
 
-def export_openhlm(dataset: str | Path, out: str | Path, delay: float = 0.2,
-                   hand_threshold: float = 0.7, full_opening: float = GRIPPER_MAX_WIDTH_M,
-                   progress: bool = True) -> dict:
+def export_openhlm(dataset: str | Path, out: str | Path,
+                   config: OpenHLMExportConfig | None = None, progress: bool = True) -> dict:
     """Every episode of a ``humi process`` dataset (its folder or ``highlevel.zarr``)."""
     from tqdm import tqdm
 
     from humi.datasets import HighLevelDataset
+
+    config = config or OpenHLMExportConfig()
+    full_opening = config.full_opening or GRIPPER_MAX_WIDTH_M
 
     path = Path(dataset)
     if (path / "highlevel.zarr").exists():
@@ -54,8 +57,8 @@ def export_openhlm(dataset: str | Path, out: str | Path, delay: float = 0.2,
     written = []
     for e in tqdm(range(data.num_episodes), desc="export openhlm", unit="episode",
                   disable=not progress):
-        written.append(_episode(data, e, out / f"episode_{e:04d}", delay, hand_threshold,
-                                full_opening))
+        written.append(_episode(data, e, out / f"episode_{e:04d}", config.delay,
+                                config.hand_threshold, full_opening))
     return {"out": str(out), "episodes": written}
 
 

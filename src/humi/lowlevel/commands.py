@@ -7,11 +7,16 @@ import argparse
 import contextlib
 import json
 import sys
-from pathlib import Path
 
-from humi.cliutil import output_file, positive_float, positive_int
+from humi.cliutil import output_file
 from humi.config_arguments import add_config_arguments, config_from_args
-from humi.lowlevel.config import LowLevelTrainConfig, StudentTrainConfig
+from humi.lowlevel.config import (
+    ExportConfig,
+    LowLevelEvalConfig,
+    LowLevelTrainConfig,
+    Sim2SimConfig,
+    StudentTrainConfig,
+)
 from humi.lowlevel.student import StudentObservationConfig
 from humi.stats import figure
 
@@ -65,9 +70,7 @@ def add_export(sub: argparse._SubParsersAction) -> None:
         "or mjlab). Checks onnxruntime against torch on random observations before it "
         "reports success.",
     )
-    p.add_argument("--checkpoint", type=Path, required=True,
-                   help="a `humi train lowlevel-student` checkpoint")
-    p.add_argument("--out", type=Path, default=Path("policy.onnx"))
+    add_config_arguments(p, ExportConfig, metavars={"checkpoint": "CKPT", "out": "ONNX"})
     p.set_defaults(func=_run_export)
 
 
@@ -80,12 +83,8 @@ def add_eval(sub: argparse._SubParsersAction) -> None:
         "position (mm) and rotation (deg) error, mean and p95, whole-body MPJPE (mm) and the "
         "fraction of motions tracked to their end without a termination.",
     )
-    p.add_argument("--checkpoint", type=Path, required=True)
-    p.add_argument("--motions", type=Path, required=True)
-    p.add_argument("--device", default="cpu")
-    p.add_argument("--max-steps", type=positive_int, default=None,
-                   help="stop after N control steps")
-    p.add_argument("--json", action="store_true")
+    add_config_arguments(p, LowLevelEvalConfig, metavars={"checkpoint": "CKPT",
+                                                          "motions": "DIR", "max_steps": "N"})
     p.set_defaults(func=_run_eval)
 
     p = sub.add_parser(
@@ -97,17 +96,9 @@ def add_eval(sub: argparse._SubParsersAction) -> None:
         "observation from the simulated sensors and those chunks. Reports the gripper TCP "
         "error (mean, p95, mm; rotation, deg), pelvis drift and success without a fall.",
     )
-    p.add_argument("--policy", type=Path, required=True, help="`humi export lowlevel`'s .onnx")
-    p.add_argument("--motions", type=Path, required=True, metavar="DIR",
-                   help="a directory of motion files, or one file")
-    p.add_argument("--max-seconds", type=positive_float, default=None,
-                   help="stop each motion after this long")
-    p.add_argument("--reference", choices=("target", "executed"), default="target",
-                   help="chunks relative to the previous chunk's target (the paper) or to "
-                   "the executed pose")
-    p.add_argument("--video", type=Path, default=None,
-                   help="also write an MP4 (needs an OpenGL backend, e.g. MUJOCO_GL=egl)")
-    p.add_argument("--json", action="store_true")
+    add_config_arguments(p, Sim2SimConfig, metavars={"policy": "ONNX", "motions": "DIR",
+                                                     "max_seconds": "S", "chunk_hz": "HZ",
+                                                     "video": "MP4"})
     p.set_defaults(func=_run_sim2sim)
 
 
@@ -122,11 +113,11 @@ def _run_train(args: argparse.Namespace) -> int:
 def _run_eval(args: argparse.Namespace) -> int:
     from humi.lowlevel.evaluate import evaluate_lowlevel
 
+    config = config_from_args(LowLevelEvalConfig, args)
     # mjlab, warp and rsl-rl print progress on stdout; stdout is for the result.
     with contextlib.redirect_stdout(sys.stderr):
-        result = evaluate_lowlevel(args.checkpoint, str(args.motions), device=args.device,
-                                   max_steps=args.max_steps)
-    if args.json:
+        result = evaluate_lowlevel(config)
+    if config.json:
         print(json.dumps(result, indent=2))
     else:
         print(f"{result['motions']} motion(s): gripper TCP {result['ee_position_mean_mm']:.1f} mm "
@@ -148,10 +139,11 @@ def _run_train_student(args: argparse.Namespace) -> int:
 def _run_export(args: argparse.Namespace) -> int:
     from humi.lowlevel.export import check_export, export_lowlevel
 
-    output_file(args.out, args.checkpoint)
+    config = config_from_args(ExportConfig, args)
+    output_file(config.out, config.checkpoint)
     with contextlib.redirect_stdout(sys.stderr):
-        out = export_lowlevel(args.checkpoint, args.out)
-        worst = check_export(args.checkpoint, out)
+        out = export_lowlevel(config.checkpoint, config.out)
+        worst = check_export(config.checkpoint, out)
     print(f"wrote {out} (onnxruntime vs torch: max difference {worst:.1e})")
     return 0
 
@@ -159,10 +151,10 @@ def _run_export(args: argparse.Namespace) -> int:
 def _run_sim2sim(args: argparse.Namespace) -> int:
     from humi.lowlevel.sim2sim import evaluate_sim2sim
 
+    config = config_from_args(Sim2SimConfig, args)
     with contextlib.redirect_stdout(sys.stderr):
-        result = evaluate_sim2sim(args.policy, args.motions, max_seconds=args.max_seconds,
-                                  video=args.video, reference=args.reference)
-    if args.json:
+        result = evaluate_sim2sim(config)
+    if config.json:
         print(json.dumps(result, indent=2))
     else:
         for m in result["per_motion"]:

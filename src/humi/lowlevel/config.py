@@ -1,14 +1,17 @@
-"""The low-level trainings' configurations: every default written once, here. The command
-line (``humi train lowlevel``, ``humi train lowlevel-student``) is generated from these
-fields (:mod:`humi.config_arguments`), their docstrings its help. Importing this module
-loads neither torch nor mjlab.
+"""The low-level commands' configurations: every default written once, here. The command
+lines (``humi train lowlevel``, ``humi train lowlevel-student``, ``humi eval lowlevel``,
+``humi eval sim2sim``, ``humi export lowlevel``) are generated from these fields
+(:mod:`humi.config_arguments`), their docstrings their help. Importing this module loads
+neither torch nor mjlab.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
 
-from humi.cliutil import positive_int
+from humi.cliutil import positive_float, positive_int
 from humi.lowlevel.student import StudentObservationConfig
 
 
@@ -65,3 +68,44 @@ class StudentTrainConfig(RunConfig):
     """Adam's step size."""
     action_noise_std: float = 0.1
     """Std of the student's exploration noise in the rollouts (DAgger's visited states)."""
+
+
+@dataclass
+class LowLevelEvalConfig:
+    checkpoint: Path
+    """A teacher (`humi train lowlevel`) or student (`humi train lowlevel-student`)
+    checkpoint."""
+    motions: Path
+    """Motion files: a folder (humi process's DATASET/motions) or one .npz."""
+    device: str = "cpu"
+    """Torch device for the simulation and the policy: cpu, cuda, cuda:N or auto."""
+    max_steps: int | None = field(default=None, metadata={"parse": positive_int})
+    """Stop after this many control steps (default: every motion to its end)."""
+    json: bool = False
+    """Print the result as JSON."""
+
+
+@dataclass
+class Sim2SimConfig:
+    policy: Path
+    """`humi export lowlevel`'s .onnx."""
+    motions: Path
+    """A directory of motion files, or one file."""
+    max_seconds: float | None = field(default=None, metadata={"parse": positive_float})
+    """Stop each motion after this long, s."""
+    reference: Literal["target", "executed"] = "target"
+    """Chunks relative to the previous chunk's target (the paper) or to the executed pose."""
+    chunk_hz: float = field(default=5.0, metadata={"parse": positive_float})
+    """The oracle high level's chunk rate (the paper: 5 Hz)."""
+    video: Path | None = None
+    """Also write an MP4 (needs an OpenGL backend, e.g. MUJOCO_GL=egl)."""
+    json: bool = False
+    """Print the result as JSON."""
+
+
+@dataclass
+class ExportConfig:
+    checkpoint: Path
+    """A `humi train lowlevel-student` checkpoint."""
+    out: Path = Path("policy.onnx")
+    """The ONNX file to write."""

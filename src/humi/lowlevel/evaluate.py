@@ -23,6 +23,7 @@ import torch
 from humi.devices import pick_device
 from humi.errors import HumiError
 from humi.lowlevel.checkpoint import load_student, read_checkpoint, student_metadata
+from humi.lowlevel.config import LowLevelEvalConfig
 from humi.lowlevel.student import StudentObservationConfig
 from humi.stats import mean_p95
 
@@ -51,19 +52,19 @@ class _Errors:
         return pe, re, mp
 
 
-def evaluate_lowlevel(checkpoint: str | Path, motions: str, device: str = "cpu",
-                      num_envs: int | None = None, max_steps: int | None = None) -> dict:
-    """Track every motion once from its first frame with the deterministic policy."""
+def evaluate_lowlevel(config: LowLevelEvalConfig, num_envs: int | None = None) -> dict:
+    """Track every motion once from its first frame with the deterministic policy (one
+    environment per motion unless ``num_envs``)."""
     from mjlab.rl import RslRlVecEnvWrapper
 
     from humi.datasets import MotionLibrary
     from humi.lowlevel.task import make_env
 
-    checkpoint = Path(checkpoint)
+    checkpoint, motions, max_steps = Path(config.checkpoint), str(config.motions), config.max_steps
     student = _student_observation(checkpoint)
     library = MotionLibrary(motions) if Path(motions).is_dir() else None
     count = len(library) if library is not None else 1
-    device = str(pick_device(device))
+    device = str(pick_device(config.device))
     with contextlib.redirect_stdout(sys.stderr):
         env, _ = make_env(motions, num_envs or count, device, play=True, student=student)
     wrapped = RslRlVecEnvWrapper(env, clip_actions=_ppo_cfg().clip_actions)

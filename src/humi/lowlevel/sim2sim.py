@@ -22,12 +22,11 @@ from pathlib import Path
 import numpy as np
 
 from humi.errors import HumiError
+from humi.lowlevel.config import Sim2SimConfig
 from humi.stats import mean_p95
 
 
-def evaluate_sim2sim(policy_path: str | Path, motions: str | Path, max_seconds: float | None = None,
-                     video: str | Path | None = None, chunk_hz: float = 5.0,
-                     reference: str = "target") -> dict:
+def evaluate_sim2sim(config: Sim2SimConfig) -> dict:
     """Run the policy over every motion; returns the figures (see the module docstring)."""
     from tqdm import tqdm
 
@@ -38,6 +37,7 @@ def evaluate_sim2sim(policy_path: str | Path, motions: str | Path, max_seconds: 
     from humi.deploy.onnx_policy import OnnxPolicy
     from humi.deploy.sim import SimulatedG1
 
+    policy_path, video, reference = config.policy, config.video, config.reference
     policy = OnnxPolicy(policy_path)
     meta = policy.metadata
     controller = LowLevelController(policy)
@@ -48,11 +48,12 @@ def evaluate_sim2sim(policy_path: str | Path, motions: str | Path, max_seconds: 
                         f"{controller.control_dt} s")
     writer = _VideoWriter(Path(video), round(1 / sim.control_dt)) if video else None
     per_motion, pos_err, rot_err = [], [], []
-    for path in tqdm(episode_files(Path(motions)), desc="sim2sim", unit="motion",
+    for path in tqdm(episode_files(Path(config.motions)), desc="sim2sim", unit="motion",
                      disable=not sys.stderr.isatty()):
         name, motion = path.stem, Motion.load(path)
         check_joint_order(motion, tuple(meta["joint_names"]), path)
-        r = run_episode(controller, sim, motion, reference, max_seconds, chunk_hz=chunk_hz,
+        r = run_episode(controller, sim, motion, reference, config.max_seconds,
+                        chunk_hz=config.chunk_hz,
                         keypoints_from="reference",
                         frame_sink=writer.add if writer is not None else None)
         e, q = r["ee_errors_m"], r["ee_rot_errors_rad"]

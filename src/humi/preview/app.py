@@ -33,6 +33,7 @@ from humi.capture.source import Source
 from humi.errors import HumiError
 from humi.ik import IKConfig, WholeBodyIK
 from humi.ik.targets import scale_pelvis_height
+from humi.preview.config import ServeConfig
 from humi.robot import KEYPOINT_NAMES, G1Robot, default_robot
 
 _GREEN = (60, 200, 90)
@@ -108,7 +109,8 @@ class PreviewApp:
     """Runs the source → IK → scene loop in a thread; the viser server serves the page."""
 
     def __init__(self, source: Source, session_path: str | Path | None = None,
-                 port: int = 8080, host: str = "127.0.0.1", robot: G1Robot | None = None,
+                 port: int = ServeConfig.port, host: str = ServeConfig.host,
+                 robot: G1Robot | None = None,
                  ik_config: IKConfig | None = None, source_name: str = "",
                  draw_rate: float = 30.0, prompts: Prompts | None = None) -> None:
         import viser

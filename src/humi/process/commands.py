@@ -10,7 +10,7 @@ from humi.bundled import SAMPLE_BVH
 from humi.cliutil import output_dir
 from humi.config_arguments import add_config_arguments, config_from_args
 from humi.errors import HumiError
-from humi.process.config import ProcessConfig
+from humi.process.config import ProcessConfig, SampleConfig
 from humi.process.sensor_commands import add_camera_utc_offset
 
 
@@ -48,9 +48,12 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     s.add_argument("out", type=Path, metavar="OUT")
     s.add_argument("--bvh", type=Path, default=SAMPLE_BVH,
                    help="mocap clip (default the bundled CMU 12_01 walk)")
-    s.add_argument("--episodes", type=int, default=3)
-    s.add_argument("--seed", type=int, default=0)
+    add_config_arguments(s, SampleConfig, only=SAMPLE_OPTIONS)
     s.set_defaults(func=_run_make_sample)
+
+
+SAMPLE_OPTIONS = ("episodes", "seed")
+"""The recipe's fields ``humi make-sample`` offers (the others stay the bundled sample's)."""
 
 
 def add_process_options(p: argparse.ArgumentParser) -> None:
@@ -115,13 +118,11 @@ def _run_process(args: argparse.Namespace) -> int:
 
 
 def _run_make_sample(args: argparse.Namespace) -> int:
-    from humi.process.sample import SampleConfig, build_sample_session
+    from humi.process.sample import build_sample_session
 
-    if args.episodes < 1:
-        raise HumiError("--episodes must be at least 1")
     output_dir(args.out, args.bvh)
-    truth = build_sample_session(args.out, args.bvh,
-                                 SampleConfig(episodes=args.episodes, seed=args.seed))
+    truth = build_sample_session(args.out, args.bvh, config_from_args(SampleConfig, args,
+                                                                        only=SAMPLE_OPTIONS))
     print(f"wrote {args.out}: {args.episodes} episode(s), {len(truth['recordings'])} recordings; "
           f"ground truth in {args.out / 'ground_truth.json'}")
     return 0

@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from humi.bundled import umi_file
+from humi.cliutil import nonnegative_float, nonnegative_int, positive_float
 from humi.errors import HumiError
 from humi.io import save_npz_atomic
 from humi.process.camera import (
@@ -49,7 +50,7 @@ SCHEMA = "humi.gripper_width/1"
 
 @dataclass
 class GripperWidthConfig:
-    gripper_id: int = 0
+    gripper_id: int = field(default=0, metadata={"parse": nonnegative_int})
     """Finger tags ``tags_per_gripper * gripper_id`` (left) and ``+ 1`` (right)."""
     tags_per_gripper: int = 6
     tag_size: float | None = None
@@ -71,8 +72,8 @@ class GripperWidthConfig:
     detect_tag_pixels: float = 60.0
     """In a tracked region, tags bigger than this (px) are detected on a copy reduced by a
     whole factor towards it, corners refined at full resolution."""
-    workers: int = 0
-    """Worker processes (0: all cores)."""
+    workers: int = field(default=0, metadata={"parse": nonnegative_int})
+    """Decode/detect worker processes (0: all cores)."""
 
     @property
     def tag_ids(self) -> tuple[int, int]:
@@ -94,9 +95,10 @@ class GripperCalibration:
     gripper_id: int
     closed_raw: float
     open_raw: float
-    closed_width: float = 0.0
-    open_width: float | None = None
-    """Physical opening when fully open; None: open_raw - closed_raw (fingers touch when
+    closed_width: float = field(default=0.0, metadata={"parse": nonnegative_float})
+    """Physical opening when closed, m."""
+    open_width: float | None = field(default=None, metadata={"parse": positive_float})
+    """Physical opening when fully open, m; None: open_raw - closed_raw (fingers touch when
     closed, and the tags move with the fingertips)."""
 
     def __post_init__(self) -> None:
@@ -514,13 +516,15 @@ def finish_widths(times: np.ndarray, raw: np.ndarray, seen: np.ndarray,
     return GripperWidths(times, width, valid, interpolated, raw, seen, fps, messages)
 
 
-def calibrate_gripper(widths: GripperWidths, gripper_id: int, closed_width: float = 0.0,
+def calibrate_gripper(widths: GripperWidths, gripper_id: int,
+                      closed_width: float = GripperCalibration.closed_width,
                       open_width: float | None = None) -> GripperCalibration:
     """Closed and open raw widths from a video that closes and fully opens the gripper."""
     return calibration_from_raw(widths.raw_width, gripper_id, closed_width, open_width)
 
 
-def calibration_from_raw(raw: np.ndarray, gripper_id: int, closed_width: float = 0.0,
+def calibration_from_raw(raw: np.ndarray, gripper_id: int,
+                         closed_width: float = GripperCalibration.closed_width,
                          open_width: float | None = None) -> GripperCalibration:
     """The 1st and 99th percentiles of a clip's raw tag separations as closed and open (as
     UMI's and the public HuMI pipeline's per-camera range calibration)."""

@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import json
 import shutil
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -53,6 +53,7 @@ from humi.geometry import (
     quat_slerp,
     so3_exp,
 )
+from humi.process.config import SampleConfig
 from humi.process.gpmf import GoProFileInfo, write_gopro_mp4
 from humi.process.gripper_layout import PRESETS
 from humi.process.render import TagScene, render_gripper_video
@@ -84,41 +85,6 @@ CAMERA_TO_TRACKER = {
     "right_gripper": tuple(so3_exp([-0.3, 0.9, 2.2])),
 }
 """wxyz R with omega_tracker = R omega_camera (the convention of humi.process.sync)."""
-
-
-@dataclass
-class SampleConfig:
-    episodes: int = 3
-    pause: float = 1.5
-    """Seconds of standing still after each pass."""
-    lead: float = 1.2
-    """The cameras start this long before a pass..."""
-    tail: float = 0.6
-    """...and stop this long after it."""
-    mark_inset: float = 0.2
-    """The episode marks sit this far inside the pass."""
-    fps: float = 30.0
-    resolution: tuple[int, int] = (672, 504)
-    gyro_rate: float = 200.0
-    tracker_rate: float = 90.0
-    wobble_deg: float = 30.0
-    crf: int = 30
-    """x264 quality of the videos (the bundled sample must stay small)."""
-    seed: int = 0
-    clock_start: float = 1_797_240_612.25
-    """Unix time of the first tracker sample (2026-12-14 09:30:12 UTC)."""
-    recording_lead: float = 6.0
-    """The tracker recording runs this long before the first clip..."""
-    recording_tail: float = 4.0
-    """...and this long after the last one."""
-    chapter_episode: int = 2
-    """The recording of this episode is cut into two chapter files (0: none)."""
-    camera_utc_offset_hours: float = 1.0
-    """The cameras' local clocks are UTC plus this."""
-    closed_separation: float = 0.03
-    """Finger-tag centre separation (m) with the gripper closed."""
-    texture_noise: float = 12.0
-    """Background grain of the rendered pictures (grey levels; see render_gripper_video)."""
 
 
 def _wobble(times: np.ndarray, rng: np.random.Generator, amplitude_deg: float) -> np.ndarray:

@@ -7,7 +7,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from humi.cliutil import nonnegative_float, nonnegative_int, output_file, positive_float
+from humi.cliutil import output_file, positive_float
+from humi.config_arguments import add_config_arguments, config_from_args
 from humi.errors import HumiError
 
 
@@ -149,7 +150,13 @@ def add_camera_utc_offset(p: argparse.ArgumentParser) -> None:
                    "had no GPS fix (default: zone unknown, the prior only tells the day)")
 
 
+WIDTH_OPTIONS = ("gripper_id", "workers")
+"""GripperWidthConfig's fields the gripper commands offer."""
+
+
 def _add_gripper(sub: argparse._SubParsersAction) -> None:
+    from humi.process.gripper_width import GripperCalibration, GripperWidthConfig
+
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("video", type=Path, metavar="VIDEO")
     common.add_argument("--intrinsics", type=Path, default=None, metavar="JSON",
@@ -157,10 +164,8 @@ def _add_gripper(sub: argparse._SubParsersAction) -> None:
                         "Mod file, scaled to the video)")
     common.add_argument("--aruco-config", type=Path, default=None, metavar="YAML",
                         help="UMI ArUco config (default: UMI's, DICT_4X4_50, 16 mm finger tags)")
-    common.add_argument("--gripper-id", type=nonnegative_int, default=0, metavar="N",
-                        help="gripper N has finger tags 6N (left) and 6N+1 (right); default 0")
-    common.add_argument("--workers", type=nonnegative_int, default=0,
-                        help="decode/detect processes (default 0: all cores)")
+    add_config_arguments(common, GripperWidthConfig, only=WIDTH_OPTIONS,
+                         metavars={"gripper_id": "N", "workers": "N"})
     p = sub.add_parser(
         "gripper-width", parents=[common],
         help="gripper width per video frame from the ArUco finger tags",
@@ -183,10 +188,8 @@ def _add_gripper(sub: argparse._SubParsersAction) -> None:
         "fully opens it",
     )
     c.add_argument("--out", type=Path, required=True, metavar="CALIBRATION.json")
-    c.add_argument("--closed-width", type=nonnegative_float, default=0.0,
-                   help="physical width when closed, m (default 0)")
-    c.add_argument("--open-width", type=positive_float, default=None,
-                   help="physical width when fully open, m (default: the measured travel)")
+    add_config_arguments(c, GripperCalibration, only=("closed_width", "open_width"),
+                         metavars={"closed_width": "M", "open_width": "M"})
     c.set_defaults(func=_run_gripper_calibrate)
 
 
@@ -196,7 +199,7 @@ def _measure(args: argparse.Namespace, calibration=None):
 
     intrinsics = FisheyeIntrinsics.from_umi_json(args.intrinsics) if args.intrinsics else None
     aruco = ArucoConfig.from_umi_yaml(args.aruco_config) if args.aruco_config else None
-    config = GripperWidthConfig(gripper_id=args.gripper_id, workers=args.workers)
+    config = config_from_args(GripperWidthConfig, args, only=WIDTH_OPTIONS)
     return measure_gripper_widths(args.video, intrinsics, aruco, config, calibration,
                                   progress=sys.stderr.isatty())
 

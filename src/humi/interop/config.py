@@ -1,0 +1,60 @@
+"""The interop commands' configuration: every default written once, here; ``humi export
+openhlm``, ``humi export lerobot`` and ``humi serve-trackers`` generate their options from
+these fields (:mod:`humi.config_arguments`). Importing this module loads nothing beyond the
+standard library.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from humi.cliutil import nonnegative_float, positive_float, tcp_port, unit_fraction
+from humi.robot.keypoints import InterfaceName
+
+__all__ = ["RPC_PORT", "LeRobotExportConfig", "OpenHLMExportConfig", "TrackerServerConfig"]
+
+RPC_PORT = 4242
+"""The public HuMI recorder's tracker RPC port."""
+
+
+@dataclass
+class OpenHLMExportConfig:
+    delay: float = field(default=0.2, metadata={"parse": nonnegative_float})
+    """Action = state this much later, s (their teleop_delay_sec)."""
+    hand_threshold: float = field(default=0.7, metadata={"parse": unit_fraction})
+    """Opening fraction above which the hand action is open (theirs)."""
+    full_opening: float | None = field(default=None, metadata={"parse": positive_float})
+    """The gripper opening that counts as 1.0, m (default: the drive's widest,
+    humi.robot.GRIPPER_MAX_WIDTH_M, 0.1 m)."""
+
+
+@dataclass
+class LeRobotExportConfig:
+    repo_id: str = "humi/dataset"
+    """The dataset's repo id, USER/NAME, recorded in it; nothing is pushed."""
+    keypoints: InterfaceName = "ee_pelvis"
+    """Which keypoints the action holds (ee_pelvis: the paper's interface, pelvis and
+    grippers)."""
+
+    def __post_init__(self) -> None:
+        from humi.errors import HumiError
+
+        if "/" not in self.repo_id.strip("/"):
+            raise HumiError(f"--repo-id {self.repo_id!r}: use USER/NAME")
+
+
+@dataclass
+class TrackerServerConfig:
+    source: str
+    """openvr[:MAP.json], bvh:FILE or replay:SESSION."""
+    port: int = field(default=RPC_PORT, metadata={"parse": tcp_port})
+    """The RPC's port."""
+    bind: str = "127.0.0.1"
+    """Interface to listen on (0.0.0.0 for every one: the RPC has no authentication)."""
+    out: Path = Path("recordings_htc")
+    """Where start/stop_recording write episode files."""
+    calibration: Path | None = None
+    """Raw-tracker sources: the calibrated session whose offsets apply."""
+    duration: float | None = field(default=None, metadata={"parse": positive_float})
+    """Stop after this many seconds (default: until Ctrl-C)."""
