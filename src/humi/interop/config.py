@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from humi.cliutil import nonnegative_float, positive_float, tcp_port, unit_fraction
+from humi.errors import HumiError
 from humi.robot.keypoints import InterfaceName
 
 __all__ = ["RPC_PORT", "LeRobotExportConfig", "OpenHLMExportConfig", "TrackerServerConfig"]
@@ -38,8 +39,6 @@ class LeRobotExportConfig:
     grippers)."""
 
     def __post_init__(self) -> None:
-        from humi.errors import HumiError
-
         if "/" not in self.repo_id.strip("/"):
             raise HumiError(f"--repo-id {self.repo_id!r}: use USER/NAME")
 

@@ -67,14 +67,14 @@ def check_teacher(path: str | Path) -> None:
                         "weights in it)")
 
 
-def load_student(path: str | Path):
+def load_student(path: str | Path, saved: dict[str, Any] | None = None):
     """The student ``MLPModel`` of a distillation checkpoint (CPU, eval mode) and its
-    deployment metadata."""
+    deployment metadata; ``saved``: the checkpoint's dict when it has been read already."""
     import torch
     from rsl_rl.models import MLPModel
     from tensordict import TensorDict
 
-    saved = read_checkpoint(path)
+    saved = read_checkpoint(path) if saved is None else saved
     meta = student_metadata(saved)
     if not meta:
         raise HumiError(f"{path}: not a humi student checkpoint (train one with `humi train "

@@ -61,14 +61,17 @@ def evaluate_lowlevel(config: LowLevelEvalConfig, num_envs: int | None = None) -
     from humi.lowlevel.task import make_env
 
     checkpoint, motions, max_steps = Path(config.checkpoint), str(config.motions), config.max_steps
-    student = _student_observation(checkpoint)
+    saved = read_checkpoint(checkpoint)  # once: a student's metadata and weights
+    meta = student_metadata(saved)
+    student = (None if meta is None
+               else StudentObservationConfig.from_metadata(meta["observation"]))
     library = MotionLibrary(motions) if Path(motions).is_dir() else None
     count = len(library) if library is not None else 1
     device = str(pick_device(config.device))
     with contextlib.redirect_stdout(sys.stderr):
         env, _ = make_env(motions, num_envs or count, device, play=True, student=student)
     wrapped = RslRlVecEnvWrapper(env, clip_actions=_ppo_cfg().clip_actions)
-    policy = _policy(checkpoint, student is not None, wrapped, device)
+    policy = _policy(checkpoint, saved if student is not None else None, wrapped, device)
     cmd = env.command_manager.get_term("motion")
     first = _start_every_motion(env, cmd, count)
     horizon = int((cmd.motion_end(first) - first).max()) if max_steps is None else max_steps
@@ -90,16 +93,11 @@ def _ppo_cfg():
     return cfg
 
 
-def _student_observation(checkpoint: Path) -> StudentObservationConfig | None:
-    """The student's observation for a student checkpoint; None for a teacher's."""
-    meta = student_metadata(read_checkpoint(checkpoint))
-    return None if meta is None else StudentObservationConfig.from_metadata(meta["observation"])
-
-
-def _policy(checkpoint: Path, is_student: bool, wrapped, device: str) -> Callable:
-    """The deterministic policy: the student's MLP, or the teacher's through mjlab's runner."""
-    if is_student:
-        model, _ = load_student(checkpoint)
+def _policy(checkpoint: Path, student_saved: dict | None, wrapped, device: str) -> Callable:
+    """The deterministic policy: the student's MLP (from its checkpoint's dict, read
+    already), or the teacher's through mjlab's runner."""
+    if student_saved is not None:
+        model, _ = load_student(checkpoint, student_saved)
         return model.to(device)
     from mjlab.rl import MjlabOnPolicyRunner
 
