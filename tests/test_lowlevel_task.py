@@ -1,6 +1,7 @@
 """Humi-Tracking-G1 in mjlab: registration, configuration, a CPU smoke run."""
 
 import json
+import math
 import subprocess
 import sys
 
@@ -181,6 +182,16 @@ def test_cpu_smoke_training_and_evaluation(lowlevel_chain):
     for key in ("ee_position_mean_mm", "ee_position_p95_mm", "ee_rotation_mean_deg",
                 "mpjpe_mm", "tracked_to_end"):
         assert key in result
+    assert 0.0 <= result["tracked_to_end"] <= 1.0 and result["policy"] == "teacher"
+
+
+def test_evaluation_of_a_student_checkpoint(lowlevel_chain):
+    """A distilled student is evaluated on its own observation, from its checkpoint alone."""
+    proc = run_cli("eval", "lowlevel", "--checkpoint", str(lowlevel_chain["student"]),
+                   "--motions", str(lowlevel_chain["motions"]), "--max-steps", "25", "--json")
+    result = json.loads(proc.stdout)
+    assert result["policy"] == "student" and result["motions"] == 1
+    assert math.isfinite(result["ee_position_mean_mm"])
     assert 0.0 <= result["tracked_to_end"] <= 1.0
 
 
