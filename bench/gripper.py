@@ -33,10 +33,11 @@ import numpy as np
 BASELINE = r'''
 import sys, json, time
 import av, cv2, numpy as np
-from humi.process.camera import ArucoConfig, FisheyeIntrinsics, bundled
+from humi.bundled import umi_file
+from humi.camera import ArucoConfig, FisheyeIntrinsics
 
 video, out = sys.argv[1], sys.argv[2]
-aruco = ArucoConfig.from_umi_yaml(bundled("aruco_config.yaml"))
+aruco = ArucoConfig.from_umi_yaml(umi_file("aruco_config.yaml"))
 params = cv2.aruco.DetectorParameters()
 params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
 detector = cv2.aruco.ArucoDetector(aruco.dictionary_object(), params)
@@ -44,7 +45,7 @@ widths = []
 with av.open(video) as container:
     stream = container.streams.video[0]
     stream.thread_type = "AUTO"
-    cam = FisheyeIntrinsics.from_umi_json(bundled("gopro_intrinsics_2_7k.json")).scaled_to(
+    cam = FisheyeIntrinsics.from_umi_json(umi_file("gopro_intrinsics_2_7k.json")).scaled_to(
         stream.codec_context.width, stream.codec_context.height)
     for frame in container.decode(stream):
         corners, ids, _ = detector.detectMarkers(frame.to_ndarray(format="gray"))

@@ -11,7 +11,8 @@ import pytest
 
 from humi.capture.openvr import VR_TO_WORLD, convert_pose
 from humi.capture.session import Session, SessionWriter
-from humi.capture.source import PacedSource, make_source, session_targets
+from humi.capture.source import PacedSource, session_targets
+from humi.cli.sources import make_source
 from humi.errors import HumiError
 from humi.geometry import quat_identity, quat_to_matrix
 from humi.ik import KeypointTargets

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from humi.bundled import umi_file
+from humi.camera import ArucoConfig, FisheyeIntrinsics
 from humi.errors import HumiError
-from humi.process.camera import ArucoConfig, FisheyeIntrinsics
 from humi.process.gripper_width import (
     GripperCalibration,
     GripperWidthConfig,

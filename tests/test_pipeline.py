@@ -318,12 +318,12 @@ def test_the_learned_hierarchy_runs_closed_loop_in_simulation(processed, tiny_hi
 def test_the_seams_agree_from_process_to_deployment(processed, tiny_highlevel, lowlevel_chain):
     """The contract at each seam, on the real pieces: the policy deployed gets the keypoint
     convention, the camera view and the joint-history spacing it was trained on."""
+    from humi.camera import PinholeView
     from humi.deploy.controller import LowLevelController, RobotState
     from humi.deploy.evaluate import policy_source
     from humi.deploy.onnx_policy import OnnxPolicy
     from humi.deploy.sim import WRIST_CAMERAS, SimulatedG1
     from humi.highlevel.inference import Policy
-    from humi.process.camera import PinholeView
 
     out, result, _ = processed
     ds = HighLevelDataset(out / "highlevel.zarr")

@@ -10,7 +10,8 @@ import pytest
 
 from humi.capture.mocap import BVHSource
 from humi.capture.session import Session
-from humi.capture.source import PacedSource, make_source
+from humi.capture.source import PacedSource
+from humi.cli.sources import make_source
 from humi.ik import KeypointTargets, forward_keypoints
 from humi.preview import PreviewApp
 from tests.conftest import REPO

@@ -204,8 +204,8 @@ def test_processing_and_deployment_make_the_same_pixels(tmp_path):
     """One frame through humi process's thumbnail path and humi deploy's camera reader."""
     import av
 
+    from humi.camera import PinholeRectifier, PinholeView, default_intrinsics
     from humi.deploy.cameras import prepare_frame
-    from humi.process.camera import PinholeRectifier, PinholeView, default_intrinsics
     from humi.process.gripper_width import GripperWidthConfig, Thumbnails, measure_gripper_widths
 
     thumbs = Thumbnails(np.array([5, 40]), tmp_path / "thumbs.npy", PinholeView())
@@ -228,7 +228,7 @@ def test_the_rectified_view_keeps_straight_lines_straight():
     """Points on a 3D line project through the fisheye, then rectify back onto a line."""
     import cv2
 
-    from humi.process.camera import PinholeRectifier, PinholeView, default_intrinsics
+    from humi.camera import PinholeRectifier, PinholeView, default_intrinsics
 
     cam = default_intrinsics().scaled_to(1352, 1014)
     image = np.zeros((1014, 1352, 3), np.uint8)

@@ -20,11 +20,11 @@ import numpy as np
 
 from humi import __version__
 from humi.capture.mocap import BVHSource, MocapConfig
-from humi.cliutil import positive_float, rate_hz
 from humi.datasets.motion import Motion, motion_from_qpos
 from humi.errors import HumiError
 from humi.ik.config import IKConfig
 from humi.ik.targets import KeypointTargets
+from humi.parsers import positive_float, rate_hz
 from humi.robot import G1Robot, default_robot
 
 if TYPE_CHECKING:

@@ -35,7 +35,6 @@ import numpy as np
 
 from humi.capture.bvh import BVHClip, read_bvh
 from humi.capture.source import PoseFrame, Source, frames_of
-from humi.cliutil import positive_float
 from humi.errors import HumiError
 from humi.geometry import (
     matrix_to_quat,
@@ -45,6 +44,7 @@ from humi.geometry import (
     quat_rotate,
 )
 from humi.ik.targets import KeypointTargets
+from humi.parsers import positive_float
 from humi.robot import KEYPOINT_NAMES
 
 CMU_UNIT = 0.0254 / 0.45  # CMU ASF length unit: 1/0.45 inch, in metres (0.056444 m)

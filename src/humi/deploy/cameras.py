@@ -7,13 +7,13 @@ from collections.abc import Callable
 
 import numpy as np
 
-from humi.errors import HumiError
-from humi.process.camera import (
+from humi.camera import (
     FisheyeIntrinsics,
     PinholeRectifier,
     PinholeView,
     default_intrinsics,
 )
+from humi.errors import HumiError
 
 
 def prepare_frame(rectify: PinholeRectifier, bgr: np.ndarray) -> np.ndarray:
@@ -26,7 +26,7 @@ def prepare_frame(rectify: PinholeRectifier, bgr: np.ndarray) -> np.ndarray:
 class UvcCameras:
     """Two UVC devices (OpenCV), each read in its own thread so the 5 Hz loop always gets
     the newest frame, rectified to the dataset's pinhole view by the same function as
-    ``humi process`` (:class:`~humi.process.camera.PinholeRectifier`; the intrinsics must
+    ``humi process`` (:class:`~humi.camera.PinholeRectifier`; the intrinsics must
     describe the capture's frames: UMI's GoPro 2.7K file scaled to the capture size by
     default, refused for another aspect ratio). ``read`` raises if a camera has delivered
     nothing for ``max_age_s``."""

@@ -1,6 +1,6 @@
 """The deployment commands' configuration: every default written once, here; ``humi deploy
 lowlevel``, ``humi deploy highlevel``, ``humi eval hierarchy`` and ``humi calibrate robot``
-generate their options from these fields (:mod:`humi.config_arguments`). Importing this
+generate their options from these fields (:mod:`humi.cli.config_arguments`). Importing this
 module loads nothing beyond the standard library.
 """
 
@@ -12,8 +12,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
-from humi.cliutil import finite_float, port_number, positive_float
 from humi.errors import HumiError
+from humi.parsers import finite_float, port_number, positive_float
 from humi.robot.keypoints import InterfaceName
 
 __all__ = ["DEFAULT_PORT", "BackendName", "HierarchyEvalConfig", "HighLevelNodeConfig",

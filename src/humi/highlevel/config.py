@@ -1,6 +1,6 @@
 """The high-level policy's and its training's configurations: every default written once,
 here (the paper's table). ``humi train highlevel``'s options are generated from these fields
-(:mod:`humi.config_arguments`), their docstrings its help. Importing this module loads
+(:mod:`humi.cli.config_arguments`), their docstrings its help. Importing this module loads
 neither torch nor timm.
 """
 
@@ -10,14 +10,14 @@ import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from humi.cliutil import (
+from humi.highlevel.actions import ActionConfig
+from humi.parsers import (
     nonnegative_float,
     nonnegative_int,
     positive_float,
     positive_int,
     unit_fraction,
 )
-from humi.highlevel.actions import ActionConfig
 
 DEFAULT_BACKBONE = "vit_base_patch14_dinov2.lvd142m"
 

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from humi.camera import PinholeView
 from humi.devices import pick_device
 from humi.errors import HumiError
 from humi.highlevel.actions import ActionConfig, Chunk, chunk_times, decode_chunk
@@ -23,7 +24,6 @@ from humi.highlevel.config import HighLevelEvalConfig
 from humi.highlevel.data import LOWER_BODY, Normalizer
 from humi.highlevel.flow_policy import FlowMatchingPolicy, PolicyConfig
 from humi.highlevel.train import configs_from_state, load_checkpoint, prepare_images
-from humi.process.camera import PinholeView
 from humi.stats import mean_p95
 
 

@@ -1,6 +1,6 @@
 """The interop commands' configuration: every default written once, here; ``humi export
 openhlm``, ``humi export lerobot`` and ``humi serve-trackers`` generate their options from
-these fields (:mod:`humi.config_arguments`). Importing this module loads nothing beyond the
+these fields (:mod:`humi.cli.config_arguments`). Importing this module loads nothing beyond the
 standard library.
 """
 
@@ -9,8 +9,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from humi.cliutil import nonnegative_float, positive_float, tcp_port, unit_fraction
 from humi.errors import HumiError
+from humi.parsers import nonnegative_float, positive_float, tcp_port, unit_fraction
 from humi.robot.keypoints import InterfaceName
 
 __all__ = ["RPC_PORT", "LeRobotExportConfig", "OpenHLMExportConfig", "TrackerServerConfig"]

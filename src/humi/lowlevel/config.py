@@ -1,7 +1,7 @@
 """The low-level commands' configurations: every default written once, here. The command
 lines (``humi train lowlevel``, ``humi train lowlevel-student``, ``humi eval lowlevel``,
 ``humi eval sim2sim``, ``humi export lowlevel``) are generated from these fields
-(:mod:`humi.config_arguments`), their docstrings their help. Importing this module loads
+(:mod:`humi.cli.config_arguments`), their docstrings their help. Importing this module loads
 neither torch nor mjlab.
 """
 
@@ -11,8 +11,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
-from humi.cliutil import positive_float, positive_int
 from humi.lowlevel.student import StudentObservationConfig
+from humi.parsers import positive_float, positive_int
 
 
 @dataclass(kw_only=True)

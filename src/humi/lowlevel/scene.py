@@ -20,7 +20,7 @@ import sys
 
 import mujoco
 
-from humi.process.camera import PinholeView
+from humi.camera import PinholeView
 from humi.robot import UmiGripperBody
 
 PREFIX = "robot/"
@@ -29,7 +29,7 @@ WRIST_CAMERAS = ("left_wrist_camera", "right_wrist_camera")
 WRIST_CAMERA_POS = UmiGripperBody().camera_pos
 """The GoPro on the gripper, in the wrist-pitch link (:class:`humi.robot.UmiGripperBody`)."""
 WRIST_CAMERA_FOVY = PinholeView().fov_deg
-"""Vertical field of view, deg: the dataset's pinhole view (humi.process.camera.PinholeView),
+"""Vertical field of view, deg: the dataset's pinhole view (humi.camera.PinholeView),
 so the simulated cameras show what the processed frames show."""
 
 OPTION_FIELDS = ("timestep", "integrator", "cone", "jacobian", "solver", "iterations",

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from humi.cliutil import tcp_port
+from humi.parsers import tcp_port
 
 __all__ = ["ServeConfig"]
 

@@ -1,5 +1,5 @@
 """``humi process``'s configuration: every default written once, here; the command's
-options are generated from these fields (:mod:`humi.config_arguments`). Importing this module
+options are generated from these fields (:mod:`humi.cli.config_arguments`). Importing this module
 loads none of the video or vision packages.
 """
 
@@ -7,7 +7,9 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
 
-from humi.cliutil import (
+from humi.camera import PinholeView
+from humi.errors import HumiError
+from humi.parsers import (
     nonnegative_float,
     nonnegative_int,
     positive_float,
@@ -15,8 +17,6 @@ from humi.cliutil import (
     rate_hz,
     unit_fraction,
 )
-from humi.errors import HumiError
-from humi.process.camera import PinholeView
 
 
 @dataclass

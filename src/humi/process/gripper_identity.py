@@ -17,8 +17,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from humi.bundled import umi_file
+from humi.camera import ArucoConfig, FisheyeIntrinsics
 from humi.errors import HumiError
-from humi.process.camera import ArucoConfig, FisheyeIntrinsics
 from humi.process.gripper_layout import GripperLayout
 from humi.process.gripper_width import tag_x_depth
 

@@ -34,15 +34,15 @@ from pathlib import Path
 import numpy as np
 
 from humi.bundled import umi_file
-from humi.cliutil import nonnegative_float, nonnegative_int, positive_float
-from humi.errors import HumiError
-from humi.io import save_npz_atomic
-from humi.process.camera import (
+from humi.camera import (
     ArucoConfig,
     FisheyeIntrinsics,
     PinholeRectifier,
     PinholeView,
 )
+from humi.errors import HumiError
+from humi.io import save_npz_atomic
+from humi.parsers import nonnegative_float, nonnegative_int, positive_float
 from humi.process.gripper_layout import GripperLayout
 
 SCHEMA = "humi.gripper_width/1"
@@ -171,7 +171,7 @@ class GripperWidths:
 @dataclass(frozen=True)
 class Thumbnails:
     """Frames to keep while measuring: ``frame_indices`` (sorted, unique, in presentation
-    order) as the policy's pinhole view (:class:`~humi.process.camera.PinholeRectifier`)
+    order) as the policy's pinhole view (:class:`~humi.camera.PinholeRectifier`)
     into the ``.npy`` file ``path``: frame ``frame_indices[i]`` goes to row ``rows[i]``
     (default ``i``). With ``preallocated`` the file already exists (several chapters of one
     recording fill one file); otherwise it is created with one row per frame."""

@@ -47,12 +47,12 @@ from pathlib import Path
 
 import numpy as np
 
+from humi.camera import PinholeView
 from humi.capture.session import Episode, Session, VideoRecording
 from humi.capture.source import session_targets
 from humi.errors import HumiError
 from humi.ik.targets import KeypointTargets
 from humi.io import load_npz, save_npz_atomic
-from humi.process.camera import PinholeView
 from humi.process.config import ProcessConfig
 from humi.process.gripper_layout import GRIPPER_ROLES, GripperLayout
 from humi.robot import KEYPOINT_NAMES

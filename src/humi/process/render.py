@@ -22,9 +22,9 @@ from pathlib import Path
 import numpy as np
 
 from humi.bundled import umi_file
+from humi.camera import ArucoConfig, FisheyeIntrinsics
 from humi.errors import HumiError
 from humi.geometry import quat_from_euler, quat_to_matrix
-from humi.process.camera import ArucoConfig, FisheyeIntrinsics
 
 
 @dataclass

@@ -8,10 +8,10 @@ import argparse
 from pathlib import Path
 
 from humi.bundled import SAMPLE_SESSION
-from humi.config_arguments import add_config_arguments
+from humi.cli.config_arguments import add_config_arguments
+from humi.cli.process import add_process_options, run_process
 from humi.errors import HumiError
 from humi.preview.config import ServeConfig
-from humi.process.commands import add_process_options, run_process
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:

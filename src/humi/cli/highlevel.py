@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from humi.config_arguments import add_config_arguments, config_from_args
+from humi.cli.config_arguments import add_config_arguments, config_from_args
 from humi.highlevel.config import (
     POLICY_SHAPE_FIELDS,
     HighLevelEvalConfig,

@@ -7,9 +7,10 @@ import argparse
 import sys
 from pathlib import Path
 
-from humi.cliutil import output_file, positive_float
-from humi.config_arguments import add_config_arguments, config_from_args
+from humi.cli.config_arguments import add_config_arguments, config_from_args
+from humi.cli.outputs import output_file
 from humi.errors import HumiError
+from humi.parsers import positive_float
 
 
 def _add_telemetry(sub: argparse._SubParsersAction) -> None:
@@ -194,7 +195,7 @@ def _add_gripper(sub: argparse._SubParsersAction) -> None:
 
 
 def _measure(args: argparse.Namespace, calibration=None):
-    from humi.process.camera import ArucoConfig, FisheyeIntrinsics
+    from humi.camera import ArucoConfig, FisheyeIntrinsics
     from humi.process.gripper_width import GripperWidthConfig, measure_gripper_widths
 
     intrinsics = FisheyeIntrinsics.from_umi_json(args.intrinsics) if args.intrinsics else None

@@ -6,9 +6,10 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from humi.cliutil import output_dir, positive_float
-from humi.config_arguments import add_config_arguments, config_from_args
+from humi.cli.config_arguments import add_config_arguments, config_from_args
+from humi.cli.outputs import output_dir
 from humi.errors import HumiError
+from humi.parsers import positive_float
 from humi.preview.config import ServeConfig
 
 
@@ -93,7 +94,7 @@ def _add_preview(sub: argparse._SubParsersAction) -> None:
 
 def _run_preview(args: argparse.Namespace) -> int:
     from humi.capture.prompts import Prompts
-    from humi.capture.source import make_source
+    from humi.cli.sources import make_source
     from humi.preview import PreviewApp
 
     prompts = Prompts.from_args(args.prompt, args.prompt_file)
@@ -128,7 +129,7 @@ def _add_calibrate(sub: argparse._SubParsersAction) -> None:
                    help="seconds from the start of the session where the demonstrator stands "
                    "still (default: the calmest second)")
     from humi.capture.calibration import CalibrationConfig
-    from humi.deploy.commands import add_robot_calibration_arguments
+    from humi.cli.deploy import add_robot_calibration_arguments
 
     add_config_arguments(p, CalibrationConfig, only=CALIBRATION_OPTIONS,
                          metavars={"foot_tracker_height": "M", "floor_height": "Z"})
@@ -145,7 +146,7 @@ def _run_calibrate(args: argparse.Namespace) -> int:
     from humi.capture.session import Session
 
     if str(args.session) == "robot" and not args.session.is_dir():
-        from humi.deploy.commands import run_calibrate_robot
+        from humi.cli.deploy import run_calibrate_robot
 
         return run_calibrate_robot(args)
     standing = None
@@ -183,7 +184,7 @@ def _run_calibrate(args: argparse.Namespace) -> int:
 def _run_record(args: argparse.Namespace) -> int:
     from humi.capture.prompts import Prompts
     from humi.capture.session import SessionWriter
-    from humi.capture.source import make_source
+    from humi.cli.sources import make_source
 
     output_dir(args.out)
     prompt = Prompts.from_args(args.prompt, args.prompt_file).for_episode(1)

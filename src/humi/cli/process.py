@@ -7,11 +7,11 @@ import sys
 from pathlib import Path
 
 from humi.bundled import SAMPLE_BVH
-from humi.cliutil import output_dir
-from humi.config_arguments import add_config_arguments, config_from_args
+from humi.cli.config_arguments import add_config_arguments, config_from_args
+from humi.cli.outputs import output_dir
+from humi.cli.sensors import add_camera_utc_offset
 from humi.errors import HumiError
 from humi.process.config import ProcessConfig, SampleConfig
-from humi.process.sensor_commands import add_camera_utc_offset
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:

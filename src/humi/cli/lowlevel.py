@@ -8,8 +8,8 @@ import contextlib
 import json
 import sys
 
-from humi.cliutil import output_file
-from humi.config_arguments import add_config_arguments, config_from_args
+from humi.cli.config_arguments import add_config_arguments, config_from_args
+from humi.cli.outputs import output_file
 from humi.lowlevel.config import (
     ExportConfig,
     LowLevelEvalConfig,
@@ -149,7 +149,7 @@ def _run_export(args: argparse.Namespace) -> int:
 
 
 def _run_sim2sim(args: argparse.Namespace) -> int:
-    from humi.lowlevel.sim2sim import evaluate_sim2sim
+    from humi.deploy.sim2sim import evaluate_sim2sim
 
     config = config_from_args(Sim2SimConfig, args)
     with contextlib.redirect_stdout(sys.stderr):

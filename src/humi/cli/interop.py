@@ -9,8 +9,8 @@ import sys
 from dataclasses import asdict
 from pathlib import Path
 
-from humi.cliutil import output_dir
-from humi.config_arguments import add_config_arguments, config_from_args
+from humi.cli.config_arguments import add_config_arguments, config_from_args
+from humi.cli.outputs import output_dir
 from humi.errors import HumiError
 from humi.interop.config import LeRobotExportConfig, OpenHLMExportConfig, TrackerServerConfig
 
@@ -167,7 +167,7 @@ def _run_ik(args: argparse.Namespace) -> int:
 
 
 def _run_serve(args: argparse.Namespace) -> int:
-    from humi.capture.source import make_source
+    from humi.cli.sources import make_source
     from humi.interop.humi_rpc import TrackerServer
 
     config = config_from_args(TrackerServerConfig, args)

@@ -6,7 +6,7 @@ CLI from its config the same way, with tyro).
 annotation: ``int``, ``float`` (finite), ``str``, ``Path``, a ``Literal`` (choices),
 ``tuple[int, ...]`` (one or more values), ``X | None`` (``X``, default None) and ``bool``
 (``--flag`` when it defaults to False, ``--flag/--no-flag`` when True). A field's
-``metadata["parse"]`` replaces the type's parser (e.g. ``cliutil.positive_int``),
+``metadata["parse"]`` replaces the type's parser (e.g. ``humi.parsers.positive_int``),
 ``metadata["append"]`` makes a tuple field a repeatable option; a field without a default
 is a required option. :func:`config_from_args` builds the config back.
 """
@@ -24,7 +24,7 @@ import types
 import typing
 from pathlib import Path
 
-from humi.cliutil import finite_float
+from humi.parsers import finite_float
 
 __all__ = ["add_config_arguments", "config_from_args", "field_docs"]
 

@@ -8,8 +8,8 @@ import json
 import sys
 from pathlib import Path
 
-from humi.cliutil import output_file
-from humi.config_arguments import add_config_arguments, config_from_args
+from humi.cli.config_arguments import add_config_arguments, config_from_args
+from humi.cli.outputs import output_file
 from humi.deploy.config import (
     HierarchyEvalConfig,
     HighLevelNodeConfig,

@@ -1,31 +1,20 @@
-"""The ``humi`` command line: one program, a subcommand per job.
-
-Every bad input ends with one line, ``humi: error: ...``, and exit status 2.
-"""
+"""``humi retarget``: human motion (BVH, keypoint targets or a calibrated session) to G1
+motion files, with a feasibility report."""
 
 from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Sequence
 from pathlib import Path
 
-from humi import __version__, demo
-from humi.capture import commands as capture_commands
 from humi.capture.mocap import MOCAP_CALIBRATED, MocapConfig
-from humi.cliutil import output_dir, output_file
-from humi.config_arguments import add_config_arguments, config_from_args
-from humi.deploy import commands as deploy_commands
+from humi.cli.config_arguments import add_config_arguments, config_from_args
+from humi.cli.outputs import output_dir, output_file
 from humi.errors import HumiError
-from humi.highlevel import commands as highlevel_commands
-from humi.interop import commands as interop_commands
-from humi.lowlevel import commands as lowlevel_commands
-from humi.process import commands as process_commands
-from humi.process import sensor_commands
 from humi.retarget import RetargetConfig
 
 
-def _add_retarget(sub: argparse._SubParsersAction) -> None:
+def add_commands(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "retarget",
         help="human motion (BVH or keypoint targets) to a G1 motion file, with a feasibility "
@@ -122,82 +111,3 @@ def _retarget_session(args: argparse.Namespace, config) -> int:
             print(format_summary(result.report))
             print(f"wrote {out}" + (f" and {report_path}" if report_path else ""))
     return 0
-
-
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="humi",
-        description="HuMI: teach a Unitree G1 whole-body manipulation from robot-free human "
-        "demonstrations (capture, process, learn, deploy).",
-    )
-    parser.add_argument("--version", action="version", version=f"humi {__version__}")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    _add_retarget(sub)
-    sensor_commands.add_commands(sub)
-    process_commands.add_commands(sub)
-    demo.add_commands(sub)
-    capture_commands.add_commands(sub)
-    interop_commands.add_commands(sub)
-    train = sub.add_parser("train", help="train a policy (highlevel, lowlevel, "
-                           "lowlevel-student)")
-    train_sub = train.add_subparsers(dest="train_command", metavar="POLICY")
-    highlevel_commands.add_train(train_sub)
-    lowlevel_commands.add_train(train_sub)
-    evaluate = sub.add_parser("eval", help="evaluate a trained policy (highlevel, lowlevel, "
-                              "sim2sim, hierarchy)")
-    eval_sub = evaluate.add_subparsers(dest="eval_command", metavar="POLICY")
-    highlevel_commands.add_eval(eval_sub)
-    lowlevel_commands.add_eval(eval_sub)
-    deploy_commands.add_eval(eval_sub)
-    deploy_commands.add_commands(sub)
-    export = sub.add_parser("export", help="export a trained policy for deployment (lowlevel), "
-                            "or a dataset for another pipeline (lerobot, openhlm)")
-    export_sub = export.add_subparsers(dest="export_command", metavar="FORMAT")
-    lowlevel_commands.add_export(export_sub)
-    interop_commands.add_export(export_sub)
-    return parser
-
-
-EXTRA_OF_MODULE: dict[str, str] = {
-    # mjlab (humi's G1 model, torch) comes with capture, process and learn: capture is the
-    # least that brings it.
-    **dict.fromkeys(("mjlab", "mink", "daqp", "viser", "tqdm"), "capture"),
-    **dict.fromkeys(("av", "cv2", "yaml", "zarr", "matplotlib", "py_gpmf_parser"),
-                    "process"),
-    **dict.fromkeys(("torch", "rsl_rl", "warp", "tensordict", "timm", "onnx"), "learn"),
-    **dict.fromkeys(("lerobot", "datasets"), "lerobot"),
-    "unitree_sdk2py": "robot",
-    "openvr": "robot",
-}
-"""Which extra of pyproject.toml brings a module that the base (robot) install lacks."""
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    if not getattr(args, "func", None):
-        parser.print_help()
-        return 2
-    try:
-        return int(args.func(args))
-    except HumiError as exc:
-        print(f"humi: error: {exc}", file=sys.stderr)
-        return 2
-    except OSError as exc:  # an unreadable input, an unwritable output, a full disk
-        where = f"{exc.filename}: " if exc.filename else ""
-        print(f"humi: error: {where}{exc.strerror or exc}", file=sys.stderr)
-        return 2
-    except ModuleNotFoundError as exc:  # a workstation command on a lean (robot) install
-        extra = EXTRA_OF_MODULE.get((exc.name or "").split(".")[0])
-        if extra is None:
-            raise
-        print(f"humi: error: this command needs the {extra!r} extra, which is not installed "
-              f"here (no module {exc.name!r}): pip install 'humi[{extra}]'", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("humi: interrupted", file=sys.stderr)
-        return 130
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,0 +1,61 @@
+"""Value parsers for options and config fields: ``text`` to a checked number, or an
+:class:`argparse.ArgumentTypeError` saying what was wrong. Every layer may use them (the configs
+name them as their fields' parsers); the command line renders the error."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from collections.abc import Callable
+
+
+def _checked(text: str, kind: type, ok: Callable[[float], bool], what: str):
+    """``text`` as a ``kind`` (int or float) for which ``ok`` holds, else an argparse error
+    saying it ``what``."""
+    try:
+        value = kind(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not math.isfinite(value) or not ok(value):
+        raise argparse.ArgumentTypeError(f"must be {what}: {text!r}")
+    return value
+
+
+def positive_float(text: str) -> float:
+    return _checked(text, float, lambda v: v > 0, "positive")
+
+
+def finite_float(text: str) -> float:
+    return _checked(text, float, lambda v: True, "finite")
+
+
+def nonnegative_float(text: str) -> float:
+    return _checked(text, float, lambda v: v >= 0, "0 or more")
+
+
+def unit_fraction(text: str) -> float:
+    return _checked(text, float, lambda v: 0.0 <= v <= 1.0, "a fraction in [0, 1]")
+
+
+def positive_int(text: str) -> int:
+    return _checked(text, int, lambda v: v > 0, "a positive whole number")
+
+
+def nonnegative_int(text: str) -> int:
+    return _checked(text, int, lambda v: v >= 0, "a whole number, 0 or more")
+
+
+def rate_hz(text: str) -> float:
+    """A sampling rate in (0, 1000] Hz (motions run at 50; beyond 1 kHz is a typo, and
+    would fill memory)."""
+    return _checked(text, float, lambda v: 0 < v <= 1000, "in (0, 1000] Hz")
+
+
+def tcp_port(text: str) -> int:
+    """A port to serve on; 0 lets the system pick a free one."""
+    return _checked(text, int, lambda v: 0 <= v <= 65535, "in 0..65535")
+
+
+def port_number(text: str) -> int:
+    """A TCP port that leaves room for the next one (the robot's state port)."""
+    return _checked(text, int, lambda v: 1 <= v <= 65534, "in 1..65534")
