@@ -8,7 +8,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.humi-installed
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test lint bench bench-smoke clean
 
 $(STAMP): pyproject.toml
 	@test -n "$(PYTHON)" || { echo "humi needs Python 3.12 (python3.12 or pyenv's 3.12)" >&2; exit 1; }
@@ -46,6 +46,10 @@ bench: $(STAMP)
 	$(BIN)/python bench/highlevel_latency.py
 	$(BIN)/python bench/lowlevel_env.py
 	$(BIN)/python bench/deploy_latency.py
+
+# Every bench at a tiny size (CI runs it: a bench that no longer runs fails CI).
+bench-smoke: $(STAMP)
+	bash bench/smoke.sh
 
 clean:
 	rm -rf demo_out .pytest_cache

@@ -129,8 +129,8 @@ def unwritable_outputs(tmp: Path) -> list[Case]:
     a_file = _garbage(tmp, "plain-file")
     (tmp / "dir.npz").mkdir()
     return [
-        Case(["retarget", str(keys), "--out", str(tmp / "nowhere" / "m.npz")],
-             ("cannot write", "does not exist"), absent=[tmp / "nowhere"]),
+        Case(["retarget", str(keys), "--out", str(a_file / "nowhere" / "m.npz")],
+             ("cannot write", "is a file, not a directory"), [a_file]),
         Case(["retarget", str(keys), "--out", str(tmp / "dir.npz")], ("is a directory",)),
         Case(["retarget", str(keys), "--out", str(tmp / "m.npz"), "--report",
               str(a_file / "r.json")], ("cannot write", "not a directory"),
@@ -138,18 +138,21 @@ def unwritable_outputs(tmp: Path) -> list[Case]:
         Case(["telemetry", str(video), "--out", str(a_file / "imu.npz")],
              ("cannot write", "not a directory"), [a_file]),
         Case(["sync", "--video", str(video), "--trackers", str(session), "--role",
-              "right_gripper", "--plot", str(tmp / "nowhere" / "s.png")],
-             ("cannot write", "does not exist")),
-        Case(["gripper-width", str(video), "--out", str(tmp / "nowhere" / "w.npz")],
-             ("cannot write", "does not exist")),
+              "right_gripper", "--plot", str(a_file / "nowhere" / "s.png")],
+             ("cannot write", "not a directory"), [a_file]),
+        Case(["sync", "--video", str(video), "--trackers", str(session), "--role",
+              "right_gripper", "--plot", str(session / "plots" / "s.png")],
+             ("inside the input",), absent=[session / "plots"]),
+        Case(["gripper-width", str(video), "--out", str(a_file / "w.npz")],
+             ("cannot write", "not a directory"), [a_file]),
         Case(["process", str(session), "--out", str(a_file)], ("is a file",), [a_file]),
         Case(["make-sample", str(a_file)], ("is a file",), [a_file]),
         Case(["record", "--source", f"bvh:{SAMPLE_WALK}", "--out", str(a_file / "s"),
               "--duration", "1"], ("cannot write", "not a directory"), [a_file]),
         Case(["export", "lowlevel", "--checkpoint", str(_garbage(tmp, "s.pt")), "--out",
-              str(tmp / "nowhere" / "p.onnx")], ("cannot write", "does not exist")),
+              str(a_file / "nowhere" / "p.onnx")], ("cannot write", "not a directory")),
         Case(["deploy", "lowlevel", "--policy", str(_garbage(tmp, "p.onnx")), "--log",
-              str(tmp / "nowhere" / "events.jsonl")], ("cannot write", "does not exist")),
+              str(a_file / "events.jsonl")], ("cannot write", "not a directory")),
     ]
 
 
@@ -232,8 +235,8 @@ def bad_models_and_files(tmp: Path) -> list[Case]:
 def other_commands(tmp: Path) -> list[Case]:
     video, session, a_file = _video(tmp), _session(tmp), _garbage(tmp, "plain")
     return [
-        Case(["gripper-calibrate", str(video), "--out", str(tmp / "nowhere" / "c.json")],
-             ("cannot write", "does not exist")),
+        Case(["gripper-calibrate", str(video), "--out", str(a_file / "nowhere" / "c.json")],
+             ("cannot write", "not a directory"), [a_file]),
         Case(["session", "add-videos", str(session), str(tmp / "no-card")], ("not a folder",),
              [session / "session.json"]),
         Case(["deploy", "highlevel", "--oracle", str(tmp / "none.npz"), "--robot",
@@ -342,3 +345,20 @@ def test_the_console_script_ends_bad_input_with_one_line(tmp_path):
                            str(keys)], capture_output=True, text=True, timeout=120)
     case = Case([], ("is the input",))
     _check(case, proc, {})
+
+
+def test_missing_output_folders_are_made_and_removed_again_on_failure(tmp_path):
+    """``mkdir -p`` for every output: a missing parent is made; a command that then fails
+    leaves none of the folders it made."""
+    from humi.cli import main
+
+    keys, video = _keypoints(tmp_path), _video(tmp_path)
+    assert main(["telemetry", str(video), "--out", str(tmp_path / "a" / "b" / "imu.npz")]) == 0
+    assert (tmp_path / "a" / "b" / "imu.npz").is_file()
+    assert main(["retarget", str(keys), "--out", str(tmp_path / "c" / "m.npz"), "--quiet",
+                 "--no-collision"]) == 0
+    assert (tmp_path / "c" / "m.npz").is_file()
+    garbage = _garbage(tmp_path, "broken.npz")
+    assert main(["retarget", str(garbage), "--out", str(tmp_path / "d" / "e" / "m.npz"),
+                 "--quiet"]) == 2
+    assert not (tmp_path / "d").exists()

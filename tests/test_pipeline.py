@@ -229,18 +229,28 @@ def test_an_uncalibrated_session_needs_a_flag_and_is_marked(sample, tmp_path):
     assert "uncalibrated" in page and "widths are raw tag separations" in page
 
 
-def test_demo_serves_the_preview_then_reruns_from_its_cache(tmp_path):
-    """``humi demo`` processes the sample and serves the preview; run again with --no-serve
-    on the same output it takes every step from the cache and stops after the report."""
+def test_the_readme_demo_runs_in_an_empty_folder_then_serves_from_its_cache(tmp_path):
+    """The README's first command, as a newcomer runs it: ``humi demo --no-serve`` in an empty
+    working directory with no ``--out`` processes the sample into ``demo_out/dataset`` (made
+    with its parent) and stops after the report. Run again without ``--no-serve`` it takes
+    every step from the cache and serves the preview."""
     import socket
     import urllib.request
 
+    fresh = tmp_path / "fresh"
+    fresh.mkdir()
+    first = subprocess.run([sys.executable, "-m", "humi.cli", "demo", "--no-serve"],
+                           cwd=fresh, capture_output=True, text=True, timeout=600)
+    assert first.returncode == 0, first.stderr
+    assert "episodes kept 3, rejected 0; video steps 6 computed, 0 from the cache" in \
+        first.stdout, first.stdout
+    assert (fresh / "demo_out" / "dataset" / "report" / "index.html").exists()
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    proc = subprocess.Popen([sys.executable, "-m", "humi.cli", "demo", "--out",
-                             str(tmp_path / "demo"), "--port", str(port)],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    proc = subprocess.Popen([sys.executable, "-m", "humi.cli", "demo", "--port", str(port)],
+                            cwd=fresh, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)
     lines = []
     try:
         url = None
@@ -255,13 +265,8 @@ def test_demo_serves_the_preview_then_reruns_from_its_cache(tmp_path):
     finally:
         proc.terminate()
         proc.wait(timeout=30)
-    assert any("episodes kept 3, rejected 0" in line for line in lines), "".join(lines)
-    again = subprocess.run([sys.executable, "-m", "humi.cli", "demo", "--no-serve", "--out",
-                            str(tmp_path / "demo")], capture_output=True, text=True,
-                           timeout=600)
-    assert again.returncode == 0, again.stderr
-    assert "episodes kept 3, rejected 0" in again.stdout
-    assert (tmp_path / "demo" / "report" / "index.html").exists()
+    assert any("episodes kept 3, rejected 0; video steps 0 computed, 6 from the cache"
+               in line for line in lines), "".join(lines)
 
 
 @pytest.fixture(scope="module")

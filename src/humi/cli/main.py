@@ -11,6 +11,7 @@ from collections.abc import Sequence
 
 from humi import __version__
 from humi.cli import capture, demo, deploy, highlevel, interop, lowlevel, process, retarget, sensors
+from humi.cli.outputs import settle_made_folders
 from humi.errors import HumiError
 
 
@@ -68,7 +69,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
-    return _run(args.func, args)
+    code = 1
+    try:
+        code = _run(args.func, args)
+    finally:
+        settle_made_folders(succeeded=code == 0)
+    return code
 
 
 def _run(func, args: argparse.Namespace) -> int:

@@ -1,52 +1,96 @@
 """The one output mechanism of the command line: every command that writes checks its outputs
-here, before any work."""
+here, before any work.
+
+An output's missing parent folders are made (``mkdir -p``, as every command-line tool does);
+what is refused is only what is really wrong, each with one line that names the path:
+
+* an output that is one of the command's inputs, or inside one (writing it would change or
+  destroy the input);
+* a file where a folder is needed, or a folder where a file is needed (also a file standing
+  where a parent folder would go);
+* a place that cannot be written, with the reason (read-only folder or file).
+
+Folders made here and still empty when the command fails are removed again
+(:func:`settle_made_folders`, which :func:`humi.cli.main.main` calls at the end of every
+command), so a
+refused or failed command leaves nothing behind.
+"""
 
 from __future__ import annotations
 
+import contextlib
+import os
 from pathlib import Path
 
 from humi.errors import HumiError
 
+_made: list[Path] = []
+"""The folders this process made for outputs, in the order made."""
+
 
 def output_file(out: Path, *inputs: Path | None) -> Path:
-    """Check, before any work, that ``out`` can be written as a file: its directory exists
-    and is writable, it is not a directory, and it is none of ``inputs`` (writing it would
-    destroy the input). Raises :class:`HumiError` naming the problem."""
+    """Check, before any work, that ``out`` can be written as a file, and make its missing
+    parent folders: it is not a directory, none of ``inputs`` and inside none of them, and its
+    folder is writable. Raises :class:`HumiError` naming the problem."""
     _not_an_input(out, inputs)
     if out.is_dir():
         raise HumiError(f"{out} is a directory; name a file to write")
-    _writable_parent(out)
+    _make_parent(out)
+    if out.exists() and not os.access(out, os.W_OK):
+        raise HumiError(f"cannot write {out}: the file is read-only")
     return out
 
 
 def output_dir(out: Path, *inputs: Path | None) -> Path:
-    """As :func:`output_file`, for an output directory (created later if missing)."""
+    """As :func:`output_file`, for an output folder (made later, by the command, if missing;
+    its missing parents are made here)."""
     _not_an_input(out, inputs)
     if out.exists() and not out.is_dir():
         raise HumiError(f"{out} is a file; name a directory to write into")
-    _writable_parent(out)
+    _make_parent(out)
     return out
 
 
+def settle_made_folders(succeeded: bool) -> None:
+    """The end of a command: after a failure, remove the folders :func:`output_file` and
+    :func:`output_dir` made that are still empty (newest first); after a success keep them."""
+    if succeeded:
+        _made.clear()
+    while _made:
+        folder = _made.pop()
+        with contextlib.suppress(OSError):  # not empty (something was written), or gone
+            folder.rmdir()
+
+
 def _not_an_input(out: Path, inputs: tuple[Path | None, ...]) -> None:
+    target = out.resolve()
     for src in inputs:
-        if src is not None and (out.absolute() == src.absolute() or (
-                out.exists() and src.exists() and out.resolve() == src.resolve())):
+        if src is None:
+            continue
+        source = src.resolve()
+        if target == source:
             raise HumiError(f"the output {out} is the input {src}: writing it would destroy "
                             "the input; choose another output")
+        if source.is_dir() and target.is_relative_to(source):
+            raise HumiError(f"the output {out} is inside the input {src}: writing it would "
+                            "change the input; choose an output outside it")
 
 
-def _writable_parent(out: Path) -> None:
-    import os
-
+def _make_parent(out: Path) -> None:
+    """Make ``out``'s missing parent folders, after checking that the nearest existing one is
+    a writable folder."""
     parent = out.absolute().parent
-    if not parent.is_dir():
-        above = next((p for p in parent.parents if p.exists()), None)
-        if parent.exists() or (above is not None and not above.is_dir()):
-            raise HumiError(f"cannot write {out}: {parent if parent.exists() else above} is "
-                            "not a directory")
-        raise HumiError(f"cannot write {out}: the directory {parent} does not exist")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise HumiError(f"cannot write {out}: the directory {parent} is not writable")
-    if out.exists() and not os.access(out, os.W_OK):
-        raise HumiError(f"cannot write {out}: the file is read-only")
+    existing = next(p for p in (parent, *parent.parents) if p.exists())
+    if not existing.is_dir():
+        raise HumiError(f"cannot write {out}: {existing} is a file, not a directory")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise HumiError(f"cannot write {out}: the directory {existing} is not writable")
+    missing = [p for p in (parent, *parent.parents) if p != existing
+               and p.is_relative_to(existing)][::-1]
+    for folder in missing:
+        try:
+            folder.mkdir()
+        except OSError as exc:
+            raise HumiError(f"cannot write {out}: cannot make the directory {folder} "
+                            f"({exc.strerror or exc})") from None
+        _made.append(folder)
