@@ -7,6 +7,11 @@ PYTHON ?= $(shell for p in python3.12 $${PYENV_ROOT:-$$HOME/.pyenv}/versions/3.1
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.humi-installed
+# The public HuMI pipeline's own code (../shared/peers/openhlm) runs in a virtualenv of its own,
+# with its dependencies (its pyproject files; viser pinned as there): tests/test_openhlm_peer.py
+# runs it against humi.
+PEER_VENV := .venv-openhlm
+PEER_STAMP := $(PEER_VENV)/.installed
 
 .PHONY: demo test lint bench bench-smoke clean
 
@@ -29,7 +34,15 @@ DEMO_ARGS ?=
 demo: $(STAMP)
 	$(BIN)/humi demo $(DEMO_ARGS)
 
-test: $(STAMP)
+$(PEER_STAMP):
+	@test -n "$(PYTHON)" || { echo "humi needs Python 3.12 (python3.12 or pyenv's 3.12)" >&2; exit 1; }
+	rm -rf $(PEER_VENV) && $(PYTHON) -m venv $(PEER_VENV)
+	$(PEER_VENV)/bin/python -m pip install -q --upgrade pip
+	$(PEER_VENV)/bin/python -m pip install -q mink mujoco daqp "viser==1.0.15" tyro pyzmq rich \
+		numpy scipy pyyaml opencv-python-headless av tqdm pandas loguru PyExifTool
+	@touch $(PEER_STAMP)
+
+test: $(STAMP) $(PEER_STAMP)
 	$(BIN)/ruff check src tests bench
 	$(BIN)/python -m pytest -q
 

@@ -2,8 +2,13 @@
 
 from __future__ import annotations
 
+import json
+import shutil
+import struct
+import subprocess
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
@@ -87,3 +92,55 @@ def lowlevel_chain(walk_motions, tmp_path_factory) -> dict[str, Path]:
     return {"motions": walk_motions, "teacher": teacher, "teacher_run": root / "teacher",
             "student": student, "student_run": root / "student",
             "policy": root / "policy.onnx", "export_stdout": export.stdout}
+
+
+PEER = SHARED / "peers" / "openhlm"
+"""The public HuMI pipeline's own code (OpenHLM's src/HuMI4OpenHLM and openpi4OpenHLM)."""
+PEER_PYTHON = REPO / ".venv-openhlm" / "bin" / "python"
+"""Their virtualenv, with their dependencies (``make .venv-openhlm/.installed``)."""
+PEER_DRIVERS = Path(__file__).parent / "peers"
+
+
+def _stand_in_stl(path: Path, half: tuple[float, float, float] = (0.04, 0.03, 0.05)) -> None:
+    """A binary STL box (MuJoCo reads binary STL only), for a mesh with no public copy."""
+    corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) * half
+    faces = [(0, 1, 3), (0, 3, 2), (4, 6, 7), (4, 7, 5), (0, 4, 5), (0, 5, 1),
+             (2, 3, 7), (2, 7, 6), (0, 2, 6), (0, 6, 4), (1, 5, 7), (1, 7, 3)]
+    body = b"".join(struct.pack("<12fH", 0, 0, 0, *corners[a], *corners[b], *corners[c], 0)
+                    for a, b, c in faces)
+    path.write_bytes(b"humi stand-in".ljust(80, b" ") + struct.pack("<I", len(faces)) + body)
+
+
+@pytest.fixture(scope="session")
+def peer(tmp_path_factory) -> Path:
+    """A working folder for their code: their ``g1_description`` with mjlab's G1 meshes
+    (the same Unitree files) and a stand-in for the two UMI gripper meshes, which have no
+    public copy. Skips with a message where ../shared or their virtualenv is absent."""
+    require_shared(PEER)
+    if not PEER_PYTHON.exists():
+        pytest.skip(f"their virtualenv is missing: {PEER_PYTHON} (make .venv-openhlm/.installed)")
+    from humi.robot.g1 import mjlab_g1_xml_path
+
+    work = tmp_path_factory.mktemp("openhlm")
+    description = work / "g1_description"
+    shutil.copytree(PEER / "src" / "HuMI4OpenHLM" / "g1_description", description)
+    meshes = description / "meshes"
+    meshes.mkdir(exist_ok=True)
+    for stl in (mjlab_g1_xml_path().parent / "assets").glob("*.STL"):
+        (meshes / stl.name).symlink_to(stl)
+    for side in ("left", "right"):
+        _stand_in_stl(meshes / f"{side}_umi_gripper.STL")
+    return work
+
+
+def run_peer(peer: Path, driver: str, *args: str, timeout: float = 180) -> dict:
+    """``driver`` (a file of tests/peers) in their virtualenv, in their working folder: what
+    it printed after ``RESULT``, as JSON."""
+    proc = subprocess.run([str(PEER_PYTHON), str(PEER_DRIVERS / driver), str(PEER), *args],
+                          cwd=peer, capture_output=True, text=True, timeout=timeout)
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    results = [line for line in proc.stdout.splitlines() if line.startswith("RESULT ")]
+    assert results, proc.stdout[-4000:] + proc.stderr[-4000:]
+    return json.loads(results[-1].removeprefix("RESULT "))
+
+

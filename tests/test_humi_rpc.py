@@ -30,9 +30,9 @@ def standing(robot):
 class MinimalServer:
     """Their recorder's RPC as its protocol file describes it, nothing of humi's."""
 
-    def __init__(self, rows, silent=("is_recording",)) -> None:
+    def __init__(self, rows, silent=("is_recording",), missing=()) -> None:
         self.port = free_port_pair()
-        self.rows, self.silent, self.calls = rows, silent, []
+        self.rows, self.silent, self.missing, self.calls = rows, silent, missing, []
         self.socket = zmq.Context.instance().socket(zmq.ROUTER)
         self.socket.bind(f"tcp://127.0.0.1:{self.port}")
         self.stop = threading.Event()
@@ -54,7 +54,7 @@ class MinimalServer:
                       "delete_last_episode": None,
                       "get_pose_data": {"pos": self.rows[0], "quat_wxyz": self.rows[1]}}
             reply = ({"id": req["id"], "result": result[req["method"]]}
-                     if req["method"] in result else
+                     if req["method"] in result and req["method"] not in self.missing else
                      {"code": "unknown_method", "message": f"Unknown method: {req['method']}"})
             self.socket.send_multipart([client, b"", json.dumps(reply).encode()])
 
@@ -176,6 +176,31 @@ def test_humi_record_drives_the_remote_recorder(standing, tmp_path):
     assert ("start_recording", {"prompt": "toss"}) in methods
     assert ("stop_recording", None) in methods
     assert (tmp_path / "s" / "session.json").exists()
+
+
+def test_a_recorder_without_a_method_is_one_line_and_humi_keeps_its_session(standing,
+                                                                          tmp_path):
+    """A recorder that answers ``unknown_method`` to ``start_recording``: humi record ends with
+    one line naming the method and the session humi kept."""
+    import subprocess
+    import sys
+
+    from humi.capture.session import Session
+
+    rows, _, _ = standing
+    server = MinimalServer(rows, missing=("start_recording",))
+    try:
+        proc = subprocess.run([sys.executable, "-m", "humi.cli", "record", "--source",
+                               f"humi-rpc:tcp://127.0.0.1:{server.port}", "--duration", "0.5",
+                               "--out", str(tmp_path / "s")], capture_output=True, text=True,
+                              timeout=120)
+    finally:
+        server.close()
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and len(lines) == 1, proc.stderr
+    assert "start_recording" in lines[0] and "unknown_method" in lines[0]
+    assert f"humi's own session {tmp_path / 's'} is kept" in lines[0]
+    assert Session.open(tmp_path / "s").meta is not None
 
 
 def test_serve_trackers_from_the_command_line(tmp_path):

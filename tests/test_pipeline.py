@@ -11,7 +11,7 @@ import pytest
 
 from humi.datasets import HighLevelDataset, Motion, MotionLibrary
 from humi.process.pipeline import ProcessConfig, process_session
-from tests.conftest import REPO, run_cli
+from tests.conftest import REPO, run_cli, run_peer
 
 SAMPLE = REPO / "data/sample/session"
 
@@ -438,33 +438,136 @@ def test_export_lerobot_reads_back_through_lerobot(processed, tmp_path):
 
 
 def test_export_openhlm_writes_their_final_data(processed, tmp_path):
-    """humi export openhlm: their final_data episodes (generate_final.py's layout), read
-    back against the zarr."""
+    """humi export openhlm: their final_data episodes (generate_final.py's layout, at their
+    30 Hz), read back against the dataset: the durations are the episodes', the body is the
+    IK's motion, the hands are fractions of the calibrated range, every step's image is the
+    dataset's latest frame at or before it. A second export into the same folder is refused.
+    (tests/test_openhlm_peer.py runs their generate_final on the same demonstrations.)"""
     import av
+
+    from humi.datasets.motion import Motion
 
     out, _, _ = processed
     ds = HighLevelDataset(out / "highlevel.zarr")
     final = tmp_path / "final_data"
-    run_cli("export", "openhlm", str(out), "--out", str(final))
+    printed = run_cli("export", "openhlm", str(out), "--out", str(final)).stdout
+    assert "at 30 Hz" in printed and "images repeated" in printed
     episodes = sorted(final.glob("episode_*"))
     assert [p.name for p in episodes] == [f"episode_{e:04d}" for e in range(ds.num_episodes)]
     for e, directory in enumerate(episodes):
         doc = json.loads((directory / "data.json").read_text())
-        steps = len(ds.episode(e, "timestamp")) - round(0.2 * ds.fps)  # the action delay
+        t = ds.episode(e, "timestamp")
+        info = ds.episode_info(e)
+        motion = Motion.load(out / "motions" / f"episode_{e + 1:04d}.npz")
+        span = min(t[-1] - t[0], motion.time[-1])
+        steps = int(np.floor(span * 30 + 1e-6)) + 1 - 6  # the 0.2 s action delay
         assert doc["text"] == {"goal": ds.prompt(e), "desc": ds.prompt(e)}
-        assert len(doc["data"]) == steps and doc["info"]["video"]["fps"] == 20
-        joints = ds.episode(e, "joint_pos")
+        assert len(doc["data"]) == steps and doc["info"]["video"]["fps"] == 30
+        assert abs((len(doc["data"]) - 1) / 30 - (span - 0.2)) < 1 / 30  # steps at 30 Hz
         first, last = doc["data"][0], doc["data"][-1]
-        np.testing.assert_allclose(first["state_body"][3:], joints[0], atol=1e-6)
-        np.testing.assert_allclose(last["action_body"][3:], joints[-1], atol=1e-6)
-        assert 0.0 <= first["state_hand_left"] <= 1.0
-        assert first["action_hand_right"] in (0.0, 1.0)
+        np.testing.assert_allclose(first["state_body"][3:], motion.joint_pos[0], atol=1e-6)
+        np.testing.assert_allclose(first["state_body"][3:], ds.episode(e, "joint_pos")[0],
+                                   atol=1e-4)
+        low, high = info["width_range"]["left_gripper"]
+        assert first["state_hand_left"] == pytest.approx(
+            np.clip(ds.episode(e, "left_gripper_width")[0, 0] / (high - low), 0, 1))
+        assert last["action_hand_right"] in (0.0, 1.0)
+        rows = np.searchsorted(t, t[0] + np.arange(steps) / 30 + 1e-6, side="right") - 1
         for name, key in (("wrist_rgb_left", "camera0_rgb"), ("wrist_rgb_right",
                                                              "camera1_rgb")):
             assert first[name] == {"video_path": f"videos/{name}.mp4", "frame_index": 0}
             with av.open(str(directory / "videos" / f"{name}.mp4")) as container:
                 frames = [f.to_ndarray(format="rgb24") for f in container.decode(video=0)]
             assert len(frames) == steps == doc["info"]["video"]["cameras"][name]["frames"]
-            stored = ds.episode(e, key)[:steps]
+            stored = ds.episode(e, key)[rows]
             error = np.abs(np.stack(frames).astype(float) - stored.astype(float)).mean()
             assert error < 12, (name, error)  # mp4v is lossy; a wrong frame is far off
+    before = (episodes[0] / "data.json").read_bytes()
+    again = subprocess.run([sys.executable, "-m", "humi.cli", "export", "openhlm", str(out),
+                            "--out", str(final)], capture_output=True, text=True, timeout=300)
+    assert again.returncode == 2 and "not an empty folder" in again.stderr
+    assert (episodes[0] / "data.json").read_bytes() == before
+
+
+def test_export_openhlm_equals_their_generate_final(processed, peer, tmp_path):
+    """Their own ``generate_final.py`` (in their virtualenv) on the same demonstrations as
+    ``humi export openhlm``: their dataset plan built from humi's data at the GoPro's 60 Hz
+    (the IK's joints and pelvis, the calibrated widths and their range), their stride, delay,
+    hand fractions, thresholds and yaw rate. The two final_data folders agree: the same
+    steps and durations, every state and action to 1e-6, the same hand actions, frame
+    indices, rates, counts and prompts."""
+    import pickle
+
+    import cv2
+    from scipy.spatial.transform import Rotation
+
+    from humi.geometry import wxyz_to_xyzw
+    from humi.interop.openhlm_export import HANDS, resample_episode
+
+    out, _, _ = processed
+    ds = HighLevelDataset(out / "highlevel.zarr")
+    theirs = tmp_path / "theirs"
+    plan, ranges, longest = [], {}, 0
+    for e in range(ds.num_episodes):
+        motion = Motion.load(out / "motions" / f"episode_{e + 1:04d}.npz")
+        steps = resample_episode(ds.episode(e, "timestamp"), motion.time, motion.joint_pos,
+                                 motion.body_quat_w[:, 0],
+                                 {hand: ds.episode(e, f"{role}_width")[:, 0]
+                                  for hand, role in HANDS.items()}, fps=60.0)
+        n = len(steps.times)
+        longest = max(longest, n)
+        for hand, role in HANDS.items():
+            ranges.setdefault(hand, ds.episode_info(e)["width_range"][role])
+            assert ranges[hand] == ds.episode_info(e)["width_range"][role]
+        root = np.concatenate([np.zeros((n, 3)), Rotation.from_quat(
+            wxyz_to_xyzw(steps.pelvis_quat)).as_rotvec()], axis=1)
+
+        def gripper(gid, width, tcp=None, n=n):
+            tcp = np.zeros((n, 6)) if tcp is None else tcp
+            return {"gripper_id": gid, "tcp_pose": tcp, "gripper_width": width,
+                    "demo_start_pose": tcp[0], "demo_end_pose": tcp[-1]}
+
+        plan.append({
+            "episode_timestamps": steps.times,
+            "grippers": [gripper(0, steps.widths["right"]), gripper(1, steps.widths["left"]),
+                         gripper(2, None, root)],
+            "cameras": [{"gripper_id": gid, "video_path": str(theirs / "video.mp4"),
+                         "video_start_end": (0, n)} for gid in (0, 1)],
+            "joint_pos": steps.joint_pos.astype(np.float64), "prompt": ds.prompt(e)})
+    theirs.mkdir()
+    (theirs / "dataset_plan.pkl").write_bytes(pickle.dumps(plan))
+    for gid, hand in ((0, "right"), (1, "left")):
+        folder = theirs / "demos" / f"gripper_calibration_{gid}"
+        folder.mkdir(parents=True)
+        (folder / "gripper_range.json").write_text(json.dumps(
+            {"gripper_id": gid, "min_width": ranges[hand][0], "max_width": ranges[hand][1]}))
+    writer = cv2.VideoWriter(str(theirs / "video.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), 60.0,
+                             (64, 64))
+    for k in range(longest):
+        writer.write(np.full((64, 64, 3), k % 256, np.uint8))
+    writer.release()
+    run_peer(peer, "generate_final.py", str(theirs), timeout=600)
+    ours = tmp_path / "ours"
+    run_cli("export", "openhlm", str(out), "--out", str(ours))
+    for e in range(ds.num_episodes):
+        a = json.loads((ours / f"episode_{e:04d}" / "data.json").read_text())
+        b = json.loads((theirs / "final_data" / f"episode_{e:04d}" / "data.json").read_text())
+        assert a["text"] == b["text"] == {"goal": ds.prompt(e), "desc": ds.prompt(e)}
+        assert a["info"]["video"]["fps"] == b["info"]["video"]["fps"] == 30
+        assert a["info"]["wrist_image"]["fps"] == b["info"]["wrist_image"]["fps"]
+        assert len(a["data"]) == len(b["data"]) > 0
+        for name in ("wrist_rgb_left", "wrist_rgb_right"):
+            assert (a["info"]["video"]["cameras"][name]["frames"]
+                    == b["info"]["video"]["cameras"][name]["frames"] == len(b["data"]))
+        for x, y in zip(a["data"], b["data"], strict=True):
+            assert x["idx"] == y["idx"]
+            assert x["wrist_rgb_left"] == y["wrist_rgb_left"]
+            for key in ("state_body", "action_body"):
+                np.testing.assert_allclose(x[key], y[key], atol=1e-6, err_msg=key)
+            for key in ("state_hand_left", "state_hand_right"):
+                assert x[key] == pytest.approx(y[key], abs=1e-6), key
+            for key in ("action_hand_left", "action_hand_right"):
+                assert x[key] == y[key], key
+    opened = [x["action_hand_left"] for e in range(ds.num_episodes) for x in json.loads(
+        (ours / f"episode_{e:04d}" / "data.json").read_text())["data"]]
+    assert 0 < sum(opened) < len(opened), "the sample's hands open and close"

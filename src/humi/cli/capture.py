@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from humi.cli.config_arguments import add_config_arguments, config_from_args
@@ -193,25 +194,42 @@ def _run_record(args: argparse.Namespace) -> int:
                            serial_to_role=getattr(source, "serial_to_role", None))
     # The duration is measured on the source's clock (the frames' own times), so that time
     # spent opening the session's files does not lengthen the recording.
-    end = None
+    end, frames, lost = None, 0, 0
     try:
         for frame in source.frames():
             if end is None:
                 writer.start_episode(frame.time, prompt)
                 end = frame.time + args.duration
-                if hasattr(source, "start_recording"):  # the HuMI recorder records too
-                    source.start_recording(prompt)
+                _remote(source, "start_recording", args.out, prompt)  # the HuMI recorder too
             writer.add_frame(frame.time, frame.pos, frame.quat, frame.valid)
+            frames += 1
+            lost += not frame.valid.all()
             if frame.time >= end:
                 writer.stop_episode(frame.time)
-                if hasattr(source, "stop_recording"):
-                    source.stop_recording()
+                _remote(source, "stop_recording", args.out, lost=(lost, frames))
                 break
     finally:
         writer.close()
         source.close()
+    if lost:
+        print(f"warning: {lost} of {frames} frames had a tracker without a pose (kept, marked "
+              "invalid)", file=sys.stderr)
     print(f"recorded {args.duration:g} s from {args.source} into {args.out}")
     return 0
+
+
+def _remote(source, method: str, out: Path, *params, lost: tuple[int, int] = (0, 0)) -> None:
+    """Drive the source's own recorder too, where it has one (``humi-rpc``: the HuMI
+    recorder writes its episode files); a failure names what humi's own session kept."""
+    hook = getattr(source, method, None)
+    if hook is None:
+        return
+    try:
+        hook(*params)
+    except HumiError as exc:
+        kept = (f"; {lost[0]} of its {lost[1]} frames had no pose" if lost[0] else "")
+        raise HumiError(f"the remote recorder's {method} failed ({exc}); humi's own session "
+                        f"{out} is kept{kept}") from None
 
 
 def _run_add_videos(args: argparse.Namespace) -> int:

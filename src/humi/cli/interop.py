@@ -100,14 +100,15 @@ def add_export(export_sub: argparse._SubParsersAction) -> None:
         description="Each episode of DATASET_DIR (humi process's output, or its "
         "highlevel.zarr) becomes DIR/episode_NNNN/{data.json, videos/wrist_rgb_left.mp4, "
         "videos/wrist_rgb_right.mp4} as that pipeline's generate_final.py writes them "
-        "(state_body: root roll, pitch, yaw rate and the 29 joints; hands as opening "
-        "fractions; actions --delay later; the prompt as goal and desc), so its openpi "
-        "conversion takes humi data.")
+        "(at their 30 Hz; state_body: the IK's root roll, pitch, yaw rate and the 29 joints; "
+        "hands as opening fractions of each gripper's calibrated range; actions --delay "
+        "later; the prompt as goal and desc), so its openpi conversion takes humi data. "
+        "DIR must be new or empty; a dataset without gripper calibration is refused, as "
+        "theirs refuses it.")
     p.add_argument("dataset", type=Path, metavar="DATASET_DIR")
     p.add_argument("--out", type=Path, required=True, metavar="DIR")
     add_config_arguments(p, OpenHLMExportConfig,
-                         metavars={"delay": "S", "hand_threshold": "FRACTION",
-                                   "full_opening": "M"})
+                         metavars={"delay": "S", "hand_threshold": "FRACTION", "fps": "HZ"})
     p.set_defaults(func=_run_export)
 
 
@@ -130,7 +131,13 @@ def _run_export(args: argparse.Namespace) -> int:
     report = export_openhlm(args.dataset, args.out, config_from_args(OpenHLMExportConfig, args),
                             progress=sys.stderr.isatty())
     frames = sum(e["frames"] for e in report["episodes"])
-    print(f"{report['out']}: {len(report['episodes'])} episode(s), {frames} steps")
+    print(f"{report['out']}: {len(report['episodes'])} episode(s), {frames} steps at "
+          f"{report['fps']:g} Hz")
+    for e in report["episodes"]:
+        print(f"  {e['episode']}: {e['source']}, {e['frames']} steps ({e['seconds']:.2f} s)"
+              + (f", {e['repeated_images']} images repeated (the dataset is at "
+                 f"{report['dataset_fps']:g} Hz: humi process --fps {report['fps']:g} gives "
+                 "each step its own)" if e["repeated_images"] else ""))
     return 0
 
 

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from humi.errors import HumiError
-from humi.parsers import nonnegative_float, positive_float, tcp_port, unit_fraction
+from humi.parsers import nonnegative_float, positive_float, rate_hz, tcp_port, unit_fraction
 from humi.robot.keypoints import InterfaceName
 
 __all__ = ["RPC_PORT", "LeRobotExportConfig", "OpenHLMExportConfig", "TrackerServerConfig"]
@@ -24,10 +24,10 @@ class OpenHLMExportConfig:
     delay: float = field(default=0.2, metadata={"parse": nonnegative_float})
     """Action = state this much later, s (their teleop_delay_sec)."""
     hand_threshold: float = field(default=0.7, metadata={"parse": unit_fraction})
-    """Opening fraction above which the hand action is open (theirs)."""
-    full_opening: float | None = field(default=None, metadata={"parse": positive_float})
-    """The gripper opening that counts as 1.0, m (default: the drive's widest,
-    humi.robot.GRIPPER_MAX_WIDTH_M, 0.1 m)."""
+    """Opening fraction above which the hand action is open (their hand_action_threshold)."""
+    fps: float = field(default=30.0, metadata={"parse": rate_hz})
+    """Steps per second: theirs is half the GoPro's 60 fps (downsample_stride 2), and their
+    openpi converter takes 30 as given."""
 
 
 @dataclass

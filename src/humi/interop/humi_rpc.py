@@ -9,13 +9,18 @@ payload]`` and answers ``[client_id, b"", payload]``. A payload is UTF-8 JSON: a
 "result": ...}`` or an error ``{"code": "unknown_method" | "invalid_params" |
 "internal_error" | "timeout", "message": str}`` (an error carries no id).
 
-**Methods** used here: ``ping`` → ``"pong"``; ``get_pose_data`` → ``{"pos": [[x, y, z] ×
+**Methods** (their ``RawPoseRecorder.get_rpc_handler_map``, all served by
+:class:`TrackerServer`): ``ping`` → ``"pong"``; ``get_pose_data`` → ``{"pos": [[x, y, z] ×
 5], "quat_wxyz": [[w, x, y, z] × 5]}`` in the role order ``root``, ``left_hand``,
 ``right_hand``, ``left_foot``, ``right_foot`` (their robot world and role frames, as in their
 files), or null before every tracker is seen; ``start_recording(prompt=None)`` →
 ``{"status": "ok"}`` (null if already recording); ``stop_recording`` → ``{"path", "frames",
-"error"}`` or ``{"status": "not_recording" | "no_save"}``; ``delete_last_episode`` → null;
-``is_recording`` → bool.
+"error"}`` (``error``: their continuity check, time jumps over 0.1 s and position jumps over
+0.1 m, or ``"All correct!"``) or ``{"status": "not_recording" | "no_save"}``;
+``get_num_recorded_episodes`` → the count of ``recording_*.json`` in the output folder;
+``get_current_recording_frame_count`` → frames so far (0 when idle); ``peak_last`` →
+``{"path", "frames"}`` of the newest file, or null; ``delete_last_episode`` → null (the
+newest file is deleted); ``is_recording`` → bool. Anything else answers ``unknown_method``.
 
 The poses carry no time: the client stamps each with its own Unix clock on arrival.
 """
@@ -191,6 +196,34 @@ class HumiRpcSource(Source):
         self.client.close()
 
 
+TIME_JUMP_S = 0.1
+"""Their recorder's check: a gap between frames longer than this is reported."""
+POSITION_JUMP_M = 0.1
+"""Their recorder's check: a role moving farther than this between frames is reported."""
+
+
+def continuity_errors(frames: list[dict], time_jump: float = TIME_JUMP_S,
+                      position_jump: float = POSITION_JUMP_M) -> str | None:
+    """Their ``RawPoseRecorder._validate_episode``: one line per time jump over
+    ``time_jump`` s and per role position jump over ``position_jump`` m between consecutive
+    frames, worded as theirs; None when there is none."""
+    lines = []
+    for i in range(1, len(frames)):
+        prev, cur = frames[i - 1], frames[i]
+        dt = cur["timestamp"] - prev["timestamp"]
+        if dt > time_jump:
+            lines.append(f"Time jump {dt:.3f}s between frames {i - 1}->{i}\n")
+        for role in ROLE_ORDER:
+            key = f"{role}_pose"
+            if key in prev and key in cur:
+                d = float(np.linalg.norm(np.subtract(cur[key]["position"],
+                                                     prev[key]["position"])))
+                if d > position_jump:
+                    lines.append(f"{role} position jump {d:.3f}m between frames "
+                                 f"{i - 1}->{i}\n")
+    return "".join(lines) or None
+
+
 class TrackerServer:
     """Their recorder's RPC served from a humi source (``humi serve-trackers``): the latest
     frame as their role poses (:meth:`RoleCalibration.roles` with square mounts), and
@@ -218,7 +251,6 @@ class TrackerServer:
         self._latest: tuple[float, dict, dict] | None = None
         self._frames: list[dict] | None = None
         self._prompt: str | None = None
-        self._files: list[Path] = []
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._idle = threading.Event()
@@ -268,11 +300,7 @@ class TrackerServer:
         except (HumiError, KeyError) as exc:
             return {"code": "invalid_params", "message": f"Invalid request payload: {exc}"}
         params = request.get("params") or {}
-        handler = {"ping": self.ping, "get_pose_data": self.get_pose_data,
-                   "start_recording": self.start_recording,
-                   "stop_recording": self.stop_recording,
-                   "delete_last_episode": self.delete_last_episode,
-                   "is_recording": self.is_recording}.get(method)
+        handler = self.handlers().get(method)
         if handler is None:
             return {"code": "unknown_method", "message": f"Unknown method: {method}"}
         if not isinstance(params, dict):
@@ -282,8 +310,42 @@ class TrackerServer:
         except (TypeError, HumiError, OSError) as exc:
             return {"code": "internal_error", "message": f"Handler error: {exc}"}
 
+    def handlers(self) -> dict:
+        """Their recorder's whole method set (``RawPoseRecorder.get_rpc_handler_map``)."""
+        return {"ping": self.ping, "get_pose_data": self.get_pose_data,
+                "peak_last": self.peak_last,
+                "get_num_recorded_episodes": self.get_num_recorded_episodes,
+                "get_current_recording_frame_count": self.get_current_recording_frame_count,
+                "start_recording": self.start_recording, "stop_recording": self.stop_recording,
+                "delete_last_episode": self.delete_last_episode,
+                "is_recording": self.is_recording}
+
     def ping(self) -> str:
         return "pong"
+
+    def _recordings(self) -> list[Path]:
+        """The episode files in ``out``, oldest first by modification time (as theirs)."""
+        if self.out is None or not self.out.is_dir():
+            return []
+        return sorted(self.out.glob("recording_*.json"), key=lambda p: p.stat().st_mtime)
+
+    def get_num_recorded_episodes(self) -> int:
+        return len(self._recordings())
+
+    def get_current_recording_frame_count(self) -> int:
+        with self._lock:
+            return len(self._frames) if self._frames is not None else 0
+
+    def peak_last(self) -> dict | None:
+        """The newest episode file and its frame count (None where it cannot be read)."""
+        files = self._recordings()
+        if not files:
+            return None
+        try:
+            frames: int | None = len(json.loads(files[-1].read_text()).get("episode", []))
+        except (OSError, ValueError, AttributeError):
+            frames = None
+        return {"path": files[-1].as_posix(), "frames": frames}
 
     def get_pose_data(self) -> dict | None:
         with self._lock:
@@ -318,13 +380,15 @@ class TrackerServer:
         if self._prompt:
             payload["prompt"] = self._prompt
         path.write_text(json.dumps(payload, indent=4))
-        self._files.append(path)
-        return {"path": path.as_posix(), "frames": len(frames), "error": "All correct!"}
+        return {"path": path.as_posix(), "frames": len(frames),
+                "error": continuity_errors(frames) or "All correct!"}
 
     def delete_last_episode(self, confirm: bool = False) -> None:
+        """Delete the newest episode file in ``out`` (as theirs, whoever wrote it)."""
         del confirm
-        if self._files:
-            self._files.pop().unlink(missing_ok=True)
+        files = self._recordings()
+        if files:
+            files[-1].unlink(missing_ok=True)
 
     def stop(self) -> None:
         self._stop.set()

@@ -115,9 +115,16 @@ class GripperCalibration:
             raise HumiError(f"gripper calibration: widths closed {self.closed_width} m, open "
                             f"{self.open_width} m (open must exceed closed, closed >= 0)")
 
-    def apply(self, raw: np.ndarray) -> np.ndarray:
+    @property
+    def width_range(self) -> tuple[float, float]:
+        """The widths :meth:`apply` gives, [closed, open] in metres: what the public HuMI
+        pipeline's ``gripper_range.json`` holds (``min_width``, ``max_width``)."""
         open_width = self.open_width if self.open_width is not None else (
             self.open_raw - self.closed_raw)
+        return float(self.closed_width), float(open_width)
+
+    def apply(self, raw: np.ndarray) -> np.ndarray:
+        open_width = self.width_range[1]
         span = self.open_raw - self.closed_raw
         if not span > 0:
             raise HumiError("gripper calibration has open_raw <= closed_raw")

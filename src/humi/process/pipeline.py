@@ -282,6 +282,16 @@ def _widths_m(raw: np.ndarray, calibration: dict | None, gripper_id: int) -> np.
                               calibration["open_raw"]).apply(raw)
 
 
+def _width_range(calibration: dict | None, gripper_id: int) -> list[float] | None:
+    """The calibrated widths' range [closed, open] in metres, or None if uncalibrated."""
+    from humi.process.gripper_width import GripperCalibration
+
+    if not calibration or not calibration["calibrated"]:
+        return None
+    return list(GripperCalibration(gripper_id, calibration["closed_raw"],
+                                   calibration["open_raw"]).width_range)
+
+
 # ------------------------------------------------------------------------------ episodes
 
 
@@ -380,7 +390,9 @@ def _episode_steps(episode: Episode, chosen: dict[str, RecordingResult], ctx: _C
 
 
 def _episode_widths(times: np.ndarray, chosen: dict[str, RecordingResult], ctx: _Context
-                    ) -> tuple[np.ndarray, dict[str, bool]] | str:
+                    ) -> tuple[np.ndarray, dict[str, list[float] | None]] | str:
+    """(T, 2) left and right widths at ``times``, and per gripper role the calibrated width
+    range [closed, open] in metres (None: uncalibrated, the widths are raw separations)."""
     widths = np.zeros((len(times), 2))
     calibrated = {}
     for column, role in enumerate(GRIPPER_ROLES):
@@ -392,9 +404,10 @@ def _episode_widths(times: np.ndarray, chosen: dict[str, RecordingResult], ctx: 
             return (f"{r.name}: the finger tags are seen in only "
                     f"{100 * good[inside].mean():.0f}% of its frames")
         cal = ctx.calibrations.get(r.camera or r.name)
-        metres = _widths_m(d["raw_width"][good], cal, ctx.layout.gripper_id(role))
+        gripper_id = ctx.layout.gripper_id(role)
+        metres = _widths_m(d["raw_width"][good], cal, gripper_id)
         widths[:, column] = np.interp(times, d["frame_times"][good], metres)
-        calibrated[role] = bool(cal and cal["calibrated"])
+        calibrated[role] = _width_range(cal, gripper_id)
     return widths, calibrated
 
 
@@ -421,14 +434,15 @@ def _plan_episode(episode: Episode, ctx: _Context) -> EpisodePlan | Rejection:
     widths = _episode_widths(times, chosen, ctx)
     if isinstance(widths, str):
         return Rejection(entry, widths)
-    widths, calibrated = widths
+    widths, ranges = widths
     entry["videos"] = {role: r.name for role, r in chosen.items()}
-    entry["width_calibrated"] = calibrated
+    entry["width_calibrated"] = {role: r is not None for role, r in ranges.items()}
+    entry["width_range"] = ranges
     key = _digest({"schema": SCHEMA, "episode": asdict(episode), "steps": [int(ks[0]),
                    int(ks[-1]), len(ks)], "videos": [r.key for r in chosen.values()],
                    "calibration": ctx.session.meta.get("calibration", {}),
                    "trackers": ctx.trackers, "settings": config.settings()})
-    return EpisodePlan(episode, entry, chosen, ks, keypoints, widths, calibrated,
+    return EpisodePlan(episode, entry, chosen, ks, keypoints, widths, entry["width_calibrated"],
                        ctx.cache / f"episode_{episode.index:04d}-{key}", config.fps)
 
 
@@ -577,7 +591,8 @@ def _write_outputs(plans: list[EpisodePlan], errors: dict[int, str], ctx: _Conte
                            joint_pos, source=f"{ctx.session.path}#{plan.episode.index}",
                            info={"label": plan.episode.label, "prompt": plan.episode.label,
                                  "videos": entry["videos"],
-                                 "width_calibrated": plan.width_calibrated})
+                                 "width_calibrated": entry["width_calibrated"],
+                                 "width_range": entry["width_range"]})
         motion_name = f"episode_{plan.episode.index:04d}.npz"
         motion = Motion.load(_motion_path(plan))  # the cached IK, with today's prompt
         motion.prompt = plan.episode.label
