@@ -143,8 +143,10 @@ def test_their_recordings_become_one_calibrated_session(their_recordings, robot,
         ("pick up the ring", True), ("put it on the shelf", True)]
     calibration = Calibration.from_dict(session.meta["calibration"])
     assert calibration.floor_height == pytest.approx(FLOOR, abs=1e-3)
-    # The demonstrator here is the G1 itself: its pelvis stands at the robot's height.
-    assert calibration.pelvis_height_scale == pytest.approx(1.0, abs=2e-3)
+    # The demonstrator here is the G1 itself (its pelvis at the robot's height); the default
+    # preset's IK target is their 0.763 m, as theirs scales it.
+    assert calibration.pelvis_height_scale == pytest.approx(
+        0.763 / robot.standing_pelvis_height, abs=2e-3)
     assert [e.start for e in session.episodes] == [start for start, _, _ in truth]
     for start, tpos, tquat in truth:
         for k, role in enumerate(KEYPOINT_NAMES):
@@ -155,6 +157,22 @@ def test_their_recordings_become_one_calibrated_session(their_recordings, robot,
             truth_pos = tpos[:, k] - [0.0, 0.0, FLOOR]
             assert np.abs(pos - truth_pos).max() < 1e-3, (role, np.abs(pos - truth_pos).max())
             assert np.degrees(quat_distance(quat, tquat[:, k])).max() < 0.1, role
+
+
+def test_a_preset_scales_the_pelvis_to_its_own_standing_height(their_recordings, tmp_path):
+    """Their IK targets each preset's own standing pelvis height (0.763 m default, 0.6 m
+    pick-low): the import's scale takes the demonstrator's standing pelvis there."""
+    from humi.capture.calibration import Calibration
+    from humi.capture.session import Session
+
+    directory = their_recordings[0]
+    for preset, height in (("default", 0.763), ("pick-low", 0.6)):
+        out = tmp_path / preset
+        run_cli("import", "humi-recordings", str(directory), "--out", str(out), "--preset",
+                preset)
+        calibration = Calibration.from_dict(Session.open(out).meta["calibration"])
+        assert calibration.pelvis_height_scale * calibration.standing_pelvis_height == \
+            pytest.approx(height, abs=1e-9), preset
 
 
 def test_a_task_preset_changes_the_tracker_offsets(their_recordings, robot):

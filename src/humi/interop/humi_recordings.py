@@ -24,10 +24,12 @@ follows so that their recordings mean here what they mean there:
   :math:`T_{pelvis} = T_{tracker} (R_{t,0}^\top R_z(\psi_0) R_y(\theta),\ (-x_r, 0, 0))`.
 
 Those offsets differ per task, hence ``--preset`` (their ``ikumi/config.py`` task configs,
-:data:`PRESETS`). Their IK then scales the pelvis height to the preset's standing height; humi
-keeps the demonstrator's and records the scale (robot standing pelvis height over the
-demonstrator's, median over the episodes' first frames) in the session's calibration, as
-``humi calibrate`` does. The floor is where the feet stand at the first frames.
+:data:`PRESETS`). Their IK then scales the pelvis height to the preset's standing height
+(0.763 m ``default``, 0.793 m ``pick``, 0.6 m ``pick-low``: a low-crouching task is retargeted
+lower); so does humi: the session's calibration records the scale as the preset's height over
+the demonstrator's standing pelvis height (median over the episodes' first frames), which
+every later stage applies as it applies ``humi calibrate``'s. The floor is where the feet
+stand at the first frames.
 
 **The session.** Streams in humi's keypoint frames (the gripper TCP, the sole site, the
 pelvis), on their Unix clock as recorded; the calibration's offsets are identity (each
@@ -331,7 +333,7 @@ def import_recordings(directory: str | Path, out: str | Path, preset: str = "def
                         "\n  ".join(skipped))
     converted = [(rec, *keypoints(rec, PRESETS[preset], robot)) for rec in kept]
     floor, pelvis = _standing(converted)
-    scale = robot.standing_pelvis_height / pelvis
+    scale = PRESETS[preset].standing_pelvis_height / pelvis  # their IK's target height
     writer = SessionWriter(out, source=f"humi-recordings:{Path(directory).resolve()}",
                            serial_to_role=serial_to_role)
     try:
