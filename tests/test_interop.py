@@ -209,12 +209,20 @@ def _write_ik(directory, start: float, q: np.ndarray, prompt: str, fps: float = 
 
 
 def test_their_ik_files_become_motion_files(robot, tmp_path):
+    """Their configurations, a wrist-yaw angle included (a wrist in their IK, the gripper drive
+    in humi's), re-solved by humi's IK: the motion holds the grippers at the drive's zero, its
+    TCPs where their hand points were (the residual reported), the keypoint fields of humi
+    process's motions, the base where theirs went."""
     from humi.datasets import Motion, MotionLibrary
+    from humi.interop.humi_ik import read_ik_episode, realised_keypoints, resample
+    from humi.robot import KEYPOINT_NAMES
 
     directory = tmp_path / "ik"
     directory.mkdir()
     q = _motion(robot, 1.5)
-    _write_ik(directory, T0, q, "pick up the ring")
+    wrist = robot.joint_qpos_adr[list(robot.joint_names).index("left_wrist_yaw_joint")]
+    q[:, wrist] = 0.3 * np.sin(np.arange(len(q)) / 120.0 * 3.0)  # their wrist turns
+    path = _write_ik(directory, T0, q, "pick up the ring")
     bad = _write_ik(directory, T0 + 10, q[:, :35], "short q")
     out = tmp_path / "motions"
     report = json.loads(run_cli("import", "humi-ik", str(directory), "--out", str(out),
@@ -223,12 +231,30 @@ def test_their_ik_files_become_motion_files(robot, tmp_path):
     assert "35 numbers" in report["skipped"][0]
     motion = Motion.load(out / "episode_0001.npz")
     assert motion.fps == 50.0 and len(MotionLibrary(out)) == 1
-    assert json.loads((out / "episode_0001.json").read_text())["prompt"] == "pick up the ring"
-    assert motion.prompt == "pick up the ring"
-    # On the 50 Hz grid the joints are the 120 Hz ones interpolated; the bodies follow by FK.
-    t_in = np.arange(len(q)) / 120.0
-    for j in (0, 3, 15, 22):
-        expected = np.interp(motion.time, t_in, q[:, robot.joint_qpos_adr[j]])
-        np.testing.assert_allclose(motion.joint_pos[:, j], expected, atol=1e-5)
-    np.testing.assert_allclose(motion.body_pos_w[:, 0, 0],
-                               np.interp(motion.time, t_in, q[:, 0]), atol=1e-5)
+    info = json.loads((out / "episode_0001.json").read_text())
+    assert info["prompt"] == "pick up the ring" == motion.prompt
+    # Their hand points: humi's TCP site with their angles (the same site: their hand_site).
+    qpos = resample(read_ik_episode(path), 50.0)
+    theirs = realised_keypoints(robot, qpos, motion.time)
+    assert list(motion.keypoint_names) == list(KEYPOINT_NAMES)
+    assert motion.keypoint_valid.all()
+    np.testing.assert_allclose(motion.keypoint_pos_w, theirs.pos, atol=1e-9)
+    for side in ("left_gripper", "right_gripper"):
+        k = KEYPOINT_NAMES.index(side)
+        achieved = realised_keypoints(robot, _qpos_of(robot, motion), motion.time).pos[:, k]
+        error = np.linalg.norm(achieved - theirs.pos[:, k], axis=1)
+        assert np.percentile(error, 95) < 0.005, side
+        assert info["tcp_residual_m"][side]["p95"] == pytest.approx(np.percentile(error, 95),
+                                                                    abs=1e-4)
+    names = list(motion.joint_names)
+    for side in ("left", "right"):
+        assert np.abs(motion.joint_pos[:, names.index(f"{side}_wrist_yaw_joint")]).max() < 1e-9
+    np.testing.assert_allclose(motion.body_pos_w[:, 0], qpos[:, :3], atol=0.01)
+
+
+def _qpos_of(robot, motion) -> np.ndarray:
+    """(T, 36) configurations of a motion file: base pose from its pelvis body, joints."""
+    qpos = np.zeros((motion.num_frames, robot.model.nq))
+    qpos[:, :3], qpos[:, 3:7] = motion.body_pos_w[:, 0], motion.body_quat_w[:, 0]
+    qpos[:, robot.joint_qpos_adr] = motion.joint_pos
+    return qpos

@@ -228,3 +228,4 @@ def test_a_recorder_that_drops_mid_episode(their_recorder, tmp_path):
     session = Session.open(tmp_path / "s")
     pelvis = session.streams["pelvis"]
     assert pelvis.valid.sum() > 20 and not pelvis.valid[-5:].any()
+

@@ -571,3 +571,41 @@ def test_export_openhlm_equals_their_generate_final(processed, peer, tmp_path):
     opened = [x["action_hand_left"] for e in range(ds.num_episodes) for x in json.loads(
         (ours / f"episode_{e:04d}" / "data.json").read_text())["data"]]
     assert 0 < sum(opened) < len(opened), "the sample's hands open and close"
+
+
+def test_their_offline_ik_into_humi_import(processed, peer, robot, tmp_path):
+    """Their offline IK (``offline_ik.py``, their default config) on a recording of a G1
+    walking, turning and reaching, then ``humi import humi-ik`` of what it wrote: humi's
+    re-solved gripper TCPs lie within 5 mm (95th percentile) of the hand points their IK
+    realised (``realized_target`` in their files), and the motion files carry the same fields
+    as ``humi process``'s, keypoint poses included."""
+    import numpy as np
+
+    from humi.interop.humi_ik import realised_keypoints
+    from humi.robot import KEYPOINT_NAMES
+    from tests.test_interop import T0, _motion, _poses, _qpos_of, _write_recording
+
+    recordings, solved = tmp_path / "recordings", tmp_path / "ik"
+    recordings.mkdir()
+    q = _motion(robot, 2.0)
+    _write_recording(recordings, T0, _poses(robot, q)[0], "reach for the cup")
+    run_peer(peer, "offline_ik.py", str(recordings), str(solved), timeout=600)
+    files = sorted(solved.glob("recording_*.json"))
+    assert len(files) == 1
+    theirs = json.loads(files[0].read_text())["episode"]
+    motions = tmp_path / "motions"
+    run_cli("import", "humi-ik", str(solved), "--out", str(motions))
+    motion = Motion.load(motions / "episode_0001.npz")
+    with np.load(motions / "episode_0001.npz") as ours, \
+            np.load(processed[0] / "motions" / "episode_0001.npz") as processed_motion:
+        # Every field humi process writes but the widths, which their IK files do not hold.
+        assert set(processed_motion.files) - {"gripper_width"} == set(ours.files)
+    assert motion.keypoint_valid.all()
+    achieved = realised_keypoints(robot, _qpos_of(robot, motion), motion.time).pos
+    their_time = np.array([f["timestamp"] for f in theirs]) - theirs[0]["timestamp"]
+    for side, role in (("left_gripper", "left_hand"), ("right_gripper", "right_hand")):
+        k = KEYPOINT_NAMES.index(side)
+        hand = np.array([f["realized_target"][f"{role}_pose"]["position"] for f in theirs])
+        at = np.stack([np.interp(motion.time, their_time, hand[:, i]) for i in range(3)], 1)
+        error = np.linalg.norm(achieved[:, k] - at, axis=1)
+        assert np.percentile(error, 95) < 0.005, (side, np.percentile(error, 95))

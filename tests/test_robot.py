@@ -72,3 +72,26 @@ def test_the_interface_names_are_the_interfaces():
 
     assert set(get_args(InterfaceName)) == set(INTERFACES)
     assert all(set(v) <= set(KEYPOINT_NAMES) for v in INTERFACES.values())
+
+
+def test_the_gripper_tcp_is_the_humi_authors_hand_site():
+    """One gripper, one TCP: humi's default is the ``*_hand_site`` of the HuMI authors' own G1
+    model (OpenHLM's g1_description), read from their file; the simulated gripper's housing
+    lies between the wrist flange and it."""
+    import xml.etree.ElementTree as ET
+
+    from humi.robot import DEFAULT_GRIPPER_TCP_OFFSET
+    from humi.robot.umi_gripper import UmiGripperBody
+    from tests.conftest import PEER, require_shared
+
+    model = require_shared(PEER) / "src/HuMI4OpenHLM/g1_description/g1_29dof_rev_1_0.xml"
+    tree = ET.parse(model)
+    for side in ("left", "right"):
+        wrist = tree.find(f".//body[@name='{side}_wrist_yaw_link']")
+        site = wrist.find(f".//site[@name='{side}_hand_site']")
+        assert tuple(map(float, site.get("pos").split())) == DEFAULT_GRIPPER_TCP_OFFSET
+        assert tuple(map(float, site.get("quat").split())) == (1.0, 0.0, 0.0, 0.0)
+    flange = 0.046  # the wrist-yaw link's origin in the wrist-pitch link (mjlab's g1.xml)
+    housing = UmiGripperBody().housing_pos
+    assert flange < housing[0] < flange + DEFAULT_GRIPPER_TCP_OFFSET[0]
+    assert DEFAULT_GRIPPER_TCP_OFFSET[2] < housing[2] <= 0.0

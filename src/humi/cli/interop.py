@@ -169,8 +169,22 @@ def _run_ik(args: argparse.Namespace) -> int:
     from humi.interop.humi_ik import import_ik
 
     output_dir(args.out, args.directory)
-    report = import_ik(args.directory, args.out)
-    return _report(args, report, f"{report['out']}: {len(report['motions'])} motion(s)")
+    report = import_ik(args.directory, args.out, progress=sys.stderr.isatty())
+    for m in report["motions"]:
+        worst = max(r["p95"] for r in m["tcp_residual_m"].values())
+        if worst > RESOLVE_WARNING_M:
+            print(f"humi import: warning: {m['motion']} ({m['source']}): humi's grippers are "
+                  f"{1000 * worst:.1f} mm (95th percentile) from where their IK put the hands "
+                  "(their wrist-yaw joints are wrists; humi's drive the grippers)",
+                  file=sys.stderr)
+    return _report(args, report, f"{report['out']}: {len(report['motions'])} motion(s), "
+                   "re-solved with humi's G1; TCP residual p95 " + ", ".join(
+                       f"{1000 * max(r['p95'] for r in m['tcp_residual_m'].values()):.1f} mm"
+                       for m in report["motions"]))
+
+
+RESOLVE_WARNING_M = 0.005
+"""A re-solved hand farther than this (95th percentile) from theirs is warned about."""
 
 
 def _run_serve(args: argparse.Namespace) -> int:

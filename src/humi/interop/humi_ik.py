@@ -8,14 +8,25 @@ the G1's configuration as mink holds it: the floating base's position (3, m) and
 (4, wxyz), then the 29 joints in the MJCF order, which is humi's (and Unitree's). Their IK
 ran at the recording's rate (the frame times' differences) after trimming the first frames.
 
-**The motion.** The configurations resampled onto humi's 50 Hz grid (joints and base
-position linearly, the base orientation by slerp), then every body's pose and velocity by
-forward kinematics of humi's G1 (:func:`humi.datasets.motion.motion_from_qpos`), one
+**The joints mean different things.** Their G1 (``g1_29dof_rev_1_0.xml``) is humi's, but
+their IK moves the wrist-yaw joints as wrists, turning their ``hand_site`` (the gripper TCP,
+:data:`humi.robot.DEFAULT_GRIPPER_TCP_OFFSET` in the wrist-yaw link) with them; humi's G1 drives
+the gripper with that motor and holds it at zero in the IK. Copying their angles would move
+humi's grippers; dropping them would move the hand points (by up to 13 cm). So the import
+re-solves: their configurations resampled onto humi's 50 Hz grid (joints and base position
+linearly, base orientation by slerp), the five keypoints where they put them (forward
+kinematics of humi's G1 with their angles: pelvis, the TCPs with their wrist yaw, the sole
+sites), then humi's batch IK on those targets (the pelvis height as they scaled it), as
+``humi retarget`` does. The motion file is then what ``humi process`` writes: every body's
+pose and velocity, the keypoint targets and the unreachable flags. The residual (humi's TCP
+to the point their IK drove the hand to: 95th percentile and maximum, per gripper) is in the
+report and in ``episode_NNNN.json``; a pose is never changed silently.
+
 ``episode_NNNN.npz`` per file in time order, beside ``episode_NNNN.json`` with the source file,
-its prompt and frame count. Gripper widths are not in their IK files (their processing
-measures them from the videos), so the motions carry none. A file that cannot be read
-(wrong ``q`` length, non-finite values, a non-unit base quaternion, time going back) is named
-with the frame and skipped.
+its prompt, frame counts and the residuals. Gripper widths are not in their IK files (their
+processing measures them from the videos), so the motions carry none. A file that cannot be
+read (wrong ``q`` length, non-finite values, a non-unit base quaternion, time going back) is
+named with the frame and skipped.
 """
 
 from __future__ import annotations
@@ -26,11 +37,17 @@ from pathlib import Path
 
 import numpy as np
 
+from humi.datasets.motion import Motion
 from humi.errors import HumiError
 from humi.geometry import quat_normalize, quat_slerp
-from humi.robot import G1Robot
+from humi.ik.targets import KeypointTargets
+from humi.robot import KEYPOINT_NAMES, G1Robot
 
 FILE_GLOB = "*.json"
+RESOLVE_POSTURE_COST = 3e-5
+"""The re-solve's pull toward the natural posture, a hundredth of humi's default: their
+configuration already is a whole-body solution, so the targets, not the posture, decide
+(at the default, 3e-3, the hands settle up to a centimetre off their points)."""
 NQ = 36
 
 
@@ -91,9 +108,8 @@ def resample(episode: IKEpisode, fps: float) -> np.ndarray:
 
 
 def import_ik(directory: str | Path, out: str | Path, fps: float = 50.0,
-              robot: G1Robot | None = None) -> dict:
+              robot: G1Robot | None = None, progress: bool = False) -> dict:
     """Every IK file of ``directory`` as a motion file in ``out``; returns a report."""
-    from humi.datasets.motion import motion_from_qpos
     from humi.robot import default_robot
 
     robot = robot or default_robot()
@@ -116,12 +132,64 @@ def import_ik(directory: str | Path, out: str | Path, fps: float = 50.0,
     written = []
     for n, episode in enumerate(episodes, start=1):
         name = f"episode_{n:04d}"
-        motion = motion_from_qpos(robot, resample(episode, fps), fps)
-        motion.prompt = episode.prompt
+        motion, residuals = resolve(robot, episode, fps, progress=progress)
         motion.save(out / f"{name}.npz")
         info = {"source": episode.path.name, "prompt": episode.prompt,
                 "start_unix_s": float(episode.time[0]), "frames_in": len(episode.time),
-                "frames": motion.num_frames, "fps": fps}
+                "frames": motion.num_frames, "fps": fps, "tcp_residual_m": residuals}
         (out / f"{name}.json").write_text(json.dumps(info, indent=2) + "\n")
         written.append({"motion": f"{name}.npz", **info})
     return {"out": str(out), "motions": written, "skipped": skipped}
+
+
+def realised_keypoints(robot: G1Robot, qpos: np.ndarray, time: np.ndarray) -> KeypointTargets:
+    """humi's five keypoints where the configurations ``qpos`` put them, the grippers' TCPs
+    turned by the wrist-yaw angles in ``qpos`` (their IK's wrists)."""
+    import mujoco
+
+    data = mujoco.MjData(robot.model)
+    n = len(qpos)
+    pos, quat = np.empty((n, 5, 3)), np.empty((n, 5, 4))
+    for t in range(n):
+        data.qpos[:] = qpos[t]
+        mujoco.mj_kinematics(robot.model, data)
+        for k, frame in enumerate(robot.keypoints):
+            if frame.frame_type == "body":
+                body = data.body(frame.frame_name)
+                pos[t, k], quat[t, k] = body.xpos, body.xquat
+            else:
+                site = data.site(frame.frame_name)
+                pos[t, k] = site.xpos
+                mujoco.mju_mat2Quat(quat[t, k], site.xmat)
+    return KeypointTargets.create(time, pos, quat, np.ones((n, 5), bool))
+
+
+def resolve(robot: G1Robot, episode: IKEpisode, fps: float, progress: bool = False
+            ) -> tuple[Motion, dict]:
+    """Their episode as a humi motion through humi's IK (see the module docstring), and the
+    TCP residuals per gripper, metres."""
+    from humi.ik.config import IKConfig
+    from humi.retarget import RetargetConfig, retarget_targets
+
+    qpos = resample(episode, fps)
+    time = episode.time[0] + np.arange(len(qpos)) / fps
+    targets = realised_keypoints(robot, qpos, time)
+    result = retarget_targets(targets, {"source": str(episode.path)}, str(episode.path),
+                              RetargetConfig(fps=fps, pelvis_height_scale=1.0,
+                                             ik=IKConfig(posture_cost=RESOLVE_POSTURE_COST)),
+                              robot,
+                              progress=progress)
+    motion = result.motion
+    motion.prompt = episode.prompt
+    residuals = {}
+    for side in ("left_gripper", "right_gripper"):
+        k = KEYPOINT_NAMES.index(side)
+        error = np.linalg.norm(_achieved(robot, result.ik.qpos, k) - result.ik.targets.pos[:, k],
+                               axis=1)
+        residuals[side] = {"p95": float(np.percentile(error, 95)), "max": float(error.max())}
+    return motion, residuals
+
+
+def _achieved(robot: G1Robot, qpos: np.ndarray, k: int) -> np.ndarray:
+    """(T, 3) keypoint ``k``'s position for each configuration."""
+    return realised_keypoints(robot, qpos, np.arange(len(qpos)) / 50.0).pos[:, k]

@@ -56,13 +56,15 @@ from humi.geometry import (
     quat_rotate,
     quat_slerp,
 )
-from humi.robot import KEYPOINT_NAMES, G1Robot
+from humi.robot import DEFAULT_GRIPPER_TCP_OFFSET, KEYPOINT_NAMES, G1Robot
 
 ROLES = {"root": "pelvis", "left_hand": "left_gripper", "right_hand": "right_gripper",
          "left_foot": "left_foot", "right_foot": "right_foot"}
 """Their role name to humi's keypoint."""
-HAND_SITE_IN_WRIST_YAW = (0.235, 0.0, -0.0425)
-"""Their ``hand_site``, in the wrist-yaw link (their ``g1_29dof_rev_1_0.xml``; no rotation)."""
+HAND_SITE_IN_WRIST_YAW = DEFAULT_GRIPPER_TCP_OFFSET
+"""Their ``hand_site``, in the wrist-yaw link (their ``g1_29dof_rev_1_0.xml``; no rotation):
+humi's gripper TCP is theirs, so their hand poses are humi's TCP poses unless a G1Config gives
+another, measured TCP (tests/test_robot.py reads it from their model file)."""
 FILE_GLOB = "recording_*.json"
 QUAT_NORM_TOLERANCE = 1e-3
 

@@ -5,7 +5,8 @@ from humi.lazy import lazy_exports
 __getattr__, __all__ = lazy_exports(__name__, {
     "BLIND_KEYPOINTS": "keypoints", "INTERFACES": "keypoints", "KEYPOINT_NAMES": "keypoints",
     "SIGHTED_KEYPOINTS": "keypoints", "InterfaceName": "keypoints",
-    "DEFAULT_GRIPPER_TCP_OFFSET": "g1", "GRIPPER_JOINT_NAMES": "g1", "NATURAL_POSTURE": "g1",
+    "DEFAULT_GRIPPER_TCP_OFFSET": "umi_gripper", "GRIPPER_JOINT_NAMES": "g1",
+    "NATURAL_POSTURE": "g1",
     "G1Config": "g1", "G1Robot": "g1", "KeypointFrame": "g1", "KeypointLink": "g1",
     "default_robot": "g1", "mjlab_g1_xml_path": "g1",
     "KinematicModel": "kinematic_model",

@@ -26,15 +26,10 @@ from humi.robot.keypoints import (  # noqa: F401 (the robot's names, re-exported
     KEYPOINT_NAMES,
     SIGHTED_KEYPOINTS,
 )
+from humi.robot.umi_gripper import DEFAULT_GRIPPER_TCP_OFFSET, fit_finger_collision
 
 GRIPPER_JOINT_NAMES: tuple[str, ...] = ("left_wrist_yaw_joint", "right_wrist_yaw_joint")
 
-# Default gripper TCP: 0.15 m along +x of *_wrist_yaw_link. +x is the forearm axis in the G1
-# model (the stock palm site sits at 0.08 m on it). The UMI-style gripper bolts onto the
-# wrist-yaw flange through the original screw interface and keeps UMI's finger geometry, so
-# the TCP (the point between the fingertips) lies on that axis roughly a flange-to-fingertip
-# length out. Measure it on your hardware and pass it in G1Config.
-DEFAULT_GRIPPER_TCP_OFFSET: tuple[float, float, float] = (0.15, 0.0, 0.0)
 
 # A relaxed standing posture (knees slightly bent, arms hanging with the forearms a little
 # forward, grippers at yaw zero). It regularises the IK and defines the robot's standing
@@ -100,7 +95,8 @@ class G1Config:
 
 
 def build_g1_spec(config: G1Config) -> mujoco.MjSpec:
-    """mjlab's G1 spec with ``left_gripper_tcp`` and ``right_gripper_tcp`` sites added."""
+    """mjlab's G1 spec with ``left_gripper_tcp`` and ``right_gripper_tcp`` sites added, and
+    each hand's collision capsule reaching the TCP (HuMI's gripper, not the rubber hand)."""
     spec = mujoco.MjSpec.from_file(str(mjlab_g1_xml_path()))
     for side in ("left", "right"):
         body = spec.body(f"{side}_wrist_yaw_link")
@@ -110,6 +106,7 @@ def build_g1_spec(config: G1Config) -> mujoco.MjSpec:
             size=[0.01, 0.01, 0.01],
             group=4,
         )
+    fit_finger_collision(spec, config.gripper_tcp_offset)
     return spec
 
 

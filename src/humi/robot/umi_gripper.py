@@ -9,7 +9,8 @@ fingers turn with the wrist-yaw joint (the gripper drive, :data:`GRIPPER_GEAR_RA
 :func:`add_umi_grippers` edits a G1 ``MjSpec`` accordingly: the rubber-hand meshes go; each
 wrist-pitch link gets two visual boxes (``{side}_umi_gripper_housing``, ``{side}_gopro``) and
 their mass in its inertia (:func:`rigid_union`); the wrist-yaw link keeps its stock inertia
-for the gear and fingers, and its hand capsule stays as the fingers' collision geometry. No
+for the gear and fingers, and its hand capsule becomes the fingers' collision geometry, reaching
+the TCP (:func:`fit_finger_collision`, which the IK's model uses too). No
 body is added, so the robot's body list, and with it every motion file's layout, is the
 stock one. The training scene (:func:`humi.lowlevel.task.humi_tracking_env_cfg`) and the
 deployment's :class:`humi.deploy.sim.SimulatedG1` both build the robot this way; the
@@ -28,6 +29,34 @@ import mujoco
 import numpy as np
 
 from humi.geometry import matrix_to_quat, quat_to_matrix
+
+# The gripper TCP (the point between the fingertips) in *_wrist_yaw_link, axes as the link's:
+# the HuMI authors' own model of their gripper on the G1 (OpenHLM's
+# g1_description/g1_29dof_rev_1_0.xml, the `*_hand_site` of the body whose mesh is
+# `*_umi_gripper.STL`): 0.235 m out along the forearm axis (+x) and 4.25 cm below it (-z), the
+# fingers hanging under the wrist as UMI's do beneath the camera. One definition for the
+# robot model, the IK, the imports and exports of that pipeline's data and the simulated
+# gripper's mass (:func:`fit_finger_collision`). A differently built gripper passes its measured
+# TCP in G1Config.
+DEFAULT_GRIPPER_TCP_OFFSET: tuple[float, float, float] = (0.235, 0.0, -0.0425)
+FINGER_COLLISION_START = (0.07, 0.0, 0.0)
+"""Where the fingers' collision capsule starts in the wrist-yaw link (the stock hand
+capsule's start, at the flange side of the gear)."""
+FINGER_COLLISION_RADIUS = 0.03
+"""The capsule's radius: the fingers' half-width with the finger pads (UMI's fingers)."""
+
+
+def fit_finger_collision(spec: mujoco.MjSpec, tcp: tuple[float, float, float] = (
+        DEFAULT_GRIPPER_TCP_OFFSET), prefix: str = "") -> mujoco.MjSpec:
+    """Each ``{side}_hand_collision`` capsule from :data:`FINGER_COLLISION_START` to the TCP:
+    the gripper's fingers reach there, so the IK keeps them, not the rubber hand's 0.15 m,
+    out of the body (edited and returned)."""
+    for side in SIDES:
+        geom = spec.geom(f"{prefix}{side}_hand_collision")
+        geom.fromto = [*FINGER_COLLISION_START, *tcp]
+        geom.size = [FINGER_COLLISION_RADIUS, 0.0, 0.0]
+    return spec
+
 
 SIDES = ("left", "right")
 
@@ -69,8 +98,10 @@ class UmiGripperBody:
     housing_mass: float = 0.35
     """The printed housing with fingers, gear train and tracker-free top cover: an estimate
     (UMI's printed gripper, without the trigger and spring)."""
-    housing_pos: tuple[float, float, float] = (0.12, 0.0, 0.0)
-    """Centre of the housing: between the wrist flange and the fingertips (TCP at 0.196 m)."""
+    housing_pos: tuple[float, float, float] = (0.16, 0.0, -0.02)
+    """Centre of the housing: midway between the wrist-yaw flange (0.046 m out in this
+    frame) and the TCP (:data:`humi.robot.DEFAULT_GRIPPER_TCP_OFFSET` in the wrist-yaw link:
+    0.281 m out, 4.25 cm below the axis here)."""
     housing_half_size: tuple[float, float, float] = (0.06, 0.045, 0.03)
     camera_mass: float = 0.23
     """A GoPro HERO10 Black with battery (153 g, GoPro's figure) in its Media Mod with the
@@ -111,7 +142,7 @@ def add_umi_grippers(spec: mujoco.MjSpec, body: UmiGripperBody | None = None,
             axes[:, 0] = -axes[:, 0]
         link.mass, link.ipos = mass, com
         link.inertia, link.iquat = moments, matrix_to_quat(axes)
-    return spec
+    return fit_finger_collision(spec, prefix=prefix)
 
 
 def box_inertia(mass: float, half_size: tuple[float, float, float]) -> np.ndarray:
