@@ -9,6 +9,7 @@
 set -euo pipefail
 source "$(dirname "$0")/gpu_setup.sh"
 OUT=${OUT:-/tmp/humi-gpu}
+rm -rf "$OUT/run" "$OUT/teacher" "$OUT/student"  # this script's own runs from a previous try
 mkdir -p "$OUT"
 if [ "$SCALE" = 1 ]; then STEPS=200 ITERS=400 SAVE=100 LIMIT=480 EVERY=20
 else STEPS=5 ITERS=2 SAVE=1 LIMIT=600 EVERY=1; fi

@@ -234,7 +234,20 @@ def bad_models_and_files(tmp: Path) -> list[Case]:
 
 def other_commands(tmp: Path) -> list[Case]:
     video, session, a_file = _video(tmp), _session(tmp), _garbage(tmp, "plain")
+    keys = tmp / "keys"
+    (keys / "allowed").mkdir(parents=True)
+    allowed = keys / "allowed" / "workstation.key"
+    allowed.write_text("a key a robot trusts\n")
+    motions = tmp / "motions"
+    motions.mkdir()
+    kept = motions / "episode_0001.npz"
+    kept.write_bytes(b"an earlier import\n")
+    (tmp / "ik").mkdir()
     return [
+        Case(["deploy", "keys", "--out", str(keys)], ("is not empty", "never overwrites"),
+             [allowed]),
+        Case(["import", "humi-ik", str(tmp / "ik"), "--out", str(motions)], ("is not empty",),
+             [kept]),
         Case(["gripper-calibrate", str(video), "--out", str(a_file / "nowhere" / "c.json")],
              ("cannot write", "not a directory"), [a_file]),
         Case(["session", "add-videos", str(session), str(tmp / "no-card")], ("not a folder",),
@@ -243,7 +256,7 @@ def other_commands(tmp: Path) -> list[Case]:
               "tcp://127.0.0.1:6000"], ("no such file",)),
         Case(["deploy", "highlevel", "--oracle", str(tmp / "none.npz"), "--robot",
               "tcp://127.0.0.1:70000"], ("70000",)),
-        Case(["deploy", "keys", "--out", str(a_file)], ("not a folder",), [a_file]),
+        Case(["deploy", "keys", "--out", str(a_file)], ("is a file",), [a_file]),
     ]
 
 
@@ -334,9 +347,24 @@ def test_training_and_sim2sim_refuse_motions_for_another_robot(lowlevel_chain, t
               "--motions", str(lowlevel_chain["motions"]), "--num-envs", "2",
               "--max-iterations", "1", "--device", "cpu", "--out", str(tmp_path / "s")],
              ("not a Humi-Tracking-G1 teacher checkpoint",)),
+        # An existing run is never trained over (teacher without --resume, student at all).
+        Case(["train", "lowlevel", "--motions", str(lowlevel_chain["motions"]), "--num-envs",
+              "2", "--max-iterations", "1", "--device", "cpu", "--seed", "7", "--out",
+              str(lowlevel_chain["teacher_run"])], ("is not empty", "--resume"),
+             intact=[lowlevel_chain["teacher"]]),
+        Case(["train", "lowlevel-student", "--teacher", str(lowlevel_chain["teacher"]),
+              "--motions", str(lowlevel_chain["motions"]), "--num-envs", "2",
+              "--max-iterations", "1", "--device", "cpu", "--out",
+              str(lowlevel_chain["student_run"])], ("is not empty",),
+             intact=[lowlevel_chain["student"]]),
+        # The calibration never replaces the policy it reads.
+        Case(["calibrate", "robot", "--policy", str(lowlevel_chain["policy"]), "--out",
+              str(lowlevel_chain["policy"])], ("is the input",),
+             intact=[lowlevel_chain["policy"]]),
     ]
     for case in cases:
-        _check(case, _run(case), {})
+        before = {path: _digest(path) for path in case.intact}
+        _check(case, _run(case), before)
 
 
 def test_the_console_script_ends_bad_input_with_one_line(tmp_path):

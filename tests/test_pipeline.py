@@ -485,7 +485,7 @@ def test_export_openhlm_writes_their_final_data(processed, tmp_path):
     before = (episodes[0] / "data.json").read_bytes()
     again = subprocess.run([sys.executable, "-m", "humi.cli", "export", "openhlm", str(out),
                             "--out", str(final)], capture_output=True, text=True, timeout=300)
-    assert again.returncode == 2 and "not an empty folder" in again.stderr
+    assert again.returncode == 2 and "is not empty" in again.stderr
     assert (episodes[0] / "data.json").read_bytes() == before
 
 

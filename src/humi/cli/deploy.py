@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 
 from humi.cli.config_arguments import add_config_arguments, config_from_args
-from humi.cli.outputs import output_file
+from humi.cli.outputs import output_dir, output_file
 from humi.deploy.config import (
     HierarchyEvalConfig,
     HighLevelNodeConfig,
@@ -276,7 +276,7 @@ def run_calibrate_robot(args: argparse.Namespace) -> int:
     )
 
     config = config_from_args(RobotCalibrationConfig, args)
-    output_file(config.out)
+    output_file(config.out, config.policy)
     model, joint_names, standing, meta = _standing_model(config.policy)
     if config.backend == "sim":
         backend, tracker = _standing_sim(config, model, joint_names, standing, meta)
@@ -384,6 +384,7 @@ def _pelvis_pose_source(serial: str):
 def _run_keys(args: argparse.Namespace) -> int:
     from humi.deploy.keys import create_keys
 
+    output_dir(args.out, fresh="new CURVE keys (rotating keys never overwrites the old ones)")
     out = create_keys(args.out)
     print(f"wrote CURVE keys to {out}: copy robot.key_secret and allowed/ to the robot, "
           "workstation.key_secret and robot.key to the workstation")

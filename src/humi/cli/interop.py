@@ -116,7 +116,7 @@ def _run_export_lerobot(args: argparse.Namespace) -> int:
     from humi.interop.lerobot_export import export_lerobot
 
     config = config_from_args(LeRobotExportConfig, args)
-    output_dir(args.out, args.dataset)
+    output_dir(args.out, args.dataset, fresh="a LeRobot dataset")
     report = export_lerobot(args.dataset, args.out, config, progress=sys.stderr.isatty())
     frames = sum(e["frames"] for e in report["episodes"])
     print(f"{report['out']}: LeRobot dataset {report['repo_id']}, "
@@ -127,7 +127,7 @@ def _run_export_lerobot(args: argparse.Namespace) -> int:
 def _run_export(args: argparse.Namespace) -> int:
     from humi.interop.openhlm_export import export_openhlm
 
-    output_dir(args.out, args.dataset)
+    output_dir(args.out, args.dataset, fresh="their final_data")
     report = export_openhlm(args.dataset, args.out, config_from_args(OpenHLMExportConfig, args),
                             progress=sys.stderr.isatty())
     frames = sum(e["frames"] for e in report["episodes"])
@@ -168,7 +168,7 @@ def _report(args: argparse.Namespace, report: dict, line: str) -> int:
 def _run_ik(args: argparse.Namespace) -> int:
     from humi.interop.humi_ik import import_ik
 
-    output_dir(args.out, args.directory)
+    output_dir(args.out, args.directory, fresh="the imported motions")
     report = import_ik(args.directory, args.out, progress=sys.stderr.isatty())
     for m in report["motions"]:
         worst = max(r["p95"] for r in m["tcp_residual_m"].values())

@@ -7,9 +7,10 @@ import argparse
 import contextlib
 import json
 import sys
+from pathlib import Path
 
 from humi.cli.config_arguments import add_config_arguments, config_from_args
-from humi.cli.outputs import output_file
+from humi.cli.outputs import output_dir, output_file
 from humi.lowlevel.config import (
     ExportConfig,
     LowLevelEvalConfig,
@@ -105,7 +106,11 @@ def add_eval(sub: argparse._SubParsersAction) -> None:
 def _run_train(args: argparse.Namespace) -> int:
     from humi.lowlevel.train import train_lowlevel
 
-    last = train_lowlevel(config_from_args(LowLevelTrainConfig, args))
+    config = config_from_args(LowLevelTrainConfig, args)
+    if not config.resume:
+        output_dir(Path(config.out), Path(config.motions), fresh="a new training run (--resume "
+                   "continues the one there)")
+    last = train_lowlevel(config)
     print(f"trained; checkpoint {last}")
     return 0
 
@@ -130,8 +135,11 @@ def _run_eval(args: argparse.Namespace) -> int:
 def _run_train_student(args: argparse.Namespace) -> int:
     from humi.lowlevel.distill import train_student
 
-    last = train_student(config_from_args(
-        StudentTrainConfig, args, student=config_from_args(StudentObservationConfig, args)))
+    config = config_from_args(StudentTrainConfig, args,
+                              student=config_from_args(StudentObservationConfig, args))
+    output_dir(Path(config.out), Path(config.motions), Path(config.teacher),
+               fresh="a new distillation run")
+    last = train_student(config)
     print(f"distilled; checkpoint {last}")
     return 0
 

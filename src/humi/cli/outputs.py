@@ -8,6 +8,7 @@ what is refused is only what is really wrong, each with one line that names the 
   destroy the input);
 * a file where a folder is needed, or a folder where a file is needed (also a file standing
   where a parent folder would go);
+* a non-empty folder where the command writes a new one (``fresh``);
 * a place that cannot be written, with the reason (read-only folder or file).
 
 Folders made here and still empty when the command fails are removed again
@@ -41,12 +42,17 @@ def output_file(out: Path, *inputs: Path | None) -> Path:
     return out
 
 
-def output_dir(out: Path, *inputs: Path | None) -> Path:
+def output_dir(out: Path, *inputs: Path | None, fresh: str | None = None) -> Path:
     """As :func:`output_file`, for an output folder (made later, by the command, if missing;
-    its missing parents are made here)."""
+    its missing parents are made here). ``fresh``: the command writes a new folder (what it
+    writes, for the message), so an existing non-empty one is refused rather than mixed
+    into or overwritten."""
     _not_an_input(out, inputs)
     if out.exists() and not out.is_dir():
         raise HumiError(f"{out} is a file; name a directory to write into")
+    if fresh and out.is_dir() and any(out.iterdir()):
+        raise HumiError(f"{out} is not empty: {fresh} goes into a new folder (nothing there "
+                        "is replaced); choose another, or empty it")
     _make_parent(out)
     return out
 

@@ -38,7 +38,7 @@ def create_keys(out: str | Path) -> Path:
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise HumiError(f"{out}: exists and is not a folder")
-    existing = [p.name for p in out.glob("*.key*")] if out.is_dir() else []
+    existing = [str(p.relative_to(out)) for p in out.rglob("*.key*")] if out.is_dir() else []
     if existing:
         raise HumiError(f"{out}: already holds keys ({', '.join(sorted(existing))}); write new "
                         "keys to a new folder (rotating keys never overwrites the old ones)")
