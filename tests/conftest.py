@@ -77,21 +77,35 @@ def walk_motions(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="session")
 def lowlevel_chain(walk_motions, tmp_path_factory) -> dict[str, Path]:
-    """The low-level chain on the CPU, through the CLI: a 2-iteration teacher, a 2-iteration
-    student distilled from it, and the student exported to ONNX."""
+    """The low-level chain on the CPU, through the CLI's ``main`` in this process (mjlab is
+    imported once, not once per command): a 2-iteration teacher, a 2-iteration student
+    distilled from it, and the student exported to ONNX."""
+    import contextlib
+    import io
+
+    from humi.cli import main
+
     root = tmp_path_factory.mktemp("lowlevel")
-    run_cli("train", "lowlevel", "--motions", str(walk_motions), "--num-envs", "16",
-            "--max-iterations", "2", "--device", "cpu", "--out", str(root / "teacher"))
+
+    def humi(*args: str) -> str:
+        out = io.StringIO()
+        with contextlib.redirect_stdout(out):
+            code = main(list(args))
+        assert code == 0, f"humi {' '.join(args)} failed ({code}):\n{out.getvalue()[-3000:]}"
+        return out.getvalue()
+
+    humi("train", "lowlevel", "--motions", str(walk_motions), "--num-envs", "16",
+         "--max-iterations", "2", "--device", "cpu", "--out", str(root / "teacher"))
     teacher = sorted((root / "teacher").glob("model_*.pt"))[-1]
-    run_cli("train", "lowlevel-student", "--teacher", str(teacher), "--motions",
-            str(walk_motions), "--num-envs", "16", "--max-iterations", "2", "--device", "cpu",
-            "--out", str(root / "student"))
+    humi("train", "lowlevel-student", "--teacher", str(teacher), "--motions",
+         str(walk_motions), "--num-envs", "16", "--max-iterations", "2", "--device", "cpu",
+         "--out", str(root / "student"))
     student = sorted((root / "student").glob("model_*.pt"))[-1]
-    export = run_cli("export", "lowlevel", "--checkpoint", str(student), "--out",
-                     str(root / "policy.onnx"))
+    export = humi("export", "lowlevel", "--checkpoint", str(student), "--out",
+                  str(root / "policy.onnx"))
     return {"motions": walk_motions, "teacher": teacher, "teacher_run": root / "teacher",
             "student": student, "student_run": root / "student",
-            "policy": root / "policy.onnx", "export_stdout": export.stdout}
+            "policy": root / "policy.onnx", "export_stdout": export}
 
 
 PEER = SHARED / "peers" / "openhlm"
