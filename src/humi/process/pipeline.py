@@ -411,6 +411,16 @@ def _episode_widths(times: np.ndarray, chosen: dict[str, RecordingResult], ctx: 
     return widths, calibrated
 
 
+def _robot_key() -> dict:
+    """What of the robot the episode's IK depends on beyond the targets (its gripper TCP and
+    natural posture): part of the episode's cache key, so that a changed robot re-solves."""
+    from humi.robot import default_robot
+
+    config = default_robot().config
+    return {"gripper_tcp_offset": list(config.gripper_tcp_offset),
+            "natural_posture": dict(sorted(config.natural_posture.items()))}
+
+
 def _plan_episode(episode: Episode, ctx: _Context) -> EpisodePlan | Rejection:
     """One episode's plan from small steps, or its rejection with the reason."""
     config = ctx.config
@@ -441,7 +451,8 @@ def _plan_episode(episode: Episode, ctx: _Context) -> EpisodePlan | Rejection:
     key = _digest({"schema": SCHEMA, "episode": asdict(episode), "steps": [int(ks[0]),
                    int(ks[-1]), len(ks)], "videos": [r.key for r in chosen.values()],
                    "calibration": ctx.session.meta.get("calibration", {}),
-                   "trackers": ctx.trackers, "settings": config.settings()})
+                   "trackers": ctx.trackers, "settings": config.settings(),
+                   "robot": _robot_key()})
     return EpisodePlan(episode, entry, chosen, ks, keypoints, widths, entry["width_calibrated"],
                        ctx.cache / f"episode_{episode.index:04d}-{key}", config.fps)
 
