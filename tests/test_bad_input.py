@@ -243,9 +243,14 @@ def other_commands(tmp: Path) -> list[Case]:
     kept = motions / "episode_0001.npz"
     kept.write_bytes(b"an earlier import\n")
     (tmp / "ik").mkdir()
+    nul = tmp / "prompts.txt"
+    nul.write_bytes(b"pick up the ring\n" + b"\x00" * 4096 + b"\n")
     return [
         Case(["deploy", "keys", "--out", str(keys)], ("is not empty", "never overwrites"),
              [allowed]),
+        Case(["record", "--source", f"bvh:{SAMPLE_WALK}", "--out", str(tmp / "p"),
+              "--duration", "1", "--prompt-file", str(nul)],
+             ("line 2", "control character"), [nul], absent=[tmp / "p"]),
         Case(["import", "humi-ik", str(tmp / "ik"), "--out", str(motions)], ("is not empty",),
              [kept]),
         Case(["gripper-calibrate", str(video), "--out", str(a_file / "nowhere" / "c.json")],
