@@ -12,6 +12,10 @@ STAMP := $(VENV)/.humi-installed
 # runs it against humi.
 PEER_VENV := .venv-openhlm
 PEER_STAMP := $(PEER_VENV)/.installed
+# Their openpi conversion (convert_g1_data_to_lerobot_multi.py) in one more, with lerobot's
+# released v3.0 writer and the torch it needs (pinned as humi's, so pip's cache serves it).
+OPENPI_VENV := .venv-openpi
+OPENPI_STAMP := $(OPENPI_VENV)/.installed
 
 .PHONY: demo test lint bench bench-smoke clean
 
@@ -42,7 +46,16 @@ $(PEER_STAMP):
 		numpy scipy pyyaml opencv-python-headless av tqdm pandas loguru PyExifTool
 	@touch $(PEER_STAMP)
 
-test: $(STAMP) $(PEER_STAMP)
+$(OPENPI_STAMP):
+	@test -n "$(PYTHON)" || { echo "humi needs Python 3.12 (python3.12 or pyenv's 3.12)" >&2; exit 1; }
+	rm -rf $(OPENPI_VENV) && $(PYTHON) -m venv $(OPENPI_VENV)
+	$(OPENPI_VENV)/bin/python -m pip install -q --upgrade pip
+	$(OPENPI_VENV)/bin/python -m pip install -q "torch==2.14.1"
+	$(OPENPI_VENV)/bin/python -m pip install -q "lerobot[dataset]==0.7.1" tyro pillow \
+		opencv-python-headless tqdm numpy
+	@touch $(OPENPI_STAMP)
+
+test: $(STAMP) $(PEER_STAMP) $(OPENPI_STAMP)
 	$(BIN)/ruff check src tests bench
 	$(BIN)/python -m pytest -q
 

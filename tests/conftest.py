@@ -113,6 +113,8 @@ PEER = SHARED / "peers" / "openhlm"
 PEER_PYTHON = REPO / ".venv-openhlm" / "bin" / "python"
 """Their virtualenv, with their dependencies (``make .venv-openhlm/.installed``)."""
 PEER_DRIVERS = Path(__file__).parent / "peers"
+OPENPI_PYTHON = REPO / ".venv-openpi" / "bin" / "python"
+"""The virtualenv of their openpi conversion (lerobot, torch): ``make .venv-openpi/.installed``."""
 
 
 def _stand_in_stl(path: Path, half: tuple[float, float, float] = (0.04, 0.03, 0.05)) -> None:
@@ -147,10 +149,14 @@ def peer(tmp_path_factory) -> Path:
     return work
 
 
-def run_peer(peer: Path, driver: str, *args: str, timeout: float = 180) -> dict:
-    """``driver`` (a file of tests/peers) in their virtualenv, in their working folder: what
-    it printed after ``RESULT``, as JSON."""
-    proc = subprocess.run([str(PEER_PYTHON), str(PEER_DRIVERS / driver), str(PEER), *args],
+def run_peer(peer: Path, driver: str, *args: str, timeout: float = 180,
+             python: Path = PEER_PYTHON) -> dict:
+    """``driver`` (a file of tests/peers) in their virtualenv (``python``: the HuMI
+    pipeline's, or ``OPENPI_PYTHON``), in their working folder: what it printed after
+    ``RESULT``, as JSON."""
+    if not python.exists():
+        pytest.skip(f"their virtualenv is missing: {python} (make test builds it)")
+    proc = subprocess.run([str(python), str(PEER_DRIVERS / driver), str(PEER), *args],
                           cwd=peer, capture_output=True, text=True, timeout=timeout)
     assert proc.returncode == 0, proc.stderr[-4000:]
     results = [line for line in proc.stdout.splitlines() if line.startswith("RESULT ")]

@@ -262,6 +262,8 @@ def other_commands(tmp: Path) -> list[Case]:
         Case(["deploy", "highlevel", "--oracle", str(tmp / "none.npz"), "--robot",
               "tcp://127.0.0.1:70000"], ("70000",)),
         Case(["deploy", "keys", "--out", str(a_file)], ("is a file",), [a_file]),
+        Case(["export", "lerobot", str(tmp / "dataset"), "--layout", "theirs", "--out",
+              str(tmp / "lr")], ("--layout", "'theirs'", "openhlm"), absent=[tmp / "lr"]),
     ]
 
 

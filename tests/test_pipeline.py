@@ -5,13 +5,14 @@ import json
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from humi.datasets import HighLevelDataset, Motion, MotionLibrary
 from humi.process.pipeline import ProcessConfig, process_session
-from tests.conftest import REPO, run_cli, run_peer
+from tests.conftest import OPENPI_PYTHON, PEER, REPO, require_shared, run_cli, run_peer
 
 SAMPLE = REPO / "data/sample/session"
 
@@ -160,6 +161,17 @@ def test_rerun_uses_the_cache_and_a_changed_video_redoes_its_episode(sample, pro
     assert changed.computed_steps == 1 and changed.cached_steps == 5
     assert changed.computed_episodes == 1 and changed.cached_episodes == 2
     assert [e["episode"] for e in changed.kept] == [1, 2, 3]
+    # A dataset an older humi wrote (another dataset schema) is rewritten, from the caches,
+    # not reported as up to date.
+    from humi.process import pipeline
+
+    manifest = out / "cache" / "manifest.json"
+    key = json.loads(manifest.read_text())["key"]
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(pipeline, "DATASET_SCHEMA", "humi.dataset/1")
+        older = process_session(root / "session", out, ProcessConfig(workers=2))
+    assert json.loads(manifest.read_text())["key"] != key and older.computed_steps == 0
+    assert process_session(root / "session", out, ProcessConfig(workers=2)).kept == changed.kept
 
 
 def _strip_telemetry(video, tmp):
@@ -398,6 +410,7 @@ def test_export_lerobot_reads_back_through_lerobot(processed, tmp_path):
     target = tmp_path / "lerobot"
     run_cli("export", "lerobot", str(out), "--out", str(target), "--repo-id", "humi/sample")
     assert not (tmp_path / "lerobot.partial").exists()
+    assert not [p for p in target.rglob("*") if p.is_dir() and not any(p.iterdir())]
     lr = LeRobotDataset("humi/sample", root=target, video_backend="pyav")
     lengths = [len(ds.episode(e, "timestamp")) for e in range(ds.num_episodes)]
     assert lr.num_episodes == ds.num_episodes and lr.num_frames == sum(lengths)
@@ -571,6 +584,71 @@ def test_export_openhlm_equals_their_generate_final(processed, peer, tmp_path):
     opened = [x["action_hand_left"] for e in range(ds.num_episodes) for x in json.loads(
         (ours / f"episode_{e:04d}" / "data.json").read_text())["data"]]
     assert 0 < sum(opened) < len(opened), "the sample's hands open and close"
+
+
+def test_export_lerobot_openhlm_layout_equals_their_converter(processed, tmp_path):
+    """``humi export lerobot --layout openhlm`` against their own openpi conversion
+    (``convert_g1_data_to_lerobot_multi.py``, in its virtualenv, with the released lerobot)
+    run on ``humi export openhlm`` of the same dataset, both read back with lerobot's
+    reader: the same features (names, dtypes, shapes), fps, robot type, episodes, frames,
+    tasks, every state and action value; the wrist images equal up to the loss of the
+    openhlm export's mp4v video, which theirs went through; the head image black in both.
+    Then their training's input transform (``G1Inputs``) reads humi's: the 34 values, the
+    black head image masked out, the wrist images as uint8."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    pytest.importorskip("lerobot", reason="lerobot (humi[lerobot], Python 3.12) is missing")
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    require_shared(PEER)
+    out, _, _ = processed
+    parent = tmp_path / "final"
+    parent.mkdir()
+    run_cli("export", "openhlm", str(out), "--out", str(parent / "humi"))
+    with ThreadPoolExecutor(1) as pool:  # their conversion and ours side by side
+        theirs = pool.submit(run_peer, tmp_path, "openpi_convert.py", str(parent), "humi",
+                             "humi/theirs", str(tmp_path / "home"), timeout=600,
+                             python=OPENPI_PYTHON)
+        ours_dir = tmp_path / "ours"
+        printed = run_cli("export", "lerobot", str(out), "--layout", "openhlm", "--out",
+                          str(ours_dir), "--repo-id", "humi/ours").stdout
+        theirs_dir = theirs.result()["root"]
+    assert "(openhlm layout)" in printed and "at 30 Hz" in printed
+    ours = LeRobotDataset("humi/ours", root=ours_dir, video_backend="pyav")
+    theirs = LeRobotDataset("humi/theirs", root=theirs_dir, video_backend="pyav")
+    assert ours.meta.features == theirs.meta.features
+    assert ours.meta.features["state"]["shape"] == ours.meta.features["actions"]["shape"] == (34,)
+    assert ours.fps == theirs.fps == 30 and ours.meta.robot_type == theirs.meta.robot_type
+    assert ours.num_episodes == theirs.num_episodes == HighLevelDataset(
+        out / "highlevel.zarr").num_episodes
+    assert ours.num_frames == theirs.num_frames > 0
+    assert list(ours.meta.tasks.index) == list(theirs.meta.tasks.index)
+    a, b = ours.hf_dataset.with_format("numpy"), theirs.hf_dataset.with_format("numpy")
+    for column in ("state", "actions", "episode_index", "frame_index", "task_index",
+                   "timestamp"):
+        np.testing.assert_array_equal(np.stack(a[column]), np.stack(b[column]), err_msg=column)
+    hands = np.stack(a["actions"])[:, [7, 15]]
+    assert set(np.unique(hands)) <= {0.0, 1.0} and 0 < hands.mean() < 1
+    for i in np.linspace(0, ours.num_frames - 1, 5).astype(int):
+        x, y = ours[int(i)], theirs[int(i)]
+        assert float(x["head_image_left"].abs().max()) == 0
+        assert float(y["head_image_left"].abs().max()) == 0
+        for name in ("left_wrist_image", "right_wrist_image"):
+            assert x[name].shape == y[name].shape == (3, 224, 224)
+            assert float((x[name] - y[name]).abs().mean()) < 4 / 255, (name, i)  # mp4v's loss
+    assert not [p for p in Path(ours_dir).rglob("*") if p.is_dir() and not any(p.iterdir())]
+    # Their training's input transform (G1Inputs, G1Outputs of g1_policy.py) reads ours.
+    read = run_peer(tmp_path, "g1_inputs.py", str(ours_dir), "humi/ours", timeout=300,
+                    python=OPENPI_PYTHON)["frames"]
+    states = np.stack(a["state"])
+    for frame in read:
+        np.testing.assert_array_equal(np.float32(frame["state"]), states[frame["index"]])
+        assert frame["actions_shape"] == [10, 34] and frame["output_width"] == 34
+        assert frame["mask"] == {"base_0_rgb": False, "left_wrist_0_rgb": True,
+                                 "right_wrist_0_rgb": True}  # the black head masked out
+        for name, (dtype, shape, top) in frame["images"].items():
+            assert dtype == "uint8" and shape == [224, 224, 3], name
+            assert (top == 0) == (name == "base_0_rgb"), name
 
 
 def test_their_offline_ik_into_humi_import(processed, peer, robot, tmp_path):

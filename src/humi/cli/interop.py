@@ -84,10 +84,16 @@ def add_export(export_sub: argparse._SubParsersAction) -> None:
         "the task: the wrist cameras as videos (observation.images.left_wrist, "
         "right_wrist), observation.state = the 29 joints, the two gripper openings and the "
         "five keypoint poses (x y z qw qx qy qz, world), action = the next step's poses of "
-        "the --keypoints and the two openings. Written by lerobot's LeRobotDataset, read "
-        "back with LeRobotDataset(REPO_ID, root=DIR); the hub is never contacted.",
-        epilog="example: humi export lerobot demo_out/dataset --out demo_out/lerobot "
-        "--repo-id humi/demo")
+        "the --keypoints and the two openings. --layout openhlm writes the public HuMI "
+        "pipeline's openpi layout instead, to co-train with their data: what their "
+        "convert_g1_data_to_lerobot_multi.py makes of humi export openhlm (30 fps; "
+        "head_image_left black, left_wrist_image, right_wrist_image 224x224; state and "
+        "actions 34-D: arms and hands, legs, waist, root roll, pitch, yaw rate; binary hand "
+        "actions 0.2 s later). Written by lerobot's LeRobotDataset, read back with "
+        "LeRobotDataset(REPO_ID, root=DIR); the hub is never contacted.",
+        epilog="examples: humi export lerobot demo_out/dataset --out demo_out/lerobot "
+        "--repo-id humi/demo; humi export lerobot demo_out/dataset --layout openhlm "
+        "--out demo_out/lerobot_openpi --repo-id humi/g1_demo")
     p.add_argument("dataset", type=Path, metavar="DATASET_DIR")
     p.add_argument("--out", type=Path, required=True, metavar="DIR",
                    help="a new (or empty) folder for the LeRobot dataset")
@@ -119,7 +125,7 @@ def _run_export_lerobot(args: argparse.Namespace) -> int:
     output_dir(args.out, args.dataset, fresh="a LeRobot dataset")
     report = export_lerobot(args.dataset, args.out, config, progress=sys.stderr.isatty())
     frames = sum(e["frames"] for e in report["episodes"])
-    print(f"{report['out']}: LeRobot dataset {report['repo_id']}, "
+    print(f"{report['out']}: LeRobot dataset {report['repo_id']} ({report['layout']} layout), "
           f"{len(report['episodes'])} episode(s), {frames} frames at {report['fps']} Hz")
     return 0
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal
 
 from humi.errors import HumiError
 from humi.parsers import nonnegative_float, positive_float, rate_hz, tcp_port, unit_fraction
@@ -36,7 +37,11 @@ class LeRobotExportConfig:
     """The dataset's repo id, USER/NAME, recorded in it; nothing is pushed."""
     keypoints: InterfaceName = "ee_pelvis"
     """Which keypoints the action holds (ee_pelvis: the paper's interface, pelvis and
-    grippers)."""
+    grippers); the humi layout's."""
+    layout: Literal["humi", "openhlm"] = "humi"
+    """humi: humi's features at the dataset's rate (docs/formats.md); openhlm: the public
+    HuMI pipeline's openpi features (34-D state and actions, 30 fps), as their
+    convert_g1_data_to_lerobot_multi.py makes of humi export openhlm."""
 
     def __post_init__(self) -> None:
         if "/" not in self.repo_id.strip("/"):

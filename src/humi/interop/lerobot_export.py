@@ -1,5 +1,9 @@
 r"""humi's high-level dataset as a LeRobot v3 dataset, written by lerobot's own
-``LeRobotDataset`` writer: ``humi export lerobot DATASET_DIR --out DIR``.
+``LeRobotDataset`` writer: ``humi export lerobot DATASET_DIR --out DIR [--layout L]``.
+
+Two layouts. ``--layout openhlm`` is the public HuMI pipeline's, for co-training with their
+data (:mod:`humi.interop.openpi_layout`: 34-D ``state`` and ``actions``, 30 fps). The default,
+``--layout humi``, is described here.
 
 One LeRobot frame per step of the zarr (its rate, 20 Hz), one episode per episode, the
 episode's prompt as its task. Features (every vector's ``names`` list its entries):
@@ -67,18 +71,50 @@ def features(joint_names: list[str], keypoints: tuple[str, ...], image_shape: tu
 def export_lerobot(dataset: str | Path, out: str | Path,
                    config: LeRobotExportConfig | None = None, progress: bool = True) -> dict:
     """Every episode of a ``humi process`` dataset (its folder or ``highlevel.zarr``) into a
-    new LeRobot dataset at ``out``; returns what was written."""
+    new LeRobot dataset at ``out``, in ``config.layout``; returns what was written.
+    Everything is checked before lerobot writes a frame."""
     from tqdm import tqdm
 
-    from humi.datasets import HighLevelDataset
-
     config = config or LeRobotExportConfig()
-    repo_id, interface = config.repo_id, config.keypoints
+    if config.layout == "openhlm":
+        fps, spec, episodes = _openhlm_plan(Path(dataset))
+    elif config.layout == "humi":
+        fps, spec, episodes = _humi_plan(Path(dataset), config.keypoints)
+    else:
+        raise HumiError(f"unknown layout {config.layout!r}; use humi or openhlm")
+    out = Path(out)
+    if out.exists() and any(out.iterdir()):
+        raise HumiError(f"{out}: not empty; a LeRobot dataset needs a new folder")
+    partial = out.with_name(out.name + ".partial")
+    shutil.rmtree(partial, ignore_errors=True)
+    writer = _create(config.repo_id, fps, spec, partial)
+    written = []
+    try:
+        for episode in tqdm(episodes, desc="export lerobot", unit="episode",
+                            disable=not progress):
+            written.append(episode(writer))
+        writer.finalize()
+        _remove_empty_folders(partial)
+    except BaseException:
+        shutil.rmtree(partial, ignore_errors=True)
+        raise
+    if out.exists():
+        out.rmdir()
+    partial.rename(out)
+    return {"out": str(out), "repo_id": config.repo_id, "fps": fps, "layout": config.layout,
+            "interface": config.keypoints if config.layout == "humi" else None,
+            "episodes": written}
+
+
+def _humi_plan(path: Path, interface: str) -> tuple[int, dict, list]:
+    """humi's layout: the rate, the features and one writer call per episode."""
+    from functools import partial
+
+    from humi.datasets import HighLevelDataset
 
     if interface not in INTERFACES:
         raise HumiError(f"unknown keypoints {interface!r}; use one of {sorted(INTERFACES)}")
     keypoints = INTERFACES[interface]
-    path = Path(dataset)
     if (path / "highlevel.zarr").exists():
         path = path / "highlevel.zarr"
     data = HighLevelDataset(path)
@@ -88,27 +124,56 @@ def export_lerobot(dataset: str | Path, out: str | Path,
                         "per second")
     joint_names = list(data.group.attrs["joint_names"])
     image_shape = data.group[f"data/{CAMERAS['observation.images.left_wrist']}"].shape[1:]
-    out = Path(out)
-    if out.exists() and any(out.iterdir()):
-        raise HumiError(f"{out}: not empty; a LeRobot dataset needs a new folder")
-    partial = out.with_name(out.name + ".partial")
-    shutil.rmtree(partial, ignore_errors=True)
-    writer = _create(repo_id, round(fps), features(joint_names, keypoints, image_shape),
-                     partial)
-    written = []
-    try:
-        for e in tqdm(range(data.num_episodes), desc="export lerobot", unit="episode",
-                      disable=not progress):
-            written.append(_episode(writer, data, e, joint_names, keypoints))
-        writer.finalize()
-    except BaseException:
-        shutil.rmtree(partial, ignore_errors=True)
-        raise
-    if out.exists():
-        out.rmdir()
-    partial.rename(out)
-    return {"out": str(out), "repo_id": repo_id, "fps": round(fps), "interface": interface,
-            "episodes": written}
+    for e in range(data.num_episodes):
+        if not data.prompt(e):
+            raise HumiError(f"episode {e} has no prompt; LeRobot needs a task per frame")
+    return (round(fps), features(joint_names, keypoints, image_shape),
+            [partial(_episode, data=data, e=e, joint_names=joint_names, keypoints=keypoints)
+             for e in range(data.num_episodes)])
+
+
+def _openhlm_plan(path: Path) -> tuple[int, dict, list]:
+    """The public pipeline's openpi layout (:mod:`humi.interop.openpi_layout`), from the
+    values ``humi export openhlm`` writes; every episode resampled and checked first."""
+    from functools import partial
+
+    from humi.datasets import HighLevelDataset
+    from humi.interop import openpi_layout
+    from humi.interop.config import OpenHLMExportConfig
+    from humi.interop.openhlm_export import checked_episode, dataset_paths, episode_rows
+
+    config = OpenHLMExportConfig()
+    zarr_path, motions = dataset_paths(path)
+    data = HighLevelDataset(zarr_path)
+    rows = [episode_rows(checked_episode(data, e, motions, config), config)
+            for e in range(data.num_episodes)]
+    for e in range(data.num_episodes):
+        if not data.prompt(e):
+            raise HumiError(f"episode {e} has no prompt; LeRobot needs a task per frame")
+    return (round(config.fps), openpi_layout.features(),
+            [partial(_openhlm_episode, data=data, e=e, rows=r) for e, r in enumerate(rows)])
+
+
+def _openhlm_episode(writer, data, e: int, rows) -> dict:
+    from humi.interop.openpi_layout import (
+        HEAD_IMAGE,
+        IMAGE_SIZE,
+        WRIST_IMAGES,
+        resize_with_pad,
+        state_and_actions,
+    )
+
+    state, actions = state_and_actions(rows)
+    images = {name: data.episode(e, key) for name, key in WRIST_IMAGES.items()}
+    black = np.zeros((*IMAGE_SIZE, 3), np.uint8)
+    prompt = data.prompt(e)
+    for k, row in enumerate(rows.frames):
+        writer.add_frame({HEAD_IMAGE: black,
+                          **{name: resize_with_pad(images[name][int(row)])
+                             for name in WRIST_IMAGES},
+                          "state": state[k], "actions": actions[k], "task": prompt})
+    writer.save_episode()
+    return {"episode": e, "frames": len(rows.frames), "task": prompt}
 
 
 def _create(repo_id: str, fps: int, spec: dict, root: Path):
@@ -122,8 +187,16 @@ def _create(repo_id: str, fps: int, spec: dict, root: Path):
                                  robot_type=ROBOT_TYPE, use_videos=True)
 
 
+def _remove_empty_folders(root: Path) -> None:
+    """lerobot's writer leaves its staging folders (``images/``) behind, empty."""
+    for folder in sorted((p for p in root.rglob("*") if p.is_dir()), reverse=True):
+        if not any(folder.iterdir()):
+            folder.rmdir()
+
+
 def _episode(writer, data, e: int, joint_names: list[str], keypoints: tuple[str, ...]
              ) -> dict:
+    """humi's layout: episode ``e``'s frames."""
     steps = len(data.episode(e, "timestamp"))
     if steps == 0:
         raise HumiError(f"episode {e} has no steps")
@@ -136,8 +209,6 @@ def _episode(writer, data, e: int, joint_names: list[str], keypoints: tuple[str,
     action = target[np.minimum(np.arange(steps) + 1, steps - 1)]
     images = {name: data.episode(e, key) for name, key in CAMERAS.items()}
     prompt = data.prompt(e)
-    if not prompt:
-        raise HumiError(f"episode {e} has no prompt; LeRobot needs a task per frame")
     for t in range(steps):
         writer.add_frame({**{name: images[name][t] for name in CAMERAS},
                           "observation.state": state[t], "action": action[t], "task": prompt})

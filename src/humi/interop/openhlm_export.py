@@ -87,13 +87,13 @@ def export_openhlm(dataset: str | Path, out: str | Path,
     from humi.datasets import HighLevelDataset
 
     config = config or OpenHLMExportConfig()
-    zarr_path, motions = _dataset_paths(Path(dataset))
+    zarr_path, motions = dataset_paths(Path(dataset))
     data = HighLevelDataset(zarr_path)
     out = Path(out)
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise HumiError(f"{out} exists and is not an empty folder: the export writes a new "
                         "final_data folder; choose another --out")
-    episodes = [_checked_episode(data, e, motions, config) for e in range(data.num_episodes)]
+    episodes = [checked_episode(data, e, motions, config) for e in range(data.num_episodes)]
     staging = out.parent / f".{out.name}.partial-{os.getpid()}"
     shutil.rmtree(staging, ignore_errors=True)
     staging.mkdir(parents=True)
@@ -111,7 +111,7 @@ def export_openhlm(dataset: str | Path, out: str | Path,
             "episodes": written}
 
 
-def _dataset_paths(path: Path) -> tuple[Path, Path]:
+def dataset_paths(path: Path) -> tuple[Path, Path]:
     """The zarr and the motion folder of a processed dataset (its folder or its zarr)."""
     if (path / "highlevel.zarr").exists():
         path = path / "highlevel.zarr"
@@ -123,7 +123,7 @@ def _dataset_paths(path: Path) -> tuple[Path, Path]:
     return path, motions
 
 
-def _checked_episode(data, e: int, motions: Path, config: OpenHLMExportConfig) -> Steps:
+def checked_episode(data, e: int, motions: Path, config: OpenHLMExportConfig) -> Steps:
     """Episode ``e`` resampled, after checking what the export needs."""
     from humi.datasets.motion import Motion
 
@@ -199,34 +199,61 @@ def body_state(timestamps: np.ndarray, pelvis_quat: np.ndarray, joint_pos: np.nd
     return np.concatenate([rpy[:, :2], yaw_rate[:, None], joint_pos], axis=1)
 
 
+@dataclass(frozen=True)
+class Rows:
+    """One episode's ``data`` entries, as arrays: step :math:`k`'s state and the action
+    ``delay`` later (the last ``round(delay f)`` steps have no action and are dropped)."""
+
+    state_body: np.ndarray
+    """(N, 32) root roll, pitch, yaw rate, then the 29 joints."""
+    action_body: np.ndarray
+    """(N, 32) ``state_body`` ``delay`` later."""
+    state_hand: dict[str, np.ndarray]
+    """Per hand, (N,) the opening fraction."""
+    action_hand: dict[str, np.ndarray]
+    """Per hand, (N,) 1.0 where the fraction ``delay`` later exceeds the threshold."""
+    frames: np.ndarray
+    """(N,) each step's image, an index into the episode's dataset frames."""
+
+
+def episode_rows(steps: Steps, config: OpenHLMExportConfig) -> Rows:
+    """What their ``_process_episode`` writes for ``steps`` (its ``teleop_delay_sec``,
+    ``hand_action_threshold``)."""
+    delay_steps = round(max(0.0, config.delay) * config.fps)
+    count = len(steps.times) - delay_steps
+    body = body_state(steps.times, steps.pelvis_quat, steps.joint_pos)
+    later = np.arange(count) + delay_steps
+    return Rows(body[:count], body[later],
+                {hand: w[:count] for hand, w in steps.widths.items()},
+                {hand: (w[later] > config.hand_threshold).astype(np.float64)
+                 for hand, w in steps.widths.items()},
+                steps.frames[:count])
+
+
 def _write_episode(data, e: int, steps: Steps, directory: Path,
                    config: OpenHLMExportConfig) -> dict:
     fps = config.fps
-    delay_steps = round(max(0.0, config.delay) * fps)
-    count = len(steps.times) - delay_steps
-    body = body_state(steps.times, steps.pelvis_quat, steps.joint_pos)
-    hands = steps.widths
+    rows = episode_rows(steps, config)
+    count = len(rows.frames)
     (directory / "videos").mkdir(parents=True)
     size = None
     for name, key in CAMERAS.items():
         frames = data.episode(e, key)
         size = frames.shape[1:3]
-        _write_video(directory / "videos" / f"{name}.mp4", frames, steps.frames[:count], fps)
+        _write_video(directory / "videos" / f"{name}.mp4", frames, rows.frames, fps)
     prompt = data.prompt(e)
     cameras = {name: {"height": int(size[0]), "width": int(size[1]), "channels": 3,
                       "frames": count, "path": f"videos/{name}.mp4"} for name in CAMERAS}
     entries = []
     for k in range(count):
-        a = k + delay_steps
         entries.append({
             "idx": k,
             **{name: {"video_path": f"videos/{name}.mp4", "frame_index": k}
                for name in CAMERAS},
-            "state_body": body[k].tolist(), "action_body": body[a].tolist(),
-            "state_hand_left": float(hands["left"][k]),
-            "state_hand_right": float(hands["right"][k]),
-            "action_hand_left": float(hands["left"][a] > config.hand_threshold),
-            "action_hand_right": float(hands["right"][a] > config.hand_threshold)})
+            "state_body": rows.state_body[k].tolist(),
+            "action_body": rows.action_body[k].tolist(),
+            **{f"state_hand_{hand}": float(rows.state_hand[hand][k]) for hand in HANDS},
+            **{f"action_hand_{hand}": float(rows.action_hand[hand][k]) for hand in HANDS}})
     document = {
         "info": {"date": date.today().isoformat(),
                  "wrist_image": {"height": int(size[0]), "width": int(size[1]),
@@ -240,7 +267,7 @@ def _write_episode(data, e: int, steps: Steps, directory: Path,
     return {"episode": directory.name, "frames": count, "prompt": prompt,
             "source": str(data.group.attrs["sources"][e]), "label": info.get("label", ""),
             "seconds": count / fps,
-            "repeated_images": int(count - len(np.unique(steps.frames[:count])))}
+            "repeated_images": int(count - len(np.unique(rows.frames)))}
 
 
 def _write_video(path: Path, rgb: np.ndarray, rows: np.ndarray, fps: float) -> None:

@@ -58,6 +58,11 @@ from humi.process.gripper_layout import GRIPPER_ROLES, GripperLayout
 from humi.robot import KEYPOINT_NAMES
 
 SCHEMA = "humi.process/5"
+"""The version of the recording and episode caches' contents."""
+DATASET_SCHEMA = "humi.dataset/2"
+"""The version of what a run writes (2: each episode records its grippers' width_range); part
+of the run's key, so that a dataset an older humi wrote is rewritten, not reported as up to
+date."""
 
 
 @dataclass
@@ -772,9 +777,11 @@ def _run_episodes(session: Session, out: Path, config: ProcessConfig, result: Pr
     cache = out / "cache"
     calib = session.meta.get("calibration", {})
     trackers = {r: _stream_digest(session, r) for r in KEYPOINT_NAMES}
-    run_key = _digest({"schema": SCHEMA, "recordings": [asdict(r) for r in result.recordings],
+    run_key = _digest({"schema": SCHEMA, "dataset": DATASET_SCHEMA,
+                       "recordings": [asdict(r) for r in result.recordings],
                        "episodes": [asdict(e) for e in session.episodes], "calibration": calib,
-                       "trackers": trackers, "settings": config.settings()})
+                       "trackers": trackers, "settings": config.settings(),
+                       "robot": _robot_key()})
     manifest = cache / "manifest.json"
     if not config.force and manifest.exists() and (out / "highlevel.zarr").exists():
         previous = json.loads(manifest.read_text())
