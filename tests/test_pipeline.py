@@ -586,6 +586,37 @@ def test_export_openhlm_equals_their_generate_final(processed, peer, tmp_path):
     assert 0 < sum(opened) < len(opened), "the sample's hands open and close"
 
 
+def test_exported_joints_put_their_hand_sites_on_humis_tcps(processed, peer, robot, tmp_path):
+    """The exported wrist-yaw joints are humi's (0: humi's G1 turns its gripper with that
+    motor) and that is faithful: their own G1 model (``g1_29dof_rev_1_0.xml``) at the
+    exported 29 joints puts its ``hand_site``s where humi's G1 puts its gripper TCPs."""
+    import mujoco
+
+    from humi.interop.humi_ik import realised_keypoints
+    from humi.robot import KEYPOINT_NAMES
+
+    out, _, _ = processed
+    ours = tmp_path / "ours"
+    run_cli("export", "openhlm", str(out), "--out", str(ours))
+    theirs = mujoco.MjModel.from_xml_path(str(peer / "g1_description" /
+                                              "g1_29dof_rev_1_0.xml"))
+    data = mujoco.MjData(theirs)
+    steps = json.loads((ours / "episode_0000" / "data.json").read_text())["data"]
+    joints = np.array([x["state_body"][3:] for x in steps])
+    assert np.abs(joints[:, [21, 28]]).max() < 1e-9  # humi's wrist yaw, as humi's IK holds it
+    qpos = np.concatenate([np.tile([0.0, 0.0, 0.8, 1.0, 0.0, 0.0, 0.0], (len(joints), 1)),
+                           joints], axis=1)
+    humi = realised_keypoints(robot, qpos, np.arange(len(joints)) / 30.0)
+    gaps = []
+    for t in range(0, len(joints), 10):
+        data.qpos[:] = qpos[t]
+        mujoco.mj_kinematics(theirs, data)
+        for side in ("left", "right"):
+            k = KEYPOINT_NAMES.index(f"{side}_gripper")
+            gaps.append(np.linalg.norm(data.site(f"{side}_hand_site").xpos - humi.pos[t, k]))
+    assert max(gaps) < 1e-4, max(gaps)
+
+
 def test_export_lerobot_openhlm_layout_equals_their_converter(processed, tmp_path):
     """``humi export lerobot --layout openhlm`` against their own openpi conversion
     (``convert_g1_data_to_lerobot_multi.py``, in its virtualenv, with the released lerobot)
