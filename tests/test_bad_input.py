@@ -264,6 +264,20 @@ def other_commands(tmp: Path) -> list[Case]:
         Case(["deploy", "keys", "--out", str(a_file)], ("is a file",), [a_file]),
         Case(["export", "lerobot", str(tmp / "dataset"), "--layout", "theirs", "--out",
               str(tmp / "lr")], ("--layout", "'theirs'", "openhlm"), absent=[tmp / "lr"]),
+        Case(["session", "add-videos", str(session), str(tmp), "--camera-utc-offset",
+              "+99:99"], ("--camera-utc-offset", "'+99:99'", "out of range"),
+             [session / "session.json"]),
+        Case(["session", "add-videos", str(session), str(tmp), "--camera-utc-offset",
+              "Mars/Olympus"], ("'Mars/Olympus'", "IANA"), [session / "session.json"]),
+        Case(["gripper-width", str(video), "--out", str(tmp / "w.npz"), "--gripper-id", "99"],
+             ("gripper 99", "not in DICT_4X4_50", "--gripper-id"), absent=[tmp / "w.npz"]),
+        Case(["gripper-width", str(video), "--out", str(tmp / "w.npz"), "--gripper-id", "3"],
+             ("no finger tag of gripper 3", "--gripper-id"), absent=[tmp / "w.npz"]),
+        Case(["gripper-width", str(video), "--out", str(tmp / "w.npz"), "--plot",
+              "/proc/humi.png"], ("cannot write /proc/humi.png", "takes no new file"),
+             absent=[tmp / "w.npz"]),
+        Case(["eval", "sim2sim", "--policy", str(tmp / "p.onnx"), "--motions", str(tmp),
+              "--video", "/proc/humi.mp4"], ("cannot write /proc/humi.mp4",)),
     ]
 
 
@@ -397,3 +411,33 @@ def test_missing_output_folders_are_made_and_removed_again_on_failure(tmp_path):
     assert main(["retarget", str(garbage), "--out", str(tmp_path / "d" / "e" / "m.npz"),
                  "--quiet"]) == 2
     assert not (tmp_path / "d").exists()
+
+
+def test_a_card_given_twice_adds_each_recording_once_and_a_present_one_writes_nothing(
+        tmp_path):
+    """``humi session add-videos S CARD CARD`` (the same card twice, or a copy of it beside
+    it): each recording once, the copy's files skipped saying why; then the same card again:
+    every recording is already there, exit 2, and session.json is not rewritten."""
+    session = _session(tmp_path)
+    card = tmp_path / "card"
+    shutil.copytree(session / "videos" / "C3441325107001", card)
+    shutil.copytree(card, tmp_path / "copy")
+    shutil.rmtree(session / "videos")
+    meta = json.loads((session / "session.json").read_text())
+    meta["recordings"], meta["skipped_videos"] = [], []
+    (session / "session.json").write_text(json.dumps(meta))
+    base = ["session", "add-videos", str(session), "--role", "left_gripper"]
+    twice = _run(Case([*base, str(card), str(card), str(tmp_path / "copy")], ()))
+    assert twice.returncode == 0, twice.stderr
+    from humi.capture.session import Session
+
+    names = [r.name for r in Session.open(session).recordings]
+    assert names == ["C3441325107001/GX010001", "C3441325107001/GX010002",
+                     "C3441325107001/GX010003"]
+    assert Session.open(session).recordings[1].chapters == (
+        "C3441325107001/GX010002.MP4", "C3441325107001/GX020002.MP4")
+    skipped = json.loads((session / "session.json").read_text())["skipped_videos"]
+    assert len(skipped) == 4 and all("given twice" in s["reason"] for s in skipped)
+    _check(Case([*base, str(card)], ("no recording was added",)), _run(
+        Case([*base, str(card)], ())), {session / "session.json": _digest(
+            session / "session.json")})

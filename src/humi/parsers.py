@@ -59,3 +59,39 @@ def tcp_port(text: str) -> int:
 def port_number(text: str) -> int:
     """A TCP port that leaves room for the next one (the robot's state port)."""
     return _checked(text, int, lambda v: 1 <= v <= 65534, "in 1..65534")
+
+
+def fixed_utc_offset(text: str):
+    """``±HH:MM`` (``±HH``, ``±HHMM``; ``Z`` or ``UTC`` for zero) as a ``timedelta`` within
+    -12:00 .. +14:00, or ``None`` where ``text`` has not that form (a zone name, say)."""
+    import re
+    from datetime import timedelta
+
+    text = text.strip()
+    if text.upper() in ("Z", "UTC"):
+        return timedelta(0)
+    m = re.fullmatch(r"([+-])(\d{1,2}):?(\d{2})?", text)
+    if not m:
+        return None
+    sign = -1 if m.group(1) == "-" else 1
+    hours, minutes = int(m.group(2)), int(m.group(3) or 0)
+    offset = sign * timedelta(hours=hours, minutes=minutes)
+    if minutes >= 60 or not timedelta(hours=-12) <= offset <= timedelta(hours=14):
+        raise argparse.ArgumentTypeError(f"UTC offset {text!r} out of range (-12:00 .. +14:00, "
+                                         "minutes under 60)")
+    return offset
+
+
+def utc_offset(text: str) -> str:
+    """A clock's UTC offset as given, checked: ``±HH:MM`` in range (:func:`fixed_utc_offset`)
+    or a known IANA time zone (``Europe/Zurich``)."""
+    if fixed_utc_offset(text) is not None:
+        return text.strip()
+    from zoneinfo import ZoneInfo, ZoneInfoNotFoundError
+
+    try:
+        ZoneInfo(text.strip())
+    except (ZoneInfoNotFoundError, ValueError):
+        raise argparse.ArgumentTypeError(f"{text!r}: neither ±HH:MM nor a known IANA time zone "
+                                         "(e.g. +01:00, Europe/Zurich)") from None
+    return text.strip()

@@ -10,7 +10,7 @@ from pathlib import Path
 from humi.cli.config_arguments import add_config_arguments, config_from_args
 from humi.cli.outputs import output_dir
 from humi.errors import HumiError
-from humi.parsers import positive_float
+from humi.parsers import positive_float, utc_offset
 from humi.preview.config import ServeConfig
 
 
@@ -55,6 +55,7 @@ def _add_capture(sub: argparse._SubParsersAction) -> None:
                      "default) or humi-openhlm (gripper 0 right, the public HuMI pipeline's); "
                      "stored in the session")
     add.add_argument("--camera-utc-offset", default=None, metavar="±HH:MM|ZONE",
+                     type=utc_offset,
                      help="the GoPro clock's UTC offset, to tell another day's clip from this "
                      "session's when the camera had no GPS fix")
     add.add_argument("--copy", action="store_true",

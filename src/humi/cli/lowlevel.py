@@ -160,6 +160,8 @@ def _run_sim2sim(args: argparse.Namespace) -> int:
     from humi.deploy.sim2sim import evaluate_sim2sim
 
     config = config_from_args(Sim2SimConfig, args)
+    if config.video is not None:  # before the simulation, not after it
+        output_file(Path(config.video), Path(config.policy), Path(config.motions))
     with contextlib.redirect_stdout(sys.stderr):
         result = evaluate_sim2sim(config)
     if config.json:

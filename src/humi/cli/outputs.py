@@ -82,6 +82,19 @@ def _not_an_input(out: Path, inputs: tuple[Path | None, ...]) -> None:
                             "change the input; choose an output outside it")
 
 
+def _probe(out: Path, folder: Path) -> None:
+    """Create and remove a file in ``folder``: permissions say yes to root everywhere, and
+    some file systems (/proc, a read-only mount) refuse new files all the same."""
+    import tempfile
+
+    try:
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as exc:
+        raise HumiError(f"cannot write {out}: the directory {folder} takes no new file "
+                        f"({exc.strerror or exc})") from None
+
+
 def _make_parent(out: Path) -> None:
     """Make ``out``'s missing parent folders, after checking that the nearest existing one is
     a writable folder."""
@@ -93,6 +106,8 @@ def _make_parent(out: Path) -> None:
         raise HumiError(f"cannot write {out}: the directory {existing} is not writable")
     missing = [p for p in (parent, *parent.parents) if p != existing
                and p.is_relative_to(existing)][::-1]
+    if not missing:
+        _probe(out, existing)
     for folder in missing:
         try:
             folder.mkdir()

@@ -10,7 +10,7 @@ from pathlib import Path
 from humi.cli.config_arguments import add_config_arguments, config_from_args
 from humi.cli.outputs import output_file
 from humi.errors import HumiError
-from humi.parsers import positive_float
+from humi.parsers import positive_float, utc_offset
 
 
 def _add_telemetry(sub: argparse._SubParsersAction) -> None:
@@ -146,6 +146,7 @@ def _run_sync(args: argparse.Namespace) -> int:
 
 def add_camera_utc_offset(p: argparse.ArgumentParser) -> None:
     p.add_argument("--camera-utc-offset", default=None, metavar="±HH:MM|ZONE",
+                     type=utc_offset,
                    help="the GoPro clock's UTC offset (e.g. +01:00 or Europe/Zurich), to read "
                    "its timecode as a time; used only to rank sync candidates when the camera "
                    "had no GPS fix (default: zone unknown, the prior only tells the day)")
@@ -208,6 +209,8 @@ def _measure(args: argparse.Namespace, calibration=None):
 def _run_gripper_width(args: argparse.Namespace) -> int:
     import json
 
+    import numpy as np
+
     from humi.process.gripper_width import GripperCalibration
 
     output_file(args.out, args.video, args.calibration)
@@ -218,14 +221,21 @@ def _run_gripper_width(args: argparse.Namespace) -> int:
         raise HumiError(f"{args.calibration} is for gripper {calibration.gripper_id}, not "
                         f"{args.gripper_id}")
     widths = _measure(args, calibration)
-    widths.save(args.out)
-    for message in widths.messages:
-        print(f"humi: warning: {message}", file=sys.stderr)
-    if args.plot:
+    if not np.isfinite(widths.raw_width).any():  # nothing measured: say so, write nothing
+        raise HumiError(f"{args.video}: {widths.messages[0]}")
+    if args.plot:  # first: a plot that cannot be written leaves no widths behind either
         from humi.process.plots import plot_gripper_widths
 
         plot_gripper_widths(args.plot, widths, title=f"{args.video.name}, gripper "
                             f"{args.gripper_id}: valid {100 * widths.valid_fraction:.1f}%")
+    try:
+        widths.save(args.out)
+    except BaseException:
+        if args.plot:
+            Path(args.plot).unlink(missing_ok=True)
+        raise
+    for message in widths.messages:
+        print(f"humi: warning: {message}", file=sys.stderr)
     summary = {"frames": len(widths.time), "valid_fraction": widths.valid_fraction,
                "interpolated_frames": int(widths.interpolated.sum()),
                "frames_per_second": widths.frames_per_second}

@@ -23,6 +23,7 @@ Nothing already in the session is replaced; a recording added twice is skipped.
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 from dataclasses import dataclass, field
@@ -100,7 +101,7 @@ def _group(found: list[_Found], result: AddVideosResult) -> list[list[_Found]]:
         groups.setdefault(key, []).append(f)
     out = []
     for key in sorted(groups):
-        chapters = sorted(groups[key], key=lambda f: f.chapter)
+        chapters = _unique_chapters(groups[key], result)
         numbers = [f.chapter for f in chapters]
         if numbers != list(range(1, len(numbers) + 1)):
             for f in chapters:
@@ -110,6 +111,20 @@ def _group(found: list[_Found], result: AddVideosResult) -> list[list[_Found]]:
             continue
         out.append(chapters)
     return out
+
+
+def _unique_chapters(files: list[_Found], result: AddVideosResult) -> list[_Found]:
+    """One file per chapter, in chapter order: the same file reached twice (a folder given
+    twice) counts once; another file for a chapter already found (a copy of the same card)
+    is skipped, saying so."""
+    first: dict[int, _Found] = {}
+    for f in sorted(files, key=lambda f: (f.chapter, str(f.path))):
+        seen = first.setdefault(f.chapter, f)
+        if seen is not f and seen.path.resolve() != f.path.resolve():
+            result.skipped.append({"file": str(f.path), "reason": (
+                f"chapter {f.chapter} of recording {f.recording} again (also {seen.path}): "
+                "the same card given twice? added once")})
+    return [first[c] for c in sorted(first)]
 
 
 def _link_or_copy(source: Path, target: Path, copy: bool) -> None:
@@ -139,17 +154,20 @@ def add_videos(session_path: str | Path, folders: list[str | Path],
     session = Session.open(session_path)
     existing = session.recordings
     meta = session.meta
+    original = json.loads(json.dumps(meta))
     layout = _session_layout(session, config)
     meta["gripper_layout"] = layout.to_dict()
     span = session.tracker_span
     result = AddVideosResult()
     known = {r.name for r in existing}
+    present = []  # skipped because the session has them: nothing to keep in session.json
     for chapters in _group(_scan([Path(f) for f in folders], result), result):
         first = chapters[0]
         camera_dir = first.camera or first.path.parent.name
         name = f"{camera_dir}/{first.path.stem}"
         try:
             if name in known:
+                present.append(name)
                 raise HumiError(f"{name} is already in the session")
             _check_clock(chapters, span, config)
             role, source = _role(first, layout, config)
@@ -163,8 +181,13 @@ def add_videos(session_path: str | Path, folders: list[str | Path],
     if existing and "recordings" not in meta:  # a legacy {file: role} map becomes recordings
         meta.pop("videos", None)
     meta["recordings"] = [r.to_dict() for r in existing + result.added]
-    meta["skipped_videos"] = meta.get("skipped_videos", []) + result.skipped
-    write_session_meta(session.path, meta)
+    kept = meta.get("skipped_videos", [])
+    for skip in result.skipped:
+        if skip not in kept and not any(skip["reason"].startswith(n) for n in present):
+            kept.append(skip)
+    meta["skipped_videos"] = kept
+    if meta != original:  # a card already added changes nothing, and nothing is written
+        write_session_meta(session.path, meta)
     return result
 
 

@@ -23,6 +23,7 @@ import re
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
+from zoneinfo import ZoneInfo
 
 from humi.errors import HumiError
 from humi.process.gopro_metadata import GoProMetadata, read_gopro_metadata
@@ -76,23 +77,17 @@ def format_time(unix: float) -> str:
 
 def parse_utc_offset(text: str, local: datetime) -> timedelta:
     """``±HH:MM`` (or ``Z``), or an IANA zone evaluated at the naive ``local`` time."""
-    text = text.strip()
-    if text.upper() in ("Z", "UTC"):
-        return timedelta(0)
-    m = re.fullmatch(r"([+-])(\d{1,2}):?(\d{2})?", text)
-    if m:
-        sign = 1 if m.group(1) == "+" else -1
-        hours, minutes = int(m.group(2)), int(m.group(3) or 0)
-        if hours > 14 or minutes >= 60:
-            raise HumiError(f"UTC offset {text!r} out of range (-12:00 .. +14:00)")
-        return sign * timedelta(hours=hours, minutes=minutes)
-    from zoneinfo import ZoneInfo, ZoneInfoNotFoundError
+    import argparse
+
+    from humi.parsers import fixed_utc_offset, utc_offset
 
     try:
-        zone = ZoneInfo(text)
-    except (ZoneInfoNotFoundError, ValueError):
-        raise HumiError(f"camera UTC offset {text!r}: neither ±HH:MM nor a known IANA time "
-                        "zone (e.g. Europe/Zurich)") from None
+        fixed = fixed_utc_offset(text)
+        if fixed is not None:
+            return fixed
+        zone = ZoneInfo(utc_offset(text))
+    except argparse.ArgumentTypeError as exc:
+        raise HumiError(f"camera UTC offset: {exc}") from None
     offset = local.replace(tzinfo=zone).utcoffset()
     return offset if offset is not None else timedelta(0)
 

@@ -458,6 +458,11 @@ def measure_gripper_widths(
         raise HumiError(f"{video}: no such file")
     config = config or GripperWidthConfig()
     aruco = aruco or ArucoConfig.from_umi_yaml(umi_file("aruco_config.yaml"))
+    markers = len(aruco.dictionary_object().bytesList)
+    if max(config.tag_ids) >= markers:
+        raise HumiError(f"gripper {config.gripper_id}'s finger tags (ids "
+                        f"{', '.join(map(str, config.tag_ids))}) are not in {aruco.dictionary} "
+                        f"(ids 0 to {markers - 1}): check --gripper-id")
     base = intrinsics or FisheyeIntrinsics.from_umi_json(umi_file("gopro_intrinsics_2_7k.json"))
     t0 = _time.perf_counter()
     pts, time_base, width, height, keyframes = _frame_pts(video)
