@@ -200,7 +200,22 @@ def malformed_sessions(tmp: Path) -> list[Case]:
                 '{"event": "stop", "episode": 9, "time": 4.0}\n')
     empty = _session(tmp, "empty")
     (empty / "trackers" / "pelvis.bin").write_bytes(b"")
+    no_roles = _session(tmp, "no-roles")
+    meta = json.loads((no_roles / "session.json").read_text())
+    del meta["roles"]
+    (no_roles / "session.json").write_text(json.dumps(meta))
+    dtype = _edit_meta(_session(tmp, "dtype"), record_dtype=[["time", "<f4", []]])
+    plain = _session(tmp, "plain")
     return [
+        *(Case([*cmd, str(no_roles)], ('no "roles"', "incomplete"), [no_roles / "session.json"])
+          for cmd in (["session", "info"], ["calibrate"])),
+        *(Case([*cmd, str(dtype)], ('"record_dtype"', "cannot be read"),
+               [dtype / "session.json"]) for cmd in (["session", "info"], ["calibrate"])),
+        Case(["calibrate", "robot", "--standing", "1:2"],
+             ("--standing", "only for humi calibrate SESSION")),
+        Case(["calibrate", str(plain), "--mount=0,0,0,0,0,0", "--seconds", "0.5"],
+             ("--mount", "--seconds", "only for humi calibrate robot"),
+             [plain / "session.json"]),
         *(Case([*cmd, str(roles), *rest], ('"roles"',), [roles / "session.json"])
           for cmd, rest in ((["session", "info"], []), (["calibrate"], []),
                             (["process"], ["--out", str(tmp / "o1")]))),
@@ -441,3 +456,33 @@ def test_a_card_given_twice_adds_each_recording_once_and_a_present_one_writes_no
     _check(Case([*base, str(card)], ("no recording was added",)), _run(
         Case([*base, str(card)], ())), {session / "session.json": _digest(
             session / "session.json")})
+
+
+def test_session_info_counts_finite_poses_and_names_missing_videos(tmp_path):
+    """A stream of NaN positions flagged valid is not "100% valid"; a recording whose files
+    are gone is named as missing, not listed as present."""
+    from humi.capture.session import RECORD
+
+    session = _session(tmp_path)
+    stream = session / "trackers" / "left_foot.bin"
+    records = np.frombuffer(stream.read_bytes(), dtype=RECORD).copy()
+    records["pos"][: len(records) // 2] = np.nan
+    stream.write_bytes(records.tobytes())
+    gone = session / "videos" / "C3441325107002" / "GX010003.MP4"
+    gone.unlink()
+    proc = _run(Case(["session", "info", str(session)], ()))
+    assert proc.returncode == 0, proc.stderr
+    from humi.cli import main
+
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        assert main(["session", "info", str(session)]) == 0
+    line = next(x for x in out.getvalue().splitlines() if x.strip().startswith("left_foot"))
+    assert " 50.0% valid" in line and "flagged valid 100.0%" in line, line
+    assert "MISSING C3441325107002/GX010003.MP4" in out.getvalue()
+    with contextlib.redirect_stdout(out := io.StringIO()):
+        main(["session", "info", str(session), "--json"])
+    info = json.loads(out.getvalue())
+    assert info["roles"]["pelvis"]["valid_fraction"] == 1.0
+    assert [r["missing_files"] for r in info["recordings"] if r["missing_files"]] == [
+        ["C3441325107002/GX010003.MP4"]]

@@ -137,8 +137,7 @@ class SessionWriter:
             "roles": list(roles),
             "serial_to_role": serial_to_role or {},
             "calibration": calibration or {},
-            "record_dtype": [[name, str(RECORD.fields[name][0].str),
-                              list(RECORD.fields[name][0].shape)] for name in RECORD.names],
+            "record_dtype": record_layout(),
         }
         self.write_meta()
         self._files = {r: open(self.path / "trackers" / f"{r}.bin", "ab") for r in roles}  # noqa: SIM115
@@ -226,6 +225,13 @@ class SessionWriter:
         self._events.close()
 
 
+def record_layout() -> list:
+    """``RECORD`` as ``session.json`` stores it (``record_dtype``): per field its name, NumPy
+    type string and shape."""
+    return [[name, str(RECORD.fields[name][0].str), list(RECORD.fields[name][0].shape)]
+            for name in RECORD.names]
+
+
 @dataclass
 class Session:
     """A session read back from disk."""
@@ -249,10 +255,17 @@ class Session:
             raise HumiError(f"{meta_path}: not a session description (a JSON object)")
         if meta.get("schema") != SCHEMA:
             raise HumiError(f"{meta_path}: schema {meta.get('schema')!r}, expected {SCHEMA}")
-        roles = meta.get("roles", [])
+        if "roles" not in meta:
+            raise HumiError(f"{meta_path}: no \"roles\" (the tracker roles recorded, some of "
+                            f"{list(KEYPOINT_NAMES)}): the description is incomplete")
+        roles = meta["roles"]
         if not isinstance(roles, list) or not all(r in KEYPOINT_NAMES for r in roles):
             raise HumiError(f"{meta_path}: \"roles\" must list tracker roles (some of "
                             f"{list(KEYPOINT_NAMES)}), not {roles!r}")
+        if "record_dtype" in meta and meta["record_dtype"] != record_layout():
+            raise HumiError(f"{meta_path}: \"record_dtype\" {meta['record_dtype']!r} is not "
+                            f"the layout humi records ({record_layout()}): the tracker files "
+                            "cannot be read with it; restore the session's session.json")
         streams = {role: _read_stream(path / "trackers" / f"{role}.bin") for role in roles}
         return cls(path, meta, streams, _read_episodes(path / "episodes.jsonl"))
 
@@ -282,12 +295,19 @@ class Session:
     def info(self) -> dict:
         roles = {}
         for role, s in self.streams.items():
+            finite = (s.valid & np.isfinite(s.pos).all(1) & np.isfinite(s.quat).all(1)
+                      & (np.linalg.norm(s.quat, axis=1) > 0.5))
             roles[role] = {
                 "samples": len(s.time),
                 "rate_hz": s.rate,
-                "valid_fraction": float(s.valid.mean()) if len(s.valid) else 0.0,
+                "valid_fraction": float(finite.mean()) if len(s.valid) else 0.0,
+                "flagged_valid_fraction": float(s.valid.mean()) if len(s.valid) else 0.0,
                 "duration_s": float(s.time[-1] - s.time[0]) if len(s.time) > 1 else 0.0,
             }
+        recordings = []
+        for r in self.recordings:
+            missing = [c for c in r.chapters if not (self.path / "videos" / c).is_file()]
+            recordings.append({**r.to_dict(), "missing_files": missing})
         return {
             "path": str(self.path),
             "created": self.meta.get("created"),
@@ -300,7 +320,7 @@ class Session:
                 for e in self.episodes
             ],
             "calibration": self.meta.get("calibration", {}),
-            "recordings": [r.to_dict() for r in self.recordings],
+            "recordings": recordings,
             "skipped_videos": self.meta.get("skipped_videos", []),
         }
 

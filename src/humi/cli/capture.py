@@ -127,6 +127,7 @@ def _add_calibrate(sub: argparse._SubParsersAction) -> None:
     p.add_argument("session", type=Path, metavar="SESSION|robot",
                    help="a recorded session folder, or the word robot (the robot-side "
                    "pelvis tracker; see its options below)")
+    before = set(p._actions)
     p.add_argument("--standing", default=None, metavar="START:END",
                    help="seconds from the start of the session where the demonstrator stands "
                    "still (default: the calmest second)")
@@ -135,10 +136,24 @@ def _add_calibrate(sub: argparse._SubParsersAction) -> None:
 
     add_config_arguments(p, CalibrationConfig, only=CALIBRATION_OPTIONS,
                          metavars={"foot_tracker_height": "M", "floor_height": "Z"})
+    session_only = [a for a in p._actions if a not in before]
     p.add_argument("--json", action="store_true", help="print the calibration as JSON")
 
-    add_robot_calibration_arguments(p)
-    p.set_defaults(func=_run_calibrate)
+    robot_only = add_robot_calibration_arguments(p)
+    p.set_defaults(func=_run_calibrate, mode_options={"session": session_only,
+                                                      "robot": robot_only})
+
+
+def _refuse_other_mode(args: argparse.Namespace, mode: str) -> None:
+    """An option of the other calibration (a session's, the robot's) given: an error, not
+    silently ignored."""
+    other = "robot" if mode == "session" else "session"
+    given = [a.option_strings[0] for a in args.mode_options[other]
+             if getattr(args, a.dest) != a.default]
+    if given:
+        raise HumiError(f"{', '.join(given)}: only for humi calibrate "
+                        f"{'robot' if other == 'robot' else 'SESSION'}, not for calibrating "
+                        f"{'the robot' if mode == 'robot' else 'a session'}")
 
 
 def _run_calibrate(args: argparse.Namespace) -> int:
@@ -147,7 +162,9 @@ def _run_calibrate(args: argparse.Namespace) -> int:
     from humi.capture.calibration import CalibrationConfig, calibrate
     from humi.capture.session import Session
 
-    if str(args.session) == "robot" and not args.session.is_dir():
+    robot = str(args.session) == "robot" and not args.session.is_dir()
+    _refuse_other_mode(args, "robot" if robot else "session")
+    if robot:
         from humi.cli.deploy import run_calibrate_robot
 
         return run_calibrate_robot(args)
@@ -262,15 +279,20 @@ def _run_session_info(args: argparse.Namespace) -> int:
         return 0
     print(f"{info['path']} ({info['source']}, created {info['created']})")
     for role, r in info["roles"].items():
+        flagged = (f" (flagged valid {100 * r['flagged_valid_fraction']:.1f}%: the rest hold "
+                   "no finite pose)" if r["flagged_valid_fraction"] != r["valid_fraction"]
+                   else "")
         print(f"  {role:<14} {r['samples']:>7} samples {r['rate_hz']:7.1f} Hz "
-              f"{100 * r['valid_fraction']:6.1f}% valid {r['duration_s']:8.2f} s")
+              f"{100 * r['valid_fraction']:6.1f}% valid {r['duration_s']:8.2f} s{flagged}")
     for e in info["episodes"]:
         state = "complete" if e["complete"] else "INCOMPLETE"
         verdict = {True: "accepted", False: "discarded", None: "undecided"}[e["accepted"]]
         print(f"  episode {e['episode']}: {state}, {verdict}, prompt {e['label']!r}")
     for r in info["recordings"]:
+        gone = (f"; MISSING {', '.join(r['missing_files'])} (under {info['path']}/videos)"
+                if r["missing_files"] else "")
         print(f"  recording {r['name']} ({r['role']}; {r['role_source']}): "
-              f"{len(r['chapters'])} chapter(s)")
+              f"{len(r['chapters'])} chapter(s){gone}")
     for s in info["skipped_videos"]:
         print(f"  skipped video {s['file']}: {s['reason']}")
     if not info["recordings"]:

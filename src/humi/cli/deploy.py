@@ -248,8 +248,9 @@ def _localiser(path: Path):
     return Localiser(PelvisTrackerCalibration.load(path))
 
 
-def add_robot_calibration_arguments(p: argparse.ArgumentParser) -> None:
-    """The options of ``humi calibrate robot`` (on ``humi calibrate``'s parser)."""
+def add_robot_calibration_arguments(p: argparse.ArgumentParser) -> list[argparse.Action]:
+    """The options of ``humi calibrate robot`` (on ``humi calibrate``'s parser); returns
+    them."""
     g = p.add_argument_group(
         "humi calibrate robot",
         "The robot stands still in its default pose, feet flat (Unitree's stand mode, or the "
@@ -263,6 +264,7 @@ def add_robot_calibration_arguments(p: argparse.ArgumentParser) -> None:
                                    "mount": "X,Y,Z,R,P,Y",
                                    "floor_z": "Z", "sim_tracker": "X,Y,Z,R,P,Y",
                                    "sim_tracker_floor": "Z"})
+    return list(g._group_actions)
 
 
 def run_calibrate_robot(args: argparse.Namespace) -> int:
