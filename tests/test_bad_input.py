@@ -206,7 +206,13 @@ def malformed_sessions(tmp: Path) -> list[Case]:
     (no_roles / "session.json").write_text(json.dumps(meta))
     dtype = _edit_meta(_session(tmp, "dtype"), record_dtype=[["time", "<f4", []]])
     plain = _session(tmp, "plain")
+    far = _session(tmp, "far")
+    (far / "episodes.jsonl").write_text(
+        '{"event": "start", "episode": 1, "time": 1797240620.15, "label": "walk"}\n'
+        '{"event": "stop", "episode": 1, "time": 2797240620.15}\n')
     return [
+        Case(["retarget", str(far), "--out", str(tmp / "r")], ("no complete, accepted",),
+             [far / "session.json"], absent=[tmp / "r"]),
         *(Case([*cmd, str(no_roles)], ('no "roles"', "incomplete"), [no_roles / "session.json"])
           for cmd in (["session", "info"], ["calibrate"])),
         *(Case([*cmd, str(dtype)], ('"record_dtype"', "cannot be read"),

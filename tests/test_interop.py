@@ -12,6 +12,7 @@ on their mounts, a floor 3 cm above their world's zero. The import must find hum
 
 import json
 from datetime import datetime
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -258,3 +259,47 @@ def _qpos_of(robot, motion) -> np.ndarray:
     qpos[:, :3], qpos[:, 3:7] = motion.body_pos_w[:, 0], motion.body_quat_w[:, 0]
     qpos[:, robot.joint_qpos_adr] = motion.joint_pos
     return qpos
+
+
+def test_implausible_recordings_are_skipped_saying_why(robot, tmp_path):
+    """Each file the import cannot trust is named with its reason, before anything is
+    allocated for it, and the others import: left and right hands swapped (humi calibrate's
+    check), one frame, a span of 1e9 s (a clock error: humi.spans's rule, as humi process's),
+    a 2 GiB file (sparse: never read); their IK files the same."""
+    directory = tmp_path / "recordings_htc"
+    directory.mkdir()
+    roles, _, _ = _poses(robot, _motion(robot, 1.0))
+    _write_recording(directory, T0, roles, "good")
+    swapped = dict(roles, left_hand=roles["right_hand"], right_hand=roles["left_hand"])
+    crossed = _write_recording(directory, T0 + 20.0, swapped, "hands swapped")
+    one = _write_recording(directory, T0 + 40.0, {r: (p[:1], q[:1]) for r, (p, q)
+                                                  in roles.items()}, "one frame")
+    late = _write_recording(directory, T0 + 60.0, roles, "1e9 s")
+    data = json.loads(late.read_text())
+    data["episode"][-1]["timestamp"] += 1e9
+    late.write_text(json.dumps(data))
+    huge = directory / datetime.fromtimestamp(T0 + 80.0).strftime(
+        "recording_%Y.%m.%d_%H.%M.%S.%f.json")
+    with open(huge, "wb") as f:
+        f.truncate(2 << 30)
+    report = json.loads(run_cli("import", "humi-recordings", str(directory), "--out",
+                                str(tmp_path / "session"), "--json").stdout)
+    assert [e["prompt"] for e in report["episodes"]] == ["good"]
+    reasons = {Path(line.split(":")[0]).name: line for line in report["skipped"]}
+    assert "hands swapped" not in reasons and len(reasons) == 4
+    assert "the left gripper is right of the right gripper" in reasons[crossed.name]
+    assert "one frame" in reasons[one.name]
+    assert "implausible span" in reasons[late.name] and "3600" in reasons[late.name]
+    assert "2048 MiB" in reasons[huge.name] and "not read" in reasons[huge.name]
+    ik = tmp_path / "ik"
+    ik.mkdir()
+    q = _motion(robot, 1.0)
+    _write_ik(ik, T0, q, "good")
+    far = _write_ik(ik, T0 + 10.0, q, "far")
+    data = json.loads(far.read_text())
+    data["episode"][-1]["timestamp"] += 1e9
+    far.write_text(json.dumps(data))
+    report = json.loads(run_cli("import", "humi-ik", str(ik), "--out", str(tmp_path / "m"),
+                                "--json").stdout)
+    assert len(report["motions"]) == 1
+    assert far.name in report["skipped"][0] and "implausible span" in report["skipped"][0]

@@ -21,11 +21,12 @@ import numpy as np
 from humi import __version__
 from humi.capture.mocap import BVHSource, MocapConfig
 from humi.datasets.motion import Motion, motion_from_qpos
-from humi.errors import HumiError
+from humi.errors import HumiError, warn
 from humi.ik.config import IKConfig
 from humi.ik.targets import KeypointTargets
 from humi.parsers import positive_float, rate_hz
 from humi.robot import G1Robot, default_robot
+from humi.spans import span_problem
 
 if TYPE_CHECKING:
     from humi.ik.solver import IKResult
@@ -99,6 +100,10 @@ def session_episodes(path: str | Path) -> list[tuple[str, KeypointTargets, dict]
     out = []
     for e in session.episodes:
         if not e.complete or e.accepted is False:
+            continue
+        problem = span_problem(e.start, e.stop)
+        if problem:  # the rule humi process rejects it by
+            warn(f"{session.path}: episode {e.index} skipped: its marks: {problem}")
             continue
         times = np.asarray(first)[(np.asarray(first) >= e.start) & (np.asarray(first) <= e.stop)]
         if len(times) < 2:

@@ -226,9 +226,17 @@ def _role_problems(pose: dict[str, tuple[np.ndarray, np.ndarray]], floor: float,
         if ahead < -0.05:
             problems.append(f"{role} is {-ahead:.2f} m behind the body: left and right trackers "
                             "(feet or grippers) look swapped, or this is not a standing pose")
+    return problems + side_problems({r: p[0] for r, p in pose.items()}, forward)
+
+
+def side_problems(positions: dict[str, np.ndarray], forward: np.ndarray) -> list[str]:
+    """Left and right swapped at a standing pose: each ``left_*`` keypoint must be left of its
+    ``right_*`` one, seen along ``forward`` (the body's heading, z up)."""
     lateral = np.cross([0.0, 0.0, 1.0], forward)
-    side = float((pose["left_gripper"][0] - pose["right_gripper"][0]) @ lateral)
-    if side < 0.0:
-        problems.append("the left gripper is right of the right gripper: gripper trackers "
-                        "look swapped")
+    problems = []
+    for part in ("gripper", "foot"):
+        side = float((positions[f"left_{part}"] - positions[f"right_{part}"]) @ lateral)
+        if side < 0.0:
+            problems.append(f"the left {part} is right of the right {part}: the {part} "
+                            "trackers look swapped")
     return problems

@@ -64,6 +64,7 @@ class IKEpisode:
 def read_ik_episode(path: str | Path) -> IKEpisode:
     """One of their IK files, every frame checked."""
     from humi.interop.humi_recordings import episode_json
+    from humi.spans import check_span
 
     path = Path(path)
     data, frames = episode_json(path, "HuMI IK file")
@@ -92,6 +93,7 @@ def read_ik_episode(path: str | Path) -> IKEpisode:
         raise HumiError(f"{path}: frame {int(back[0]) + 1}: time goes back")
     if len(time) < 2:
         raise HumiError(f"{path}: one frame is no motion")
+    check_span(float(time[0]), float(time[-1]), str(path))
     return IKEpisode(path, time, qpos, str(data.get("prompt") or ""))
 
 

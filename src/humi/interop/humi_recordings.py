@@ -117,6 +117,9 @@ class Recording:
 def episode_json(path: Path, what: str) -> tuple[dict, list]:
     """Their episode file's JSON object and its non-empty ``episode`` list of frames (the
     recorder's and the offline IK's share the shape)."""
+    from humi.spans import check_file_size
+
+    check_file_size(path)
     try:
         data = json.loads(path.read_text())
     except (OSError, ValueError) as exc:
@@ -155,6 +158,8 @@ def read_recording(path: str | Path) -> Recording:
 
 
 def _check(path: Path, time: np.ndarray, pos: dict, quat: dict) -> None:
+    from humi.spans import check_span
+
     bad = ~np.isfinite(time)
     if bad.any():
         raise HumiError(f"{path}: frame {int(np.argmax(bad))}: timestamp is not finite")
@@ -163,6 +168,9 @@ def _check(path: Path, time: np.ndarray, pos: dict, quat: dict) -> None:
         i = int(back[0]) + 1
         raise HumiError(f"{path}: frame {i}: time goes back ({time[i]:.6f} after "
                         f"{time[i - 1]:.6f})")
+    if len(time) < 2:
+        raise HumiError(f"{path}: one frame is no episode")
+    check_span(float(time[0]), float(time[-1]), str(path))
     for role in ROLES:
         finite = np.isfinite(pos[role]).all(axis=1) & np.isfinite(quat[role]).all(axis=1)
         if not finite.all():
@@ -333,7 +341,19 @@ def import_recordings(directory: str | Path, out: str | Path, preset: str = "def
     if not kept:
         raise HumiError(f"{directory}: no recording could be imported:\n  " +
                         "\n  ".join(skipped))
-    converted = [(rec, *keypoints(rec, PRESETS[preset], robot)) for rec in kept]
+    converted = []
+    for rec in kept:
+        pos, quat = keypoints(rec, PRESETS[preset], robot)
+        problems = _first_frame_sides(pos, quat)
+        if problems:
+            skipped.append(f"{rec.path}: frame 0: {'; '.join(problems)} (check "
+                           "tracker_config.json)")
+            continue
+        converted.append((rec, pos, quat))
+    if not converted:
+        raise HumiError(f"{directory}: no recording could be imported:\n  " +
+                        "\n  ".join(skipped))
+    kept = [rec for rec, _, _ in converted]
     floor, pelvis = _standing(converted)
     scale = PRESETS[preset].standing_pelvis_height / pelvis  # their IK's target height
     writer = SessionWriter(out, source=f"humi-recordings:{Path(directory).resolve()}",
@@ -365,6 +385,18 @@ def import_recordings(directory: str | Path, out: str | Path, preset: str = "def
                  "seconds": float(rec.time[-1] - rec.time[0]), "prompt": rec.prompt}
                 for rec in kept]
     return ImportReport(str(out), episodes, skipped, preset, float(scale), float(floor))
+
+
+def _first_frame_sides(pos: np.ndarray, quat: np.ndarray) -> list[str]:
+    """Left and right swapped at the episode's standing start (humi calibrate's check), seen
+    along the pelvis keypoint's heading."""
+    from humi.capture.calibration import side_problems
+
+    pelvis = KEYPOINT_NAMES.index("pelvis")
+    forward = quat_rotate(quat[0, pelvis], np.array([1.0, 0.0, 0.0]))
+    forward[2] = 0.0
+    return side_problems({k: pos[0, i] for i, k in enumerate(KEYPOINT_NAMES)},
+                         forward / max(np.linalg.norm(forward), 1e-9))
 
 
 def _standing(converted) -> tuple[float, float]:

@@ -17,6 +17,7 @@ from humi.parsers import (
     rate_hz,
     unit_fraction,
 )
+from humi.spans import MAX_EPISODE_SECONDS
 
 
 @dataclass
@@ -33,8 +34,9 @@ class ProcessConfig:
     """Reject episodes the robot can follow for less than this fraction of the frames."""
     min_covered: float = field(default=1.0, metadata={"parse": nonnegative_float})
     """Reject episodes whose videos cover less than this many seconds."""
-    max_episode_seconds: float = field(default=3600.0, metadata={"parse": positive_float})
-    """Refuse episode marks further apart than this as implausible."""
+    max_episode_seconds: float = field(default=MAX_EPISODE_SECONDS,
+                                       metadata={"parse": positive_float})
+    """Refuse episode marks further apart than this as implausible (humi.spans)."""
     uncalibrated: bool = False
     """Process a session that has no tracker calibration (``humi calibrate``); the dataset
     records that it is uncalibrated."""

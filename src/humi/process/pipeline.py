@@ -56,6 +56,7 @@ from humi.io import load_npz, save_npz_atomic
 from humi.process.config import ProcessConfig
 from humi.process.gripper_layout import GRIPPER_ROLES, GripperLayout
 from humi.robot import KEYPOINT_NAMES
+from humi.spans import span_problem
 
 SCHEMA = "humi.process/5"
 """The version of the recording and episode caches' contents."""
@@ -357,11 +358,8 @@ def _check_marks(episode: Episode, config: ProcessConfig) -> str | None:
         return "incomplete (the recorder stopped before the episode's end)"
     if episode.accepted is False:
         return "discarded by the demonstrator"
-    length = episode.stop - episode.start
-    if not 0 < length <= config.max_episode_seconds:
-        return (f"implausible marks: stop - start = {length:.1f} s (allowed up to "
-                f"{config.max_episode_seconds:g} s)")
-    return None
+    problem = span_problem(episode.start, episode.stop, config.max_episode_seconds)
+    return f"its marks: {problem}" if problem else None
 
 
 def _choose_recordings(episode: Episode, recordings: list[RecordingResult]
