@@ -450,6 +450,29 @@ def test_export_lerobot_reads_back_through_lerobot(processed, tmp_path):
     assert proc.returncode == 2 and "not empty" in proc.stderr
 
 
+def test_a_damaged_dataset_is_refused_by_both_exports_leaving_nothing(processed, tmp_path):
+    """A zarr with a truncated image chunk: ``humi export lerobot`` and ``humi export
+    openhlm`` end with one line naming the dataset and the array, and leave no partial
+    output (and no folder they made)."""
+    out, _, _ = processed
+    damaged = tmp_path / "dataset"
+    shutil.copytree(out, damaged, ignore=shutil.ignore_patterns("cache", "report"))
+    chunks = sorted((p for p in (damaged / "highlevel.zarr" / "data" / "camera0_rgb").rglob("*")
+                     if p.is_file() and p.name != "zarr.json"), key=lambda p: p.stat().st_size)
+    chunk = chunks[-1]
+    chunk.write_bytes(chunk.read_bytes()[: chunk.stat().st_size // 3])
+    for command in (["export", "lerobot", str(damaged), "--out", str(tmp_path / "new" / "lr")],
+                    ["export", "openhlm", str(damaged), "--out", str(tmp_path / "new" / "oh")]):
+        proc = subprocess.run([sys.executable, "-m", "humi.cli", *command], capture_output=True,
+                              text=True, timeout=600)
+        assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr[-2000:]
+        errors = [line for line in proc.stderr.splitlines() if "error:" in line]
+        assert len(errors) == 1 and "data/camera0_rgb" in errors[0], proc.stderr[-2000:]
+        assert "cannot be read" in errors[0] and str(damaged) in errors[0]
+        assert not (tmp_path / "new").exists(), command
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["dataset"]
+
+
 def test_export_openhlm_writes_their_final_data(processed, tmp_path):
     """humi export openhlm: their final_data episodes (generate_final.py's layout, at their
     30 Hz), read back against the dataset: the durations are the episodes', the body is the

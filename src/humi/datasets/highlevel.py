@@ -175,7 +175,8 @@ class HighLevelDataset:
         for k in self.windows:
             array = self.group[f"data/{k}"]
             per_step = int(np.prod(array.shape[1:])) * array.dtype.itemsize
-            self._arrays[k] = array[:] if per_step <= LOWDIM_BYTES else array
+            self._arrays[k] = self._read(k, array, slice(None)) if per_step <= LOWDIM_BYTES \
+                else array
             if per_step > LOWDIM_BYTES:
                 large.append(k)
         total = sum(self._arrays[k].nbytes for k in large)
@@ -191,7 +192,7 @@ class HighLevelDataset:
     def __getitem__(self, i: int) -> dict[str, np.ndarray]:
         while self._read_whole:
             key = self._read_whole.pop()
-            self._arrays[key] = self._arrays[key][:]
+            self._arrays[key] = self._read(key, self._arrays[key], slice(None))
         episode, step = self.index[i]
         lo, hi = self.episode_starts[episode], self.episode_ends[episode] - 1
         out = {}
@@ -199,7 +200,7 @@ class HighLevelDataset:
             first = step + w.start
             rows = np.clip(np.arange(first, first + w.length), lo, hi)
             a, b = int(rows.min()), int(rows.max()) + 1
-            block = self._arrays[key][a:b]  # one contiguous read
+            block = self._read(key, self._arrays[key], slice(a, b))  # one contiguous read
             out[key] = block[rows - a]
         return out
 
@@ -215,4 +216,36 @@ class HighLevelDataset:
 
     def episode(self, e: int, key: str) -> np.ndarray:
         """All steps of one episode for one key."""
-        return self.group[f"data/{key}"][self.episode_starts[e]:self.episode_ends[e]]
+        return self._read(key, self.group[f"data/{key}"],
+                          slice(self.episode_starts[e], self.episode_ends[e]))
+
+    def _read(self, key: str, array, rows: slice) -> np.ndarray:
+        """``array[rows]``; a chunk that cannot be read (truncated, a decompression error)
+        is a :class:`HumiError` naming the dataset and the array, not a codec's traceback."""
+        if isinstance(array, np.ndarray):
+            return array[rows]
+        try:
+            return array[rows]
+        except Exception as exc:  # numcodecs and zarr raise RuntimeError, ValueError, ...
+            _settle_zarr_reads()
+            raise HumiError(f"{self.path}: data/{key} steps {rows.start or 0} to "
+                            f"{rows.stop if rows.stop is not None else 'the end'}: a chunk "
+                            f"cannot be read ({type(exc).__name__}: {exc}); the dataset is "
+                            "damaged: write it again with humi process") from None
+
+
+def _settle_zarr_reads() -> None:
+    """Wait for the chunk reads zarr still runs after one of them failed, collecting their
+    errors: left running, they fail again at interpreter exit, each printing a traceback
+    ("Task exception was never retrieved") after humi's one-line error."""
+    import asyncio
+    import contextlib
+
+    from zarr.core.sync import sync
+
+    async def settle() -> None:
+        others = [t for t in asyncio.all_tasks() if t is not asyncio.current_task()]
+        await asyncio.gather(*others, return_exceptions=True)
+
+    with contextlib.suppress(Exception):  # only tidying up after the error being raised
+        sync(settle(), timeout=30)
