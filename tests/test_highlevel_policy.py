@@ -169,7 +169,7 @@ def test_cli_train_resume_and_eval(tmp_path):
     # The run is not overwritten by a new one.
     proc = subprocess.run([*base, "--random-init"], capture_output=True, text=True,
                           timeout=300)
-    assert proc.returncode == 2 and "already holds a run" in proc.stderr
+    assert proc.returncode == 2 and "is not empty" in proc.stderr and "--resume" in proc.stderr
     assert (tmp_path / "run" / "tensorboard").is_dir()
     proc = subprocess.run([*base, "--resume"], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 
 from humi.cli.config_arguments import add_config_arguments, config_from_args
+from humi.cli.outputs import output_dir
 from humi.highlevel.config import (
     POLICY_SHAPE_FIELDS,
     HighLevelEvalConfig,
@@ -60,6 +62,8 @@ def _run_train(args: argparse.Namespace) -> int:
 
     config = config_from_args(TrainConfig, args, policy=config_from_args(PolicyConfig, args),
                               actions=ActionConfig(keypoints=INTERFACES[args.interface]))
+    output_dir(Path(config.out), Path(config.dataset), fresh=None if config.resume else
+               "a new training run (--resume continues the one there)")
     summary = train(config, progress=not args.no_progress and sys.stderr.isatty())
     losses = summary["epoch_losses"]
     trend = f"loss {losses[0]:.4f} -> {losses[-1]:.4f}" if losses else "no epoch left to run"

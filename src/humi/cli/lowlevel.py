@@ -107,9 +107,8 @@ def _run_train(args: argparse.Namespace) -> int:
     from humi.lowlevel.train import train_lowlevel
 
     config = config_from_args(LowLevelTrainConfig, args)
-    if not config.resume:
-        output_dir(Path(config.out), Path(config.motions), fresh="a new training run (--resume "
-                   "continues the one there)")
+    output_dir(Path(config.out), Path(config.motions), fresh=None if config.resume else
+               "a new training run (--resume continues the one there)")
     last = train_lowlevel(config)
     print(f"trained; checkpoint {last}")
     return 0

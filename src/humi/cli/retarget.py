@@ -91,6 +91,10 @@ def _retarget_session(args: argparse.Namespace, config) -> int:
     if several and args.out.suffix == ".npz":
         raise HumiError(f"{args.input} has {len(episodes)} episodes: give --out a folder "
                         "(each becomes FOLDER/episode_NNNN.npz)")
+    if several and args.report is not None:
+        raise HumiError(f"--report names one file; {args.input} has {len(episodes)} episodes, "
+                        "each report is written beside its motion (FOLDER/episode_NNNN"
+                        ".report.json)")
     if several:
         output_dir(args.out, args.input)
         args.out.mkdir(exist_ok=True)
@@ -99,7 +103,9 @@ def _retarget_session(args: argparse.Namespace, config) -> int:
     else:
         if args.out.suffix != ".npz":
             raise HumiError(f"--out must name a .npz file for one episode, got {args.out}")
-        outs = [(output_file(args.out, args.input), args.report)]
+        report = (output_file(args.report, args.input, args.out) if args.report is not None
+                  else None)
+        outs = [(output_file(args.out, args.input), report)]
     for (name, targets, info), (out, report_path) in zip(episodes, outs, strict=True):
         result = retarget_targets(targets, info, f"{args.input}#{name}", config,
                                   progress=not args.quiet and sys.stderr.isatty())
