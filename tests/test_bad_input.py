@@ -213,6 +213,9 @@ def malformed_sessions(tmp: Path) -> list[Case]:
     return [
         Case(["retarget", str(far), "--out", str(tmp / "r")], ("no complete, accepted",),
              [far / "session.json"], absent=[tmp / "r"]),
+        Case(["process", str(far), "--out", str(tmp / "far-ds")],
+             ("no episode was kept", "no dataset was written"), [far / "session.json"],
+             absent=[tmp / "far-ds" / "highlevel.zarr", tmp / "far-ds" / "motions"]),
         *(Case([*cmd, str(no_roles)], ('no "roles"', "incomplete"), [no_roles / "session.json"])
           for cmd in (["session", "info"], ["calibrate"])),
         *(Case([*cmd, str(dtype)], ('"record_dtype"', "cannot be read"),

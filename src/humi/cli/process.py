@@ -109,6 +109,9 @@ def print_summary(result, out: Path) -> None:
     if not result.kept:
         kept = (f"; the dataset's {result.kept_previous} earlier episode(s) are left as they "
                 "were (--force replaces them)" if result.kept_previous else "")
+        if not kept and not (out / "highlevel.zarr").exists():
+            kept = (f"; no dataset was written (the report and the video cache are in {out}, "
+                    "and a rerun reuses the cache)")
         raise HumiError(f"no episode was kept (see the reasons above){kept}")
 
 

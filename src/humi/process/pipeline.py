@@ -807,6 +807,13 @@ def _run_episodes(session: Session, out: Path, config: ProcessConfig, result: Pr
     _write_outputs(plans, errors, ctx, result, staging)
     write_report(staging / "report", session, result)
     previous = _existing_episodes(out)
+    if not result.kept and not (out / "highlevel.zarr").exists():
+        # Nothing to write a dataset of: no empty skeleton that looks like one; the report
+        # (why) and the cache (a rerun reuses the video work) stay.
+        shutil.rmtree(out / "report", ignore_errors=True)
+        (staging / "report").rename(out / "report")
+        shutil.rmtree(staging, ignore_errors=True)
+        return
     if not result.kept and previous and not config.force:
         # The existing dataset stays; this run's report goes beside it.
         last = out / "report-of-failed-run"
