@@ -116,11 +116,15 @@ TINY_TRAIN = ["--backbone-kwargs", json.dumps({"img_size": 32, "patch_size": 8, 
 
 def output_is_input(tmp: Path) -> list[Case]:
     video, keys, ckpt = _video(tmp), _keypoints(tmp), _garbage(tmp, "student.pt")
+    dataset = _dataset(tmp)
     return [
         Case(["telemetry", str(video), "--out", str(video)], ("is the input",), [video]),
         Case(["retarget", str(keys), "--out", str(keys)], ("is the input",), [keys]),
         Case(["export", "lowlevel", "--checkpoint", str(ckpt), "--out", str(ckpt)],
              ("is the input",), [ckpt]),
+        *(Case(["export", kind, str(dataset), "--out", str(dataset / "data" / "x")],
+               ("is inside the input",), [dataset / "zarr.json"],
+               absent=[dataset / "data" / "x"]) for kind in ("lerobot", "openhlm")),
     ]
 
 
