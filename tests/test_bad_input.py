@@ -111,7 +111,7 @@ def _dataset(tmp: Path) -> Path:
 TINY_TRAIN = ["--backbone-kwargs", json.dumps({"img_size": 32, "patch_size": 8, "depth": 1,
                                                 "embed_dim": 32, "num_heads": 2}),
               "--image-size", "32", "--down-dims", "32,64", "--batch-size", "4",
-              "--workers", "0", "--device", "cpu", "--max-steps", "1"]
+              "--num-workers", "0", "--device", "cpu", "--max-steps", "1"]
 
 
 def output_is_input(tmp: Path) -> list[Case]:
@@ -186,8 +186,8 @@ def numbers_out_of_range(tmp: Path) -> list[Case]:
              ("--gripper-id",)),
         Case(["gripper-width", str(video), "--out", str(tmp / "w.npz"), "--workers", "-2"],
              ("--workers",)),
-        Case(["process", str(SAMPLE), "--out", str(tmp / "o"), "--min-feasible", "2"],
-             ("--min-feasible",), absent=[tmp / "o"]),
+        Case(["process", str(SAMPLE), "--out", str(tmp / "o"), "--min-feasible-fraction", "2"],
+             ("--min-feasible-fraction",), absent=[tmp / "o"]),
     ]
 
 

@@ -153,7 +153,7 @@ def test_cli_train_resume_and_eval(tmp_path):
     base = [sys.executable, "-m", "humi.cli", "train", "highlevel", "--dataset",
             str(tmp_path / "d.zarr"), "--out", str(tmp_path / "run"), "--backbone",
             "vit_tiny_patch16_224", "--backbone-kwargs", json.dumps(TINY), "--image-size", "32",
-            "--down-dims", "32,64", "--batch-size", "8", "--workers", "0", "--device", "cpu",
+            "--down-dims", "32,64", "--batch-size", "8", "--num-workers", "0", "--device", "cpu",
             "--epochs", "2"]
     # No weights here and no --random-init: one line saying how to supply them.
     empty_cache = {**os.environ, "HF_HOME": str(tmp_path / "hf")}

@@ -169,7 +169,7 @@ def test_humi_record_drives_the_remote_recorder(standing, tmp_path):
     server = MinimalServer(rows)
     try:
         run_cli("record", "--source", f"humi-rpc:tcp://127.0.0.1:{server.port}", "--duration",
-                "0.5", "--out", str(tmp_path / "s"), "--label", "toss")
+                "0.5", "--out", str(tmp_path / "s"), "--prompt", "toss")
     finally:
         server.close()
     methods = [c for c in server.calls if c[0] != "get_pose_data"]

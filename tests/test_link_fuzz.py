@@ -44,7 +44,7 @@ def test_hostile_traffic_moves_no_joint_and_locks_nobody_out(lowlevel_chain, tmp
     # session (after which a takeover is rightly adopted); the refusal logic is the same at
     # any timeout.
     ll, port, motion = start_lowlevel(lowlevel_chain, log, 90, "--joint-limit-margin", "10",
-                                      "--heartbeat-timeout", "1.0")
+                                      "--heartbeat-timeout-s", "1.0")
     keypoints = INTERFACES["ee_pelvis"]
     demo = Demonstration.from_motion(Motion.load(motion), keypoints, source="targets")
     source = OracleSource(OracleChunker(demo, ActionConfig(keypoints=keypoints),

@@ -315,7 +315,7 @@ def test_the_learned_hierarchy_runs_closed_loop_in_simulation(processed, tiny_hi
     episode = out / "motions" / result.kept[0]["motion"]
     proc = run_cli("eval", "hierarchy", "--policy", str(lowlevel_chain["policy"]),
                    "--highlevel", str(tiny_highlevel[0]), "--episodes", str(episode),
-                   "--seconds", "2", "--reference", "target", "--device", "cpu", "--json")
+                   "--max-seconds", "2", "--reference", "target", "--device", "cpu", "--json")
     report = json.loads(proc.stdout)
     assert report["highlevel"] == str(tiny_highlevel[0]) and report["episodes"] == 1
     (run,) = report["runs"]

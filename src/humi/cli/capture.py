@@ -65,9 +65,8 @@ def _add_capture(sub: argparse._SubParsersAction) -> None:
 
 def _add_prompt_arguments(p: argparse.ArgumentParser) -> None:
     """``--prompt`` / ``--prompt-file`` (see :mod:`humi.capture.prompts`)."""
-    p.add_argument("--prompt", "--label", dest="prompt", default=None, metavar="TEXT",
-                   help="the episodes' language prompt (the task in words; --label is the old "
-                   "name)")
+    p.add_argument("--prompt", default=None, metavar="TEXT",
+                   help="the episodes' language prompt (the task in words)")
     p.add_argument("--prompt-file", type=Path, default=None, metavar="FILE",
                    help="one prompt a line: episode N takes line N, wrapping")
 

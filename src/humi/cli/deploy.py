@@ -47,7 +47,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                                    "robot_calibration": "FILE",
                                    "sim_tracker": "X,Y,Z,R,P,Y", "sim_tracker_floor": "Z"})
     add_config_arguments(p.add_argument_group("safety (when the node holds the robot)"),
-                         SafetyConfig, aliases={"heartbeat_timeout_s": ("--heartbeat-timeout",)},
+                         SafetyConfig,
                          metavars={"heartbeat_timeout_s": "S", "max_chunk_age_s": "S",
                                    "joint_limit_margin": "RAD", "hold_damping_scale": "X",
                                    "hold_blend_s": "S", "max_chunk_lead_s": "S",
@@ -100,8 +100,7 @@ def add_eval(sub: argparse._SubParsersAction) -> None:
     )
     add_config_arguments(p, HierarchyEvalConfig,
                          metavars={"episodes": "DIR", "highlevel": "CHECKPOINT",
-                                   "max_seconds": "S", "blind_drift": "M_PER_S"},
-                         aliases={"max_seconds": ("--seconds",)})
+                                   "max_seconds": "S", "blind_drift": "M_PER_S"})
     p.set_defaults(func=_run_eval)
 
 

@@ -31,7 +31,7 @@ def add_train(sub: argparse._SubParsersAction) -> None:
     )
     add_config_arguments(p, TrainConfig, skip=("policy", "actions"), metavars={
         "dataset": "DATASET.zarr", "out": "RUN_DIR", "checkpoint_every": "EPOCHS"},
-        aliases={"num_workers": ("--workers",)}, required=("dataset",))
+        required=("dataset",))
     add_config_arguments(p, PolicyConfig, skip=POLICY_SHAPE_FIELDS, metavars={
         "backbone_weights": "FILE|cache", "backbone_kwargs": "JSON", "down_dims": "A,B,C"})
     p.add_argument("--interface", choices=sorted(INTERFACES), default="ee_pelvis",

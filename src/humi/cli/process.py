@@ -58,9 +58,7 @@ SAMPLE_OPTIONS = ("episodes", "seed")
 
 def add_process_options(p: argparse.ArgumentParser) -> None:
     """What ``humi process`` and ``humi demo`` take (:class:`ProcessConfig`'s fields)."""
-    add_config_arguments(p, ProcessConfig, skip=("progress", "camera_utc_offset"), aliases={
-        "min_feasible_fraction": ("--min-feasible",),
-        "calibration_clips": ("--calibration-clip",)}, metavars={
+    add_config_arguments(p, ProcessConfig, skip=("progress", "camera_utc_offset"), metavars={
         "min_feasible_fraction": "FRACTION", "calibration_clips": "RECORDING"})
     add_camera_utc_offset(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bars")

@@ -44,7 +44,6 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "several episodes: beside each motion, episode_NNNN.report.json, instead)",
     )
     add_config_arguments(p, RetargetConfig, skip=("ik", "mocap"),
-                         aliases={"pelvis_height_scale": ("--pelvis-scale",)},
                          metavars={"fps": "HZ", "pelvis_height_scale": "SCALE"})
     add_config_arguments(p, MocapConfig, skip=MOCAP_CALIBRATED,
                          aliases={"metres_per_unit": ("--bvh-scale",)},
