@@ -97,18 +97,23 @@ def test_calibration_round_trip(tmp_path):
 
 
 def test_video_without_tags_gives_all_invalid_and_a_message(tmp_path):
+    """No frame shows the gripper's tags: the measurement is all invalid with the reason
+    (humi process rejects such a recording with it), and ``humi gripper-width`` ends with
+    that reason as an error and writes nothing (a 0%-valid widths file helps nobody)."""
+    from humi.process.gripper_width import measure_gripper_widths
     from tests.test_telemetry import write_video_without_telemetry
 
     video = write_video_without_telemetry(tmp_path / "plain.mp4")
+    widths = measure_gripper_widths(video)
+    assert not widths.valid.any() and len(widths.valid) == 10
+    assert "no finger tag of gripper 0" in widths.messages[0]
     out = tmp_path / "w.npz"
     proc = subprocess.run([sys.executable, "-m", "humi.cli", "gripper-width", str(video),
                            "--out", str(out), "--json"], capture_output=True, text=True,
                           timeout=300)
-    assert proc.returncode == 0, proc.stderr
-    assert "no finger tag of gripper 0" in proc.stderr
-    assert json.loads(proc.stdout)["valid_fraction"] == 0.0
-    with np.load(out) as data:
-        assert not data["valid"].any() and len(data["valid"]) == 10
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
+    assert "humi: error:" in proc.stderr and "no finger tag of gripper 0" in proc.stderr
+    assert not out.exists() and proc.stdout == ""
 
 
 def test_umi_files_and_scaling():
