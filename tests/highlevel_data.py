@@ -59,3 +59,29 @@ def write_dataset(path: Path, episodes: int = 3, steps: int = 40, image_size: in
         joints[:, :15] = 0.1 * np.sin(t[:, None] + np.arange(15) + phase)
         writer.add_episode(t + 100 * e, images, pos, quat, widths, joints, source=f"test#{e}")
     return {"speeds": speeds, "keypoints": KEYPOINT_NAMES}
+
+
+class RecordedCameras:
+    """A recorded episode's two camera streams (a high-level dataset) in the place of the
+    live cameras (``humi.deploy.cameras``' ``read``) for the policy source's tests: ``read(t)``
+    gives the frames of the step nearest the time elapsed since the first read, held at the
+    episode's end."""
+
+    def __init__(self, dataset: str, episode: int) -> None:
+        from humi.datasets import HighLevelDataset
+
+        data = HighLevelDataset(dataset)
+        if not 0 <= episode < data.num_episodes:
+            raise ValueError(f"{dataset}: no episode {episode} (it has {data.num_episodes})")
+        self.frames = [data.episode(episode, "camera0_rgb"), data.episode(episode, "camera1_rgb")]
+        self.fps = data.fps
+        self._t0: float | None = None
+
+    def read(self, t: float | None = None) -> list[np.ndarray]:
+        import time
+
+        now = time.monotonic() if t is None else t
+        if self._t0 is None:
+            self._t0 = now
+        i = min(round((now - self._t0) * self.fps), len(self.frames[0]) - 1)
+        return [self.frames[0][i], self.frames[1][i]]

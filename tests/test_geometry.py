@@ -99,17 +99,23 @@ def test_quat_between(rng):
     np.testing.assert_allclose(g.quat_rotate(opposite, [1.0, 0, 0]), [-1, 0, 0], atol=1e-12)
 
 
+def _matrix(p, q):
+    m = np.zeros((*np.shape(p)[:-1], 4, 4))
+    m[..., :3, :3], m[..., :3, 3], m[..., 3, 3] = g.quat_to_matrix(q), p, 1.0
+    return m
+
+
 def test_pose_matrices(rng):
     q = random_quats(rng, 5)
     p = rng.normal(size=(5, 3))
-    m = g.pose_to_matrix(p, q)
+    m = _matrix(p, q)
     p2, q2 = g.pose_from_matrix(m[:, :3, :])
     np.testing.assert_allclose(p2, p)
     np.testing.assert_allclose(g.quat_distance(q, q2), 0, atol=1e-7)
     with pytest.raises(ValueError):
         g.pose_from_matrix(np.eye(3))
     pc, qc = g.pose_compose(p[0], q[0], p[1], q[1])
-    np.testing.assert_allclose(g.pose_to_matrix(pc, qc), m[0] @ m[1], atol=1e-12)
+    np.testing.assert_allclose(_matrix(pc, qc), m[0] @ m[1], atol=1e-12)
 
 
 def test_zero_quaternion_rejected():

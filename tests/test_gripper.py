@@ -1,6 +1,5 @@
 """Gripper width from rendered finger-tag videos with known widths."""
 
-import json
 import subprocess
 import sys
 

@@ -62,6 +62,11 @@ def test_unet_shapes_for_the_paper_horizon():
     assert model.loss(images, proprio, torch.randn(2, 48, 29)).ndim == 0
 
 
+TRAINED_GROUP = pytest.mark.xdist_group("highlevel_trained")
+"""The tests of the one trained fixture run in one worker under pytest-xdist (it trains once
+there, not once per worker)."""
+
+
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
     root = tmp_path_factory.mktemp("hl")
@@ -74,12 +79,14 @@ def trained(tmp_path_factory):
     return root, config, train(config, progress=False)
 
 
+@TRAINED_GROUP
 def test_training_drives_the_loss_down(trained):
     _, _, summary = trained
     losses = summary["epoch_losses"]
     assert losses[-1] < 0.1 * losses[0], losses  # measured 1.38 -> 0.03
 
 
+@TRAINED_GROUP
 def test_reproduces_held_in_chunks(trained):
     root, _, summary = trained
     policy = Policy.load(summary["checkpoint"], device="cpu")
@@ -109,6 +116,7 @@ def _hold_still_error(path) -> dict:
     return {k: 1000 * float(np.mean(v)) for k, v in errors.items()}
 
 
+@TRAINED_GROUP
 def test_predict_returns_absolute_targets_with_times(trained):
     root, _, summary = trained
     policy = Policy.load(summary["checkpoint"], device="cpu")
@@ -187,13 +195,14 @@ def test_cli_train_resume_and_eval(tmp_path):
     assert proc.returncode == 2 and "no such checkpoint" in proc.stderr
 
 
+@TRAINED_GROUP
 def test_policy_source_publishes_chunks_referenced_to_the_previous_target(trained):
     """The deployment's high-level source: recorded frames and the robot's joints in, chunks
     on the robot's clock out, the second referenced to the first one's schedule."""
-    from humi.deploy.cameras import RecordedCameras
     from humi.deploy.controller import RobotState
     from humi.deploy.highlevel_node import PolicySource
     from humi.robot import default_robot
+    from tests.highlevel_data import RecordedCameras
 
     root, _, summary = trained
     policy = Policy.load(summary["checkpoint"], device="cpu")
@@ -213,12 +222,13 @@ def test_policy_source_publishes_chunks_referenced_to_the_previous_target(traine
     np.testing.assert_allclose(second.reference_pos, target_pos[0], atol=1e-9)
 
 
+@TRAINED_GROUP
 def test_the_joint_history_is_sampled_at_20_hz_from_the_50_hz_state_stream(trained):
     """Deployment feeds the source every 50 Hz state as it arrives; the policy's three steps
     are then 0.05 s apart, as in training, not the same state three times."""
-    from humi.deploy.cameras import RecordedCameras
     from humi.deploy.controller import RobotState
     from humi.deploy.highlevel_node import PolicySource
+    from tests.highlevel_data import RecordedCameras
 
     root, _, summary = trained
     source = PolicySource(Policy.load(summary["checkpoint"], device="cpu"),

@@ -8,31 +8,20 @@ import torch
 
 from humi.lowlevel.randomization import TABLE_DEFAULT_JOINT_OFFSET, DomainRandomization
 from humi.lowlevel.rewards import (
-    WHOLE_BODY_SIGMA,
     AdaptiveTolerance,
-    action_rate,
     adaptive_ee_position,
     adaptive_ee_rotation,
     adaptive_sigma,
     exp_tracking,
     joint_limit_violations,
-    mean_squared_norm,
-    penalised_bodies,
     quat_error_angle,
-    undesired_contacts,
 )
 from humi.lowlevel.schedules import Curriculum, iteration, linear_ramp
 from humi.lowlevel.speed import advance, reference_at, reset_shift, sample_speed
 
 
-def test_whole_body_tracking_terms_match_the_formula():
-    expected = {"position": 0.3, "rotation": 0.4, "linear_velocity": 1.0,
-                "angular_velocity": math.pi}
-    assert expected == WHOLE_BODY_SIGMA
-    ref = torch.zeros(1, 2, 3)
-    actual = torch.tensor([[[0.1, 0.0, 0.0], [0.0, 0.2, 0.0]]])
-    e = mean_squared_norm(ref, actual)  # (0.01 + 0.04) / 2
-    assert float(e) == pytest.approx(0.025)
+def test_tracking_term_is_the_exponential_of_the_error_over_sigma_squared():
+    e = torch.tensor([0.025])  # a mean squared error of (0.01 + 0.04) / 2
     assert float(exp_tracking(e, 0.3)) == pytest.approx(math.exp(-0.025 / 0.09))
 
 
@@ -73,21 +62,10 @@ def test_adaptive_ee_rotation_by_hand():
     assert float(r) == pytest.approx(math.exp(-angle ** 2 / math.radians(5) ** 2), rel=1e-4)
 
 
-def test_penalties():
-    a, b = torch.tensor([[1.0, 2.0]]), torch.tensor([[0.0, 0.0]])
-    assert float(action_rate(a, b)) == 5.0
+def test_joint_limit_violations_count_joints_on_or_outside_a_limit():
     q = torch.tensor([[-1.0, 0.0, 1.0]])
     lo, hi = torch.tensor([-1.0, -1.0, -1.0]), torch.tensor([1.0, 1.0, 1.0])
     assert float(joint_limit_violations(q, lo, hi)) == 2.0
-    names = ["pelvis", "left_knee_link", "left_ankle_roll_link", "left_hip_pitch_link",
-             "left_wrist_yaw_link"]
-    mask = penalised_bodies(names)
-    assert mask.tolist() == [True, False, False, False, True]
-    forces = torch.zeros(1, 5, 3)
-    forces[0, 0, 2] = 2.0  # pelvis on the ground: counts
-    forces[0, 1, 2] = 50.0  # knee: allowed
-    forces[0, 4, 0] = 0.5  # wrist under 1 N: ignored
-    assert float(undesired_contacts(forces, mask)) == 1.0
 
 
 @pytest.mark.parametrize(("step", "weight", "sigma_p_min", "speed_std"), [

@@ -223,16 +223,6 @@ def angular_velocity(quat: ArrayLike, dt: float | ArrayLike, frame: str = "world
     return so3_log(delta) / span
 
 
-def pose_to_matrix(pos: ArrayLike, quat: ArrayLike) -> Array:
-    """Homogeneous ``(..., 4, 4)`` transforms from positions and wxyz quaternions."""
-    p = np.asarray(pos, dtype=float)
-    out = np.zeros((*p.shape[:-1], 4, 4))
-    out[..., :3, :3] = quat_to_matrix(quat)
-    out[..., :3, 3] = p
-    out[..., 3, 3] = 1.0
-    return out
-
-
 def pose_from_matrix(matrix: ArrayLike) -> tuple[Array, Array]:
     """Position and wxyz quaternion from ``(..., 3, 4)`` or ``(..., 4, 4)`` transforms."""
     m = np.asarray(matrix, dtype=float)

@@ -94,31 +94,6 @@ class UvcCameras:
             cap.release()
 
 
-class RecordedCameras:
-    """A recorded episode's two camera streams (a ``humi process`` high-level dataset) as
-    stand-ins for the live cameras: ``read(t)`` gives the frames of the step nearest the time
-    elapsed since the first read, held at the episode's end."""
-
-    def __init__(self, dataset: str, episode: int) -> None:
-        from humi.datasets import HighLevelDataset
-
-        data = HighLevelDataset(dataset)
-        if not 0 <= episode < data.num_episodes:
-            raise HumiError(f"{dataset}: no episode {episode} (it has {data.num_episodes})")
-        self.frames = [data.episode(episode, "camera0_rgb"), data.episode(episode, "camera1_rgb")]
-        self.fps = data.fps
-        self._t0: float | None = None
-
-    def read(self, t: float | None = None) -> list[np.ndarray]:
-        import time
-
-        now = time.monotonic() if t is None else t
-        if self._t0 is None:
-            self._t0 = now
-        i = min(round((now - self._t0) * self.fps), len(self.frames[0]) - 1)
-        return [self.frames[0][i], self.frames[1][i]]
-
-
 class SimCameras:
     """The simulated robot's wrist cameras (:class:`humi.deploy.sim.SimulatedG1`), rendered
     in the training data's pinhole view (size and field of view), so the policy sees what

@@ -13,8 +13,10 @@ with :math:`v_{min} = 0.05`, :math:`v_{max} = 0.1` m/s, :math:`\sigma_p \in [0.0
 loosely. They count only while the reference base is still (speed under 0.02 m/s), per end
 effector: :math:`\mathbb{1}(\|v_{base}\| < 0.02)\exp(-\|p^{ref} - p\|^2/\sigma_p^2)`, averaged
 over the end effectors. Penalties: the action rate :math:`\|a_t - a_{t-1}\|^2`
-(weight −5e-2), the number of joints outside their limits (−10), the number of bodies other
-than ankles, knees and hips whose contact force exceeds 1 N (−0.1).
+(weight −5e-2; mjlab's ``action_rate_l2``), the number of joints outside their limits (−10,
+:func:`joint_limit_violations`), the number of bodies other than ankles, knees and hips whose
+contact force exceeds 1 N (−0.1; :func:`humi.lowlevel.mdp.undesired_contact_count` over the
+contact sensor of :data:`humi.lowlevel.task.CONTACT_PENALISED`).
 """
 
 from __future__ import annotations
@@ -26,8 +28,6 @@ import torch
 
 WHOLE_BODY_SIGMA = {"position": 0.3, "rotation": 0.4, "linear_velocity": 1.0,
                     "angular_velocity": math.pi}
-ALLOWED_CONTACT = ("ankle", "knee", "hip")
-"""Body-name parts whose contacts are not penalised."""
 
 
 @dataclass(frozen=True)
@@ -48,9 +48,6 @@ def exp_tracking(squared_error: torch.Tensor, sigma: float | torch.Tensor) -> to
     return torch.exp(-squared_error / sigma ** 2)
 
 
-def mean_squared_norm(ref: torch.Tensor, actual: torch.Tensor) -> torch.Tensor:
-    """``(N, B, 3)`` vectors: the mean over bodies of the squared error norm, ``(N,)``."""
-    return ((ref - actual) ** 2).sum(-1).mean(-1)
 
 
 def quat_error_angle(q_ref: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
@@ -88,22 +85,9 @@ def adaptive_ee_rotation(q_ref: torch.Tensor, q: torch.Tensor, v_ee_ref: torch.T
     return gate * reward.mean(-1)
 
 
-def action_rate(action: torch.Tensor, last_action: torch.Tensor) -> torch.Tensor:
-    return ((action - last_action) ** 2).sum(-1)
 
 
 def joint_limit_violations(q: torch.Tensor, lower: torch.Tensor, upper: torch.Tensor
                            ) -> torch.Tensor:
     """Number of joints outside the open interval (lower, upper), ``(N,)``."""
     return ((q <= lower) | (q >= upper)).float().sum(-1)
-
-
-def undesired_contacts(forces: torch.Tensor, penalised: torch.Tensor,
-                       threshold: float = 1.0) -> torch.Tensor:
-    """``(N, B, 3)`` contact forces and a ``(B,)`` mask of penalised bodies: how many of them
-    push harder than ``threshold`` newtons, ``(N,)``."""
-    return ((forces.norm(dim=-1) > threshold) & penalised).float().sum(-1)
-
-
-def penalised_bodies(body_names: list[str] | tuple[str, ...]) -> torch.Tensor:
-    return torch.tensor([not any(p in n for p in ALLOWED_CONTACT) for n in body_names])
