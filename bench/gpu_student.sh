@@ -10,7 +10,7 @@
 set -euo pipefail
 source "$(dirname "$0")/gpu_setup.sh"
 OUT=${OUT:-/tmp/humi-gpu-student}
-rm -rf "$OUT/run" "$OUT/teacher" "$OUT/student"  # this script's own runs from a previous try
+rm -rf "$OUT/run" "$OUT/teacher" "$OUT/student" "$OUT/policy.onnx"  # this script's own outputs from a previous try
 mkdir -p "$OUT"
 if [ "$SCALE" = 1 ]; then ITERS=100000 TEACHER_S=240 STUDENT_S=180 SAVE_T=50 SAVE_S=25
 else ITERS=2 TEACHER_S=600 STUDENT_S=600 SAVE_T=1 SAVE_S=1; fi

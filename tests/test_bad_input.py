@@ -271,6 +271,7 @@ def other_commands(tmp: Path) -> list[Case]:
     kept = motions / "episode_0001.npz"
     kept.write_bytes(b"an earlier import\n")
     (tmp / "ik").mkdir()
+    a_file.with_suffix(".npz").write_bytes(b"an earlier motion\n")
     nul = tmp / "prompts.txt"
     nul.write_bytes(b"pick up the ring\n" + b"\x00" * 4096 + b"\n")
     return [
@@ -306,6 +307,14 @@ def other_commands(tmp: Path) -> list[Case]:
              absent=[tmp / "w.npz"]),
         Case(["eval", "sim2sim", "--policy", str(tmp / "p.onnx"), "--motions", str(tmp),
               "--video", "/proc/humi.mp4"], ("cannot write /proc/humi.mp4",)),
+        # An existing file is replaced only with --force.
+        Case(["telemetry", str(video), "--out", str(a_file)], ("exists", "--force"), [a_file]),
+        Case(["gripper-width", str(video), "--out", str(tmp / "new.npz"), "--plot",
+              str(a_file)], ("exists", "--force"), [a_file], absent=[tmp / "new.npz"]),
+        Case(["retarget", str(SAMPLE_WALK), "--out", str(a_file.with_suffix(".npz"))],
+             ("exists", "--force"), [a_file.with_suffix(".npz")]),
+        Case(["export", "lowlevel", "--checkpoint", str(tmp / "s.pt"), "--out", str(a_file)],
+             ("exists", "--force"), [a_file]),
     ]
 
 

@@ -146,3 +146,18 @@ def test_each_output_is_checked_by_the_mechanism_before_any_work(option, tmp_pat
         main(argv)
     assert not target.exists(), f"humi {' '.join(argv)} wrote {target} before checking it"
     assert asked, err.getvalue()
+
+
+def test_an_existing_file_is_replaced_only_with_force(tmp_path):
+    from humi.cli import main
+
+    out = tmp_path / "imu.npz"
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(
+            err := io.StringIO()):
+        assert main(["telemetry", str(VIDEO), "--out", str(out)]) == 0
+        first = out.read_bytes()
+        assert main(["telemetry", str(VIDEO), "--out", str(out)]) == 2
+        assert out.read_bytes() == first and "pass --force" in err.getvalue()
+        out.write_bytes(b"stale")
+        assert main(["telemetry", str(VIDEO), "--out", str(out), "--force"]) == 0
+    assert out.read_bytes() == first

@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 
 from humi.cli.config_arguments import add_config_arguments, config_from_args
-from humi.cli.outputs import output_dir, output_file
+from humi.cli.outputs import add_force, output_dir, output_file
 from humi.deploy.config import (
     HierarchyEvalConfig,
     HighLevelNodeConfig,
@@ -53,6 +53,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                                    "hold_blend_s": "S", "max_chunk_lead_s": "S",
                                    "max_target_distance_m": "M",
                                    "max_target_speed_mps": "M_PER_S"})
+    add_force(p)
     p.set_defaults(func=_run_lowlevel)
 
     p = deploy_sub.add_parser(
@@ -71,6 +72,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     source = p.add_mutually_exclusive_group(required=True)
     add_config_arguments(source, HighLevelNodeConfig, only=("checkpoint", "oracle"),
                          metavars={"oracle": "MOTION"})
+    add_force(p)
     p.set_defaults(func=_run_highlevel)
 
     k = deploy_sub.add_parser(
@@ -119,7 +121,7 @@ def _run_lowlevel(args: argparse.Namespace) -> int:
     config = config_from_args(LowLevelNodeConfig, args,
                               safety=config_from_args(SafetyConfig, args))
     if config.log is not None:
-        output_file(config.log, config.policy)
+        output_file(config.log, config.policy, force=args.force)
     policy, controller = _controller(config.policy)
     backend = (_sim_backend(config, policy.metadata, controller.default_joint_pos)
                if config.backend == "sim" else _unitree_backend(config, policy.metadata))
@@ -263,6 +265,7 @@ def add_robot_calibration_arguments(p: argparse.ArgumentParser) -> list[argparse
                                    "mount": "X,Y,Z,R,P,Y",
                                    "floor_z": "Z", "sim_tracker": "X,Y,Z,R,P,Y",
                                    "sim_tracker_floor": "Z"})
+    add_force(g)
     return list(g._group_actions)
 
 
@@ -277,7 +280,7 @@ def run_calibrate_robot(args: argparse.Namespace) -> int:
     )
 
     config = config_from_args(RobotCalibrationConfig, args)
-    output_file(config.out, config.policy)
+    output_file(config.out, config.policy, force=args.force)
     model, joint_names, standing, meta = _standing_model(config.policy)
     if config.backend == "sim":
         backend, tracker = _standing_sim(config, model, joint_names, standing, meta)
@@ -407,7 +410,7 @@ def _run_highlevel(args: argparse.Namespace) -> int:
         keys = WorkstationKeys.load(config.keys)
     link = WorkstationLink(config.robot, keys)
     if config.log is not None:
-        output_file(config.log, config.checkpoint, config.oracle)
+        output_file(config.log, config.checkpoint, config.oracle, force=args.force)
     log = EventLog(config.log)
     node = HighLevelNode(source, link, rate=config.rate, log=log)
     stop = _stop_on_signals()

@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 
 from humi.cli.config_arguments import add_config_arguments, config_from_args
-from humi.cli.outputs import output_dir, output_file
+from humi.cli.outputs import add_force, output_dir, output_file
 from humi.lowlevel.config import (
     ExportConfig,
     LowLevelEvalConfig,
@@ -72,6 +72,7 @@ def add_export(sub: argparse._SubParsersAction) -> None:
         "reports success.",
     )
     add_config_arguments(p, ExportConfig, metavars={"checkpoint": "CKPT", "out": "ONNX"})
+    add_force(p)
     p.set_defaults(func=_run_export)
 
 
@@ -100,6 +101,7 @@ def add_eval(sub: argparse._SubParsersAction) -> None:
     add_config_arguments(p, Sim2SimConfig, metavars={"policy": "ONNX", "motions": "DIR",
                                                      "max_seconds": "S", "chunk_hz": "HZ",
                                                      "video": "MP4"})
+    add_force(p)
     p.set_defaults(func=_run_sim2sim)
 
 
@@ -147,7 +149,7 @@ def _run_export(args: argparse.Namespace) -> int:
     from humi.lowlevel.export import check_export, export_lowlevel
 
     config = config_from_args(ExportConfig, args)
-    output_file(config.out, config.checkpoint)
+    output_file(config.out, config.checkpoint, force=args.force)
     with contextlib.redirect_stdout(sys.stderr):
         out = export_lowlevel(config.checkpoint, config.out)
         worst = check_export(config.checkpoint, out)
@@ -160,7 +162,7 @@ def _run_sim2sim(args: argparse.Namespace) -> int:
 
     config = config_from_args(Sim2SimConfig, args)
     if config.video is not None:  # before the simulation, not after it
-        output_file(Path(config.video), Path(config.policy), Path(config.motions))
+        output_file(Path(config.video), Path(config.policy), Path(config.motions), force=args.force)
     with contextlib.redirect_stdout(sys.stderr):
         result = evaluate_sim2sim(config)
     if config.json:

@@ -29,17 +29,27 @@ _made: list[Path] = []
 """The folders this process made for outputs, in the order made."""
 
 
-def output_file(out: Path, *inputs: Path | None) -> Path:
+def output_file(out: Path, *inputs: Path | None, force: bool = False) -> Path:
     """Check, before any work, that ``out`` can be written as a file, and make its missing
-    parent folders: it is not a directory, none of ``inputs`` and inside none of them, and its
-    folder is writable. Raises :class:`HumiError` naming the problem."""
+    parent folders: it is not a directory, none of ``inputs`` and inside none of them, its
+    folder is writable, and it does not exist yet unless ``force`` (the command's
+    ``--force``, :func:`add_force`). Raises :class:`HumiError` naming the problem."""
     _not_an_input(out, inputs)
     if out.is_dir():
         raise HumiError(f"{out} is a directory; name a file to write")
+    if out.exists() and not force:
+        raise HumiError(f"{out} exists; humi replaces a file only when asked: pass --force, "
+                        "or choose another name")
     _make_parent(out)
     if out.exists() and not os.access(out, os.W_OK):
         raise HumiError(f"cannot write {out}: the file is read-only")
     return out
+
+
+def add_force(p) -> None:
+    """``--force`` on a command (or an argument group) that writes files."""
+    p.add_argument("--force", action="store_true",
+                   help="replace output files that exist (never done otherwise)")
 
 
 def output_dir(out: Path, *inputs: Path | None, fresh: str | None = None) -> Path:

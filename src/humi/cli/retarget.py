@@ -9,7 +9,7 @@ from pathlib import Path
 
 from humi.capture.mocap import MOCAP_CALIBRATED, MocapConfig
 from humi.cli.config_arguments import add_config_arguments, config_from_args
-from humi.cli.outputs import output_dir, output_file
+from humi.cli.outputs import add_force, output_dir, output_file
 from humi.errors import HumiError
 from humi.retarget import RetargetConfig
 
@@ -54,6 +54,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         help="drop the self-collision limit (faster, may self-intersect)",
     )
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    add_force(p)
     p.set_defaults(func=_run_retarget)
 
 
@@ -67,9 +68,9 @@ def _run_retarget(args: argparse.Namespace) -> int:
         return _retarget_session(args, config)
     if args.out.suffix != ".npz":
         raise HumiError(f"--out must name a .npz file, got {args.out}")
-    output_file(args.out, args.input)
+    output_file(args.out, args.input, force=args.force)
     if args.report is not None:
-        output_file(args.report, args.input, args.out)
+        output_file(args.report, args.input, args.out, force=args.force)
     result = retarget(args.input, config, progress=not args.quiet and sys.stderr.isatty())
     result.motion.save(args.out)
     if args.report:
@@ -97,14 +98,15 @@ def _retarget_session(args: argparse.Namespace, config) -> int:
     if several:
         output_dir(args.out, args.input)
         args.out.mkdir(exist_ok=True)
-        outs = [(args.out / f"{name}.npz", args.out / f"{name}.report.json")
+        outs = [(output_file(args.out / f"{name}.npz", force=args.force),
+                 output_file(args.out / f"{name}.report.json", force=args.force))
                 for name, _, _ in episodes]
     else:
         if args.out.suffix != ".npz":
             raise HumiError(f"--out must name a .npz file for one episode, got {args.out}")
-        report = (output_file(args.report, args.input, args.out) if args.report is not None
-                  else None)
-        outs = [(output_file(args.out, args.input), report)]
+        report = (None if args.report is None else
+                  output_file(args.report, args.input, args.out, force=args.force))
+        outs = [(output_file(args.out, args.input, force=args.force), report)]
     for (name, targets, info), (out, report_path) in zip(episodes, outs, strict=True):
         result = retarget_targets(targets, info, f"{args.input}#{name}", config,
                                   progress=not args.quiet and sys.stderr.isatty())

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from humi.cli.config_arguments import add_config_arguments, config_from_args
-from humi.cli.outputs import output_file
+from humi.cli.outputs import add_force, output_file
 from humi.errors import HumiError
 from humi.parsers import positive_float, utc_offset
 
@@ -25,6 +25,7 @@ def _add_telemetry(sub: argparse._SubParsersAction) -> None:
     p.add_argument("video", type=Path, metavar="VIDEO")
     p.add_argument("--out", type=Path, required=True, metavar="IMU.npz")
     p.add_argument("--json", action="store_true", help="print a JSON summary")
+    add_force(p)
     p.set_defaults(func=_run_telemetry)
 
 
@@ -33,7 +34,7 @@ def _run_telemetry(args: argparse.Namespace) -> int:
 
     from humi.process.telemetry import read_telemetry
 
-    output_file(args.out, args.video)
+    output_file(args.out, args.video, force=args.force)
     tel = read_telemetry(args.video)
     tel.save(args.out)
     summary = {
@@ -80,6 +81,7 @@ def _add_sync(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--plot", type=Path, metavar="SYNC.png",
                    help="write both speeds aligned and the correlation curve")
+    add_force(p)
     p.set_defaults(func=_run_sync)
 
 
@@ -112,7 +114,7 @@ def _run_sync(args: argparse.Namespace) -> int:
     from humi.process.telemetry import Telemetry, read_telemetry
 
     if args.plot is not None:
-        output_file(args.plot, args.video, args.trackers)
+        output_file(args.plot, args.video, args.trackers, force=args.force)
     tel = (Telemetry.load(args.video) if args.video.suffix == ".npz"
            else read_telemetry(args.video))
     time, quat, valid = _load_tracker(args.trackers, args.role)
@@ -183,6 +185,7 @@ def _add_gripper(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true",
                    help="print valid fraction and frames per second as JSON")
     p.add_argument("--plot", type=Path, metavar="WIDTH.png")
+    add_force(p)
     p.set_defaults(func=_run_gripper_width)
     c = sub.add_parser(
         "gripper-calibrate", parents=[common],
@@ -192,6 +195,7 @@ def _add_gripper(sub: argparse._SubParsersAction) -> None:
     c.add_argument("--out", type=Path, required=True, metavar="CALIBRATION.json")
     add_config_arguments(c, GripperCalibration, only=("closed_width", "open_width"),
                          metavars={"closed_width": "M", "open_width": "M"})
+    add_force(c)
     c.set_defaults(func=_run_gripper_calibrate)
 
 
@@ -213,9 +217,9 @@ def _run_gripper_width(args: argparse.Namespace) -> int:
 
     from humi.process.gripper_width import GripperCalibration
 
-    output_file(args.out, args.video, args.calibration)
+    output_file(args.out, args.video, args.calibration, force=args.force)
     if args.plot is not None:
-        output_file(args.plot, args.video, args.calibration, args.out)
+        output_file(args.plot, args.video, args.calibration, args.out, force=args.force)
     calibration = GripperCalibration.load(args.calibration) if args.calibration else None
     if calibration is not None and calibration.gripper_id != args.gripper_id:
         raise HumiError(f"{args.calibration} is for gripper {calibration.gripper_id}, not "
@@ -251,7 +255,7 @@ def _run_gripper_width(args: argparse.Namespace) -> int:
 def _run_gripper_calibrate(args: argparse.Namespace) -> int:
     from humi.process.gripper_width import calibrate_gripper
 
-    output_file(args.out, args.video)
+    output_file(args.out, args.video, force=args.force)
     widths = _measure(args)
     calibration = calibrate_gripper(widths, args.gripper_id, args.closed_width, args.open_width)
     calibration.save(args.out)
