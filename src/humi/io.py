@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from humi.errors import HumiError
+from humi.errors import InputError
 
 
 def save_npz_atomic(path: str | Path, **arrays: np.ndarray) -> None:
@@ -26,13 +26,13 @@ def load_npz(path: str | Path, required: tuple[str, ...] = (), what: str = "file
     ``required`` key is a :class:`HumiError` naming the file."""
     path = Path(path)
     if not path.is_file():
-        raise HumiError(f"{path}: no such file")
+        raise InputError(f"{path}: no such file")
     try:
         with np.load(path, allow_pickle=False) as data:
             arrays = {k: data[k] for k in data.files}
     except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
-        raise HumiError(f"{path}: not a readable .npz file ({exc})") from None
+        raise InputError(f"{path}: not a readable .npz file ({exc})") from None
     missing = [k for k in required if k not in arrays]
     if missing:
-        raise HumiError(f"{path}: not a {what} (lacks {missing})")
+        raise InputError(f"{path}: not a {what} (lacks {missing})")
     return arrays

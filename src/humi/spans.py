@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from humi.errors import HumiError
+from humi.errors import InputError
 
 MAX_EPISODE_SECONDS = 3600.0
 """The longest plausible episode, s."""
@@ -34,7 +34,7 @@ def check_span(start: float, stop: float, where: str, limit: float = MAX_EPISODE
     """:class:`HumiError` naming ``where`` when :func:`span_problem` finds one."""
     problem = span_problem(start, stop, limit)
     if problem:
-        raise HumiError(f"{where}: {problem}")
+        raise InputError(f"{where}: {problem}")
 
 
 def check_file_size(path: Path, limit: int = MAX_RECORDING_BYTES) -> None:
@@ -42,7 +42,7 @@ def check_file_size(path: Path, limit: int = MAX_RECORDING_BYTES) -> None:
     try:
         size = path.stat().st_size
     except OSError as exc:
-        raise HumiError(f"{path}: cannot read it ({exc.strerror or exc})") from None
+        raise InputError(f"{path}: cannot read it ({exc.strerror or exc})") from None
     if size > limit:
-        raise HumiError(f"{path}: {size / 2**20:.0f} MiB, larger than a recording of an hour "
+        raise InputError(f"{path}: {size / 2**20:.0f} MiB, larger than a recording of an hour "
                         f"can be ({limit / 2**20:.0f} MiB); not read")

@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from humi import __version__
-from humi.errors import HumiError, warn
+from humi.errors import InputError, warn
 from humi.robot import KEYPOINT_NAMES
 
 SCHEMA = "humi.session/1"
@@ -89,7 +89,7 @@ class VideoRecording:
                        None if data.get("camera") is None else str(data["camera"]),
                        str(data.get("role_source", "")))
         except (KeyError, TypeError) as exc:
-            raise HumiError(f"{where}: a recording entry is malformed ({exc}): {data!r}"
+            raise InputError(f"{where}: a recording entry is malformed ({exc}): {data!r}"
                             ) from None
 
 
@@ -125,7 +125,7 @@ class SessionWriter:
                  flush_interval: float = 0.25) -> None:
         self.path = Path(path)
         if (self.path / "session.json").exists():
-            raise HumiError(f"{self.path}: a session already exists there; choose a new path")
+            raise InputError(f"{self.path}: a session already exists there; choose a new path")
         (self.path / "trackers").mkdir(parents=True, exist_ok=True)
         (self.path / "videos").mkdir(exist_ok=True)
         self.roles = roles
@@ -199,7 +199,7 @@ class SessionWriter:
 
     def start_episode(self, t: float, label: str = "") -> int:
         if self.recording:
-            raise HumiError("an episode is already recording")
+            raise InputError("an episode is already recording")
         self.episode += 1
         self.recording = True
         self.episode_start = t
@@ -208,14 +208,14 @@ class SessionWriter:
 
     def stop_episode(self, t: float) -> None:
         if not self.recording:
-            raise HumiError("no episode is recording")
+            raise InputError("no episode is recording")
         self.recording = False
         self.flush(sync=True)
         self._event(event="stop", episode=self.episode, time=t)
 
     def mark_last(self, accepted: bool) -> None:
         if self.episode == 0:
-            raise HumiError("no episode to accept or discard")
+            raise InputError("no episode to accept or discard")
         self._event(event="accept" if accepted else "discard", episode=self.episode)
 
     def close(self) -> None:
@@ -246,24 +246,24 @@ class Session:
         path = Path(path)
         meta_path = path / "session.json"
         if not meta_path.is_file():
-            raise HumiError(f"{path}: not a humi session (no session.json)")
+            raise InputError(f"{path}: not a humi session (no session.json)")
         try:
             meta = json.loads(meta_path.read_text())
         except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise HumiError(f"{meta_path}: unreadable ({exc})") from None
+            raise InputError(f"{meta_path}: unreadable ({exc})") from None
         if not isinstance(meta, dict):
-            raise HumiError(f"{meta_path}: not a session description (a JSON object)")
+            raise InputError(f"{meta_path}: not a session description (a JSON object)")
         if meta.get("schema") != SCHEMA:
-            raise HumiError(f"{meta_path}: schema {meta.get('schema')!r}, expected {SCHEMA}")
+            raise InputError(f"{meta_path}: schema {meta.get('schema')!r}, expected {SCHEMA}")
         if "roles" not in meta:
-            raise HumiError(f"{meta_path}: no \"roles\" (the tracker roles recorded, some of "
+            raise InputError(f"{meta_path}: no \"roles\" (the tracker roles recorded, some of "
                             f"{list(KEYPOINT_NAMES)}): the description is incomplete")
         roles = meta["roles"]
         if not isinstance(roles, list) or not all(r in KEYPOINT_NAMES for r in roles):
-            raise HumiError(f"{meta_path}: \"roles\" must list tracker roles (some of "
+            raise InputError(f"{meta_path}: \"roles\" must list tracker roles (some of "
                             f"{list(KEYPOINT_NAMES)}), not {roles!r}")
         if "record_dtype" in meta and meta["record_dtype"] != record_layout():
-            raise HumiError(f"{meta_path}: \"record_dtype\" {meta['record_dtype']!r} is not "
+            raise InputError(f"{meta_path}: \"record_dtype\" {meta['record_dtype']!r} is not "
                             f"the layout humi records ({record_layout()}): the tracker files "
                             "cannot be read with it; restore the session's session.json")
         streams = {role: _read_stream(path / "trackers" / f"{role}.bin") for role in roles}
@@ -276,11 +276,11 @@ class Session:
         raw = self.meta.get("recordings")
         if raw is not None:
             if not isinstance(raw, list):
-                raise HumiError(f"{where}: \"recordings\" must be a list")
+                raise InputError(f"{where}: \"recordings\" must be a list")
             return [VideoRecording.from_dict(r, where) for r in raw]
         videos = self.meta.get("videos", {})
         if not isinstance(videos, dict):
-            raise HumiError(f"{where}: \"videos\" must map file names to roles")
+            raise InputError(f"{where}: \"videos\" must map file names to roles")
         return [VideoRecording(Path(name).stem, str(role), (name,), None, "session.json")
                 for name, role in sorted(videos.items())]
 
@@ -336,10 +336,10 @@ def _read_stream(file: Path) -> RoleStream:
     records = np.frombuffer(raw[:len(raw) - torn], dtype=RECORD)
     t = records["time"].copy()
     if not np.all(np.isfinite(t)):
-        raise HumiError(f"{file}: sample {int(np.argmax(~np.isfinite(t)))} has no valid time")
+        raise InputError(f"{file}: sample {int(np.argmax(~np.isfinite(t)))} has no valid time")
     back = np.flatnonzero(np.diff(t) < 0)
     if len(back):
-        raise HumiError(f"{file}: sample {back[0] + 1} goes back in time "
+        raise InputError(f"{file}: sample {back[0] + 1} goes back in time "
                         f"({t[back[0]]:.3f} -> {t[back[0] + 1]:.3f} s); the file is corrupt")
     return RoleStream(t, records["pos"].copy(), records["quat"].copy(),
                       records["valid"].astype(bool))
@@ -359,7 +359,7 @@ def _read_episodes(path: Path) -> list[Episode]:
         except json.JSONDecodeError:
             if number == len(lines):
                 continue  # a torn last line from a crash
-            raise HumiError(f"{where}: not a JSON event: {line[:80]!r}") from None
+            raise InputError(f"{where}: not a JSON event: {line[:80]!r}") from None
         try:
             if not isinstance(event, dict):
                 raise TypeError("not an object")
@@ -377,5 +377,5 @@ def _read_episodes(path: Path) -> list[Episode]:
             elif k in episodes and kind in ("accept", "discard"):
                 episodes[k].accepted = kind == "accept"
         except (KeyError, TypeError, ValueError) as exc:
-            raise HumiError(f"{where}: malformed event ({exc}): {line[:80]!r}") from None
+            raise InputError(f"{where}: malformed event ({exc}): {line[:80]!r}") from None
     return [episodes[k] for k in sorted(episodes)]

@@ -23,7 +23,7 @@ import contextlib
 import os
 from pathlib import Path
 
-from humi.errors import HumiError
+from humi.errors import OutputError
 
 _made: list[Path] = []
 """The folders this process made for outputs, in the order made."""
@@ -36,13 +36,13 @@ def output_file(out: Path, *inputs: Path | None, force: bool = False) -> Path:
     ``--force``, :func:`add_force`). Raises :class:`HumiError` naming the problem."""
     _not_an_input(out, inputs)
     if out.is_dir():
-        raise HumiError(f"{out} is a directory; name a file to write")
+        raise OutputError(f"{out} is a directory; name a file to write")
     if out.exists() and not force:
-        raise HumiError(f"{out} exists; humi replaces a file only when asked: pass --force, "
+        raise OutputError(f"{out} exists; humi replaces a file only when asked: pass --force, "
                         "or choose another name")
     _make_parent(out)
     if out.exists() and not os.access(out, os.W_OK):
-        raise HumiError(f"cannot write {out}: the file is read-only")
+        raise OutputError(f"cannot write {out}: the file is read-only")
     return out
 
 
@@ -59,9 +59,9 @@ def output_dir(out: Path, *inputs: Path | None, fresh: str | None = None) -> Pat
     into or overwritten."""
     _not_an_input(out, inputs)
     if out.exists() and not out.is_dir():
-        raise HumiError(f"{out} is a file; name a directory to write into")
+        raise OutputError(f"{out} is a file; name a directory to write into")
     if fresh and out.is_dir() and any(out.iterdir()):
-        raise HumiError(f"{out} is not empty: {fresh} goes into a new folder (nothing there "
+        raise OutputError(f"{out} is not empty: {fresh} goes into a new folder (nothing there "
                         "is replaced); choose another, or empty it")
     _make_parent(out)
     return out
@@ -85,10 +85,10 @@ def _not_an_input(out: Path, inputs: tuple[Path | None, ...]) -> None:
             continue
         source = src.resolve()
         if target == source:
-            raise HumiError(f"the output {out} is the input {src}: writing it would destroy "
+            raise OutputError(f"the output {out} is the input {src}: writing it would destroy "
                             "the input; choose another output")
         if source.is_dir() and target.is_relative_to(source):
-            raise HumiError(f"the output {out} is inside the input {src}: writing it would "
+            raise OutputError(f"the output {out} is inside the input {src}: writing it would "
                             "change the input; choose an output outside it")
 
 
@@ -101,7 +101,7 @@ def _probe(out: Path, folder: Path) -> None:
         with tempfile.TemporaryFile(dir=folder):
             pass
     except OSError as exc:
-        raise HumiError(f"cannot write {out}: the directory {folder} takes no new file "
+        raise OutputError(f"cannot write {out}: the directory {folder} takes no new file "
                         f"({exc.strerror or exc})") from None
 
 
@@ -111,9 +111,9 @@ def _make_parent(out: Path) -> None:
     parent = out.absolute().parent
     existing = next(p for p in (parent, *parent.parents) if p.exists())
     if not existing.is_dir():
-        raise HumiError(f"cannot write {out}: {existing} is a file, not a directory")
+        raise OutputError(f"cannot write {out}: {existing} is a file, not a directory")
     if not os.access(existing, os.W_OK | os.X_OK):
-        raise HumiError(f"cannot write {out}: the directory {existing} is not writable")
+        raise OutputError(f"cannot write {out}: the directory {existing} is not writable")
     missing = [p for p in (parent, *parent.parents) if p != existing
                and p.is_relative_to(existing)][::-1]
     if not missing:
@@ -122,6 +122,6 @@ def _make_parent(out: Path) -> None:
         try:
             folder.mkdir()
         except OSError as exc:
-            raise HumiError(f"cannot write {out}: cannot make the directory {folder} "
+            raise OutputError(f"cannot write {out}: cannot make the directory {folder} "
                             f"({exc.strerror or exc})") from None
         _made.append(folder)

@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from humi.errors import HumiError
+from humi.errors import InputError
 from humi.robot import KEYPOINT_NAMES, SIGHTED_KEYPOINTS
 
 SCHEMA = "humi.highlevel/1"
@@ -55,7 +55,7 @@ class HighLevelDatasetWriter:
 
         self.path = Path(path)
         if self.path.exists() and not overwrite:
-            raise HumiError(f"{self.path}: exists; pass overwrite to replace it")
+            raise InputError(f"{self.path}: exists; pass overwrite to replace it")
         self.group = zarr.open_group(str(self.path), mode="w")
         n_joints = len(joint_names)
         specs = {f"data/{c}_rgb": ((image_size, image_size, 3), "uint8") for c in CAMERAS}
@@ -99,10 +99,10 @@ class HighLevelDatasetWriter:
         checks.update({f"images[{c}]": (images.get(c), (t, s, s, 3)) for c in CAMERAS})
         for name, (array, shape) in checks.items():
             if array is None or np.shape(array) != shape:
-                raise HumiError(f"episode {name} must have shape {shape}, got "
+                raise InputError(f"episode {name} must have shape {shape}, got "
                                 f"{None if array is None else np.shape(array)}")
         if t == 0:
-            raise HumiError("an episode needs at least one step")
+            raise InputError("an episode needs at least one step")
         for c in CAMERAS:
             self.arrays[f"data/{c}_rgb"].append(np.asarray(images[c], dtype=np.uint8))
         for k, name in enumerate(KEYPOINT_NAMES):
@@ -148,18 +148,18 @@ class HighLevelDataset:
 
         self.path = Path(path)
         if not self.path.exists():
-            raise HumiError(f"{self.path}: no such dataset")
+            raise InputError(f"{self.path}: no such dataset")
         try:
             self.group = zarr.open_group(str(self.path), mode="r")
         except Exception as exc:  # zarr raises several types for a non-zarr folder
-            raise HumiError(f"{self.path}: not a zarr dataset ({exc})") from None
+            raise InputError(f"{self.path}: not a zarr dataset ({exc})") from None
         if self.group.attrs.get("schema") != SCHEMA:
-            raise HumiError(f"{self.path}: schema {self.group.attrs.get('schema')!r}, "
+            raise InputError(f"{self.path}: schema {self.group.attrs.get('schema')!r}, "
                             f"expected {SCHEMA}")
         self.windows = windows or DEFAULT_WINDOWS
         missing = [k for k in self.windows if f"data/{k}" not in self.group]
         if missing:
-            raise HumiError(f"{self.path}: no arrays for {missing}")
+            raise InputError(f"{self.path}: no arrays for {missing}")
         self.episode_ends = np.asarray(self.group["meta/episode_ends"][:], dtype=np.int64)
         self.episode_starts = np.concatenate([[0], self.episode_ends[:-1]])
         chosen = range(len(self.episode_ends)) if episodes is None else episodes
@@ -228,7 +228,7 @@ class HighLevelDataset:
             return array[rows]
         except Exception as exc:  # numcodecs and zarr raise RuntimeError, ValueError, ...
             _settle_zarr_reads()
-            raise HumiError(f"{self.path}: data/{key} steps {rows.start or 0} to "
+            raise InputError(f"{self.path}: data/{key} steps {rows.start or 0} to "
                             f"{rows.stop if rows.stop is not None else 'the end'}: a chunk "
                             f"cannot be read ({type(exc).__name__}: {exc}); the dataset is "
                             "damaged: write it again with humi process") from None

@@ -33,7 +33,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from humi.errors import HumiError
+from humi.errors import InputError
 from humi.io import load_npz, save_npz_atomic
 from humi.robot import G1Robot
 
@@ -141,12 +141,12 @@ def check_joint_order(motion: Motion, joint_names: tuple[str, ...], where: str |
     or the policy's joints), in that order."""
     width = motion.joint_pos.shape[1] if motion.joint_pos.ndim == 2 else -1
     if width != len(joint_names):
-        raise HumiError(f"{where}: {width} joints per frame, the robot has {len(joint_names)} "
+        raise InputError(f"{where}: {width} joints per frame, the robot has {len(joint_names)} "
                         "(a motion for another robot model?)")
     if motion.joint_names and tuple(motion.joint_names) != tuple(joint_names):
         differ = next(i for i, (a, b) in enumerate(zip(motion.joint_names, joint_names,
                                                        strict=True)) if a != b)
-        raise HumiError(f"{where}: joint {differ} is {motion.joint_names[differ]}, the robot's "
+        raise InputError(f"{where}: joint {differ} is {motion.joint_names[differ]}, the robot's "
                         f"is {joint_names[differ]} (another joint order)")
 
 
@@ -155,15 +155,15 @@ def _check_motion_arrays(path: str | Path, d: dict[str, np.ndarray]) -> None:
     corrupt: say so, naming the file and the first bad frame."""
     fps = np.atleast_1d(d["fps"]).astype(float)
     if not (fps.size and np.isfinite(fps[0]) and fps[0] > 0):
-        raise HumiError(f"{path}: fps {fps.tolist()} is not a positive rate")
+        raise InputError(f"{path}: fps {fps.tolist()} is not a positive rate")
     n = len(d["joint_pos"])
     for key in MJLAB_KEYS[1:]:
         a = np.asarray(d[key])
         if len(a) != n:
-            raise HumiError(f"{path}: {key} has {len(a)} frames, joint_pos {n}")
+            raise InputError(f"{path}: {key} has {len(a)} frames, joint_pos {n}")
         bad = ~np.isfinite(a.reshape(n, -1)).all(axis=1)
         if bad.any():
-            raise HumiError(f"{path}: {key} is not finite from frame {int(np.argmax(bad))} "
+            raise InputError(f"{path}: {key} is not finite from frame {int(np.argmax(bad))} "
                             f"({int(bad.sum())} frame(s)); the motion file is corrupt")
 
 
@@ -228,17 +228,17 @@ class MotionLibrary:
         directory = Path(directory)
         files = sorted(directory.glob("*.npz")) if directory.is_dir() else []
         if not files:
-            raise HumiError(f"{directory}: no motion files (*.npz)")
+            raise InputError(f"{directory}: no motion files (*.npz)")
         self.files = files
         self.motions = [Motion.load(f) for f in files]
         first = self.motions[0]
         for f, m in zip(files, self.motions, strict=True):
             if m.fps != first.fps:
-                raise HumiError(f"{f}: {m.fps} Hz, the library is at {first.fps} Hz")
+                raise InputError(f"{f}: {m.fps} Hz, the library is at {first.fps} Hz")
             if m.joint_names and m.joint_names != first.joint_names:
-                raise HumiError(f"{f}: joint order differs from {files[0].name}'s")
+                raise InputError(f"{f}: joint order differs from {files[0].name}'s")
             if m.body_names and m.body_names != first.body_names:
-                raise HumiError(f"{f}: body order differs from {files[0].name}'s")
+                raise InputError(f"{f}: body order differs from {files[0].name}'s")
         self.fps = first.fps
 
     def __len__(self) -> int:

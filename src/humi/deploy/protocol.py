@@ -36,7 +36,7 @@ import msgpack
 import numpy as np
 
 from humi.deploy.controller import RobotState
-from humi.errors import HumiError
+from humi.errors import HumiError, InputError
 from humi.highlevel.actions import Chunk
 from humi.robot import BLIND_KEYPOINTS, KEYPOINT_NAMES
 
@@ -47,7 +47,7 @@ COMMANDS = ("resume", "hold")
 MODES = ("waiting", "run", "hold")
 
 
-class ProtocolError(HumiError):
+class ProtocolError(InputError):
     """A message that must not be executed (malformed, wrong version, out of order)."""
 
 

@@ -35,7 +35,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from humi.errors import HumiError
+from humi.errors import ConfigError, HumiError, InputError, MissingDependencyError
 from humi.highlevel.config import PolicyConfig
 
 
@@ -50,13 +50,13 @@ def create_backbone(name: str, weights: str | None, image_size: int,
     if "vit" in name and "img_size" not in args:
         args["img_size"] = image_size  # DINOv2 defaults to 518; timm resamples pos-embeds
     if not timm.is_model(name):
-        raise HumiError(f"--backbone {name}: not a timm model (timm.list_models() lists them)")
+        raise ConfigError(f"--backbone {name}: not a timm model (timm.list_models() lists them)")
     if random_init:
         return timm.create_model(name, pretrained=False, **args)
     if weights is None or weights == "cache":
         cached = cached_weights(name)
         if cached is None:
-            raise HumiError(
+            raise MissingDependencyError(
                 f"backbone {name}: no pretrained weights here (not in the local Hugging Face "
                 "cache; nothing is downloaded): pass --backbone-weights FILE (a "
                 ".pth/.safetensors of them), fill the cache (HF_HOME) on a connected machine, "
@@ -64,12 +64,12 @@ def create_backbone(name: str, weights: str | None, image_size: int,
         weights = str(cached)
     path = Path(weights)
     if not path.is_file():
-        raise HumiError(f"backbone weights {path}: no such file")
+        raise InputError(f"backbone weights {path}: no such file")
     try:
         return timm.create_model(name, pretrained=True,
                                  pretrained_cfg_overlay={"file": str(path)}, **args)
     except Exception as exc:  # torch/safetensors raise many types for a bad file
-        raise HumiError(f"backbone weights {path}: not weights for {name} "
+        raise InputError(f"backbone weights {path}: not weights for {name} "
                         f"({type(exc).__name__}: {str(exc)[:160]})") from None
 
 

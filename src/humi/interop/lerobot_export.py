@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from humi.errors import HumiError
+from humi.errors import HumiError, MissingDependencyError, UnknownNameError
 from humi.interop.config import LeRobotExportConfig
 from humi.robot import INTERFACES, KEYPOINT_NAMES, SIGHTED_KEYPOINTS
 
@@ -81,7 +81,7 @@ def export_lerobot(dataset: str | Path, out: str | Path,
     elif config.layout == "humi":
         fps, spec, episodes = _humi_plan(Path(dataset), config.keypoints)
     else:
-        raise HumiError(f"unknown layout {config.layout!r}; use humi or openhlm")
+        raise UnknownNameError("layout", config.layout, ("humi", "openhlm"))
     out = Path(out)
     if out.exists() and any(out.iterdir()):
         raise HumiError(f"{out}: not empty; a LeRobot dataset needs a new folder")
@@ -113,7 +113,7 @@ def _humi_plan(path: Path, interface: str) -> tuple[int, dict, list]:
     from humi.datasets import HighLevelDataset
 
     if interface not in INTERFACES:
-        raise HumiError(f"unknown keypoints {interface!r}; use one of {sorted(INTERFACES)}")
+        raise UnknownNameError("keypoints", interface, sorted(INTERFACES))
     keypoints = INTERFACES[interface]
     if (path / "highlevel.zarr").exists():
         path = path / "highlevel.zarr"
@@ -181,8 +181,9 @@ def _create(repo_id: str, fps: int, spec: dict, root: Path):
     try:
         from lerobot.datasets.lerobot_dataset import LeRobotDataset
     except ModuleNotFoundError as exc:
-        raise HumiError(f"humi export lerobot needs the lerobot package ({exc}): pip install "
-                        "'humi[lerobot]' (Python 3.12 or newer)") from None
+        raise MissingDependencyError(f"humi export lerobot needs the lerobot package ({exc}): "
+                                     "pip install 'humi[lerobot]' (Python 3.12 or newer)"
+                                     ) from None
     return LeRobotDataset.create(repo_id, fps=fps, features=spec, root=root,
                                  robot_type=ROBOT_TYPE, use_videos=True)
 

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field, replace
 
-from humi.errors import HumiError
+from humi.errors import HumiError, UnknownNameError
 
 GRIPPER_ROLES = ("left_gripper", "right_gripper")
 
@@ -91,5 +91,5 @@ PRESETS = {
 
 def preset(name: str) -> GripperLayout:
     if name not in PRESETS:
-        raise HumiError(f"unknown gripper layout {name!r}; presets: {sorted(PRESETS)}")
+        raise UnknownNameError("gripper layout", name, sorted(PRESETS))
     return replace(PRESETS[name])
