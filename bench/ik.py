@@ -31,8 +31,9 @@ import mink
 import numpy as np
 
 from humi.capture import BVHSource
-from humi.ik import IKConfig, KeypointTargets, WholeBodyIK
+from humi.ik import IKConfig, KeypointTargets
 from humi.ik.feasibility import FeasibilityReport
+from humi.ik.solver import WholeBodyIK
 from humi.robot import default_robot
 
 REPO = Path(__file__).resolve().parents[1]

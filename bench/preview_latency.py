@@ -20,7 +20,7 @@ import numpy as np
 
 from humi.capture.mocap import BVHSource
 from humi.capture.source import PacedSource
-from humi.preview import PreviewApp
+from humi.preview.app import PreviewApp
 from humi.robot import default_robot
 
 REPO = Path(__file__).resolve().parents[1]

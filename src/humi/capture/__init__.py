@@ -1,14 +1,16 @@
-"""Capture: keypoint sources (BVH mocap, trackers, replay), sessions and calibration.
+"""Capture: keypoint sources (BVH mocap, trackers, replay), sessions and calibration."""
 
-The names load on first use (:mod:`humi.lazy`), so that ``humi`` commands that never touch
-mocap do not pay for its imports at start-up.
-"""
+from humi.capture.bvh import BVHClip, BVHJoint, read_bvh
+from humi.capture.mocap import (
+    SKELETON_FAMILIES,
+    BVHSource,
+    MocapConfig,
+    SkeletonMapping,
+    StandingCalibration,
+    detect_mapping,
+)
+from humi.capture.source import PoseFrame, Source, frames_of
 
-from humi.lazy import lazy_exports
-
-__getattr__, __all__ = lazy_exports(__name__, {
-    "BVHClip": "bvh", "BVHJoint": "bvh", "read_bvh": "bvh",
-    "SKELETON_FAMILIES": "mocap", "BVHSource": "mocap", "MocapConfig": "mocap",
-    "SkeletonMapping": "mocap", "StandingCalibration": "mocap", "detect_mapping": "mocap",
-    "PoseFrame": "source", "Source": "source", "frames_of": "source",
-})
+__all__ = ["SKELETON_FAMILIES", "BVHClip", "BVHJoint", "BVHSource", "MocapConfig", "PoseFrame",
+           "SkeletonMapping", "Source", "StandingCalibration", "detect_mapping", "frames_of",
+           "read_bvh"]

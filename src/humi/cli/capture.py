@@ -96,7 +96,7 @@ def _add_preview(sub: argparse._SubParsersAction) -> None:
 def _run_preview(args: argparse.Namespace) -> int:
     from humi.capture.prompts import Prompts
     from humi.cli.sources import make_source
-    from humi.preview import PreviewApp
+    from humi.preview.app import PreviewApp
 
     prompts = Prompts.from_args(args.prompt, args.prompt_file)
     source = make_source(args.source, speed=args.speed)

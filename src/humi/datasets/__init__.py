@@ -1,10 +1,18 @@
 """Dataset formats: low-level motion files (mjlab) and the high-level zarr dataset."""
 
-from humi.lazy import lazy_exports
+from humi.datasets.highlevel import (
+    DEFAULT_WINDOWS,
+    HighLevelDataset,
+    HighLevelDatasetWriter,
+    Window,
+)
+from humi.datasets.motion import (
+    MJLAB_KEYS,
+    Motion,
+    MotionLibrary,
+    motion_from_qpos,
+    qpos_velocity,
+)
 
-__getattr__, __all__ = lazy_exports(__name__, {
-    "DEFAULT_WINDOWS": "highlevel", "HighLevelDataset": "highlevel",
-    "HighLevelDatasetWriter": "highlevel", "Window": "highlevel",
-    "MJLAB_KEYS": "motion", "Motion": "motion", "MotionLibrary": "motion",
-    "motion_from_qpos": "motion", "qpos_velocity": "motion",
-})
+__all__ = ["DEFAULT_WINDOWS", "MJLAB_KEYS", "HighLevelDataset", "HighLevelDatasetWriter",
+           "Motion", "MotionLibrary", "Window", "motion_from_qpos", "qpos_velocity"]

@@ -1,15 +1,14 @@
 """The high-level policy: keypoint action chunks from two wrist cameras (flow matching).
 
-Names load on first use, so the command line does not import torch to print its help.
-Training: :func:`humi.highlevel.train.train` (the submodule shares the name).
+Here are the names that import without torch (so the command line prints its help without
+it): the configurations and the action encoding. The torch parts are imported from their
+modules: :class:`humi.highlevel.inference.Policy` and :func:`~humi.highlevel.inference.
+evaluate`, :class:`humi.highlevel.flow_policy.FlowMatchingPolicy`,
+:func:`humi.highlevel.train.train`.
 """
 
-from humi.lazy import lazy_exports
+from humi.highlevel.actions import ActionConfig, Chunk, ChunkReference, decode_chunk, encode_chunk
+from humi.highlevel.config import PolicyConfig, TrainConfig
 
-__getattr__, __all__ = lazy_exports(__name__, {
-    "ActionConfig": "actions", "Chunk": "actions", "ChunkReference": "actions",
-    "decode_chunk": "actions", "encode_chunk": "actions",
-    "Policy": "inference", "evaluate": "inference",
-    "FlowMatchingPolicy": "flow_policy",
-    "PolicyConfig": "config", "TrainConfig": "config",
-})
+__all__ = ["ActionConfig", "Chunk", "ChunkReference", "PolicyConfig", "TrainConfig",
+           "decode_chunk", "encode_chunk"]

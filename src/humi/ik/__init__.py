@@ -1,17 +1,23 @@
 """Whole-body inverse kinematics of the G1 on the five keypoints (mink).
 
-Names load on first use: the configurations and targets import without mink, so the
-command line can build its options from them on an install without the capture extra.
+Here are the names that import without mink (so the command line builds its options on an
+install without the capture extra): the configurations, the targets and the feasibility
+report. The solver is imported from its module: :class:`humi.ik.solver.WholeBodyIK`,
+:class:`~humi.ik.solver.IKResult`, :func:`~humi.ik.solver.forward_keypoints`.
 """
 
-from humi.lazy import lazy_exports
+from humi.ik.config import (
+    DEFAULT_COLLISION_PAIRS,
+    BatchConfig,
+    CollisionConfig,
+    FeasibilityConfig,
+    IKConfig,
+    KeypointCost,
+    StreamingConfig,
+)
+from humi.ik.feasibility import FeasibilityMonitor, FeasibilityReport, FrameFeasibility
+from humi.ik.targets import KeypointTargets
 
-__getattr__, __all__ = lazy_exports(__name__, {
-    "DEFAULT_COLLISION_PAIRS": "config", "BatchConfig": "config", "CollisionConfig": "config",
-    "FeasibilityConfig": "config", "IKConfig": "config", "KeypointCost": "config",
-    "StreamingConfig": "config",
-    "FeasibilityMonitor": "feasibility", "FeasibilityReport": "feasibility",
-    "FrameFeasibility": "feasibility",
-    "IKResult": "solver", "WholeBodyIK": "solver", "forward_keypoints": "solver",
-    "KeypointTargets": "targets",
-})
+__all__ = ["DEFAULT_COLLISION_PAIRS", "BatchConfig", "CollisionConfig", "FeasibilityConfig",
+           "FeasibilityMonitor", "FeasibilityReport", "FrameFeasibility", "IKConfig",
+           "KeypointCost", "KeypointTargets", "StreamingConfig"]

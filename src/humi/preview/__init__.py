@@ -1,7 +1,2 @@
-"""The browser IK preview (viser)."""
-
-from humi.lazy import lazy_exports
-
-__getattr__, __all__ = lazy_exports(__name__, {
-    "PreviewApp": "app",
-})
+"""The browser IK preview (viser): :class:`humi.preview.app.PreviewApp`, its options in
+:mod:`humi.preview.config` (which imports without mink or viser)."""

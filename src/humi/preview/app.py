@@ -31,7 +31,8 @@ from humi.capture.prompts import Prompts
 from humi.capture.session import SessionWriter
 from humi.capture.source import Source
 from humi.errors import HumiError
-from humi.ik import IKConfig, WholeBodyIK
+from humi.ik import IKConfig
+from humi.ik.solver import WholeBodyIK
 from humi.ik.targets import scale_pelvis_height
 from humi.preview.config import ServeConfig
 from humi.robot import KEYPOINT_NAMES, G1Robot, default_robot

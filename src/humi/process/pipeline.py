@@ -480,7 +480,8 @@ class _EpisodeTask:
 
 def _episode_step(task: _EpisodeTask) -> dict:
     """Batch IK of one episode, its motion file and plot (a worker process)."""
-    from humi.ik import IKConfig, WholeBodyIK
+    from humi.ik import IKConfig
+    from humi.ik.solver import WholeBodyIK
     from humi.process.plots import plot_episode
     from humi.retarget import motion_from_ik
     from humi.robot import default_robot

@@ -1,16 +1,37 @@
 """The G1 robot model, its keypoint frames and natural posture, and HuMI's grippers."""
 
-from humi.lazy import lazy_exports
+from humi.robot.g1 import (
+    GRIPPER_JOINT_NAMES,
+    NATURAL_POSTURE,
+    G1Config,
+    G1Robot,
+    KeypointFrame,
+    KeypointLink,
+    default_robot,
+    mjlab_g1_xml_path,
+)
+from humi.robot.keypoints import (
+    BLIND_KEYPOINTS,
+    INTERFACES,
+    KEYPOINT_NAMES,
+    SIGHTED_KEYPOINTS,
+    InterfaceName,
+)
+from humi.robot.kinematic_model import KinematicModel
+from humi.robot.umi_gripper import (
+    DEFAULT_GRIPPER_TCP_OFFSET,
+    GRIPPER_GEAR_RAD_PER_M,
+    GRIPPER_MAX_WIDTH_M,
+    GripperTransmission,
+    UmiGripperBody,
+    add_umi_grippers,
+    umi_gripper_bodies,
+)
 
-__getattr__, __all__ = lazy_exports(__name__, {
-    "BLIND_KEYPOINTS": "keypoints", "INTERFACES": "keypoints", "KEYPOINT_NAMES": "keypoints",
-    "SIGHTED_KEYPOINTS": "keypoints", "InterfaceName": "keypoints",
-    "DEFAULT_GRIPPER_TCP_OFFSET": "umi_gripper", "GRIPPER_JOINT_NAMES": "g1",
-    "NATURAL_POSTURE": "g1",
-    "G1Config": "g1", "G1Robot": "g1", "KeypointFrame": "g1", "KeypointLink": "g1",
-    "default_robot": "g1", "mjlab_g1_xml_path": "g1",
-    "KinematicModel": "kinematic_model",
-    "GRIPPER_GEAR_RAD_PER_M": "umi_gripper", "GRIPPER_MAX_WIDTH_M": "umi_gripper",
-    "GripperTransmission": "umi_gripper", "UmiGripperBody": "umi_gripper",
-    "add_umi_grippers": "umi_gripper", "umi_gripper_bodies": "umi_gripper",
-})
+__all__ = [
+    "BLIND_KEYPOINTS", "DEFAULT_GRIPPER_TCP_OFFSET", "GRIPPER_GEAR_RAD_PER_M",
+    "GRIPPER_JOINT_NAMES", "GRIPPER_MAX_WIDTH_M", "INTERFACES", "KEYPOINT_NAMES",
+    "NATURAL_POSTURE", "SIGHTED_KEYPOINTS", "G1Config", "G1Robot", "GripperTransmission",
+    "InterfaceName", "KeypointFrame", "KeypointLink", "KinematicModel", "UmiGripperBody",
+    "add_umi_grippers", "default_robot", "mjlab_g1_xml_path", "umi_gripper_bodies",
+]
