@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from humi.process.gpmf import GYRO_SCALE, SensorStream, encode_payloads, klv, write_gopro_mp4
+from humi.process.gpmf_writer import GYRO_SCALE, SensorStream, encode_payloads, klv, write_gopro_mp4
 from humi.process.render import render_gripper_video
 from humi.process.telemetry import from_camera_frame, read_telemetry, to_camera_frame
 

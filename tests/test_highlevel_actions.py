@@ -14,7 +14,7 @@ from humi.highlevel.actions import (
     matrix_to_rot6d,
     rot6d_to_matrix,
 )
-from humi.highlevel.data import MIN_SCALE, Normalizer
+from humi.highlevel.samples import MIN_SCALE, Normalizer
 
 
 def random_poses(rng, shape):

@@ -10,10 +10,10 @@ import pytest
 import torch
 
 from humi.highlevel.actions import ActionConfig
-from humi.highlevel.data import PolicyDataset
 from humi.highlevel.flow_policy import FlowMatchingPolicy, PolicyConfig, create_backbone
 from humi.highlevel.inference import Policy, evaluate
-from humi.highlevel.train import TrainConfig, lr_factor, split_episodes, train
+from humi.highlevel.samples import PolicyDataset
+from humi.highlevel.training import TrainConfig, lr_factor, split_episodes, train
 from tests.highlevel_data import write_dataset
 
 TINY = dict(img_size=32, patch_size=8, depth=2, embed_dim=32, num_heads=2)

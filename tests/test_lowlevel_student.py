@@ -272,7 +272,7 @@ def test_the_policy_files_robot_model_simulates_as_the_training_scene(lowlevel_c
     training scene mjlab builds give the same closed-loop motion."""
     from humi.datasets import Motion
     from humi.deploy.controller import LowLevelController
-    from humi.deploy.evaluate import run_episode
+    from humi.deploy.hierarchy_eval import run_episode
     from humi.deploy.onnx_policy import OnnxPolicy
     from humi.deploy.sim import SimulatedG1
 

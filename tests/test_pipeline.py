@@ -286,7 +286,7 @@ def tiny_highlevel(processed, tmp_path_factory):
     """A high-level policy trained for two steps on the processed sample (a tiny randomly
     initialised ViT: no DINOv2 weights here) and its training summary."""
     from humi.highlevel import ActionConfig, PolicyConfig
-    from humi.highlevel.train import TrainConfig, train
+    from humi.highlevel.training import TrainConfig, train
 
     out, _, _ = processed
     run = tmp_path_factory.mktemp("highlevel") / "run"
@@ -337,7 +337,7 @@ def test_the_seams_agree_from_process_to_deployment(processed, tiny_highlevel, l
     convention, the camera view and the joint-history spacing it was trained on."""
     from humi.camera import PinholeView
     from humi.deploy.controller import LowLevelController, RobotState
-    from humi.deploy.evaluate import policy_source
+    from humi.deploy.hierarchy_eval import policy_source
     from humi.deploy.onnx_policy import OnnxPolicy
     from humi.deploy.sim import WRIST_CAMERAS, SimulatedG1
     from humi.highlevel.inference import Policy

@@ -16,9 +16,9 @@ from humi.errors import HumiError
 from humi.geometry import so3_exp
 from humi.process.clock_prior import parse_utc_offset, video_start_prior
 from humi.process.gopro_metadata import parse_chapter_name, read_gopro_metadata
-from humi.process.simulate import lengthen_gyro, simulate_tracker, surround_gyro
 from humi.process.sync import synchronize
 from humi.process.telemetry import parse_gpsu, read_telemetry
+from humi.process.tracker_simulation import lengthen_gyro, simulate_tracker, surround_gyro
 from tests.conftest import REPO, SHARED, require_shared
 
 MAX = SHARED / "data/gopro/max-heromode.mp4"

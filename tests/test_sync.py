@@ -9,9 +9,9 @@ import pytest
 
 from humi.errors import HumiError
 from humi.geometry import quat_distance, so3_exp
-from humi.process.simulate import integrate_gyro, lengthen_gyro, simulate_tracker
 from humi.process.sync import SyncConfig, synchronize, tracker_angular_velocity
 from humi.process.telemetry import read_telemetry
+from humi.process.tracker_simulation import integrate_gyro, lengthen_gyro, simulate_tracker
 from tests.conftest import SHARED, require_shared
 
 MOUNT = so3_exp([0.3, -1.2, 2.0])  # a deliberately awkward camera-to-tracker rotation

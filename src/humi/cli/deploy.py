@@ -455,7 +455,7 @@ def _policy_source(config: HighLevelNodeConfig, robot_state):
 
 
 def _run_eval(args: argparse.Namespace) -> int:
-    from humi.deploy.evaluate import evaluate_hierarchy
+    from humi.deploy.hierarchy_eval import evaluate_hierarchy
 
     config = config_from_args(HierarchyEvalConfig, args)
     with contextlib.redirect_stdout(sys.stderr):

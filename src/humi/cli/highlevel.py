@@ -58,7 +58,7 @@ def _run_train(args: argparse.Namespace) -> int:
     import sys
 
     from humi.highlevel.actions import ActionConfig
-    from humi.highlevel.train import train
+    from humi.highlevel.training import train
 
     config = config_from_args(TrainConfig, args, policy=config_from_args(PolicyConfig, args),
                               actions=ActionConfig(keypoints=INTERFACES[args.interface]))

@@ -117,7 +117,7 @@ def _run_train(args: argparse.Namespace) -> int:
 
 
 def _run_eval(args: argparse.Namespace) -> int:
-    from humi.lowlevel.evaluate import evaluate_lowlevel
+    from humi.lowlevel.tracking_eval import evaluate_lowlevel
 
     config = config_from_args(LowLevelEvalConfig, args)
     # mjlab, warp and rsl-rl print progress on stdout; stdout is for the result.

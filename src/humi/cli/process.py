@@ -119,7 +119,7 @@ def _run_process(args: argparse.Namespace) -> int:
 
 
 def _run_make_sample(args: argparse.Namespace) -> int:
-    from humi.process.sample import build_sample_session
+    from humi.process.sample_session import build_sample_session
 
     output_dir(args.out, args.bvh)
     truth = build_sample_session(args.out, args.bvh, config_from_args(SampleConfig, args,

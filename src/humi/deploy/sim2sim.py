@@ -10,7 +10,7 @@ the simulated sensors and that chunk and sends joint targets.
 Reported per run: the gripper TCP position error against the demonstration at the same
 instant (mean and p95, mm), the rotation error (deg), the pelvis's horizontal drift at the
 end (mm), and success: the motion played to its end without a fall
-(:func:`humi.deploy.evaluate.fell`: mjlab's anchor termination thresholds) or a hold.
+(:func:`humi.deploy.hierarchy_eval.fell`: mjlab's anchor termination thresholds) or a hold.
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ def evaluate_sim2sim(config: Sim2SimConfig) -> dict:
     from humi.datasets import Motion
     from humi.datasets.motion import check_joint_order
     from humi.deploy.controller import LowLevelController
-    from humi.deploy.evaluate import episode_files, run_episode
+    from humi.deploy.hierarchy_eval import episode_files, run_episode
     from humi.deploy.onnx_policy import OnnxPolicy
     from humi.deploy.sim import SimulatedG1
 

@@ -4,7 +4,7 @@ Here are the names that import without torch (so the command line prints its hel
 it): the configurations and the action encoding. The torch parts are imported from their
 modules: :class:`humi.highlevel.inference.Policy` and :func:`~humi.highlevel.inference.
 evaluate`, :class:`humi.highlevel.flow_policy.FlowMatchingPolicy`,
-:func:`humi.highlevel.train.train`.
+:func:`humi.highlevel.training.train`.
 """
 
 from humi.highlevel.actions import ActionConfig, Chunk, ChunkReference, decode_chunk, encode_chunk

@@ -21,9 +21,9 @@ from humi.devices import pick_device
 from humi.errors import HumiError
 from humi.highlevel.actions import ActionConfig, Chunk, chunk_times, decode_chunk
 from humi.highlevel.config import HighLevelEvalConfig
-from humi.highlevel.data import LOWER_BODY, Normalizer
 from humi.highlevel.flow_policy import FlowMatchingPolicy, PolicyConfig
-from humi.highlevel.train import configs_from_state, load_checkpoint, prepare_images
+from humi.highlevel.samples import LOWER_BODY, Normalizer
+from humi.highlevel.training import configs_from_state, load_checkpoint, prepare_images
 from humi.stats import mean_p95
 
 
@@ -137,7 +137,7 @@ def evaluate(policy: Policy, dataset: str | Path, episodes: list[int] | None = N
     episodes when it has none): each chunk decoded against its demonstration reference and
     compared with the demonstration's next steps; plus the latency of one chunk."""
     from humi.geometry import quat_distance
-    from humi.highlevel.data import PolicyDataset
+    from humi.highlevel.samples import PolicyDataset
     chosen = episodes if episodes is not None else (policy.val_episodes or None)
     data = PolicyDataset(dataset, policy.action_config, chosen,
                          policy.policy_config.proprio_horizon, policy.action_norm,

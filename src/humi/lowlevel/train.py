@@ -8,7 +8,7 @@ settings). TensorBoard logs and ``model_<iteration>.pt`` checkpoints go to ``RUN
 step counter). ``gpus > 1`` launches one worker per GPU the way mjlab's own launcher does
 (torchrunx; rsl-rl's runner does the all-reduce).
 
-Its evaluation is :mod:`humi.lowlevel.evaluate`, the checkpoint files
+Its evaluation is :mod:`humi.lowlevel.tracking_eval`, the checkpoint files
 :mod:`humi.lowlevel.checkpoint`.
 """
 

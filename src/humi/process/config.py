@@ -77,7 +77,7 @@ class ProcessConfig:
 
 @dataclass
 class SampleConfig:
-    """``humi make-sample``'s recipe (:func:`humi.process.sample.build_sample_session`)."""
+    """``humi make-sample``'s recipe (:func:`humi.process.sample_session.build_sample_session`)."""
 
     episodes: int = field(default=3, metadata={"parse": positive_int})
     """Episodes: passes of the clip, each filmed by both grippers' cameras."""

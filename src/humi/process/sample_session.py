@@ -10,7 +10,7 @@ seconds after it, as a demonstrator starts and stops the cameras:
 
 * its picture stream shows that gripper's two finger tags at known widths
   (:func:`humi.process.render.render_gripper_video`);
-* its GPMF track (:mod:`humi.process.gpmf`, read back by GoPro's own parser) holds the
+* its GPMF track (:mod:`humi.process.gpmf_writer`, read back by GoPro's own parser) holds the
   camera's angular velocity and specific force, derived from the same gripper pose through
   a known camera-to-tracker mount, with gyro noise and bias, at the known clock offset.
 
@@ -54,7 +54,7 @@ from humi.geometry import (
     so3_exp,
 )
 from humi.process.config import SampleConfig
-from humi.process.gpmf import GoProFileInfo, write_gopro_mp4
+from humi.process.gpmf_writer import GoProFileInfo, write_gopro_mp4
 from humi.process.gripper_layout import PRESETS
 from humi.process.render import TagScene, render_gripper_video
 from humi.robot import KEYPOINT_NAMES, default_robot

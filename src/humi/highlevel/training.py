@@ -28,8 +28,8 @@ from humi.devices import pick_device
 from humi.errors import HumiError
 from humi.highlevel.actions import ActionConfig
 from humi.highlevel.config import PolicyConfig, TrainConfig
-from humi.highlevel.data import Normalizer, PolicyDataset
 from humi.highlevel.flow_policy import EMA, FlowMatchingPolicy, backbone_origin
+from humi.highlevel.samples import Normalizer, PolicyDataset
 
 CHECKPOINT_SCHEMA = "humi.highlevel_checkpoint/1"
 
