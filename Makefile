@@ -55,9 +55,12 @@ $(OPENPI_STAMP):
 		opencv-python-headless tqdm numpy
 	@touch $(OPENPI_STAMP)
 
+# The suite runs on TEST_WORKERS processes (pytest-xdist; the tests of one trained fixture
+# share a worker: --dist loadgroup). TEST_WORKERS=0 runs it in this process.
+TEST_WORKERS ?= 2
 test: $(STAMP) $(PEER_STAMP) $(OPENPI_STAMP)
 	$(BIN)/ruff check src tests bench
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadgroup
 
 lint: $(STAMP)
 	$(BIN)/ruff check src tests bench

@@ -156,7 +156,10 @@ class Flooder:
         self._zmq = zmq
         self.socket = zmq.Context.instance().socket(zmq.PUSH)
         self.socket.setsockopt(zmq.LINGER, 0)
-        self.socket.setsockopt(zmq.SNDHWM, 1000)
+        # Room for the whole flood: a node slowed by a loaded machine (two test workers on
+        # two cores) then takes every message later instead of ZeroMQ dropping them here, and
+        # every one of them must still be refused.
+        self.socket.setsockopt(zmq.SNDHWM, max(1000, count))
         self.socket.connect(endpoint)
         self.messages, self.count, self.rate, self.clock = messages, count, rate, clock
         self.sent = dict.fromkeys(KINDS, 0)

@@ -1,9 +1,6 @@
 """The flow-matching policy on small generated datasets, with a tiny random ViT on CPU."""
 
 import json
-import os
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -71,7 +68,6 @@ there, not once per worker)."""
 def trained(tmp_path_factory):
     root = tmp_path_factory.mktemp("hl")
     write_dataset(root / "d.zarr", episodes=2, steps=24, seed=1)
-    torch.set_num_threads(2)
     config = TrainConfig(dataset=str(root / "d.zarr"), out=str(root / "run"), epochs=300,
                          batch_size=32, warmup_steps=50, val_fraction=0.0, num_workers=0,
                          device="cpu", checkpoint_every=1000, augment=False,
@@ -156,43 +152,56 @@ def test_bimodal_demonstrations_give_both_modes(tmp_path):
     assert up + down > 0.8, final  # few samples between the modes (no averaging)
 
 
-def test_cli_train_resume_and_eval(tmp_path):
+def _humi(*argv: str) -> tuple[int, str, str]:
+    """``humi ARGV`` through the CLI's main in this process (torch and timm imported once,
+    not once per command): exit status, stdout, stderr."""
+    import contextlib
+    import io
+
+    from humi.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = main(list(argv))
+    return code, out.getvalue(), err.getvalue()
+
+
+def test_cli_train_resume_and_eval(tmp_path, monkeypatch):
+    import huggingface_hub.constants
+
     write_dataset(tmp_path / "d.zarr", episodes=3, steps=30)
-    base = [sys.executable, "-m", "humi.cli", "train", "highlevel", "--dataset",
-            str(tmp_path / "d.zarr"), "--out", str(tmp_path / "run"), "--backbone",
-            "vit_tiny_patch16_224", "--backbone-kwargs", json.dumps(TINY), "--image-size", "32",
-            "--down-dims", "32,64", "--batch-size", "8", "--num-workers", "0", "--device", "cpu",
-            "--epochs", "2"]
+    base = ["train", "highlevel", "--dataset", str(tmp_path / "d.zarr"), "--out",
+            str(tmp_path / "run"), "--backbone", "vit_tiny_patch16_224", "--backbone-kwargs",
+            json.dumps(TINY), "--image-size", "32", "--down-dims", "32,64", "--batch-size", "8",
+            "--num-workers", "0", "--device", "cpu", "--epochs", "2"]
     # No weights here and no --random-init: one line saying how to supply them.
-    empty_cache = {**os.environ, "HF_HOME": str(tmp_path / "hf")}
-    proc = subprocess.run(base, capture_output=True, text=True, timeout=300, env=empty_cache)
-    assert proc.returncode == 2 and "--random-init" in proc.stderr
-    assert "Traceback" not in proc.stderr and not (tmp_path / "run").exists()
-    proc = subprocess.run([*base, "--random-init", "--max-steps", "3"], capture_output=True,
-                          text=True, timeout=300)
-    assert proc.returncode == 0, proc.stderr
-    assert "trained 3 steps" in proc.stdout and "random weights" in proc.stderr
+    with monkeypatch.context() as empty_cache:
+        empty_cache.setattr(huggingface_hub.constants, "HF_HUB_CACHE", str(tmp_path / "hf"))
+        code, _, err = _humi(*base)
+    assert code == 2 and "--random-init" in err
+    assert "Traceback" not in err and not (tmp_path / "run").exists()
+    code, out, err = _humi(*base, "--random-init", "--max-steps", "3")
+    assert code == 0, err
+    assert "trained 3 steps" in out and "random weights" in err
     assert torch.load(tmp_path / "run/checkpoints/latest.pt",
                       weights_only=False)["backbone_origin"] == "random"
     # The run is not overwritten by a new one.
-    proc = subprocess.run([*base, "--random-init"], capture_output=True, text=True,
-                          timeout=300)
-    assert proc.returncode == 2 and "is not empty" in proc.stderr and "--resume" in proc.stderr
+    code, _, err = _humi(*base, "--random-init")
+    assert code == 2 and "is not empty" in err and "--resume" in err
     assert (tmp_path / "run" / "tensorboard").is_dir()
-    proc = subprocess.run([*base, "--resume"], capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 0, proc.stderr
-    assert "trained 15 steps" in proc.stdout  # epoch 1 of 2 (12 batches) after the 3 steps
-    proc = subprocess.run([sys.executable, "-m", "humi.cli", "eval", "highlevel",
-                           "--checkpoint", str(tmp_path / "run/checkpoints/latest.pt"),
-                           "--dataset", str(tmp_path / "d.zarr"), "--windows", "8", "--json",
-                           "--device", "cpu"], capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 0, proc.stderr
-    result = json.loads(proc.stdout)
+    code, out, err = _humi(*base, "--resume")
+    assert code == 0, err
+    assert "trained 15 steps" in out  # epoch 1 of 2 (12 batches) after the 3 steps
+    code, out, err = _humi("eval", "highlevel", "--checkpoint",
+                           str(tmp_path / "run/checkpoints/latest.pt"), "--dataset",
+                           str(tmp_path / "d.zarr"), "--windows", "8", "--json", "--device",
+                           "cpu")
+    assert code == 0, err
+    result = json.loads(out)
     assert set(result["keypoints"]) == {"pelvis", "left_gripper", "right_gripper"}
-    proc = subprocess.run([sys.executable, "-m", "humi.cli", "eval", "highlevel",
-                           "--checkpoint", str(tmp_path / "nope.pt"), "--dataset",
-                           str(tmp_path / "d.zarr")], capture_output=True, text=True)
-    assert proc.returncode == 2 and "no such checkpoint" in proc.stderr
+    code, _, err = _humi("eval", "highlevel", "--checkpoint", str(tmp_path / "nope.pt"),
+                         "--dataset", str(tmp_path / "d.zarr"))
+    assert code == 2 and "no such checkpoint" in err
 
 
 @TRAINED_GROUP

@@ -196,7 +196,7 @@ def test_gripper_layouts_name_the_hands():
     assert identify_gripper(SAMPLE_VIDEO, openhlm).role == "right_gripper"
     with pytest.raises(HumiError, match="distinct"):
         GripperLayout("bad", {"left_gripper": 1, "right_gripper": 1})
-    with pytest.raises(HumiError, match="presets"):
+    with pytest.raises(HumiError, match=r"unknown gripper layout 'nope'; use one of humi-openh"):
         preset("nope")
 
 
