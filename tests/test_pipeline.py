@@ -1,6 +1,8 @@
 """humi process end to end on the bundled sample session (three episodes, six recordings on
 two GoPro cards, one recording in two chapters, tracker clock in Unix seconds)."""
 
+import contextlib
+import io
 import json
 import shutil
 import subprocess
@@ -523,6 +525,14 @@ def test_export_openhlm_writes_their_final_data(processed, tmp_path):
                             "--out", str(final)], capture_output=True, text=True, timeout=300)
     assert again.returncode == 2 and "is not empty" in again.stderr
     assert (episodes[0] / "data.json").read_bytes() == before
+    # A delay longer than the episodes: one line, and no folder left (nor its parent).
+    from humi.cli import main
+
+    with contextlib.redirect_stderr(err := io.StringIO()):
+        code = main(["export", "openhlm", str(out), "--out", str(tmp_path / "new" / "x"),
+                     "--delay", "1000"])
+    assert code == 2 and "lower --delay" in err.getvalue()
+    assert not (tmp_path / "new").exists()
 
 
 def test_export_openhlm_equals_their_generate_final(processed, peer, tmp_path):
