@@ -45,6 +45,10 @@ def browser():
         options.add_argument(flag)
     options.binary_location = CHROMIUM
     driver = webdriver.Chrome(service=Service(CHROMEDRIVER), options=options)
+    # Chromium renders the 3D scene in software: on a loaded machine (two test workers on two
+    # cores) its page thread runs a script late, not never.
+    driver.set_script_timeout(180)
+    driver.set_page_load_timeout(180)
     yield driver
     driver.quit()
 
@@ -60,7 +64,7 @@ def test_record_and_stop_from_the_browser(tmp_path, browser):
         browser.get(app.url)
 
         def button(text):
-            return WebDriverWait(browser, 60).until(
+            return WebDriverWait(browser, 180).until(
                 lambda d: d.find_element(By.XPATH, f"//button[contains(., '{text}')]"))
 
         record = button("Record")
