@@ -31,7 +31,8 @@ import mink
 import numpy as np
 
 from humi.capture import BVHSource
-from humi.ik import IKConfig, KeypointTargets
+from humi.ik import IKConfig
+from humi.keypoints import KeypointTargets
 from humi.ik.feasibility import FeasibilityReport
 from humi.ik.solver import WholeBodyIK
 from humi.robot import default_robot

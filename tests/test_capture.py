@@ -15,7 +15,7 @@ from humi.capture.source import PacedSource, session_targets
 from humi.cli.sources import make_source
 from humi.errors import HumiError
 from humi.geometry import quat_identity, quat_to_matrix
-from humi.ik import KeypointTargets
+from humi.keypoints import KeypointTargets
 from humi.robot import KEYPOINT_NAMES
 from tests.conftest import REPO
 

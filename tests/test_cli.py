@@ -9,7 +9,7 @@ import pytest
 
 from humi.cli import main
 from humi.datasets import Motion
-from humi.ik import KeypointTargets
+from humi.keypoints import KeypointTargets
 from humi.ik.solver import forward_keypoints
 from humi.robot.random_motion import random_robot_motion
 from tests.test_bvh import CHAIN

@@ -114,7 +114,7 @@ def test_humi_serves_its_sources_to_its_client_and_records_their_files(standing,
     keypoints, and a recording started over the link written in their episode format, which
     humi import reads."""
     from humi.capture.source import PacedSource
-    from humi.ik.targets import KeypointTargets
+    from humi.keypoints import KeypointTargets
     from humi.interop.humi_rpc import HumiRpcSource, TrackerServer
 
     _, truth_pos, truth_quat = standing

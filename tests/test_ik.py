@@ -4,7 +4,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from humi.ik import IKConfig, KeypointTargets
+from humi.ik import IKConfig
+from humi.keypoints import KeypointTargets
 from humi.ik.solver import WholeBodyIK, forward_keypoints
 from humi.robot import KEYPOINT_NAMES
 from humi.robot.random_motion import random_robot_motion

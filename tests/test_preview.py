@@ -12,7 +12,7 @@ from humi.capture.mocap import BVHSource
 from humi.capture.session import Session
 from humi.capture.source import PacedSource
 from humi.cli.sources import make_source
-from humi.ik import KeypointTargets
+from humi.keypoints import KeypointTargets
 from humi.ik.solver import forward_keypoints
 from humi.preview.app import PreviewApp
 from tests.conftest import REPO

@@ -3,7 +3,7 @@ import pytest
 
 from humi.errors import HumiError
 from humi.geometry import quat_identity
-from humi.ik import KeypointTargets
+from humi.keypoints import KeypointTargets
 from humi.robot import KEYPOINT_NAMES
 
 

@@ -23,7 +23,7 @@ from humi.capture.mocap import BVHSource, MocapConfig
 from humi.datasets.motion import Motion, motion_from_qpos
 from humi.errors import HumiError, warn
 from humi.ik.config import IKConfig
-from humi.ik.targets import KeypointTargets
+from humi.keypoints import KeypointTargets
 from humi.parsers import positive_float, rate_hz
 from humi.robot import G1Robot, default_robot
 from humi.spans import span_problem

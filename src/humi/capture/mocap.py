@@ -43,7 +43,7 @@ from humi.geometry import (
     quat_multiply,
     quat_rotate,
 )
-from humi.ik.targets import KeypointTargets
+from humi.keypoints import KeypointTargets
 from humi.parsers import positive_float
 from humi.robot import KEYPOINT_NAMES
 

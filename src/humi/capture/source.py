@@ -25,7 +25,7 @@ import numpy as np
 from humi.capture.session import Session
 from humi.errors import HumiError
 from humi.geometry import interpolate_poses
-from humi.ik.targets import KeypointTargets
+from humi.keypoints import KeypointTargets
 from humi.robot import KEYPOINT_NAMES
 
 

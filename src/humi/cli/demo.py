@@ -53,7 +53,7 @@ def _serve_episodes(args: argparse.Namespace, result) -> int:
 
     from humi.capture.source import PacedSource
     from humi.datasets import Motion
-    from humi.ik import KeypointTargets
+    from humi.keypoints import KeypointTargets
     from humi.preview.app import PreviewApp
 
     parts, start = [], 0.0

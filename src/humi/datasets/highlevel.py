@@ -4,7 +4,7 @@ One group::
 
     data/camera0_rgb, data/camera1_rgb   (N, 224, 224, 3) uint8, one frame a chunk
     data/<keypoint>_pos, _quat           (N, 3), (N, 4) wxyz, for the five keypoints, in the
-                                         robot's convention (:mod:`humi.ik.targets`)
+                                         robot's convention (:mod:`humi.keypoints`)
     data/left_gripper_width, ...right..  (N, 1) metres
     data/joint_pos                       (N, 29) from the IK
     data/timestamp                       (N,) seconds on the session's tracker clock

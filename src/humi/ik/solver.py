@@ -45,7 +45,7 @@ from humi.geometry import quat_make_continuous
 from humi.ik.config import IKConfig
 from humi.ik.feasibility import FeasibilityMonitor, FeasibilityReport, FrameFeasibility
 from humi.ik.limits import JointBoxLimit, SeparatingCollisionLimit
-from humi.ik.targets import KeypointTargets
+from humi.keypoints import KeypointTargets
 from humi.robot import G1Robot, default_robot
 
 # mink's QP is posed in velocities; the integration step only rescales them. The limits'

@@ -40,7 +40,7 @@ import numpy as np
 from humi.datasets.motion import Motion
 from humi.errors import HumiError
 from humi.geometry import quat_normalize, quat_slerp
-from humi.ik.targets import KeypointTargets
+from humi.keypoints import KeypointTargets
 from humi.robot import KEYPOINT_NAMES, G1Robot
 
 FILE_GLOB = "*.json"

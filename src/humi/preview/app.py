@@ -9,7 +9,7 @@ sample of every role is recorded while the preview runs with a session); accept 
 judge the last episode.
 
 The robot is shown as it will be trained: frames go to the IK in the robot's keypoint
-convention (:mod:`humi.ik.targets`). Live trackers give their own poses, so the page's
+convention (:mod:`humi.keypoints`). Live trackers give their own poses, so the page's
 Calibrate control (stand still for 1 s) computes the offsets, the floor and the pelvis scale
 as ``humi calibrate`` does, shows them, applies them to the preview and saves them into the
 session being recorded.
@@ -33,7 +33,7 @@ from humi.capture.source import Source
 from humi.errors import HumiError
 from humi.ik import IKConfig
 from humi.ik.solver import WholeBodyIK
-from humi.ik.targets import scale_pelvis_height
+from humi.keypoints import scale_pelvis_height
 from humi.preview.config import ServeConfig
 from humi.robot import KEYPOINT_NAMES, G1Robot, default_robot
 

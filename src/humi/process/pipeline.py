@@ -51,7 +51,7 @@ from humi.camera import PinholeView
 from humi.capture.session import Episode, Session, VideoRecording
 from humi.capture.source import session_targets
 from humi.errors import HumiError
-from humi.ik.targets import KeypointTargets
+from humi.keypoints import KeypointTargets
 from humi.io import load_npz, save_npz_atomic
 from humi.process.config import ProcessConfig
 from humi.process.gripper_layout import GRIPPER_ROLES, GripperLayout
