@@ -32,9 +32,9 @@ import numpy as np
 
 from humi.capture import BVHSource
 from humi.ik import IKConfig
-from humi.keypoints import KeypointTargets
 from humi.ik.feasibility import FeasibilityReport
 from humi.ik.solver import WholeBodyIK
+from humi.keypoints import KeypointTargets
 from humi.robot import default_robot
 
 REPO = Path(__file__).resolve().parents[1]
@@ -136,17 +136,14 @@ def main() -> int:
 
 def bench_clip(clip: Path, fps: float, seconds: float) -> None:
     source = BVHSource(clip)
-    targets = source.targets().resampled(fps)
-    keep = targets.time <= targets.time[0] + seconds
-    targets = KeypointTargets(
-        targets.time[keep], targets.pos[keep], targets.quat[keep], targets.valid[keep]
-    )
     robot = default_robot()
-    scale = source.calibration.pelvis_height_scale(robot.standing_pelvis_height)
-    config = IKConfig(pelvis_height_scale=scale)
+    targets = source.robot_targets(robot.standing_pelvis_height).resampled(fps)
+    keep = targets.time <= targets.time[0] + seconds
+    targets = KeypointTargets.create(targets.time[keep], targets.pos[keep], targets.quat[keep],
+                                     targets.valid[keep], pelvis_height_scale=
+                                     targets.pelvis_height_scale)
+    config = IKConfig()
     ik = WholeBodyIK(robot, config)
-    targets = ik.scaled_targets(targets)
-    config.pelvis_height_scale = 1.0  # already applied: all three solve the same targets
     print(f"\nclip {clip.name}: {targets.num_frames} frames at {fps:g} Hz, one core")
 
     # Streaming: per-frame latency of the solve alone, then feasibility per frame.

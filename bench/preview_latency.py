@@ -21,7 +21,6 @@ import numpy as np
 from humi.capture.mocap import BVHSource
 from humi.capture.source import PacedSource
 from humi.preview.app import PreviewApp
-from humi.robot import default_robot
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -32,9 +31,7 @@ def main() -> None:
     parser.add_argument("--draw-rate", type=float, default=90.0)
     args = parser.parse_args()
     clip = BVHSource(REPO / "data/sample/cmu_12_01_walk.bvh")
-    targets = clip.targets().resampled(90.0)
-    scale = clip.calibration.pelvis_height_scale(default_robot().standing_pelvis_height)
-    source = PacedSource(targets, loop=True, pelvis_height_scale=scale)
+    source = PacedSource(clip.robot_targets().resampled(90.0), loop=True)
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]

@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from humi.capture.calibration import Calibration, CalibrationConfig, calibrate
+from humi.capture.calibrate import CalibrationConfig, calibrate
+from humi.capture.calibration import Calibration
 from humi.capture.session import Session, SessionWriter
 from humi.errors import HumiError
 from humi.geometry import quat_distance, quat_rotate, so3_exp
@@ -50,8 +51,50 @@ def test_offsets_put_frames_upright_on_the_floor(tmp_path):
         assert np.degrees(quat_distance(q, heading)) < 1.0, role
         if role != "pelvis":
             assert abs(p[2]) < 0.01  # ... and the soles are on the floor
-    again = Calibration.from_dict(c.to_dict())
-    assert again.offsets == c.offsets
+    assert Calibration.from_dict(c.to_dict()) == c
+
+
+def test_the_session_checks_its_calibration_once_and_calibrate_replaces_a_damaged_one(tmp_path):
+    """A stored calibration is read and checked when the session opens: a damaged field is one
+    line naming it; `humi calibrate` opens the session without it and writes a good one; the
+    mounts file is checked the same way."""
+    import json
+
+    from humi.errors import InputError
+    from tests.conftest import run_cli
+
+    session, _ = standing_session(tmp_path)
+    session.write_calibration(calibrate(session))
+    meta_path = session.path / "session.json"
+    good = json.loads(meta_path.read_text())
+    assert good["calibration"]["schema"] == "humi.calibration/1"
+    for field, value, words in (("pelvis_height_scale", -1.0, "pelvis_height_scale must be"),
+                                ("standing_window", [3.0, 1.0], "standing_window"),
+                                ("offsets", {"pelvis": [[0, 0, 0], [1, 0, 0, 0]]}, "offsets"),
+                                ("schema", "humi.calibration/9", "schema")):
+        damaged = json.loads(json.dumps(good))
+        damaged["calibration"][field] = value
+        meta_path.write_text(json.dumps(damaged))
+        with pytest.raises(InputError, match=words):
+            Session.open(session.path)
+    proc = run_cli("calibrate", str(session.path), "--foot-tracker-height", "0.07")
+    assert "written to" in proc.stdout
+    assert Session.open(session.path).calibration.standing_pelvis_height == pytest.approx(
+        0.95, abs=0.005)
+    mounts = tmp_path / "mounts.json"
+    for text, words in (('{"waist_to_pelvis": [0, 0]}', "not 3 finite numbers"),
+                        ('{"hips": 1}', r"not \['hips'\]"), ("{", "cannot read the mounts")):
+        mounts.write_text(text)
+        with pytest.raises(InputError, match=words):
+            CalibrationConfig().with_mounts(mounts)
+    mounts.write_text('{"foot_tracker_height": 0.05}')
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, "-m", "humi.cli", "calibrate", str(session.path),
+                           "--mounts", str(mounts), "--foot-tracker-height", "0.06"],
+                          capture_output=True, text=True)
+    assert proc.returncode == 2 and "give the foot tracker's height once" in proc.stderr
 
 
 def test_swapped_feet_fail_the_role_check(tmp_path):

@@ -9,8 +9,8 @@ import pytest
 
 from humi.cli import main
 from humi.datasets import Motion
-from humi.keypoints import KeypointTargets
 from humi.ik.solver import forward_keypoints
+from humi.keypoints import KeypointTargets
 from humi.robot.random_motion import random_robot_motion
 from tests.test_bvh import CHAIN
 
@@ -64,7 +64,7 @@ def test_retarget_keypoint_file(tmp_path, keypoint_file, capsys):
     assert "feasible 100.0%" in printed
     r = json.loads(report.read_text())
     assert r["frames"] == 51 and r["fps"] == 50.0 and r["feasible_fraction"] == 1.0
-    assert r["pelvis_height_scale"] == 1.0
+    assert KeypointTargets.scale_of(r["keypoints_convention"]) == 1.0
     assert r["ik_frames_per_second"] > 0
     for kp in r["residuals"].values():
         assert kp["position_max_m"] < 1e-3
@@ -142,7 +142,7 @@ def test_retarget_a_session_gives_one_motion_per_accepted_episode(tmp_path):
     kept = [e for e in session.episodes if e.complete and e.accepted is not False]
     files = sorted((tmp_path / "motions").glob("episode_*.npz"))
     assert [f.stem for f in files] == [f"episode_{e.index:04d}" for e in kept]
-    scale = session.meta["calibration"]["pelvis_height_scale"]
+    scale = session.calibration.pelvis_height_scale
     for f, episode in zip(files, kept, strict=True):
         assert (f.parent / f"{f.stem}.report.json").is_file()
         motion = Motion.load(f)

@@ -114,8 +114,8 @@ def test_humi_serves_its_sources_to_its_client_and_records_their_files(standing,
     keypoints, and a recording started over the link written in their episode format, which
     humi import reads."""
     from humi.capture.source import PacedSource
-    from humi.keypoints import KeypointTargets
     from humi.interop.humi_rpc import HumiRpcSource, TrackerServer
+    from humi.keypoints import KeypointTargets
 
     _, truth_pos, truth_quat = standing
     n = 240
@@ -152,11 +152,10 @@ def test_humi_serves_its_sources_to_its_client_and_records_their_files(standing,
     report = json.loads(run_cli("import", "humi-recordings", str(out), "--out",
                                 str(tmp_path / "session"), "--json").stdout)
     assert report["episodes"][0]["prompt"] == "wipe the table" and not report["skipped"]
-    from humi.capture.calibration import Calibration
     from humi.capture.session import Session
 
     session = Session.open(tmp_path / "session")
-    calibration = Calibration.from_dict(session.meta["calibration"])
+    calibration = session.calibration
     for k, role in enumerate(KEYPOINT_NAMES):
         stream = session.streams[role]
         pos, _ = calibration.apply(role, stream.pos[:1], stream.quat[:1])

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from humi.ik import IKConfig
-from humi.keypoints import KeypointTargets
 from humi.ik.solver import WholeBodyIK, forward_keypoints
+from humi.keypoints import KeypointTargets
 from humi.robot import KEYPOINT_NAMES
 from humi.robot.random_motion import random_robot_motion
 
@@ -81,18 +81,15 @@ def test_without_collision_limit_the_hand_enters_the_torso(robot):
     assert result.report.min_collision_distance.min() < 0.0  # the limit is what stops it
 
 
-def test_pelvis_scaling_changes_only_the_pelvis_target_height(robot):
+def test_the_solver_solves_the_targets_as_given(robot):
+    """The IK scales nothing: targets in the robot's convention are solved as they are, in
+    both modes (the one conversion is KeypointTargets.in_robot_convention)."""
     targets, _ = fk_targets(robot, 3, seconds=1.0)
-    ik = WholeBodyIK(robot, IKConfig(pelvis_height_scale=0.9))
-    scaled = ik.scaled_targets(targets)
-    pelvis = KEYPOINT_NAMES.index("pelvis")
-    diff = scaled.pos != targets.pos
-    assert diff[:, pelvis, 2].all()
-    diff[:, pelvis, 2] = False
-    assert not diff.any()
-    np.testing.assert_array_equal(scaled.quat, targets.quat)
-    result = ik.solve_batch(targets)
-    np.testing.assert_allclose(result.targets.pos, scaled.pos)
+    scaled = targets.in_robot_convention(0.9)
+    ik = WholeBodyIK(robot, IKConfig())
+    for result in (ik.solve_batch(scaled), ik.solve_streaming(scaled)):
+        np.testing.assert_array_equal(result.targets.pos, scaled.pos)
+        assert result.targets.pelvis_height_scale == 0.9
 
 
 def test_dropped_out_keypoint_holds_its_last_target(robot):

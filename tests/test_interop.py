@@ -124,7 +124,6 @@ def their_recordings(tmp_path_factory, robot):
 
 
 def test_their_recordings_become_one_calibrated_session(their_recordings, robot, tmp_path):
-    from humi.capture.calibration import Calibration
     from humi.capture.session import Session
     from humi.robot import KEYPOINT_NAMES
 
@@ -142,7 +141,7 @@ def test_their_recordings_become_one_calibrated_session(their_recordings, robot,
     session = Session.open(out)
     assert [(e.label, e.accepted) for e in session.episodes] == [
         ("pick up the ring", True), ("put it on the shelf", True)]
-    calibration = Calibration.from_dict(session.meta["calibration"])
+    calibration = session.calibration
     assert calibration.floor_height == pytest.approx(FLOOR, abs=1e-3)
     # The demonstrator here is the G1 itself (its pelvis at the robot's height); the default
     # preset's IK target is their 0.763 m, as theirs scales it.
@@ -163,7 +162,6 @@ def test_their_recordings_become_one_calibrated_session(their_recordings, robot,
 def test_a_preset_scales_the_pelvis_to_its_own_standing_height(their_recordings, tmp_path):
     """Their IK targets each preset's own standing pelvis height (0.763 m default, 0.6 m
     pick-low): the import's scale takes the demonstrator's standing pelvis there."""
-    from humi.capture.calibration import Calibration
     from humi.capture.session import Session
 
     directory = their_recordings[0]
@@ -171,7 +169,7 @@ def test_a_preset_scales_the_pelvis_to_its_own_standing_height(their_recordings,
         out = tmp_path / preset
         run_cli("import", "humi-recordings", str(directory), "--out", str(out), "--preset",
                 preset)
-        calibration = Calibration.from_dict(Session.open(out).meta["calibration"])
+        calibration = Session.open(out).calibration
         assert calibration.pelvis_height_scale * calibration.standing_pelvis_height == \
             pytest.approx(height, abs=1e-9), preset
 

@@ -29,8 +29,8 @@ def tracker_server(standing, tmp_path):
     """``humi serve-trackers`` (in this process) on a G1 standing level, writing into
     ``tmp_path / "recordings_htc"``."""
     from humi.capture.source import PacedSource
-    from humi.keypoints import KeypointTargets
     from humi.interop.humi_rpc import TrackerServer
+    from humi.keypoints import KeypointTargets
 
     _, truth_pos, truth_quat = standing
     n = 240

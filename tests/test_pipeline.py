@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from humi.datasets import HighLevelDataset, Motion, MotionLibrary
+from humi.keypoints import KeypointTargets
 from humi.process.pipeline import ProcessConfig, process_session
 from tests.conftest import OPENPI_PYTHON, PEER, REPO, require_shared, run_cli, run_peer
 
@@ -107,7 +108,7 @@ def test_the_high_and_low_level_datasets_hold_the_same_keypoints(processed):
     out, result, _ = processed
     ds = HighLevelDataset(out / "highlevel.zarr")
     convention = ds.group.attrs["keypoints_convention"]
-    assert convention["frame"] == "robot" and 0.7 < convention["pelvis_height_scale"] < 1.0
+    assert 0.7 < KeypointTargets.scale_of(convention) < 1.0
     for e, kept in enumerate(result.kept):
         motion = Motion.load(out / "motions" / kept["motion"])
         t = ds.episode(e, "timestamp")

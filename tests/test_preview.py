@@ -12,8 +12,8 @@ from humi.capture.mocap import BVHSource
 from humi.capture.session import Session
 from humi.capture.source import PacedSource
 from humi.cli.sources import make_source
-from humi.keypoints import KeypointTargets
 from humi.ik.solver import forward_keypoints
+from humi.keypoints import KeypointTargets
 from humi.preview.app import PreviewApp
 from tests.conftest import REPO
 
@@ -136,7 +136,7 @@ def test_calibrate_on_live_trackers_shows_applies_and_saves_it(tmp_path):
     them): the page's Calibrate takes the next second as the standing pose, gets what
     `humi calibrate` gets for that second, scales the preview's pelvis, and saves it into the
     session being recorded."""
-    from humi.capture.calibration import CalibrationConfig, calibrate
+    from humi.capture.calibrate import CalibrationConfig, calibrate
     from humi.capture.source import session_targets
 
     sample = Session.open(REPO / "data" / "sample" / "session")
@@ -159,11 +159,10 @@ def test_calibrate_on_live_trackers_shows_applies_and_saves_it(tmp_path):
     assert app.calibration.pelvis_height_scale == pytest.approx(
         expected.pelvis_height_scale, abs=2e-3)
     assert app.calibration.floor_height == pytest.approx(expected.floor_height, abs=2e-3)
-    assert app.pelvis_height_scale == app.calibration.pelvis_height_scale < 1.0
+    assert app.calibration.pelvis_height_scale < 1.0
     assert f"pelvis scale {app.calibration.pelvis_height_scale:.3f}" in \
         app.calibration_md.content
-    saved = Session.open(tmp_path / "recorded").meta["calibration"]
-    assert saved["pelvis_height_scale"] == app.calibration.pelvis_height_scale
+    assert Session.open(tmp_path / "recorded").calibration == app.calibration
     # The preview's robot follows the scaled pelvis, not the demonstrator's height.
     z = app.ik.configuration.q[2]
     assert z < 0.85, z

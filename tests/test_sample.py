@@ -105,3 +105,31 @@ def test_calibrated_trackers_give_back_the_mocap_keypoints(sample):
     for k, role in enumerate(KEYPOINT_NAMES):
         err = np.linalg.norm(targets.pos[:, k] - clip.pos[idx, k], axis=1)
         assert np.median(err) < 0.01, role  # nearest clip frame at 120 Hz, 0.5 mm noise
+
+
+def test_the_stored_calibration_is_what_humi_calibrate_computes(sample, tmp_path):
+    """Made sample and bundled sample alike: `humi calibrate SESSION --mounts mounts.json` on
+    a copy writes exactly the stored calibration; its standing window is the demonstrator's
+    stance on the session's own Unix clock, and its offsets are the true ones (ground_truth)."""
+    import shutil
+
+    from tests.conftest import run_cli
+
+    for source in (sample[0], REPO / "data" / "sample" / "session"):
+        stored = Session.open(source).calibration
+        copy = tmp_path / source.parent.name / "session"
+        shutil.copytree(source, copy, ignore=shutil.ignore_patterns("videos"))
+        proc = run_cli("calibrate", str(copy), "--mounts", str(copy / "mounts.json"))
+        assert proc.returncode == 0, proc.stderr
+        assert Session.open(copy).calibration == stored, source
+        session = Session.open(source)
+        t0 = session.streams["pelvis"].time[0]
+        lo, hi = stored.standing_window
+        assert t0 + 0.5 <= lo < hi <= t0 + SampleConfig().recording_lead / 2, (lo - t0, hi - t0)
+        truth = json.loads((source / "ground_truth.json").read_text())
+        for role, (p, q) in truth["tracker_to_keypoint"].items():
+            got_p, got_q = stored.offsets[role]
+            assert np.linalg.norm(np.subtract(got_p, p)) < 2e-3, role
+            assert np.degrees(quat_distance(np.array(got_q), np.array(q))) < 0.5, role
+        assert stored.standing_pelvis_height == pytest.approx(truth["standing_pelvis_height"],
+                                                              abs=3e-3)

@@ -1,9 +1,11 @@
+from pathlib import Path
+
 import numpy as np
 import pytest
 
-from humi.errors import HumiError
+from humi.errors import ConventionError, HumiError, InputError
 from humi.geometry import quat_identity
-from humi.keypoints import KeypointTargets
+from humi.keypoints import KeypointTargets, pelvis_height_scale
 from humi.robot import KEYPOINT_NAMES
 
 
@@ -22,15 +24,60 @@ def test_round_trip(tmp_path):
     assert back.keypoints == KEYPOINT_NAMES
 
 
-def test_pelvis_scaling_changes_only_pelvis_height():
+def test_the_robot_convention_scales_only_the_pelvis_height():
     tg = make_targets()
-    scaled = tg.with_pelvis_height_scaled(0.8, floor_height=0.1)
+    scaled = tg.in_robot_convention(0.8)
     pelvis = KEYPOINT_NAMES.index("pelvis")
-    np.testing.assert_allclose(scaled.pos[:, pelvis, 2], 0.1 + 0.8 * (tg.pos[:, pelvis, 2] - 0.1))
+    np.testing.assert_allclose(scaled.pos[:, pelvis, 2], 0.8 * tg.pos[:, pelvis, 2])
     changed = scaled.pos != tg.pos
     assert not changed[:, :, :2].any()
     assert not np.delete(changed, pelvis, axis=1).any()
     np.testing.assert_array_equal(scaled.quat, tg.quat)
+    assert tg.pelvis_height_scale is None and scaled.pelvis_height_scale == 0.8
+
+
+def test_converting_twice_is_an_error_and_the_convention_survives_resampling_and_files(tmp_path):
+    scaled = make_targets(11, fps=10.0).in_robot_convention(0.8)
+    with pytest.raises(ConventionError, match="already"):
+        scaled.in_robot_convention(0.8)
+    assert scaled.resampled(20.0).pelvis_height_scale == 0.8
+    with pytest.raises(ConventionError):
+        scaled.resampled(20.0).in_robot_convention(1.0)
+    scaled.save(tmp_path / "k.npz")
+    back = KeypointTargets.load(tmp_path / "k.npz")
+    assert back.pelvis_height_scale == 0.8 and back.convention() == scaled.convention()
+    with pytest.raises(ConventionError):
+        back.in_robot_convention(0.8)
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(InputError, match="positive"):
+            make_targets().in_robot_convention(bad)
+    with pytest.raises(InputError, match="not a keypoint convention"):
+        KeypointTargets.scale_of({"frame": "robot"})
+
+
+def test_the_pelvis_scale_is_computed_in_one_function_and_named_only_by_the_serialisers():
+    """`pelvis_height_scale` as a string (a stored key) only where the calibration and the
+    keypoint convention are written and read; the scale itself is computed only by
+    humi.keypoints.pelvis_height_scale."""
+    import ast
+
+    import humi
+
+    root = Path(humi.__file__).parent
+    named, computed = set(), set()
+    for path in root.rglob("*.py"):
+        tree = ast.parse(path.read_text())
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Constant) and node.value == "pelvis_height_scale":
+                named.add(path.relative_to(root).as_posix())
+            if (isinstance(node, ast.BinOp) and isinstance(node.op, ast.Div)
+                    and "standing" in ast.unparse(node) and path.name != "keypoints.py"):
+                computed.add(f"{path.relative_to(root).as_posix()}: {ast.unparse(node)}")
+    assert named == {"keypoints.py", "capture/calibration.py"}
+    assert computed == set()
+    assert pelvis_height_scale(0.9, 0.72) == pytest.approx(0.8)
+    with pytest.raises(InputError, match="standing pelvis height"):
+        pelvis_height_scale(0.0)
 
 
 def test_resample_keeps_span_and_interpolates():

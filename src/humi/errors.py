@@ -47,6 +47,11 @@ class UnknownNameError(ConfigError):
                          + (f" ({hint})" if hint else ""))
 
 
+class ConventionError(HumiError):
+    """Data handed on in the wrong convention: keypoints scaled to the robot's a second time,
+    or one stage's convention where another's is needed."""
+
+
 class MissingDependencyError(HumiError):
     """An optional package, model file or device is not here; the message says how to get
     it."""

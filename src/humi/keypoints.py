@@ -11,6 +11,8 @@ keypoints  (5,)        names, in :data:`humi.robot.KEYPOINT_NAMES` order
 pos        (T, 5, 3)   frame positions in the z-up world, metres
 quat       (T, 5, 4)   frame orientations, wxyz
 valid      (T, 5)      optional; False where a tracker had no pose
+convention ()          optional; the keypoint convention as JSON (below); absent: the
+                       demonstrator's
 =========  ==========  ==================================================
 
 **The robot's keypoint convention** (what the high level learns, the motion files hold and
@@ -19,16 +21,25 @@ robot must reach the real objects), except the pelvis height above the floor (z 
 ``humi calibrate``), scaled by the robot's over the demonstrator's standing pelvis height
 (:meth:`KeypointTargets.in_robot_convention`). ``humi process`` converts once, before the IK
 and the high-level dataset, so both hold the same poses; nothing downstream scales again.
+
+The scale is computed in one function, :func:`pelvis_height_scale`, and applied in one,
+:meth:`KeypointTargets.in_robot_convention`. Targets carry their convention
+(:attr:`KeypointTargets.pelvis_height_scale`: None for the demonstrator's keypoints, the scale
+once converted), so converting twice is a :class:`~humi.errors.ConventionError`, and the
+formats store it as :meth:`KeypointTargets.convention` writes it: ``{"frame": "demonstrator"}``
+or ``{"frame": "robot", "pelvis_height_scale": s}`` (a target file's ``convention`` entry, the
+high-level dataset's ``keypoints_convention``).
 """
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
-from humi.errors import HumiError
+from humi.errors import ConventionError, HumiError, InputError
 from humi.geometry import quat_make_continuous, quat_slerp
 from humi.io import load_npz
 from humi.robot import KEYPOINT_NAMES
@@ -36,15 +47,34 @@ from humi.robot import KEYPOINT_NAMES
 SCHEMA = "humi.keypoint_targets/1"
 
 
-def scale_pelvis_height(pos: np.ndarray, scale: float, floor_height: float = 0.0) -> np.ndarray:
-    r"""``(..., 5, 3)`` keypoint positions with the pelvis height above the floor scaled,
-    :math:`z' = z_f + s\,(z - z_f)` (a copy; the other keypoints untouched)."""
-    if not np.isfinite(scale) or scale <= 0:
-        raise HumiError(f"pelvis height scale must be positive, got {scale}")
-    out = np.array(pos, dtype=float)
-    pelvis = KEYPOINT_NAMES.index("pelvis")
-    out[..., pelvis, 2] = floor_height + scale * (out[..., pelvis, 2] - floor_height)
-    return out
+def pelvis_height_scale(demonstrator_standing: float,
+                        robot_standing: float | None = None) -> float:
+    r"""The robot's keypoint convention's one number, :math:`s = h_\mathrm{robot} /
+    h_\mathrm{demonstrator}`: standing pelvis heights above the floor, the robot's by default
+    the G1 model's (:attr:`humi.robot.G1Robot.standing_pelvis_height`)."""
+    if robot_standing is None:
+        from humi.robot import default_robot
+
+        robot_standing = default_robot().standing_pelvis_height
+    for name, h in (("demonstrator", demonstrator_standing), ("robot", robot_standing)):
+        if not (np.isfinite(h) and 0.2 < h < 2.5):
+            raise InputError(f"the {name}'s standing pelvis height must be 0.2 to 2.5 m above "
+                             f"the floor, got {h}")
+    return float(robot_standing) / float(demonstrator_standing)
+
+
+def convention_of(pelvis_height_scale: float | None) -> dict:
+    """The stored form of a keypoint convention (the module docstring): the demonstrator's
+    (None) or the robot's with its pelvis height scale."""
+    if pelvis_height_scale is None:
+        return {"frame": "demonstrator"}
+    return {"frame": "robot", "pelvis_height_scale": float(pelvis_height_scale)}
+
+
+def _check_scale(scale: float) -> float:
+    if not (np.isfinite(scale) and scale > 0):
+        raise InputError(f"pelvis height scale must be positive, got {scale}")
+    return float(scale)
 
 
 @dataclass(frozen=True)
@@ -56,6 +86,9 @@ class KeypointTargets:
     quat: np.ndarray
     valid: np.ndarray
     keypoints: tuple[str, ...] = KEYPOINT_NAMES
+    pelvis_height_scale: float | None = None
+    """The convention: None for the demonstrator's keypoints (calibrated, floor at z = 0),
+    the scale applied once they are in the robot's (:meth:`in_robot_convention`)."""
 
     def __post_init__(self) -> None:
         self.check()
@@ -68,6 +101,7 @@ class KeypointTargets:
         quat: np.ndarray,
         valid: np.ndarray | None = None,
         keypoints: tuple[str, ...] = KEYPOINT_NAMES,
+        pelvis_height_scale: float | None = None,
     ) -> KeypointTargets:
         """Targets with quaternions normalised and made sign-continuous in time."""
         pos = np.asarray(pos, dtype=float)
@@ -84,6 +118,7 @@ class KeypointTargets:
             quat,
             np.asarray(valid, dtype=bool),
             tuple(keypoints),
+            pelvis_height_scale,
         )
 
     @property
@@ -128,17 +163,39 @@ class KeypointTargets:
             raise HumiError("no valid target in any frame")
 
     def in_robot_convention(self, pelvis_height_scale: float) -> KeypointTargets:
-        """Demonstrator keypoints (calibrated, floor at z = 0) in the robot's convention
-        (the module docstring): only the pelvis height scaled."""
-        return self.with_pelvis_height_scaled(pelvis_height_scale, 0.0)
+        r"""The demonstrator's keypoints (calibrated, floor at z = 0) in the robot's convention:
+        only the pelvis height scaled, :math:`z'_\mathrm{pelvis} = s\,z_\mathrm{pelvis}`.
 
-    def with_pelvis_height_scaled(self, scale: float, floor_height: float = 0.0) -> KeypointTargets:
-        r"""Scale only the pelvis height above the floor: :math:`z' = z_f + s\,(z - z_f)`.
-
-        HuMI keeps every tracker pose unscaled (the robot must reach the real objects);
-        the pelvis height alone is scaled by robot over demonstrator standing height.
+        HuMI keeps every other pose unscaled (the robot must reach the real objects). Targets
+        already in the robot's convention raise :class:`~humi.errors.ConventionError`: the
+        pelvis would be scaled twice.
         """
-        return replace(self, pos=scale_pelvis_height(self.pos, scale, floor_height))
+        if self.pelvis_height_scale is not None:
+            raise ConventionError(
+                f"these keypoints are in the robot's convention already (pelvis height scaled "
+                f"by {self.pelvis_height_scale:.4f}); scaling again would lower the pelvis twice")
+        scale = _check_scale(pelvis_height_scale)
+        pos = np.array(self.pos, dtype=float)
+        pos[:, KEYPOINT_NAMES.index("pelvis"), 2] *= scale
+        return replace(self, pos=pos, pelvis_height_scale=scale)
+
+    def convention(self) -> dict:
+        """The convention as the formats store it (the module docstring)."""
+        return convention_of(self.pelvis_height_scale)
+
+    @staticmethod
+    def scale_of(convention: object, where: str = "keypoint convention") -> float | None:
+        """:attr:`pelvis_height_scale` from a stored :meth:`convention`."""
+        if isinstance(convention, dict) and convention.get("frame") == "demonstrator":
+            return None
+        if isinstance(convention, dict) and convention.get("frame") == "robot":
+            try:
+                return _check_scale(float(convention["pelvis_height_scale"]))
+            except (KeyError, TypeError, ValueError, InputError):
+                pass
+        raise InputError(f"{where}: {convention!r} is not a keypoint convention "
+                         '({"frame": "demonstrator"} or {"frame": "robot", '
+                         '"pelvis_height_scale": s})')
 
     def resampled(self, fps: float) -> KeypointTargets:
         """Targets at a uniform rate over the same span (linear positions, slerp rotations).
@@ -170,7 +227,7 @@ class KeypointTargets:
         valid = (self.valid[lo] | on_hi) & (self.valid[hi] | on_lo)
         pos[~valid] = np.nan
         quat[~valid] = np.nan
-        return KeypointTargets(new_t, pos, quat, valid, self.keypoints)
+        return replace(self, time=new_t, pos=pos, quat=quat, valid=valid)
 
     def save(self, path: str | Path) -> None:
         """Write the keypoint-target ``.npz`` described in the module docstring."""
@@ -182,6 +239,7 @@ class KeypointTargets:
             pos=self.pos,
             quat=self.quat,
             valid=self.valid,
+            convention=json.dumps(self.convention()),
         )
 
     @classmethod
@@ -190,8 +248,15 @@ class KeypointTargets:
         arrays = load_npz(path, ("time", "keypoints", "pos", "quat"), "keypoint-target file")
         names = tuple(str(n) for n in np.atleast_1d(arrays["keypoints"]))
         try:
+            scale = None
+            if "convention" in arrays:
+                try:
+                    stored = json.loads(str(arrays["convention"]))
+                except ValueError:
+                    stored = str(arrays["convention"])
+                scale = cls.scale_of(stored, "its convention")
             return cls.create(
-                arrays["time"], arrays["pos"], arrays["quat"], arrays.get("valid"), names
+                arrays["time"], arrays["pos"], arrays["quat"], arrays.get("valid"), names, scale
             )
         except HumiError as exc:
             raise HumiError(f"{path}: {exc}") from None

@@ -12,7 +12,7 @@ no videos to process.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal
 
@@ -21,9 +21,9 @@ import numpy as np
 from humi import __version__
 from humi.capture.mocap import BVHSource, MocapConfig
 from humi.datasets.motion import Motion, motion_from_qpos
-from humi.errors import HumiError, warn
+from humi.errors import ConfigError, HumiError, warn
 from humi.ik.config import IKConfig
-from humi.keypoints import KeypointTargets
+from humi.keypoints import KeypointTargets, pelvis_height_scale
 from humi.parsers import positive_float, rate_hz
 from humi.robot import G1Robot, default_robot
 from humi.spans import span_problem
@@ -41,7 +41,8 @@ class RetargetConfig:
     preview's fixed budget."""
     pelvis_height_scale: float | None = field(default=None, metadata={"parse": positive_float})
     """Pelvis height scale; None: the robot's over the demonstrator's standing pelvis height
-    for BVH input, 1 for keypoint files."""
+    for BVH input, the calibration's for a session, 1 for keypoint files in the
+    demonstrator's convention (a file in the robot's is solved as it is)."""
     ik: IKConfig = field(default_factory=IKConfig)
     mocap: MocapConfig = field(default_factory=MocapConfig)
 
@@ -86,14 +87,14 @@ def is_session(path: str | Path) -> bool:
 
 def session_episodes(path: str | Path) -> list[tuple[str, KeypointTargets, dict]]:
     """``(name, targets, info)`` for each complete, not-discarded episode of a calibrated
-    session: its tracker samples from start to stop, in the keypoint frames (the pelvis height
-    is scaled later, by :func:`retarget_targets`, with the session's scale in ``info``)."""
+    session: its tracker samples from start to stop, in the robot's keypoint convention (the
+    session calibration's pelvis scale)."""
     from humi.capture.session import Session
     from humi.capture.source import session_targets
 
     session = Session.open(path)
-    calibration = session.meta.get("calibration", {})
-    if "offsets" not in calibration:
+    calibration = session.calibration
+    if calibration is None:
         raise HumiError(f"{session.path}: not calibrated; run `humi calibrate {session.path}` "
                         "first (tracker poses are not keypoint frames without it)")
     first = session.streams[next(iter(session.streams))].time if session.streams else []
@@ -111,9 +112,9 @@ def session_episodes(path: str | Path) -> list[tuple[str, KeypointTargets, dict]
         times = times[np.concatenate([[True], np.diff(times) > 0])]
         info = {"source": "session", "session": str(session.path), "episode": e.index,
                 "label": e.label, "demonstrator_standing_pelvis_height_m":
-                calibration.get("standing_pelvis_height"),
-                "pelvis_height_scale": calibration.get("pelvis_height_scale")}
-        out.append((f"episode_{e.index:04d}", session_targets(session, times), info))
+                calibration.standing_pelvis_height}
+        out.append((f"episode_{e.index:04d}", session_targets(session, times)
+                    .in_robot_convention(calibration.pelvis_height_scale), info))
     if not out:
         raise HumiError(f"{session.path}: no complete, accepted episode to retarget")
     return out
@@ -149,11 +150,7 @@ def retarget_targets(
     path = name
     if targets.num_frames < 2:
         raise HumiError(f"{path}: needs at least two frames to retarget")
-    scale = config.pelvis_height_scale
-    if scale is None:
-        standing = info.get("demonstrator_standing_pelvis_height_m")
-        scale = robot.standing_pelvis_height / standing if standing else 1.0
-    config = replace(config, ik=replace(config.ik, pelvis_height_scale=float(scale)))
+    targets = _in_robot_convention(targets, info, config.pelvis_height_scale, robot, path)
     targets = targets.resampled(config.fps)
     from humi.ik.solver import WholeBodyIK
 
@@ -174,7 +171,7 @@ def retarget_targets(
         "duration_s": float(result.time[-1] - result.time[0]),
         "ik_frames_per_second": result.frames_per_second,
         "ik_iterations_mean": float(np.mean(result.iterations)),
-        "pelvis_height_scale": float(scale),
+        "keypoints_convention": targets.convention(),
         "robot_standing_pelvis_height_m": robot.standing_pelvis_height,
         "feasible_fraction": summary["feasible_fraction"],
         "unreachable_frames": summary["unreachable_frames"],
@@ -191,6 +188,25 @@ def retarget_targets(
         "calibration": info,
     }
     return RetargetResult(motion, result, report)
+
+
+def _in_robot_convention(targets: KeypointTargets, info: dict, scale: float | None,
+                         robot: G1Robot, name: str) -> KeypointTargets:
+    """``targets`` in the robot's convention: as they are when they are already (a session's
+    episodes, a converted target file), else scaled by ``scale`` or the source's standing
+    height (BVH), 1 without one."""
+    if targets.pelvis_height_scale is not None:
+        if scale is not None and abs(scale - targets.pelvis_height_scale) > 1e-9:
+            raise ConfigError(f"{name}: --pelvis-height-scale {scale:g}, but these keypoints are "
+                              "in the robot's convention already (scale "
+                              f"{targets.pelvis_height_scale:.4f}, from their calibration); "
+                              "recalibrate to change it")
+        return targets
+    if scale is None:
+        standing = info.get("demonstrator_standing_pelvis_height_m")
+        scale = (pelvis_height_scale(standing, robot.standing_pelvis_height) if standing
+                 else 1.0)
+    return targets.in_robot_convention(scale)
 
 
 def motion_from_ik(robot: G1Robot, result: IKResult, fps: float) -> Motion:
@@ -217,7 +233,8 @@ def format_summary(report: dict) -> str:
         f"{report['input']}: {report['frames']} frames at {report['fps']:g} Hz "
         f"({report['duration_s']:.1f} s), {report['mode']} IK at "
         f"{report['ik_frames_per_second']:.0f} frames/s",
-        f"pelvis height scale {report['pelvis_height_scale']:.3f}; feasible "
+        f"pelvis height scale {KeypointTargets.scale_of(report['keypoints_convention']):.3f}; "
+        f"feasible "
         f"{100 * report['feasible_fraction']:.1f}% of frames "
         f"(unreachable: residual > {100 * report['unreachable_thresholds']['position_m']:g} cm "
         f"or {report['unreachable_thresholds']['orientation_deg']:g} deg)",

@@ -1,87 +1,103 @@
-r"""Tracker calibration: from raw tracker poses to the five robot keypoint frames.
+r"""A session's calibration: what turns raw tracker poses into the five keypoint frames.
 
 Each role's keypoint frame is its tracker's pose composed with a constant offset,
 :math:`T_k = T_\mathrm{tracker} \, T_\mathrm{offset}`, then shifted so the floor is z = 0.
+The standing pelvis height above that floor gives the robot's keypoint convention its scale
+(:func:`humi.keypoints.pelvis_height_scale`).
 
-* **Floor**: both feet at rest, the foot trackers' mean height minus the tracker's height
-  above the sole (``foot_tracker_height``), unless given.
-* **Heading** of the standing demonstrator: the horizontal axis from the right foot tracker to
-  the left one is the body's +y; +x (forward) = y × z.
-* **Pelvis** (waist tracker): at the standing pose the pelvis frame is upright with that
-  heading, at the waist tracker's position plus ``waist_to_pelvis`` (heading frame).
-* **Soles** (foot trackers): upright with the heading, directly below the tracker on the floor
-  (plus ``foot_to_sole`` in the heading frame).
-* **Gripper TCPs**: from the mount geometry (``gripper_tcp_in_tracker``: position and wxyz
-  rotation of the TCP in the tracker frame), not from the pose.
-* **Standing pelvis height** above the floor, and the pelvis-height scale robot / human.
-* **Role check**: feet lowest and near the floor, the waist 0.5 to 1.4 m up, the grippers in
-  front of the body; left and right swapped show up as grippers behind the body.
+The :class:`~humi.capture.session.Session` owns it: read and checked once when the session
+opens (:attr:`Session.calibration <humi.capture.session.Session.calibration>`), written
+through :meth:`Calibration.to_dict` by every producer (``humi calibrate``, the preview's
+Calibrate control, ``humi import humi-recordings``, ``humi make-sample``). In
+``session.json`` it is the ``calibration`` object:
 
-The standing window is the calmest second of the recording (least tracker motion) unless
-given.
+=======================  ========================================================
+key                      meaning
+=======================  ========================================================
+schema                   ``humi.calibration/1`` (absent in sessions written before it:
+                         read as version 1)
+offsets                  per role, ``[[x, y, z], [w, x, y, z]]``: the keypoint frame
+                         in the tracker frame
+floor_height             the floor on the tracker's z axis, metres
+standing_pelvis_height   the demonstrator's, above the floor, metres
+pelvis_height_scale      robot over demonstrator standing pelvis height
+standing_window          ``[start, end]`` of the standing pose, tracker clock (Unix s)
+=======================  ========================================================
+
+How it is measured from a standing pose is :mod:`humi.capture.calibrate`.
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
-from humi.capture.session import Session
-from humi.errors import HumiError
-from humi.geometry import (
-    pose_compose,
-    quat_between,
-    quat_conjugate,
-    quat_multiply,
-    quat_rotate,
-)
-from humi.robot import KEYPOINT_NAMES, default_robot
+from humi.errors import InputError
+from humi.geometry import pose_compose
+from humi.keypoints import pelvis_height_scale
+from humi.robot import KEYPOINT_NAMES
+
+SCHEMA = "humi.calibration/1"
+
+Offset = tuple[tuple[float, float, float], tuple[float, float, float, float]]
 
 
-@dataclass
-class CalibrationConfig:
-    foot_tracker_height: float = 0.07
-    """Foot tracker (strapped on the instep) above the sole, metres."""
-    floor_height: float | None = None
-    """The floor's height on the tracker clock's z axis, metres, if known (None: from the
-    feet)."""
-    waist_to_pelvis: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    foot_to_sole: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    gripper_tcp_in_tracker: dict[str, tuple[tuple[float, ...], tuple[float, ...]]] = field(
-        default_factory=lambda: {
-            # The tracker sits on the gripper's top cover; the TCP is between the fingertips,
-            # about 0.2 m ahead of it and 0.06 m below, on the tracker's -z axis side.
-            # Measure your mount and pass it here.
-            "left_gripper": ((0.0, -0.06, -0.2), (1.0, 0.0, 0.0, 0.0)),
-            "right_gripper": ((0.0, -0.06, -0.2), (1.0, 0.0, 0.0, 0.0)),
-        })
-    standing: tuple[float, float] | None = None
-    """(start, end) seconds of the standing pose on the tracker clock; None: automatic."""
-    window: float = 1.0
-
-
-@dataclass
+@dataclass(frozen=True)
 class Calibration:
-    offsets: dict[str, tuple[list[float], list[float]]]
+    """Tracker-to-keypoint offsets, the floor and the standing pelvis height of a session."""
+
+    offsets: dict[str, Offset]
     """Per role: (position, wxyz) of the keypoint frame in the tracker frame."""
     floor_height: float
+    """The floor on the tracker clock's z axis, metres."""
     standing_pelvis_height: float
+    """The demonstrator's standing pelvis height above the floor, metres."""
     pelvis_height_scale: float
+    """Robot over demonstrator standing pelvis height: the robot's keypoint convention."""
     standing_window: tuple[float, float]
-
-    def to_dict(self) -> dict:
-        return asdict(self)
+    """Start and end of the standing pose, on the tracker clock (Unix seconds)."""
 
     @classmethod
-    def from_dict(cls, data: dict) -> Calibration:
-        try:
-            return cls(
-                {k: (list(v[0]), list(v[1])) for k, v in data["offsets"].items()},
-                float(data["floor_height"]), float(data["standing_pelvis_height"]),
-                float(data["pelvis_height_scale"]), tuple(data["standing_window"]))
-        except (KeyError, TypeError, ValueError) as exc:
-            raise HumiError(f"not a humi calibration ({exc})") from None
+    def measured(cls, offsets: dict, floor_height: float, standing_pelvis_height: float,
+                 standing_window: tuple[float, float],
+                 robot_standing_pelvis_height: float | None = None) -> Calibration:
+        """A calibration whose scale is the robot's (the G1 model's by default) over the
+        measured standing pelvis height."""
+        scale = pelvis_height_scale(standing_pelvis_height, robot_standing_pelvis_height)
+        return cls.from_dict({"offsets": {r: [list(p), list(q)] for r, (p, q) in offsets.items()},
+                              "floor_height": floor_height,
+                              "standing_pelvis_height": standing_pelvis_height,
+                              "pelvis_height_scale": scale,
+                              "standing_window": list(standing_window)})
+
+    def to_dict(self) -> dict:
+        """The ``session.json`` object (the module docstring)."""
+        return {"schema": SCHEMA,
+                "offsets": {r: [list(p), list(q)] for r, (p, q) in self.offsets.items()},
+                "floor_height": self.floor_height,
+                "standing_pelvis_height": self.standing_pelvis_height,
+                "pelvis_height_scale": self.pelvis_height_scale,
+                "standing_window": list(self.standing_window)}
+
+    @classmethod
+    def from_dict(cls, data: object, where: str = "calibration") -> Calibration:
+        """Read and check a stored calibration; any defect is an :class:`InputError` that
+        names ``where`` and the field."""
+        if not isinstance(data, dict):
+            raise InputError(f"{where}: not a calibration (a JSON object), got {data!r}")
+        schema = data.get("schema", SCHEMA)
+        if schema != SCHEMA:
+            raise InputError(f"{where}: schema {schema!r}, expected {SCHEMA}")
+        missing = [k for k in ("offsets", "floor_height", "standing_pelvis_height",
+                               "pelvis_height_scale", "standing_window") if k not in data]
+        if missing:
+            raise InputError(f"{where}: incomplete, no {missing}; run `humi calibrate` again")
+        return cls(_offsets(data["offsets"], where),
+                   _number(data, "floor_height", where, -10.0, 10.0),
+                   _number(data, "standing_pelvis_height", where, 0.2, 2.5),
+                   _number(data, "pelvis_height_scale", where, 0.1, 10.0),
+                   _window(data["standing_window"], where))
 
     def apply(self, role: str, pos: np.ndarray, quat: np.ndarray) -> tuple[np.ndarray,
                                                                             np.ndarray]:
@@ -101,142 +117,41 @@ class Calibration:
         return pos, quat
 
 
-def _standing_windows(session: Session, config: CalibrationConfig) -> list[tuple[float, float]]:
-    """Candidate standing windows, calmest first: ``config.standing`` alone when given, else
-    every ``window``-long stretch (stepped by a quarter) where all five trackers are valid and
-    the waist is within 10 cm of its usual top height (its 95th percentile), ordered by how
-    little they move."""
-    if config.standing is not None:
-        return [config.standing]
-    ref = session.streams[KEYPOINT_NAMES[0]]
-    if len(ref.time) < 10:
-        raise HumiError(f"{session.path}: too few samples to calibrate")
-    t0, t1 = ref.time[0], ref.time[-1]
-    starts = np.arange(t0, max(t0, t1 - config.window) + 1e-9, config.window / 4)
-    # Standing is (nearly) the highest the waist gets: a still kneel or squat is no candidate.
-    upright = np.percentile(ref.pos[ref.valid, 2], 95) - 0.10 if ref.valid.any() else -np.inf
-    scored = []
-    for s in starts:
-        near = (ref.time >= s) & (ref.time < s + config.window) & ref.valid
-        if near.any() and ref.pos[near, 2].mean() < upright:
-            continue
-        motion = 0.0
-        for role in KEYPOINT_NAMES:
-            st = session.streams[role]
-            sel = (st.time >= s) & (st.time < s + config.window) & st.valid
-            if sel.sum() < 5:
-                motion = np.inf
-                break
-            motion += float(np.linalg.norm(st.pos[sel].std(axis=0)))
-        if np.isfinite(motion):
-            scored.append((motion, float(s)))
-    if not scored:
-        raise HumiError(f"{session.path}: no window where all five trackers are valid")
-    return [(s, s + config.window) for _, s in sorted(scored)]
+def _number(data: dict, key: str, where: str, lo: float, hi: float) -> float:
+    try:
+        value = float(data[key])
+    except (TypeError, ValueError):
+        value = float("nan")
+    if not lo <= value <= hi:
+        raise InputError(f"{where}: {key} must be a number from {lo} to {hi}, got "
+                         f"{data[key]!r}")
+    return value
 
 
-def _window_pose(session: Session, lo: float, hi: float
-                 ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """Each role's mean position and rotation over ``lo..hi``."""
-    pose: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+def _offsets(raw: object, where: str) -> dict[str, Offset]:
+    if not isinstance(raw, dict) or sorted(raw) != sorted(KEYPOINT_NAMES):
+        raise InputError(f"{where}: offsets must give each of {list(KEYPOINT_NAMES)}, got "
+                         f"{sorted(raw) if isinstance(raw, dict) else raw!r}")
+    out: dict[str, Offset] = {}
     for role in KEYPOINT_NAMES:
-        st = session.streams[role]
-        sel = (st.time >= lo) & (st.time <= hi) & st.valid
-        if sel.sum() < 3:
-            raise HumiError(f"{role}: no valid samples in the standing window {lo:.2f}-{hi:.2f} s")
-        q = st.quat[sel]
-        q = q * np.sign(np.sum(q * q[:1], axis=1, keepdims=True))
-        mean_q = q.mean(axis=0)
-        pose[role] = (st.pos[sel].mean(axis=0), mean_q / np.linalg.norm(mean_q))
-    return pose
+        try:
+            p, q = (np.asarray(v, dtype=float) for v in raw[role])
+        except (TypeError, ValueError):
+            p = q = np.zeros(0)
+        if p.shape != (3,) or q.shape != (4,) or not (np.isfinite(p).all() and np.isfinite(q)
+                                                       .all()) or abs(np.linalg.norm(q) - 1) > 1e-3:
+            raise InputError(f"{where}: offsets[{role!r}] must be [[x, y, z], [w, x, y, z]] "
+                             f"with a unit quaternion, got {raw[role]!r}")
+        out[role] = (tuple(float(x) for x in p), tuple(float(x) for x in q))  # type: ignore[misc]
+    return out
 
 
-def _standing_frame(pose: dict[str, tuple[np.ndarray, np.ndarray]], config: CalibrationConfig
-                    ) -> tuple[float, np.ndarray, list[str]]:
-    """Floor height, the upright heading (+y towards the left foot) and what is wrong with
-    ``pose`` as a standing pose (nothing, when it is one)."""
-    lf, rf = pose["left_foot"][0], pose["right_foot"][0]
-    floor = (config.floor_height if config.floor_height is not None
-             else 0.5 * (lf[2] + rf[2]) - config.foot_tracker_height)
-    lateral = lf - rf
-    lateral[2] = 0.0
-    if np.linalg.norm(lateral) < 0.05:
-        return floor, np.array([1.0, 0, 0, 0]), [
-            "the feet are less than 5 cm apart: stand with the feet hip-width apart"]
-    heading = quat_between([0.0, 1.0, 0.0], lateral)
-    forward = quat_rotate(heading, [1.0, 0.0, 0.0])
-    return floor, heading, _role_problems(pose, floor, forward)
-
-
-def calibrate(session: Session, config: CalibrationConfig | None = None) -> Calibration:
-    """Tracker-to-frame offsets, floor and standing height from a session's standing pose:
-    the calmest window that is a standing pose (or ``config.standing``)."""
-    config = config or CalibrationConfig()
-    missing = [r for r in KEYPOINT_NAMES if r not in session.streams]
-    if missing:
-        raise HumiError(f"{session.path}: no stream for {missing}")
-    first_problems = None
-    for lo, hi in _standing_windows(session, config):
-        pose = _window_pose(session, lo, hi)
-        floor, heading, problems = _standing_frame(pose, config)
-        if not problems:
-            break
-        first_problems = first_problems or (lo, hi, problems)
-    else:
-        lo, _, problems = first_problems
-        start = session.streams[KEYPOINT_NAMES[0]].time[0]
-        where = ("" if config.standing is not None else " (no calm window is a standing "
-                 f"pose; the calmest, {lo - start:.1f} s in, has these problems)")
-        raise HumiError("role check failed" + where + ": " + "; ".join(problems))
-
-    def offset(role: str, frame_pos: np.ndarray) -> tuple[list[float], list[float]]:
-        tp, tq = pose[role]
-        inv = quat_conjugate(tq)
-        return (quat_rotate(inv, frame_pos - tp).tolist(), quat_multiply(inv, heading).tolist())
-
-    offsets = {"pelvis": offset("pelvis", pose["pelvis"][0] + quat_rotate(
-        heading, config.waist_to_pelvis))}
-    for role in ("left_foot", "right_foot"):
-        sole = pose[role][0].copy()
-        sole[2] = floor
-        offsets[role] = offset(role, sole + quat_rotate(heading, config.foot_to_sole))
-    for role in ("left_gripper", "right_gripper"):
-        p, q = config.gripper_tcp_in_tracker[role]
-        offsets[role] = (list(p), list(q))
-    standing = float(pose["pelvis"][0][2] + quat_rotate(heading, config.waist_to_pelvis)[2]
-                     - floor)
-    scale = default_robot().standing_pelvis_height / standing
-    return Calibration(offsets, float(floor), standing, scale, (lo, hi))
-
-
-def _role_problems(pose: dict[str, tuple[np.ndarray, np.ndarray]], floor: float,
-                   forward: np.ndarray) -> list[str]:
-    problems = []
-    heights = {r: float(p[0][2] - floor) for r, p in pose.items()}
-    for role in ("left_foot", "right_foot"):
-        if heights[role] > 0.25:
-            problems.append(f"{role} tracker is {heights[role]:.2f} m above the floor (expected "
-                            "on a foot)")
-    if not 0.5 <= heights["pelvis"] <= 1.4:
-        problems.append(f"waist tracker is {heights['pelvis']:.2f} m above the floor "
-                        "(expected 0.5 to 1.4 m)")
-    waist = pose["pelvis"][0]
-    for role in ("left_gripper", "right_gripper"):
-        ahead = float((pose[role][0] - waist) @ forward)
-        if ahead < -0.05:
-            problems.append(f"{role} is {-ahead:.2f} m behind the body: left and right trackers "
-                            "(feet or grippers) look swapped, or this is not a standing pose")
-    return problems + side_problems({r: p[0] for r, p in pose.items()}, forward)
-
-
-def side_problems(positions: dict[str, np.ndarray], forward: np.ndarray) -> list[str]:
-    """Left and right swapped at a standing pose: each ``left_*`` keypoint must be left of its
-    ``right_*`` one, seen along ``forward`` (the body's heading, z up)."""
-    lateral = np.cross([0.0, 0.0, 1.0], forward)
-    problems = []
-    for part in ("gripper", "foot"):
-        side = float((positions[f"left_{part}"] - positions[f"right_{part}"]) @ lateral)
-        if side < 0.0:
-            problems.append(f"the left {part} is right of the right {part}: the {part} "
-                            "trackers look swapped")
-    return problems
+def _window(raw: object, where: str) -> tuple[float, float]:
+    try:
+        lo, hi = (float(x) for x in raw)  # type: ignore[union-attr]
+    except (TypeError, ValueError):
+        lo = hi = float("nan")
+    if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
+        raise InputError(f"{where}: standing_window must be [start, end] with start < end, "
+                         f"got {raw!r}")
+    return lo, hi

@@ -43,7 +43,7 @@ from humi.geometry import (
     quat_multiply,
     quat_rotate,
 )
-from humi.keypoints import KeypointTargets
+from humi.keypoints import KeypointTargets, pelvis_height_scale
 from humi.parsers import positive_float
 from humi.robot import KEYPOINT_NAMES
 
@@ -221,10 +221,6 @@ class StandingCalibration:
     reference_frame: int
     """The standing frame where the keypoint frames are aligned to the body (see above)."""
 
-    def pelvis_height_scale(self, robot_standing_pelvis_height: float) -> float:
-        """Robot over demonstrator standing pelvis height: the only scaling HuMI applies."""
-        return robot_standing_pelvis_height / self.standing_pelvis_height
-
 
 @dataclass
 class BVHSource(Source):
@@ -245,8 +241,15 @@ class BVHSource(Source):
         self._targets, self.calibration = self._convert()
 
     def targets(self) -> KeypointTargets:
-        """The whole clip as keypoint targets, floor at z = 0."""
+        """The whole clip as the demonstrator's keypoint targets, floor at z = 0."""
         return self._targets
+
+    def robot_targets(self, robot_standing_pelvis_height: float | None = None
+                      ) -> KeypointTargets:
+        """The whole clip in the robot's keypoint convention: the pelvis height scaled by the
+        robot's (the G1 model's by default) over the performer's standing pelvis height."""
+        return self._targets.in_robot_convention(pelvis_height_scale(
+            self.calibration.standing_pelvis_height, robot_standing_pelvis_height))
 
     def frames(self) -> Iterator[PoseFrame]:
         return frames_of(self._targets)

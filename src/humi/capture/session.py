@@ -3,7 +3,8 @@
 ``SESSION/``
 
 * ``session.json``: schema, creation time, software version, the source, the tracker serial to
-  role map, calibration and IK settings (rewritten atomically when they change);
+  role map, the calibration (:class:`~humi.capture.calibration.Calibration`, checked when the
+  session opens) and IK settings (rewritten atomically when they change);
 * ``trackers/<role>.bin``: every sample of that role, append-only fixed-size records
   (float64 time, position xyz, quaternion wxyz, uint8 valid; little endian); the record
   layout is in ``session.json``;
@@ -35,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from humi import __version__
+from humi.capture.calibration import Calibration
 from humi.errors import InputError, warn
 from humi.robot import KEYPOINT_NAMES
 
@@ -121,8 +123,8 @@ class SessionWriter:
     """Appends samples and episode marks to a session directory."""
 
     def __init__(self, path: str | Path, source: str, roles: tuple[str, ...] = KEYPOINT_NAMES,
-                 serial_to_role: dict[str, str] | None = None, calibration: dict | None = None,
-                 flush_interval: float = 0.25) -> None:
+                 serial_to_role: dict[str, str] | None = None,
+                 calibration: Calibration | None = None, flush_interval: float = 0.25) -> None:
         self.path = Path(path)
         if (self.path / "session.json").exists():
             raise InputError(f"{self.path}: a session already exists there; choose a new path")
@@ -136,7 +138,7 @@ class SessionWriter:
             "source": source,
             "roles": list(roles),
             "serial_to_role": serial_to_role or {},
-            "calibration": calibration or {},
+            "calibration": calibration.to_dict() if calibration is not None else {},
             "record_dtype": record_layout(),
         }
         self.write_meta()
@@ -153,8 +155,8 @@ class SessionWriter:
     def write_meta(self) -> None:
         write_session_meta(self.path, self.meta)
 
-    def set_calibration(self, calibration: dict) -> None:
-        self.meta["calibration"] = calibration
+    def set_calibration(self, calibration: Calibration) -> None:
+        self.meta["calibration"] = calibration.to_dict()
         self.write_meta()
 
     def add(self, role: str, t: float, pos: np.ndarray, quat: np.ndarray, valid: bool) -> None:
@@ -240,9 +242,13 @@ class Session:
     meta: dict
     streams: dict[str, RoleStream]
     episodes: list[Episode] = field(default_factory=list)
+    calibration: Calibration | None = None
+    """The tracker calibration (None: the trackers are raw, ``humi calibrate`` not run)."""
 
     @classmethod
-    def open(cls, path: str | Path) -> Session:
+    def open(cls, path: str | Path, read_calibration: bool = True) -> Session:
+        """Read a session; ``read_calibration=False`` leaves its calibration unread (None),
+        for replacing one that may be damaged."""
         path = Path(path)
         meta_path = path / "session.json"
         if not meta_path.is_file():
@@ -266,8 +272,17 @@ class Session:
             raise InputError(f"{meta_path}: \"record_dtype\" {meta['record_dtype']!r} is not "
                             f"the layout humi records ({record_layout()}): the tracker files "
                             "cannot be read with it; restore the session's session.json")
+        raw = meta.get("calibration") or None
+        calibration = (Calibration.from_dict(raw, f"{meta_path}: calibration")
+                       if raw is not None and read_calibration else None)
         streams = {role: _read_stream(path / "trackers" / f"{role}.bin") for role in roles}
-        return cls(path, meta, streams, _read_episodes(path / "episodes.jsonl"))
+        return cls(path, meta, streams, _read_episodes(path / "episodes.jsonl"), calibration)
+
+    def write_calibration(self, calibration: Calibration) -> None:
+        """Store ``calibration`` in ``session.json`` (atomically) and here."""
+        self.meta["calibration"] = calibration.to_dict()
+        self.calibration = calibration
+        write_session_meta(self.path, self.meta)
 
     @property
     def recordings(self) -> list[VideoRecording]:
@@ -319,7 +334,7 @@ class Session:
                  "duration_s": None if e.stop is None else e.stop - e.start}
                 for e in self.episodes
             ],
-            "calibration": self.meta.get("calibration", {}),
+            "calibration": self.calibration.to_dict() if self.calibration else {},
             "recordings": recordings,
             "skipped_videos": self.meta.get("skipped_videos", []),
         }

@@ -76,20 +76,19 @@ class PacedSource(Source):
     """Plays keypoint targets at real time (or ``speed`` times faster), optionally looping.
 
     Frame times are wall-clock seconds (``time.time()`` at the start plus the clip time), so a
-    recording made from it looks like a live tracker stream.
+    recording made from it looks like a live tracker stream. The frames are the targets' poses
+    in the targets' convention: convert them first
+    (:meth:`~humi.keypoints.KeypointTargets.in_robot_convention`) for a preview of the robot.
     """
 
     def __init__(self, targets: KeypointTargets, loop: bool = True, speed: float = 1.0,
-                 name: str = "clip", pelvis_height_scale: float = 1.0,
-                 raw_trackers: bool = False) -> None:
+                 name: str = "clip", raw_trackers: bool = False) -> None:
         if not speed > 0:
             raise HumiError(f"speed must be positive, got {speed}")
         self.targets = targets
         self.loop = loop
         self.speed = speed
         self.name = name
-        self.pelvis_height_scale = pelvis_height_scale
-        """Robot over demonstrator standing pelvis height, when the source knows it."""
         self.raw_trackers = raw_trackers
         span = float(targets.time[-1] - targets.time[0])
         self.rate = (targets.num_frames - 1) / span if span > 0 else 1.0
@@ -131,8 +130,6 @@ def session_targets(session: Session, times: np.ndarray | None = None,
     calibration in the session, tracker poses become keypoint-frame poses
     (:meth:`Calibration.apply`).
     """
-    from humi.capture.calibration import Calibration
-
     streams = [session.streams.get(r) for r in KEYPOINT_NAMES]
     if any(s is None for s in streams):
         missing = [r for r, s in zip(KEYPOINT_NAMES, streams, strict=True) if s is None]
@@ -142,9 +139,7 @@ def session_targets(session: Session, times: np.ndarray | None = None,
         raise HumiError(f"{session.path}: fewer than two samples recorded for {empty}")
     if times is None:
         times = streams[0].time[np.concatenate([[True], np.diff(streams[0].time) > 0])]
-    calib_data = session.meta.get("calibration", {})
-    calibration = (Calibration.from_dict(calib_data)
-                   if calibrated and "offsets" in calib_data else None)
+    calibration = session.calibration if calibrated else None
     n = len(times)
     pos = np.full((n, 5, 3), np.nan)
     quat = np.full((n, 5, 4), np.nan)

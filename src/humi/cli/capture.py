@@ -118,10 +118,10 @@ def _add_calibrate(sub: argparse._SubParsersAction) -> None:
         help="tracker-to-frame offsets, floor and standing height from a session's standing "
         "pose; `humi calibrate robot`: the robot's pelvis tracker",
         description="Find the calmest second of SESSION (or --standing), where the "
-        "demonstrator stands upright with the feet apart, and derive the floor height, the "
-        "waist-to-pelvis and foot-to-sole offsets, the standing pelvis height and the "
-        "pelvis-height scale; check which tracker is on which limb; store it all in "
-        "session.json.",
+        "demonstrator stands upright with the feet apart, and derive the floor height, each "
+        "tracker's offset to its keypoint frame (with the rig's mounts: --mounts), the "
+        "standing pelvis height and the pelvis-height scale; check which tracker is on which "
+        "limb; store it all in session.json.",
     )
     p.add_argument("session", type=Path, metavar="SESSION|robot",
                    help="a recorded session folder, or the word robot (the robot-side "
@@ -130,9 +130,15 @@ def _add_calibrate(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--standing", default=None, metavar="START:END",
                    help="seconds from the start of the session where the demonstrator stands "
                    "still (default: the calmest second)")
-    from humi.capture.calibration import CalibrationConfig
+    from humi.capture.calibrate import CalibrationConfig
     from humi.cli.deploy import add_robot_calibration_arguments
 
+    p.add_argument("--mounts", type=Path, default=None, metavar="FILE",
+                   help="the rig's tracker mounts, JSON: any of foot_tracker_height, "
+                   "waist_to_pelvis and foot_to_sole ([x, y, z] m, body heading frame), "
+                   "gripper_tcp_in_tracker (per gripper [[x, y, z], [w, x, y, z]]); "
+                   "docs/capture.md (default: humi's, the waist tracker on the pelvis, the "
+                   "TCP 0.2 m ahead of a gripper tracker)")
     add_config_arguments(p, CalibrationConfig, only=CALIBRATION_OPTIONS,
                          metavars={"foot_tracker_height": "M", "floor_height": "Z"})
     session_only = [a for a in p._actions if a not in before]
@@ -158,7 +164,7 @@ def _refuse_other_mode(args: argparse.Namespace, mode: str) -> None:
 def _run_calibrate(args: argparse.Namespace) -> int:
     import json
 
-    from humi.capture.calibration import CalibrationConfig, calibrate
+    from humi.capture.calibrate import CalibrationConfig, calibrate
     from humi.capture.session import Session
 
     robot = str(args.session) == "robot" and not args.session.is_dir()
@@ -175,18 +181,21 @@ def _run_calibrate(args: argparse.Namespace) -> int:
             raise HumiError(
                 f"--standing must be START:END in seconds, got {args.standing!r}") from None
         standing = (a, b)
-    session = Session.open(args.session)
+    session = Session.open(args.session, read_calibration=False)  # replaced: damaged is fine
     first = session.streams["pelvis"].time[0] if len(session.streams["pelvis"].time) else 0.0
     if standing is not None:
         standing = (first + standing[0], first + standing[1])
-    calibration = calibrate(session, config_from_args(CalibrationConfig, args,
-                                                      only=CALIBRATION_OPTIONS,
-                                                      standing=standing))
-    meta = dict(session.meta)
-    meta["calibration"] = calibration.to_dict()
-    tmp = args.session / "session.json.tmp"
-    tmp.write_text(json.dumps(meta, indent=2) + "\n")
-    tmp.replace(args.session / "session.json")
+    config = config_from_args(CalibrationConfig, args, only=CALIBRATION_OPTIONS,
+                              standing=standing)
+    if args.mounts is not None:
+        mounted = config.with_mounts(args.mounts)
+        if (args.foot_tracker_height != CalibrationConfig.foot_tracker_height
+                and mounted.foot_tracker_height != config.foot_tracker_height):
+            raise HumiError(f"--foot-tracker-height {config.foot_tracker_height:g} and --mounts "
+                            f"{mounted.foot_tracker_height:g}: give the foot tracker's height once")
+        config = mounted
+    calibration = calibrate(session, config)
+    session.write_calibration(calibration)
     if args.json:
         print(json.dumps(calibration.to_dict(), indent=2))
     else:

@@ -63,8 +63,8 @@ def _serve_episodes(args: argparse.Namespace, result) -> int:
         parts.append((start + t, m.keypoint_pos_w, m.keypoint_quat_w, m.keypoint_valid))
         start += t[-1] + 1.0 / m.fps
     targets = KeypointTargets.create(*(np.concatenate(x) for x in zip(*parts, strict=True)))
-    # The motion files hold the targets as solved (pelvis height already scaled).
-    source = PacedSource(targets, loop=True, name="processed episodes", pelvis_height_scale=1.0)
+    # The motion files hold the targets as solved: in the robot's convention already.
+    source = PacedSource(targets, loop=True, name="processed episodes")
     app = PreviewApp(source, None, port=args.port, host=args.host,
                      source_name=f"{len(result.kept)} processed episode(s)")
     print(f"humi demo: the preview replays the processed episodes at {app.url} (Ctrl-C ends)",

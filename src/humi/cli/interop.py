@@ -217,7 +217,6 @@ def _run_serve(args: argparse.Namespace) -> int:
 
 def _calibrated(source, session_dir: Path | None, spec: str):
     """A raw-tracker source seen through a session's calibration (keypoint frames)."""
-    from humi.capture.calibration import Calibration
     from humi.capture.session import Session
     from humi.capture.source import PoseFrame, Source
 
@@ -225,11 +224,10 @@ def _calibrated(source, session_dir: Path | None, spec: str):
         source.close()
         raise HumiError(f"{spec} gives raw tracker poses: pass --calibration SESSION (a "
                         "session humi calibrate has calibrated with these trackers)")
-    data = Session.open(session_dir).meta.get("calibration", {})
-    if "offsets" not in data:
+    calibration = Session.open(session_dir).calibration
+    if calibration is None:
         source.close()
         raise HumiError(f"{session_dir}: not calibrated (run humi calibrate {session_dir})")
-    calibration = Calibration.from_dict(data)
 
     class Calibrated(Source):
         rate = source.rate

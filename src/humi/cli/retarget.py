@@ -44,7 +44,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "several episodes: beside each motion, episode_NNNN.report.json, instead)",
     )
     add_config_arguments(p, RetargetConfig, skip=("ik", "mocap"),
-                         metavars={"fps": "HZ", "pelvis_height_scale": "SCALE"})
+                         metavars=dict(fps="HZ", pelvis_height_scale="SCALE"))
     add_config_arguments(p, MocapConfig, skip=MOCAP_CALIBRATED,
                          aliases={"metres_per_unit": ("--bvh-scale",)},
                          metavars={"metres_per_unit": "M_PER_UNIT", "hand_to_tcp": "M"})

@@ -26,21 +26,19 @@ def make_source(spec: str, speed: float = 1.0) -> Source:
         if not arg:
             raise HumiError("--source bvh:FILE needs a file")
         from humi.capture.mocap import BVHSource
-        from humi.robot import default_robot
 
         clip = BVHSource(Path(arg))
-        scale = clip.calibration.pelvis_height_scale(default_robot().standing_pelvis_height)
-        return PacedSource(clip.targets(), loop=True, speed=speed, name=f"bvh:{arg}",
-                           pelvis_height_scale=scale)
+        return PacedSource(clip.robot_targets(), loop=True, speed=speed, name=f"bvh:{arg}")
     if kind == "replay":
         if not arg:
             raise HumiError("--source replay:SESSION needs a session directory")
         session = Session.open(arg)
-        calibration = session.meta.get("calibration", {})
-        scale = float(calibration.get("pelvis_height_scale", 1.0))
-        return PacedSource(session_targets(session), loop=False, speed=speed,
-                           name=f"replay:{arg}", pelvis_height_scale=scale,
-                           raw_trackers="offsets" not in calibration)
+        if session.calibration is None:  # raw tracker poses: the preview can calibrate them
+            return PacedSource(session_targets(session), loop=False, speed=speed,
+                               name=f"replay:{arg}", raw_trackers=True)
+        return PacedSource(session_targets(session).in_robot_convention(
+            session.calibration.pelvis_height_scale), loop=False, speed=speed,
+            name=f"replay:{arg}")
     if kind == "openvr":
         from humi.capture.openvr import OpenVRSource
 

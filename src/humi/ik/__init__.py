@@ -2,8 +2,9 @@
 
 Here are the names that import without mink (so the command line builds its options on an
 install without the capture extra): the configurations and the feasibility report (the
-targets are :class:`humi.keypoints.KeypointTargets`). The solver is imported from its module: :class:`humi.ik.solver.WholeBodyIK`,
-:class:`~humi.ik.solver.IKResult`, :func:`~humi.ik.solver.forward_keypoints`.
+targets are :class:`humi.keypoints.KeypointTargets`). The solver is imported from its module:
+:class:`humi.ik.solver.WholeBodyIK`, :class:`~humi.ik.solver.IKResult`,
+:func:`~humi.ik.solver.forward_keypoints`.
 """
 
 from humi.ik.config import (

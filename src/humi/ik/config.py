@@ -145,6 +145,3 @@ class IKConfig:
     streaming: StreamingConfig = field(default_factory=StreamingConfig)
     batch: BatchConfig = field(default_factory=BatchConfig)
     feasibility: FeasibilityConfig = field(default_factory=FeasibilityConfig)
-    pelvis_height_scale: float = 1.0
-    """Robot standing pelvis height over the demonstrator's (from calibration)."""
-    floor_height: float = 0.0

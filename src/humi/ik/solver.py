@@ -58,7 +58,8 @@ class IKResult:
     """A solved trajectory and its feasibility."""
 
     targets: KeypointTargets
-    """The targets actually solved for (pelvis height already scaled)."""
+    """The targets solved for, as given (the robot's keypoint convention: the solver scales
+    nothing)."""
     qpos: np.ndarray
     """(T, nq) MuJoCo configurations: base position, wxyz base orientation, 29 joints."""
     report: FeasibilityReport
@@ -326,17 +327,8 @@ class WholeBodyIK:
         self._previous = self.configuration.q.copy()
         return spent
 
-    def scaled_targets(self, targets: KeypointTargets) -> KeypointTargets:
-        """Targets with the configured pelvis height scale applied (and nothing else)."""
-        if self.config.pelvis_height_scale == 1.0:
-            return targets
-        return targets.with_pelvis_height_scaled(
-            self.config.pelvis_height_scale, self.config.floor_height
-        )
-
     def solve_streaming(self, targets: KeypointTargets) -> IKResult:
         """Run a whole clip through the streaming mode (what the preview would show)."""
-        raw, targets = targets, self.scaled_targets(targets)
         self.reset()
         qpos = np.empty((targets.num_frames, self.robot.model.nq))
         frames: list[FrameFeasibility] = []
@@ -344,14 +336,14 @@ class WholeBodyIK:
         elapsed = 0.0
         for t in range(targets.num_frames):
             start = _time.perf_counter()
-            qpos[t] = self.stream(raw.pos[t], raw.quat[t], raw.valid[t], float(raw.time[t]))
+            qpos[t] = self.stream(targets.pos[t], targets.quat[t], targets.valid[t],
+                                  float(targets.time[t]))
             elapsed += _time.perf_counter() - start
             frames.append(self.evaluate())
         return self._result(targets, qpos, frames, iterations, elapsed)
 
     def solve_batch(self, targets: KeypointTargets, progress: bool = False) -> IKResult:
         """Solve every frame to tolerance, warm-started from the previous one."""
-        targets = self.scaled_targets(targets)
         n = targets.num_frames
         qpos = np.empty((n, self.robot.model.nq))
         iterations = np.zeros(n, dtype=int)

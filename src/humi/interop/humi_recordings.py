@@ -317,6 +317,7 @@ def import_recordings(directory: str | Path, out: str | Path, preset: str = "def
                       robot: G1Robot | None = None) -> ImportReport:
     """Every recording of ``directory`` into one new humi session at ``out`` (see the module
     docstring); files that cannot be read are skipped and reported."""
+    from humi.capture.calibration import Calibration
     from humi.capture.session import SessionWriter
     from humi.robot import default_robot
 
@@ -355,7 +356,12 @@ def import_recordings(directory: str | Path, out: str | Path, preset: str = "def
                         "\n  ".join(skipped))
     kept = [rec for rec, _, _ in converted]
     floor, pelvis = _standing(converted)
-    scale = PRESETS[preset].standing_pelvis_height / pelvis  # their IK's target height
+    t0 = float(kept[0].time[0])
+    identity = ((0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0))
+    # Their IK scales to its own target height (the preset's), so the import does too.
+    calibration = Calibration.measured(
+        dict.fromkeys(KEYPOINT_NAMES, identity), floor, pelvis,
+        (t0, min(t0 + 1.0, float(kept[0].time[-1]))), PRESETS[preset].standing_pelvis_height)
     writer = SessionWriter(out, source=f"humi-recordings:{Path(directory).resolve()}",
                            serial_to_role=serial_to_role)
     try:
@@ -367,13 +373,7 @@ def import_recordings(directory: str | Path, out: str | Path, preset: str = "def
             writer.start_episode(float(rec.time[0]), rec.prompt)
             writer.stop_episode(float(rec.time[-1]))
             writer.mark_last(True)
-        identity = ([0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0])
-        t0 = float(kept[0].time[0])
-        writer.set_calibration({
-            "offsets": {role: identity for role in KEYPOINT_NAMES},
-            "floor_height": floor, "standing_pelvis_height": pelvis,
-            "pelvis_height_scale": scale,
-            "standing_window": [t0, min(t0 + 1.0, float(kept[0].time[-1]))]})
+        writer.set_calibration(calibration)
         writer.meta["imported"] = {
             "from": "HuMI4OpenHLM record-pose", "preset": preset,
             "files": [rec.path.name for rec in kept], "skipped": skipped,
@@ -384,13 +384,14 @@ def import_recordings(directory: str | Path, out: str | Path, preset: str = "def
     episodes = [{"file": rec.path.name, "frames": len(rec.time),
                  "seconds": float(rec.time[-1] - rec.time[0]), "prompt": rec.prompt}
                 for rec in kept]
-    return ImportReport(str(out), episodes, skipped, preset, float(scale), float(floor))
+    return ImportReport(str(out), episodes, skipped, preset, calibration.pelvis_height_scale,
+                        float(floor))
 
 
 def _first_frame_sides(pos: np.ndarray, quat: np.ndarray) -> list[str]:
     """Left and right swapped at the episode's standing start (humi calibrate's check), seen
     along the pelvis keypoint's heading."""
-    from humi.capture.calibration import side_problems
+    from humi.capture.calibrate import side_problems
 
     pelvis = KEYPOINT_NAMES.index("pelvis")
     forward = quat_rotate(quat[0, pelvis], np.array([1.0, 0.0, 0.0]))

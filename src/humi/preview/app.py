@@ -33,7 +33,7 @@ from humi.capture.source import Source
 from humi.errors import HumiError
 from humi.ik import IKConfig
 from humi.ik.solver import WholeBodyIK
-from humi.keypoints import scale_pelvis_height
+from humi.keypoints import KeypointTargets
 from humi.preview.config import ServeConfig
 from humi.robot import KEYPOINT_NAMES, G1Robot, default_robot
 
@@ -119,10 +119,9 @@ class PreviewApp:
         self.source = source
         self.prompts = prompts or Prompts([])
         self.robot = robot or default_robot()
-        # Frames reach the IK in the robot's convention (calibrated, pelvis height scaled:
-        # _keypoint_frame), so the IK itself scales nothing.
+        # Frames reach the IK in the robot's convention (_keypoint_frame): a source's keypoint
+        # frames as they come, raw tracker poses through the calibration made here.
         self.ik = WholeBodyIK(self.robot, ik_config or IKConfig())
-        self.pelvis_height_scale = float(getattr(source, "pelvis_height_scale", 1.0))
         self.calibration: Calibration | None = None
         """Applied to the frames when the source gives raw tracker poses."""
         self._capture: list | None = None
@@ -199,7 +198,7 @@ class PreviewApp:
                                                                None))
             self.session_path = path
             if self.calibration is not None:
-                self.writer.set_calibration(self.calibration.to_dict())
+                self.writer.set_calibration(self.calibration)
         return self.writer
 
     # --------------------------------------------------------------------------- calibration
@@ -224,7 +223,7 @@ class PreviewApp:
             self._finish_calibration(frames)
 
     def _finish_calibration(self, frames: list) -> None:
-        from humi.capture.calibration import CalibrationConfig, calibrate
+        from humi.capture.calibrate import CalibrationConfig, calibrate
         from humi.capture.session import RoleStream, Session
 
         if not getattr(self.source, "raw_trackers", False):
@@ -244,28 +243,36 @@ class PreviewApp:
             return
         with self._lock:
             self.calibration = result
-            self.pelvis_height_scale = result.pelvis_height_scale
             if self.writer is not None:
-                self.writer.set_calibration(result.to_dict())
+                self.writer.set_calibration(result)
         self.ik.reset()
         self.calibration_md.content = self._calibration_text()
 
     def _calibration_text(self) -> str:
         c = self.calibration
         if c is None:
-            raw = getattr(self.source, "raw_trackers", False)
-            return (f"Uncalibrated: raw tracker poses, pelvis scale {self.pelvis_height_scale:.3f}"
-                    if raw else f"Keypoint frames, pelvis scale {self.pelvis_height_scale:.3f}")
+            if getattr(self.source, "raw_trackers", False):
+                return "Uncalibrated: raw tracker poses (Calibrate maps them to keypoint frames)"
+            targets = getattr(self.source, "targets", None)
+            scale = targets.pelvis_height_scale if isinstance(targets, KeypointTargets) else None
+            return ("Keypoint frames" if scale is None else
+                    f"Keypoint frames in the robot's convention, pelvis scale {scale:.3f}")
         return (f"Calibrated: floor {c.floor_height:+.3f} m, standing pelvis "
                 f"{c.standing_pelvis_height:.3f} m, pelvis scale {c.pelvis_height_scale:.3f}")
 
     def _keypoint_frame(self, frame) -> tuple[np.ndarray, np.ndarray]:
-        """The frame's poses in the robot's convention: through the calibration when the
-        source gives raw tracker poses, then the pelvis height scaled."""
+        """The frame's poses in the robot's convention: a source's keypoint frames as they
+        come; raw tracker poses through the calibration, then into the robot's convention
+        (:meth:`~humi.keypoints.KeypointTargets.in_robot_convention`, the one conversion)."""
         pos, quat = np.array(frame.pos, float), np.array(frame.quat, float)
-        if self.calibration is not None and getattr(self.source, "raw_trackers", False):
-            pos, quat = self.calibration.apply_frame(pos, quat)
-        return scale_pelvis_height(pos, self.pelvis_height_scale), quat
+        c = self.calibration
+        valid = np.asarray(frame.valid, bool)
+        if c is None or not getattr(self.source, "raw_trackers", False) or not valid.any():
+            return pos, quat
+        pos, quat = c.apply_frame(pos, quat)
+        one = KeypointTargets.create([frame.time], pos[None], quat[None], valid[None])
+        robot = one.in_robot_convention(c.pelvis_height_scale)
+        return robot.pos[0], robot.quat[0]
 
     def toggle_recording(self) -> None:
         with self._lock:

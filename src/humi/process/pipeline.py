@@ -51,8 +51,8 @@ from humi.camera import PinholeView
 from humi.capture.session import Episode, Session, VideoRecording
 from humi.capture.source import session_targets
 from humi.errors import HumiError
-from humi.keypoints import KeypointTargets
 from humi.io import load_npz, save_npz_atomic
+from humi.keypoints import KeypointTargets, convention_of
 from humi.process.config import ProcessConfig
 from humi.process.gripper_layout import GRIPPER_ROLES, GripperLayout
 from humi.robot import KEYPOINT_NAMES
@@ -353,6 +353,11 @@ class _Context:
             self.pelvis_height_scale)
 
 
+def _calibration_key(session: Session) -> dict:
+    """The calibration as the caches key on it (empty when uncalibrated)."""
+    return session.calibration.to_dict() if session.calibration is not None else {}
+
+
 def _check_marks(episode: Episode, config: ProcessConfig) -> str | None:
     if not episode.complete:
         return "incomplete (the recorder stopped before the episode's end)"
@@ -453,7 +458,7 @@ def _plan_episode(episode: Episode, ctx: _Context) -> EpisodePlan | Rejection:
     entry["width_range"] = ranges
     key = _digest({"schema": SCHEMA, "episode": asdict(episode), "steps": [int(ks[0]),
                    int(ks[-1]), len(ks)], "videos": [r.key for r in chosen.values()],
-                   "calibration": ctx.session.meta.get("calibration", {}),
+                   "calibration": _calibration_key(ctx.session),
                    "trackers": ctx.trackers, "settings": config.settings(),
                    "robot": _robot_key()})
     return EpisodePlan(episode, entry, chosen, ks, keypoints, widths, entry["width_calibrated"],
@@ -575,8 +580,7 @@ def _write_outputs(plans: list[EpisodePlan], errors: dict[int, str], ctx: _Conte
         image_size=config.image_size,
         attrs={"image": config.view.summary(), "tracker_calibrated": result.tracker_calibrated,
                "gripper_layout": ctx.layout.to_dict(), "clock": "unix",
-               "keypoints_convention": {"frame": "robot", "pelvis_height_scale":
-                                        ctx.pelvis_height_scale}})
+               "keypoints_convention": convention_of(ctx.pelvis_height_scale)})
     motions, report_dir = staging / "motions", staging / "report"
     motions.mkdir(parents=True)
     report_dir.mkdir(parents=True)
@@ -672,7 +676,7 @@ def _check_session(session: Session, config: ProcessConfig) -> list[VideoRecordi
         if r.role not in GRIPPER_ROLES:
             raise HumiError(f"{session.path}: recording {r.name} has role {r.role!r}; use one "
                             f"of {list(GRIPPER_ROLES)}")
-    if "offsets" not in session.meta.get("calibration", {}) and not config.uncalibrated:
+    if session.calibration is None and not config.uncalibrated:
         raise HumiError(f"{session.path}: no tracker calibration; run `humi calibrate "
                         f"{session.path}` first, or pass --uncalibrated to process the raw "
                         "tracker poses (the dataset then records that it is uncalibrated)")
@@ -754,7 +758,7 @@ def process_session(session_path: str | Path, out: str | Path,
         raise HumiError(f"{out}: inside the session; write the dataset elsewhere")
     cache = out / "cache"
     cache.mkdir(parents=True, exist_ok=True)
-    result = ProcessResult(tracker_calibrated="offsets" in session.meta.get("calibration", {}),
+    result = ProcessResult(tracker_calibrated=session.calibration is not None,
                            skipped_videos=list(session.meta.get("skipped_videos", [])))
     workers = config.workers or os.cpu_count() or 1
     tasks = _recording_tasks(session, recordings, layout, config, cache, result)
@@ -774,11 +778,11 @@ def _run_episodes(session: Session, out: Path, config: ProcessConfig, result: Pr
     from humi.process.report import write_report
 
     cache = out / "cache"
-    calib = session.meta.get("calibration", {})
     trackers = {r: _stream_digest(session, r) for r in KEYPOINT_NAMES}
     run_key = _digest({"schema": SCHEMA, "dataset": DATASET_SCHEMA,
                        "recordings": [asdict(r) for r in result.recordings],
-                       "episodes": [asdict(e) for e in session.episodes], "calibration": calib,
+                       "episodes": [asdict(e) for e in session.episodes],
+                       "calibration": _calibration_key(session),
                        "trackers": trackers, "settings": config.settings(),
                        "robot": _robot_key()})
     manifest = cache / "manifest.json"
@@ -794,7 +798,8 @@ def _run_episodes(session: Session, out: Path, config: ProcessConfig, result: Pr
     calibrations = _gripper_calibrations(result.recordings, data, layout, config)
     result.gripper_calibrations = list(calibrations.values())
     ctx = _Context(session, config, result.recordings, data, calibrations, layout, cache,
-                   trackers, float(calib.get("pelvis_height_scale", 1.0)))
+                   trackers, session.calibration.pelvis_height_scale
+                   if session.calibration is not None else 1.0)
     plans = []
     for episode in session.episodes:
         plan = _plan_episode(episode, ctx)

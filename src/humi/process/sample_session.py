@@ -15,7 +15,9 @@ seconds after it, as a demonstrator starts and stops the cameras:
   a known camera-to-tracker mount, with gyro noise and bias, at the known clock offset.
 
 The five tracker streams are sampled at 90 Hz with timing jitter and noise, through known
-tracker-to-keypoint offsets that the session's calibration records.
+tracker-to-keypoint offsets. The session is calibrated as a user calibrates one: ``humi
+calibrate`` on its standing pose with the rig's mounts (``mounts.json``), so its calibration
+is what the command computes; ``ground_truth.json`` keeps the true offsets.
 
 **As real hardware makes it.** Tracker times are Unix seconds (``clock_start`` onwards) and
 the recording runs ``recording_lead`` seconds before the first clip and ``recording_tail``
@@ -39,13 +41,15 @@ from pathlib import Path
 
 import numpy as np
 
+from humi.capture.calibrate import CalibrationConfig, calibrate
 from humi.capture.mocap import BVHSource
-from humi.capture.session import SessionWriter
+from humi.capture.session import Session, SessionWriter
 from humi.errors import HumiError
 from humi.geometry import (
     angular_velocity,
     interpolate_poses,
     pose_compose,
+    quat_between,
     quat_conjugate,
     quat_make_continuous,
     quat_multiply,
@@ -57,7 +61,7 @@ from humi.process.config import SampleConfig
 from humi.process.gpmf_writer import GoProFileInfo, write_gopro_mp4
 from humi.process.gripper_layout import PRESETS
 from humi.process.render import TagScene, render_gripper_video
-from humi.robot import KEYPOINT_NAMES, default_robot
+from humi.robot import KEYPOINT_NAMES
 
 GRIPPER_IDS = dict(PRESETS["umi"].grippers)
 """The sample's grippers: the ``umi`` layout (:mod:`humi.process.gripper_layout`)."""
@@ -80,6 +84,13 @@ TRACKER_TO_KEYPOINT = {
     "left_gripper": ((0.0, -0.06, -0.2), tuple(so3_exp([0.0, 0.25, 0.0]))),
     "right_gripper": ((0.0, 0.06, -0.2), tuple(so3_exp([0.0, 0.25, 0.0]))),
 }
+SAMPLE_MOUNTS = CalibrationConfig(
+    foot_tracker_height=-TRACKER_TO_KEYPOINT["left_foot"][0][2],
+    waist_to_pelvis=TRACKER_TO_KEYPOINT["pelvis"][0],
+    foot_to_sole=(TRACKER_TO_KEYPOINT["left_foot"][0][0], 0.0, 0.0),
+    gripper_tcp_in_tracker={r: TRACKER_TO_KEYPOINT[r] for r in ("left_gripper", "right_gripper")})
+"""The rig's mounts as its owner would measure them (``mounts.json`` in the session): what
+``humi calibrate`` needs besides the standing pose."""
 CAMERA_TO_TRACKER = {
     "left_gripper": tuple(so3_exp([0.2, -1.0, 0.4])),
     "right_gripper": tuple(so3_exp([-0.3, 0.9, 2.2])),
@@ -114,6 +125,9 @@ class _Performance:
         self.duration = (self.start + config.episodes * self.period + config.tail + 0.5
                          + config.recording_tail)
         self.wobble_seed = int(rng.integers(1 << 30))
+        self.stance_end = config.recording_lead / 2
+        self.stance = _calibration_stance(self.body.pos[0], self.body.quat[0],
+                                          clip.calibration.standing_pelvis_height)
 
     def pass_span(self, k: int) -> tuple[float, float]:
         s = self.start + k * self.period
@@ -122,8 +136,9 @@ class _Performance:
     def poses(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(N, 5, 3) positions and (N, 5, 4) orientations of the keypoint frames.
 
-        Before the first pass: its first frame; in a pause: a smooth blend from the pass's
-        last frame into the next pass's first one (no jump for the IMU to feel).
+        First the calibration stance (:func:`_calibration_stance`) until ``stance_end``, then
+        a smooth blend into the first pass's first frame; in a pause: a smooth blend from the
+        pass's last frame into the next pass's first one (no jump for the IMU to feel).
         """
         k = np.clip(np.floor((times - self.start) / self.period), 0,
                     self.config.episodes - 1).astype(int)
@@ -136,10 +151,21 @@ class _Performance:
             p1, q1 = self._clip_at(k[blend] + 1, np.zeros(int(blend.sum())))
             pos[blend] = (1 - u)[:, None, None] * pos[blend] + u[:, None, None] * p1
             quat[blend] = quat_slerp(quat[blend], q1, np.repeat(u[:, None], 5, axis=1))
+        # Standing still to calibrate, the grippers held still too; then into the walk.
+        u = np.clip((times - self.stance_end) / (self.start - self.stance_end), 0.0, 1.0)
+        u = u * u * (3 - 2 * u)
+        before = u < 1.0
+        if before.any():
+            n, ub = int(before.sum()), u[before]
+            sp, sq = (np.broadcast_to(x, (n, *x.shape)) for x in self.stance)
+            pos[before] = (1 - ub)[:, None, None] * sp + ub[:, None, None] * pos[before]
+            quat[before] = quat_slerp(sq, quat[before], np.repeat(ub[:, None], 5, axis=1))
         rng = np.random.default_rng(self.wobble_seed)
+        still = np.broadcast_to([1.0, 0.0, 0.0, 0.0], (len(times), 4))
         for role in GRIPPER_IDS:
             j = KEYPOINT_NAMES.index(role)
-            quat[:, j] = quat_multiply(quat[:, j], _wobble(times, rng, self.config.wobble_deg))
+            wobble = quat_slerp(still, _wobble(times, rng, self.config.wobble_deg), u)
+            quat[:, j] = quat_multiply(quat[:, j], wobble)
         return pos, quat
 
     def _clip_at(self, k: np.ndarray, phase: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -152,6 +178,28 @@ class _Performance:
                                         max_gap=np.inf)
             pos[:, j], quat[:, j] = p + k[:, None] * self.advance, q
         return pos, quat
+
+
+def _calibration_stance(pos: np.ndarray, quat: np.ndarray, standing_pelvis_height: float
+                        ) -> tuple[np.ndarray, np.ndarray]:
+    """The pose a demonstrator calibrates in, made from the clip's first frame: upright at the
+    performer's standing pelvis height, the feet side by side 0.22 m apart under the hips,
+    flat on the floor and facing the pelvis's heading; the grippers held as in that frame (in
+    front of the body)."""
+    pelvis, left, right = (KEYPOINT_NAMES.index(r) for r in ("pelvis", "left_foot",
+                                                                "right_foot"))
+    forward = quat_rotate(quat[pelvis], [1.0, 0.0, 0.0])
+    forward[2] = 0.0
+    heading = quat_between([1.0, 0.0, 0.0], forward)
+    lateral = quat_rotate(heading, [0.0, 1.0, 0.0])
+    out_pos, out_quat = np.array(pos, float), np.array(quat, float)
+    out_quat[pelvis] = heading
+    out_pos[pelvis, 2] = standing_pelvis_height
+    for k, side in ((left, 1.0), (right, -1.0)):
+        out_pos[k] = pos[pelvis] + side * 0.11 * lateral
+        out_pos[k, 2] = 0.0  # soles on the floor
+        out_quat[k] = heading
+    return out_pos, out_quat
 
 
 def _tracker_poses(role: str, pos: np.ndarray, quat: np.ndarray
@@ -253,13 +301,6 @@ def build_sample_session(out: str | Path, bvh: str | Path,
             truth["recordings"][name] = {"role": role, "episode": k + 1,
                                          "offset_s": t0 + offset, "chapters": names,
                                          "width": widths.tolist()}
-    standing = clip.calibration.standing_pelvis_height
-    writer.set_calibration({
-        "offsets": {r: [list(p), list(q)] for r, (p, q) in TRACKER_TO_KEYPOINT.items()},
-        "floor_height": 0.0, "standing_pelvis_height": standing,
-        "pelvis_height_scale": default_robot().standing_pelvis_height / standing,
-        "standing_window": [0.0, 1.0],
-    })
     writer.close()
     try:
         added = add_videos(out, [cards[role] for role in GRIPPER_IDS])
@@ -269,6 +310,15 @@ def build_sample_session(out: str | Path, bvh: str | Path,
              if truth["recordings"].get(r.name, {}).get("role") != r.role}
     if wrong or len(added.added) != len(truth["recordings"]):
         raise HumiError(f"the sample's videos were not added as made: {wrong or added.skipped}")
+    # Calibrated as a user calibrates it: `humi calibrate SESSION --mounts SESSION/mounts.json`
+    # (the rig's measured mounts), on the session's own clock.
+    mounts = out / "mounts.json"
+    mounts.write_text(json.dumps(SAMPLE_MOUNTS.mounts(), indent=1) + "\n")
+    session = Session.open(out)
+    session.write_calibration(calibrate(session, CalibrationConfig().with_mounts(mounts)))
+    truth["tracker_to_keypoint"] = {r: [list(p), list(q)] for r, (p, q)
+                                    in TRACKER_TO_KEYPOINT.items()}
+    truth["standing_pelvis_height"] = clip.calibration.standing_pelvis_height
     (out / "ground_truth.json").write_text(json.dumps(truth, indent=1) + "\n")
     return truth
 
