@@ -95,3 +95,11 @@ def utc_offset(text: str) -> str:
         raise argparse.ArgumentTypeError(f"{text!r}: neither ±HH:MM nor a known IANA time zone "
                                          "(e.g. +01:00, Europe/Zurich)") from None
     return text.strip()
+
+
+def host_list(text: str) -> tuple[str, ...]:
+    """``HOST[,HOST...]``: host names, commas between, no blanks."""
+    hosts = tuple(h.strip() for h in text.split(","))
+    if not hosts or any(not h or " " in h for h in hosts):
+        raise argparse.ArgumentTypeError(f"must be HOST[,HOST...]: {text!r}")
+    return hosts

@@ -26,8 +26,12 @@ def add_train(sub: argparse._SubParsersAction) -> None:
         "lower-body joint angles at horizon 3, 48 actions at 20 Hz, AdamW 3e-4 (backbone "
         "3e-5), 200 epochs, batch 256, 10 Euler steps at inference. Weights are never "
         "downloaded: --backbone-weights FILE, or the local Hugging Face cache (looked up on "
-        "disk); without them training stops unless --random-init. Multi-GPU: launch with "
-        "`torchrun --nproc-per-node N -m humi.cli train highlevel ...`.",
+        "disk); without them training stops unless --random-init. Several --dataset zarrs "
+        "train together (episodes numbered through them, normalised over all, each with its "
+        "prompt). Several GPUs or machines: launch with torchrun, e.g. `torchrun "
+        "--nproc-per-node N -m humi.cli train highlevel ...`, or on each of M machines "
+        "`torchrun --nnodes M --node-rank R --nproc-per-node N --rdzv-backend c10d "
+        "--rdzv-endpoint HOST0:29500 -m humi.cli train highlevel ...` (docs/highlevel.md).",
     )
     add_config_arguments(p, TrainConfig, skip=("policy", "actions"), metavars={
         "dataset": "DATASET.zarr", "out": "RUN_DIR", "checkpoint_every": "EPOCHS"},
@@ -62,13 +66,15 @@ def _run_train(args: argparse.Namespace) -> int:
 
     config = config_from_args(TrainConfig, args, policy=config_from_args(PolicyConfig, args),
                               actions=ActionConfig(keypoints=INTERFACES[args.interface]))
-    output_dir(Path(config.out), Path(config.dataset), fresh=None if config.resume else
+    output_dir(Path(config.out), *map(Path, config.dataset), fresh=None if config.resume else
                "a new training run (--resume continues the one there)")
     summary = train(config, progress=not args.no_progress and sys.stderr.isatty())
     losses = summary["epoch_losses"]
     trend = f"loss {losses[0]:.4f} -> {losses[-1]:.4f}" if losses else "no epoch left to run"
-    print(f"trained {summary['steps']} steps; {trend}; checkpoint {summary['checkpoint']}; "
-          f"held-out episodes {summary['val_episodes']}")
+    ranks = (f"rank {summary['rank']} of {summary['world_size']} (weights equal on every "
+             "rank): " if summary["world_size"] > 1 else "")
+    print(f"{ranks}trained {summary['steps']} steps; {trend}; checkpoint "
+          f"{summary['checkpoint']}; held-out episodes {summary['val_episodes']}")
     return 0
 
 

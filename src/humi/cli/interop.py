@@ -140,7 +140,10 @@ def _run_export(args: argparse.Namespace) -> int:
     print(f"{report['out']}: {len(report['episodes'])} episode(s), {frames} steps at "
           f"{report['fps']:g} Hz")
     for e in report["episodes"]:
-        print(f"  {e['episode']}: {e['source']}, {e['frames']} steps ({e['seconds']:.2f} s)"
+        session = (f" ({e['session']} episode {e['session_episode']})" if "session" in e
+                   else "")
+        print(f"  {e['episode']}: {e['source']}{session}, {e['frames']} steps "
+              f"({e['seconds']:.2f} s)"
               + (f", {e['repeated_images']} images repeated (the dataset is at "
                  f"{report['dataset_fps']:g} Hz: humi process --fps {report['fps']:g} gives "
                  "each step its own)" if e["repeated_images"] else ""))

@@ -109,7 +109,7 @@ def _run_train(args: argparse.Namespace) -> int:
     from humi.lowlevel.train import train_lowlevel
 
     config = config_from_args(LowLevelTrainConfig, args)
-    output_dir(Path(config.out), Path(config.motions), fresh=None if config.resume else
+    output_dir(Path(config.out), *map(Path, config.motions), fresh=None if config.resume else
                "a new training run (--resume continues the one there)")
     last = train_lowlevel(config)
     print(f"trained; checkpoint {last}")
@@ -138,7 +138,7 @@ def _run_train_student(args: argparse.Namespace) -> int:
 
     config = config_from_args(StudentTrainConfig, args,
                               student=config_from_args(StudentObservationConfig, args))
-    output_dir(Path(config.out), Path(config.motions), Path(config.teacher),
+    output_dir(Path(config.out), *map(Path, config.motions), Path(config.teacher),
                fresh="a new distillation run")
     last = train_student(config)
     print(f"distilled; checkpoint {last}")

@@ -28,10 +28,19 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "clip. Bad input (a video without telemetry, a truncated file, a failed sync, a gripper "
         "never seen, an episode the robot cannot follow) rejects the episode, with its reason, "
         "not the session. The session needs `humi calibrate` first (or --uncalibrated) and its "
-        "videos added with `humi session add-videos`. Report: DATASET/report/index.html.",
+        "videos added with `humi session add-videos`. Report: DATASET/report/index.html. "
+        "Several sessions make one dataset: each is processed into DATASET/sessions/NAME with "
+        "its own calibration and cameras, and their episodes are merged, numbered over the "
+        "dataset, the motion files named NAME_episode_NNNN.npz; to add a session, run the same "
+        "command with it added (the others come from their caches); to take one out, leave it "
+        "out and pass --remove NAME (docs/process.md).",
     )
-    p.add_argument("session", type=Path, metavar="SESSION")
+    p.add_argument("session", type=Path, nargs="+", metavar="SESSION",
+                   help="one recorded session, or several for one dataset")
     p.add_argument("--out", type=Path, required=True, metavar="DATASET_DIR")
+    p.add_argument("--remove", action="append", default=[], metavar="NAME",
+                   help="take this session (by its name in DATASET/sessions.json) out of a "
+                   "dataset of several sessions; repeat for more")
     add_process_options(p)
     p.set_defaults(func=_run_process)
 
@@ -114,8 +123,37 @@ def print_summary(result, out: Path) -> None:
 
 
 def _run_process(args: argparse.Namespace) -> int:
-    run_process(args, args.session, args.out)
+    sessions = args.session
+    if len(sessions) == 1 and not args.remove and not (args.out / "sessions.json").exists():
+        run_process(args, sessions[0], args.out)
+    else:
+        run_sessions(args, sessions, args.out, tuple(args.remove))
     return 0
+
+
+def run_sessions(args: argparse.Namespace, sessions: list[Path], out: Path,
+                 remove: tuple[str, ...]):
+    """Several sessions into one dataset (:mod:`humi.process.session_set`), summarised."""
+    from humi.process.session_set import process_sessions
+
+    output_dir(out, *sessions)
+    config = config_from_args(ProcessConfig, args, camera_utc_offset=args.camera_utc_offset,
+                              progress=not args.no_progress and sys.stderr.isatty())
+    result = process_sessions(sessions, out, config, remove)
+    if result.kept_previous:
+        raise HumiError(f"no session kept an episode; the dataset's {result.kept_previous} "
+                        "earlier episode(s) are left as they were (--force replaces them)")
+    for e in result.kept:
+        print(f"  episode {e['episode']} ({e['session']} episode {e['session_episode']}) kept: "
+              f"{e['seconds']:.1f} s, feasible {100 * e['feasible_fraction']:.0f}% -> "
+              f"motions/{e['motion']}")
+    for e in result.rejected:
+        print(f"  {e['session']} episode {e['session_episode']} rejected: {e['reason']}")
+    removed = f"; removed {', '.join(result.removed)}" if result.removed else ""
+    print(f"dataset of {len(result.sessions)} session(s): episodes kept {len(result.kept)}, "
+          f"rejected {len(result.rejected)}{removed}; {result.seconds:.1f} s; report in "
+          f"{out / 'report' / 'index.html'}")
+    return result
 
 
 def _run_make_sample(args: argparse.Namespace) -> int:

@@ -3,6 +3,7 @@
 from humi.datasets.highlevel import (
     DEFAULT_WINDOWS,
     HighLevelDataset,
+    HighLevelDatasets,
     HighLevelDatasetWriter,
     Window,
 )
@@ -14,5 +15,15 @@ from humi.datasets.motion import (
     qpos_velocity,
 )
 
-__all__ = ["DEFAULT_WINDOWS", "MJLAB_KEYS", "HighLevelDataset", "HighLevelDatasetWriter",
-           "Motion", "MotionLibrary", "Window", "motion_from_qpos", "qpos_velocity"]
+__all__ = [
+    "DEFAULT_WINDOWS",
+    "MJLAB_KEYS",
+    "HighLevelDataset",
+    "HighLevelDatasetWriter",
+    "HighLevelDatasets",
+    "Motion",
+    "MotionLibrary",
+    "Window",
+    "motion_from_qpos",
+    "qpos_velocity",
+]

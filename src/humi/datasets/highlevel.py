@@ -162,10 +162,7 @@ class HighLevelDataset:
             raise InputError(f"{self.path}: no arrays for {missing}")
         self.episode_ends = np.asarray(self.group["meta/episode_ends"][:], dtype=np.int64)
         self.episode_starts = np.concatenate([[0], self.episode_ends[:-1]])
-        chosen = range(len(self.episode_ends)) if episodes is None else episodes
-        self.index = np.array([(e, t) for e in chosen
-                               for t in range(self.episode_starts[e], self.episode_ends[e])],
-                              dtype=np.int64).reshape(-1, 2)
+        self.choose(episodes)
         self.fps = float(self.group.attrs["fps"])
         # Low-dimensional arrays (keypoints, widths, joints: bytes per step) are read into
         # memory once; images stay on disk and are read per window, or whole at the first
@@ -182,9 +179,25 @@ class HighLevelDataset:
         total = sum(self._arrays[k].nbytes for k in large)
         self._read_whole = large if total <= whole_read_bytes else []
 
+    def choose(self, episodes: list[int] | None) -> None:
+        """Draw windows from these episodes only (None: all)."""
+        chosen = range(len(self.episode_ends)) if episodes is None else episodes
+        bad = [e for e in chosen if not 0 <= e < len(self.episode_ends)]
+        if bad:
+            raise InputError(f"{self.path}: no episodes {bad} (it has "
+                             f"{len(self.episode_ends)})")
+        self.index = np.array([(e, t) for e in chosen
+                               for t in range(self.episode_starts[e], self.episode_ends[e])],
+                              dtype=np.int64).reshape(-1, 2)
+
     @property
     def num_episodes(self) -> int:
         return len(self.episode_ends)
+
+    @property
+    def attrs(self) -> dict:
+        """The dataset's attributes (the module docstring)."""
+        return dict(self.group.attrs)
 
     def __len__(self) -> int:
         return len(self.index)
@@ -232,6 +245,86 @@ class HighLevelDataset:
                             f"{rows.stop if rows.stop is not None else 'the end'}: a chunk "
                             f"cannot be read ({type(exc).__name__}: {exc}); the dataset is "
                             "damaged: write it again with humi process") from None
+
+
+MATCHING_ATTRS = ("fps", "keypoints", "cameras", "joint_names", "image")
+"""What datasets read as one must share: rate, keypoints, cameras, joints and the cameras'
+view (the image model: size, field of view)."""
+
+
+class HighLevelDatasets:
+    """Several high-level datasets read as one (``humi train highlevel --dataset A B``):
+    their episodes numbered through them in the order given, windows as
+    :class:`HighLevelDataset` gives them. Datasets that differ in :data:`MATCHING_ATTRS` or
+    image size are refused, naming the first difference."""
+
+    def __init__(self, paths: str | Path | list[str | Path], windows: dict[str, Window] | None
+                 = None, episodes: list[int] | None = None,
+                 whole_read_bytes: int = WHOLE_READ_BYTES) -> None:
+        paths = [paths] if isinstance(paths, str | Path) else list(paths)
+        if not paths:
+            raise InputError("no dataset given")
+        if len({Path(p).resolve() for p in paths}) != len(paths):
+            raise InputError(f"a dataset is given twice in {[str(p) for p in paths]}")
+        self.parts = [HighLevelDataset(p, windows, None, whole_read_bytes) for p in paths]
+        first = self.parts[0]
+        for part in self.parts[1:]:
+            for key in MATCHING_ATTRS:
+                if part.attrs.get(key) != first.attrs.get(key):
+                    raise InputError(
+                        f"{part.path}: its {key} ({part.attrs.get(key)!r}) differs from "
+                        f"{first.path}'s ({first.attrs.get(key)!r}); datasets trained together "
+                        "must be processed alike")
+            if part.group["data/camera0_rgb"].shape[1:] != first.group["data/camera0_rgb"] \
+                    .shape[1:]:
+                raise InputError(f"{part.path}: its images differ in size from {first.path}'s")
+        self.offsets = np.cumsum([0] + [p.num_episodes for p in self.parts])
+        self.fps = first.fps
+        self.choose(episodes)
+
+    def choose(self, episodes: list[int] | None) -> None:
+        """Draw windows from these episodes (numbered through all parts) only; None: all."""
+        chosen = list(range(self.num_episodes)) if episodes is None else list(episodes)
+        bad = [e for e in chosen if not 0 <= e < self.num_episodes]
+        if bad:
+            raise InputError(f"no episodes {bad} (the datasets have {self.num_episodes})")
+        for d, part in enumerate(self.parts):
+            lo, hi = self.offsets[d], self.offsets[d + 1]
+            part.choose([e - lo for e in chosen if lo <= e < hi])
+        self._lengths = np.cumsum([0] + [len(p) for p in self.parts])
+
+    def locate(self, e: int) -> tuple[HighLevelDataset, int]:
+        """The part holding episode ``e`` and its number there."""
+        d = int(np.searchsorted(self.offsets, e, side="right")) - 1
+        return self.parts[d], int(e - self.offsets[d])
+
+    @property
+    def num_episodes(self) -> int:
+        return int(self.offsets[-1])
+
+    @property
+    def attrs(self) -> dict:
+        """The first dataset's attributes (the others match it in :data:`MATCHING_ATTRS`)."""
+        return self.parts[0].attrs
+
+    def __len__(self) -> int:
+        return int(self._lengths[-1])
+
+    def __getitem__(self, i: int) -> dict[str, np.ndarray]:
+        d = int(np.searchsorted(self._lengths, i, side="right")) - 1
+        return self.parts[d][int(i - self._lengths[d])]
+
+    def episode(self, e: int, key: str) -> np.ndarray:
+        part, local = self.locate(e)
+        return part.episode(local, key)
+
+    def episode_info(self, e: int) -> dict:
+        part, local = self.locate(e)
+        return {**part.episode_info(local), "dataset": str(part.path)}
+
+    def prompt(self, e: int) -> str:
+        part, local = self.locate(e)
+        return part.prompt(local)
 
 
 def _settle_zarr_reads() -> None:

@@ -221,14 +221,20 @@ class MotionLibrary:
     """Every low-level motion file of a directory (the low-level controller's training set).
 
     All motions must share the rate, the joint order and the body order (the mjlab G1's):
-    mixing orders would train silently wrong, so it is refused.
+    mixing orders would train silently wrong, so it is refused. Several directories (``humi
+    train lowlevel --motions A B``) read as one library, in the order given.
     """
 
-    def __init__(self, directory: str | Path) -> None:
-        directory = Path(directory)
-        files = sorted(directory.glob("*.npz")) if directory.is_dir() else []
-        if not files:
-            raise InputError(f"{directory}: no motion files (*.npz)")
+    def __init__(self, directory: str | Path | list[str | Path]) -> None:
+        directories = [directory] if isinstance(directory, str | Path) else list(directory)
+        if len({Path(d).resolve() for d in directories}) != len(directories):
+            raise InputError(f"a motion folder is given twice in {[str(d) for d in directories]}")
+        files: list[Path] = []
+        for d in map(Path, directories):
+            found = sorted(d.glob("*.npz")) if d.is_dir() else []
+            if not found:
+                raise InputError(f"{d}: no motion files (*.npz)")
+            files += found
         self.files = files
         self.motions = [Motion.load(f) for f in files]
         first = self.motions[0]
@@ -243,6 +249,17 @@ class MotionLibrary:
 
     def __len__(self) -> int:
         return len(self.motions)
+
+    def link_into(self, folder: str | Path) -> Path:
+        """One folder of links to every file, in the library's order (``NNNNN_<folder>_<name>``:
+        names from different folders never collide), for what takes one motion folder."""
+        folder = Path(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        for old in folder.glob("*.npz"):
+            old.unlink()
+        for i, f in enumerate(self.files):
+            (folder / f"{i:05d}_{f.parent.parent.name}_{f.stem}.npz").symlink_to(f.resolve())
+        return folder
 
     @property
     def names(self) -> list[str]:

@@ -68,8 +68,10 @@ POLICY_SHAPE_FIELDS = ("cameras", "proprio_dim", "proprio_horizon", "action_dim"
 
 @dataclass
 class TrainConfig:
-    dataset: str = ""
-    """The high-level zarr (humi process's DATASET/highlevel.zarr)."""
+    dataset: tuple[str, ...] = ()
+    """The high-level zarr (humi process's DATASET/highlevel.zarr), or several: their episodes
+    train together (normalised over all of them; each keeps its prompt); they must share the
+    rate, keypoints, cameras and image view."""
     out: str = "runs/highlevel"
     """The run folder: TensorBoard logs and checkpoints/latest.pt."""
     epochs: int = field(default=200, metadata={"parse": positive_int})
@@ -102,6 +104,11 @@ class TrainConfig:
     """Stop after this many optimiser steps (smoke tests); None: all epochs."""
     policy: PolicyConfig = field(default_factory=PolicyConfig)
     actions: ActionConfig = field(default_factory=ActionConfig)
+
+    def __post_init__(self) -> None:
+        if isinstance(self.dataset, str | Path):  # one dataset, given as one path
+            self.dataset = (str(self.dataset),) if str(self.dataset) else ()
+        self.dataset = tuple(str(d) for d in self.dataset)
 
 
 @dataclass

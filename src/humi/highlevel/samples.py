@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from humi.datasets.highlevel import HighLevelDataset, Window
+from humi.datasets.highlevel import HighLevelDataset, HighLevelDatasets, Window
 from humi.errors import HumiError
 from humi.highlevel.actions import GRIPPERS, ActionConfig, encode_chunk
 
@@ -79,7 +79,8 @@ def chunk_from_window(sample: dict[str, np.ndarray], config: ActionConfig) -> np
     return encode_chunk(pos[1:], quat[1:], widths[1:], pos[0], quat[0])
 
 
-def episode_chunks(ds: HighLevelDataset, episode: int, config: ActionConfig) -> np.ndarray:
+def episode_chunks(ds: HighLevelDataset | HighLevelDatasets, episode: int,
+                   config: ActionConfig) -> np.ndarray:
     """Every step's chunk of one episode (for the normaliser), clamped at its end."""
     arrays = {f"{k}_{p}": ds.episode(episode, f"{k}_{p}") for k in config.keypoints
               for p in ("pos", "quat")}
@@ -93,13 +94,16 @@ def episode_chunks(ds: HighLevelDataset, episode: int, config: ActionConfig) -> 
 
 
 class PolicyDataset:
-    """A torch-style dataset of ``(images, proprio, actions)`` over chosen episodes."""
+    """A torch-style dataset of ``(images, proprio, actions)`` over chosen episodes of one
+    dataset or several (:class:`~humi.datasets.highlevel.HighLevelDatasets`: episodes
+    numbered through them; the normalisers fitted over all the chosen ones)."""
 
-    def __init__(self, path: str | Path, config: ActionConfig, episodes: list[int] | None = None,
-                 proprio_horizon: int = 3, action_norm: Normalizer | None = None,
+    def __init__(self, path: str | Path | list[str | Path], config: ActionConfig,
+                 episodes: list[int] | None = None, proprio_horizon: int = 3,
+                 action_norm: Normalizer | None = None,
                  proprio_norm: Normalizer | None = None) -> None:
         self.config = config
-        self.data = HighLevelDataset(path, windows(config, proprio_horizon), episodes)
+        self.data = HighLevelDatasets(path, windows(config, proprio_horizon), episodes)
         if abs(self.data.fps - config.fps) > 1e-6:
             raise HumiError(f"{path}: dataset at {self.data.fps} Hz, the policy expects "
                             f"{config.fps} Hz")

@@ -144,7 +144,9 @@ class _Data:
     proprio_norm: Normalizer
     dataset: PolicyDataset
     image_view: dict
-    keypoints_convention: str | None
+    keypoints_convention: dict | None
+    prompts: list[dict]
+    """Each episode's dataset, number there and prompt (the task it carries)."""
 
 
 @dataclass
@@ -170,7 +172,8 @@ class _Run:
                 "ema": self.ema.model.state_dict(), "ema_step": self.ema.step,
                 "optimizer": self.optimizer.state_dict(), "epoch": epoch, "step": self.step,
                 "train_episodes": d.train_episodes, "val_episodes": d.val_episodes,
-                "dataset": str(config.dataset), "backbone_origin": self.origin,
+                "dataset": [str(d) for d in config.dataset],
+                "episode_prompts": d.prompts, "backbone_origin": self.origin,
                 "image_view": d.image_view, "keypoints_convention": d.keypoints_convention}
 
     def restore(self, state: dict) -> None:
@@ -226,10 +229,27 @@ def train(config: TrainConfig, progress: bool = True) -> dict:
         # The last epoch that ran (a resume starts after it).
         save_checkpoint(ckpt_path, **run.state(epoch - 1))
         writer.close()
+    world = 1
     if process.distributed:
+        _check_replicas(run.model)
+        world = torch.distributed.get_world_size()
         torch.distributed.destroy_process_group()
     return {"epoch_losses": losses, "steps": run.step, "checkpoint": str(ckpt_path),
-            "train_episodes": data.train_episodes, "val_episodes": data.val_episodes}
+            "train_episodes": data.train_episodes, "val_episodes": data.val_episodes,
+            "rank": process.rank, "world_size": world}
+
+
+def _check_replicas(model: torch.nn.Module) -> None:
+    """Every rank must end with the same weights (DDP averages the gradients of each step
+    over the ranks, which saw different windows); a checksum's smallest and largest value
+    over the ranks, compared once at the end."""
+    total = torch.stack([p.detach().double().sum() for p in model.parameters()]).sum()
+    lo, hi = total.clone(), total.clone()
+    torch.distributed.all_reduce(lo, torch.distributed.ReduceOp.MIN)
+    torch.distributed.all_reduce(hi, torch.distributed.ReduceOp.MAX)
+    if not torch.isclose(lo, hi, rtol=1e-10, atol=1e-10):
+        raise HumiError(f"the ranks' weights differ after training ({lo.item()} vs "
+                        f"{hi.item()}): the gradients were not averaged")
 
 
 def _resume_state(config: TrainConfig, ckpt_path: Path) -> dict | None:
@@ -252,16 +272,30 @@ def _data(config: TrainConfig, resume_state: dict | None) -> _Data:
         action_norm = Normalizer.from_state(resume_state["action_norm"])
         proprio_norm = Normalizer.from_state(resume_state["proprio_norm"])
     else:
-        probe = PolicyDataset(config.dataset, config.actions)
+        if not config.dataset:
+            raise HumiError("no dataset: give --dataset DATASET/highlevel.zarr (or several)")
+        probe = PolicyDataset(list(config.dataset), config.actions)
         train_eps, val_eps = split_episodes(probe.data.num_episodes, config.val_fraction,
                                             config.seed)
-        fitted = PolicyDataset(config.dataset, config.actions, train_eps)
+        fitted = PolicyDataset(list(config.dataset), config.actions, train_eps)
         action_norm, proprio_norm = fitted.action_norm, fitted.proprio_norm
-    dataset = PolicyDataset(config.dataset, config.actions, train_eps,
+    dataset = PolicyDataset(list(config.dataset), config.actions, train_eps,
                             config.policy.proprio_horizon, action_norm, proprio_norm)
-    attrs = dataset.data.group.attrs
+    data = dataset.data
+    prompts = []
+    for e in range(data.num_episodes):
+        part, local = data.locate(e)
+        prompts.append({"dataset": str(part.path), "episode": local, "prompt": data.prompt(e)})
+    conventions = {json.dumps(p.attrs.get("keypoints_convention"), sort_keys=True)
+                   for p in data.parts}
+    frames = {str((p.attrs.get("keypoints_convention") or {}).get("frame")) for p in data.parts}
+    if len(frames) > 1:
+        raise HumiError(f"the datasets' keypoints are in different frames ({sorted(frames)}): "
+                        "train on datasets processed alike (all calibrated)")
+    convention = data.attrs.get("keypoints_convention") if len(conventions) == 1 else {
+        "frame": "robot"}  # each dataset's demonstrators keep their own pelvis scales
     return _Data(train_eps, val_eps, action_norm, proprio_norm, dataset,
-                 dict(attrs.get("image", {})), attrs.get("keypoints_convention"))
+                 dict(data.attrs.get("image", {})), convention, prompts)
 
 
 def _build(config: TrainConfig, data: _Data, resume_state: dict | None,

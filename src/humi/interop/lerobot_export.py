@@ -28,6 +28,8 @@ complete.
 
 from __future__ import annotations
 
+import contextlib
+import json
 import os
 import shutil
 from pathlib import Path
@@ -36,6 +38,7 @@ import numpy as np
 
 from humi.errors import HumiError, MissingDependencyError, UnknownNameError
 from humi.interop.config import LeRobotExportConfig
+from humi.interop.openhlm_export import episode_origin
 from humi.robot import INTERFACES, KEYPOINT_NAMES, SIGHTED_KEYPOINTS
 
 CAMERAS = {"observation.images.left_wrist": "camera0_rgb",
@@ -95,7 +98,15 @@ def export_lerobot(dataset: str | Path, out: str | Path,
             written.append(episode(writer))
         writer.finalize()
         _remove_empty_folders(partial)
+        # Where each episode came from (a dataset of several sessions: session and episode
+        # there), beside LeRobot's own metadata.
+        (partial / "meta" / "humi_episodes.jsonl").write_text("".join(
+            json.dumps({"episode_index": i, **w["origin"]}) + "\n" for i, w in enumerate(written)))
     except BaseException:
+        # lerobot flushes its metadata when the writer is collected (its __del__): finish it
+        # first, so that nothing is written into the folder after it is gone.
+        with contextlib.suppress(Exception):
+            writer.finalize()
         shutil.rmtree(partial, ignore_errors=True)
         raise
     if out.exists():
@@ -173,7 +184,8 @@ def _openhlm_episode(writer, data, e: int, rows) -> dict:
                              for name in WRIST_IMAGES},
                           "state": state[k], "actions": actions[k], "task": prompt})
     writer.save_episode()
-    return {"episode": e, "frames": len(rows.frames), "task": prompt}
+    return {"episode": e, "frames": len(rows.frames), "task": prompt,
+            "origin": episode_origin(data, e)}
 
 
 def _create(repo_id: str, fps: int, spec: dict, root: Path):
@@ -214,4 +226,4 @@ def _episode(writer, data, e: int, joint_names: list[str], keypoints: tuple[str,
         writer.add_frame({**{name: images[name][t] for name in CAMERAS},
                           "observation.state": state[t], "action": action[t], "task": prompt})
     writer.save_episode()
-    return {"episode": e, "frames": steps, "task": prompt}
+    return {"episode": e, "frames": steps, "task": prompt, "origin": episode_origin(data, e)}

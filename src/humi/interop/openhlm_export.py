@@ -111,6 +111,15 @@ def export_openhlm(dataset: str | Path, out: str | Path,
             "episodes": written}
 
 
+def episode_origin(data, e: int) -> dict:
+    """Where episode ``e`` of a dataset came from: its ``source`` (``SESSION#N``) and, in a
+    dataset of several sessions, the ``session`` and ``session_episode``."""
+    info = data.episode_info(e)
+    origin = {"source": str(data.group.attrs["sources"][e])}
+    origin.update({k: info[k] for k in ("session", "session_episode") if k in info})
+    return origin
+
+
 def dataset_paths(path: Path) -> tuple[Path, Path]:
     """The zarr and the motion folder of a processed dataset (its folder or its zarr)."""
     if (path / "highlevel.zarr").exists():
@@ -139,7 +148,8 @@ def checked_episode(data, e: int, motions: Path, config: OpenHLMExportConfig) ->
             "humi process, its cache makes this quick)")
     source = str(data.group.attrs["sources"][e])
     index = source.rpartition("#")[2]
-    motion_path = motions / f"episode_{int(index):04d}.npz" if index.isdigit() else None
+    motion_path = (motions / info["motion"] if info.get("motion") else  # older: by number
+                   motions / f"episode_{int(index):04d}.npz" if index.isdigit() else None)
     if motion_path is None or not motion_path.exists():
         raise HumiError(f"episode {e} ({source}): its motion file {motion_path} is missing")
     motion = Motion.load(motion_path)
@@ -265,7 +275,7 @@ def _write_episode(data, e: int, steps: Steps, directory: Path,
     (directory / "data.json").write_text(json.dumps(document, indent=2) + "\n")
     info = data.episode_info(e)
     return {"episode": directory.name, "frames": count, "prompt": prompt,
-            "source": str(data.group.attrs["sources"][e]), "label": info.get("label", ""),
+            **episode_origin(data, e), "label": info.get("label", ""),
             "seconds": count / fps,
             "repeated_images": int(count - len(np.unique(rows.frames)))}
 

@@ -12,15 +12,16 @@ from pathlib import Path
 from typing import Literal
 
 from humi.lowlevel.student import StudentObservationConfig
-from humi.parsers import positive_float, positive_int
+from humi.parsers import host_list, positive_float, positive_int
 
 
 @dataclass(kw_only=True)
 class RunConfig:
     """What both low-level trainings take."""
 
-    motions: str
-    """Motion files: a folder (humi process's DATASET/motions) or one .npz."""
+    motions: tuple[str, ...]
+    """Motion files: a folder (humi process's DATASET/motions) or one .npz; several folders
+    train on all their motions (they must share the rate and the joint order)."""
     out: str
     """The run folder: TensorBoard logs and model_<iteration>.pt checkpoints."""
     num_envs: int = field(default=4096, metadata={"parse": positive_int})
@@ -34,6 +35,20 @@ class RunConfig:
     save_interval: int = field(default=500, metadata={"parse": positive_int})
     """Iterations between checkpoints."""
 
+    def __post_init__(self) -> None:
+        if isinstance(self.motions, str | Path):  # one folder or file, given as one path
+            self.motions = (str(self.motions),)
+        self.motions = tuple(str(m) for m in self.motions)
+
+    def motion_source(self) -> str:
+        """What the environment reads: the one folder or file given, or for several folders
+        one folder of links to all their files (``out/motions``), checked as one library."""
+        if len(self.motions) == 1:
+            return self.motions[0]
+        from humi.datasets import MotionLibrary
+
+        return str(MotionLibrary(list(self.motions)).link_into(Path(self.out) / "motions"))
+
 
 @dataclass(kw_only=True)
 class LowLevelTrainConfig(RunConfig):
@@ -46,8 +61,11 @@ class LowLevelTrainConfig(RunConfig):
     resume: bool = False
     """Continue the run folder's latest checkpoint (curricula included)."""
     gpus: int = field(default=1, metadata={"parse": positive_int})
-    """GPUs on this host: above 1, one worker per GPU through torchrunx (mjlab's launcher),
+    """GPUs on each host: above 1, one worker per GPU through torchrunx (mjlab's launcher),
     rsl-rl's all-reduce."""
+    hosts: tuple[str, ...] = field(default=("localhost",), metadata={"parse": host_list})
+    """Hosts to train on, comma-separated (HOST[,HOST...]; torchrunx reaches them over SSH and
+    runs --gpus workers on each; docs/lowlevel.md)."""
 
 
 @dataclass(kw_only=True)

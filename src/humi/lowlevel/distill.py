@@ -140,7 +140,7 @@ def train_student(config: StudentTrainConfig) -> Path:
     teacher = Path(config.teacher)
     check_teacher(teacher)
     device = str(pick_device(config.device))
-    env, _ = make_env(config.motions, config.num_envs, device, seed=config.seed,
+    env, _ = make_env(config.motion_source(), config.num_envs, device, seed=config.seed,
                       student=config.student)
     cfg = runner_cfg(config)
     out = Path(config.out)

@@ -27,15 +27,19 @@ from humi.lowlevel.config import LowLevelTrainConfig
 
 def train_lowlevel(config: LowLevelTrainConfig) -> Path:
     """Train the teacher; returns the last checkpoint."""
-    if config.gpus > 1:
+    from dataclasses import replace
+
+    config = replace(config, motions=(config.motion_source(),))  # several folders: one
+    if config.gpus > 1 or len(config.hosts) > 1:
         return _launch_multi_gpu(config)
     return _train_one(config)
 
 
 def _launch_multi_gpu(config: LowLevelTrainConfig) -> Path:
-    """One worker process per GPU, as mjlab's own launcher does (torchrunx, no process group
-    of ours: rsl-rl's runner starts it from WORLD_SIZE/RANK). Not run on this project's
-    CPU-only machine."""
+    """One worker process per GPU on each of ``hosts``, as mjlab's own launcher does
+    (torchrunx: it reaches the other hosts over SSH, with this Python environment at the same
+    path there; no process group of ours: rsl-rl's runner starts it from WORLD_SIZE/RANK, on
+    NCCL, so GPUs only). Not run on this project's CPU-only machine."""
     import os
 
     import torchrunx
@@ -43,7 +47,7 @@ def _launch_multi_gpu(config: LowLevelTrainConfig) -> Path:
     if torch.cuda.device_count() < config.gpus:
         raise HumiError(f"--gpus {config.gpus}: only {torch.cuda.device_count()} CUDA devices")
     os.environ.setdefault("TORCHRUNX_LOG_DIR", str(Path(config.out) / "torchrunx"))
-    torchrunx.Launcher(hostnames=["localhost"], workers_per_host=config.gpus, backend=None,
+    torchrunx.Launcher(hostnames=list(config.hosts), workers_per_host=config.gpus, backend=None,
                        copy_env_vars=(*torchrunx.DEFAULT_ENV_VARS_FOR_COPY, "MUJOCO*")
                        ).run(_worker, config)
     last = latest_checkpoint(Path(config.out))
@@ -67,7 +71,7 @@ def _train_one(config: LowLevelTrainConfig) -> Path:
     from humi.lowlevel.task import humi_tracking_rl_cfg, make_env
 
     device = str(pick_device(config.device))
-    env, _ = make_env(config.motions, config.num_envs, device, seed=config.seed)
+    env, _ = make_env(config.motion_source(), config.num_envs, device, seed=config.seed)
     agent = humi_tracking_rl_cfg()
     agent.seed = config.seed
     agent.max_iterations = config.max_iterations

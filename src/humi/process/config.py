@@ -108,6 +108,8 @@ class SampleConfig:
     """The recording of this episode is cut into two chapter files (0: none)."""
     camera_utc_offset_hours: float = 1.0
     """The cameras' local clocks are UTC plus this."""
+    prompt: str = "walk"
+    """The episodes' prompt, numbered: ``walk 1``, ``walk 2``, ..."""
     closed_separation: float = 0.03
     """Finger-tag centre separation (m) with the gripper closed."""
     texture_noise: float = 12.0

@@ -60,10 +60,10 @@ from humi.spans import span_problem
 
 SCHEMA = "humi.process/5"
 """The version of the recording and episode caches' contents."""
-DATASET_SCHEMA = "humi.dataset/2"
-"""The version of what a run writes (2: each episode records its grippers' width_range); part
-of the run's key, so that a dataset an older humi wrote is rewritten, not reported as up to
-date."""
+DATASET_SCHEMA = "humi.dataset/3"
+"""The version of what a run writes (2: each episode records its grippers' width_range; 3: and
+its motion file's name); part of the run's key, so that a dataset an older humi wrote is
+rewritten, not reported as up to date."""
 
 
 @dataclass
@@ -606,13 +606,13 @@ def _write_outputs(plans: list[EpisodePlan], errors: dict[int, str], ctx: _Conte
             d = ctx.data[r.name]
             rows = d["grid_rows"][np.searchsorted(d["grid"], plan.steps)]
             images[cam] = np.load(ctx.cache / f"{r.key}.npy", mmap_mode="r")[rows]
+        motion_name = f"episode_{plan.episode.index:04d}.npz"
         writer.add_episode(times, images, plan.keypoints.pos, plan.keypoints.quat, plan.widths,
                            joint_pos, source=f"{ctx.session.path}#{plan.episode.index}",
                            info={"label": plan.episode.label, "prompt": plan.episode.label,
                                  "videos": entry["videos"],
                                  "width_calibrated": entry["width_calibrated"],
-                                 "width_range": entry["width_range"]})
-        motion_name = f"episode_{plan.episode.index:04d}.npz"
+                                 "width_range": entry["width_range"], "motion": motion_name})
         motion = Motion.load(_motion_path(plan))  # the cached IK, with today's prompt
         motion.prompt = plan.episode.label
         motion.save(motions / motion_name)
@@ -636,8 +636,9 @@ def _existing_episodes(out: Path) -> int:
         return 0
 
 
-def _swap_in(staging: Path, out: Path) -> None:
-    """Replace the dataset's outputs by the staged ones, each by a rename."""
+def swap_in(staging: Path, out: Path) -> None:
+    """Replace the dataset's outputs (zarr, motions, report) by the staged ones, each by a
+    rename; the staging folder goes."""
     for name in ("highlevel.zarr", "motions", "report"):
         target = out / name
         old = out / f".{name}.old"
@@ -828,7 +829,7 @@ def _run_episodes(session: Session, out: Path, config: ProcessConfig, result: Pr
         shutil.rmtree(staging, ignore_errors=True)
         result.kept_previous = previous
         return
-    _swap_in(staging, out)
+    swap_in(staging, out)
     manifest.write_text(json.dumps({"key": run_key, "kept": result.kept,
                                     "rejected": result.rejected,
                                     "gripper_calibrations": result.gripper_calibrations})

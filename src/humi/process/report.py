@@ -128,3 +128,47 @@ def render_html(report: dict) -> str:
         + (f"<h2>Videos skipped when added</h2><table><tr><th>file</th><th>reason</th></tr>"
            f"{skipped}</table>" if skipped else "")
         + f"<h2>Episode plots</h2>{episode_plots}<h2>Sync</h2>{sync_plots}\n")
+
+
+def render_sessions_html(report: dict) -> str:
+    """The report of a dataset of several sessions (:mod:`humi.process.session_set`): the
+    whole dataset's totals first, then a table per session linking to its own report."""
+    style = ("<style>body{font-family:sans-serif;margin:2em}table{border-collapse:collapse}"
+             "td,th{border:1px solid #bbb;padding:3px 8px;vertical-align:top}</style>")
+    sessions = report["sessions"]
+    totals = (f"<p><b>{len(report['kept'])} episode(s) kept</b>, {len(report['rejected'])} "
+              f"rejected, from {sum(1 for s in sessions if s['kept'])} of {len(sessions)} "
+              "session(s)" + (f"; removed: {_e(', '.join(report['removed']))}"
+                              if report["removed"] else "") + ".</p>")
+    notes = "".join(f"<li>{_e(n)}</li>" for n in report["notes"])
+    overview = "".join(
+        f"<tr><td><a href=\"{_e(s['report'])}\">{_e(s['name'])}</a></td><td>{s['kept']}</td>"
+        f"<td>{len(s['rejected'])}</td><td>{_e(s['error'] or '')}</td></tr>" for s in sessions)
+    parts = []
+    for s in sessions:
+        recordings = "".join(
+            f"<tr><td>{_e(r['name'])}</td><td>{_e(r['role'])}</td>"
+            f"<td>{_num(r['confidence'], '.2f')}</td>"
+            f"<td>{_num(None if r['valid_width_fraction'] is None else 100 * r['valid_width_fraction'], '.0f')}</td>"  # noqa: E501
+            f"<td>{_e(r['error'] or '')}</td></tr>" for r in s["recordings"])
+        widths = "".join(
+            f"<li>camera {_e(c['camera'])}: " + (
+                f"closed {1000 * c['closed_raw']:.1f} mm, open {1000 * c['open_raw']:.1f} mm"
+                if c["calibrated"] else f"uncalibrated ({_e(c.get('reason', ''))})") + "</li>"
+            for c in s["gripper_calibrations"])
+        rejected = "".join(f"<li>episode {e['episode']}: {_e(e['reason'])}</li>"
+                           for e in s["rejected"])
+        parts.append(
+            f"<h2>{_e(s['name'])}</h2><p>{_e(s['path'])}: {s['kept']} kept, "
+            f"{len(s['rejected'])} rejected. <a href=\"{_e(s['report'])}\">its report</a></p>"
+            + (f"<p><b>{_e(s['error'])}</b></p>" if s["error"] else "")
+            + (f"<ul>{rejected}</ul>" if rejected else "")
+            + ("<table><tr><th>recording</th><th>gripper</th><th>sync confidence</th>"
+               f"<th>widths valid %</th><th>error</th></tr>{recordings}</table>"
+               if recordings else "")
+            + (f"<p>Gripper calibration:</p><ul>{widths}</ul>" if widths else ""))
+    return (f"<!doctype html><meta charset=utf-8><title>humi process report</title>{style}"
+            f"<h1>humi process: {len(sessions)} sessions</h1>{totals}"
+            + (f"<ul>{notes}</ul>" if notes else "")
+            + "<table><tr><th>session</th><th>kept</th><th>rejected</th><th>failure</th></tr>"
+            f"{overview}</table>" + "".join(parts) + "\n")

@@ -280,7 +280,7 @@ def build_sample_session(out: str | Path, bvh: str | Path,
     cards = {role: tmp / "cards" / role / "DCIM" / "100GOPRO" for role in GRIPPER_IDS}
     for k in range(config.episodes):
         first, last = act.pass_span(k)
-        writer.start_episode(t0 + first + config.mark_inset, f"walk {k + 1}")
+        writer.start_episode(t0 + first + config.mark_inset, f"{config.prompt} {k + 1}")
         writer.stop_episode(t0 + last - config.mark_inset)
         writer.mark_last(True)
         for role in GRIPPER_IDS:

@@ -1,0 +1,222 @@
+"""A dataset of several sessions (humi process S1 S2 ... --out DATASET): each session with its
+own calibration and cameras, episodes numbered over the dataset, a session added later
+computed alone, one taken out by --remove, and the bad input a lab meets."""
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from humi.capture.session import Session
+from humi.datasets import HighLevelDataset, Motion
+from humi.errors import HumiError
+from humi.process.config import ProcessConfig, SampleConfig
+from humi.process.sample_session import build_sample_session
+from humi.process.session_set import process_sessions, read_sessions
+from tests.conftest import REPO, run_cli
+
+BVH = REPO / "data/sample/cmu_12_01_walk.bvh"
+# One worker builds the lab's sessions and their dataset once, for every test here.
+pytestmark = pytest.mark.xdist_group("session_set")
+CONFIG = ProcessConfig(workers=2, progress=False)
+
+
+@pytest.fixture(scope="module")
+def sessions(tmp_path_factory):
+    """Three one-episode days: the second with another prompt and its grippers' fingers 4 mm
+    further apart (a rebuilt gripper, same cameras), the third added later."""
+    root = tmp_path_factory.mktemp("lab")
+    made = {}
+    for name, config in (("day1", SampleConfig(episodes=1, seed=1, chapter_episode=0)),
+                         ("day2", SampleConfig(episodes=1, seed=2, chapter_episode=0,
+                                               prompt="stroll", closed_separation=0.034)),
+                         ("day3", SampleConfig(episodes=1, seed=3, chapter_episode=0))):
+        build_sample_session(root / name, BVH, config)
+        made[name] = root / name
+    return made
+
+
+@pytest.fixture(scope="module")
+def two_then_three(sessions, tmp_path_factory):
+    out = tmp_path_factory.mktemp("dataset") / "lab"
+    first = process_sessions([sessions["day1"], sessions["day2"]], out, CONFIG)
+    zarr_before = HighLevelDataset(out / "highlevel.zarr").num_episodes
+    second = process_sessions([sessions["day1"], sessions["day2"], sessions["day3"]], out,
+                              CONFIG)
+    return out, first, zarr_before, second
+
+
+def test_two_sessions_merge_with_unique_episodes_and_a_third_is_computed_alone(two_then_three):
+    out, first, zarr_before, second = two_then_three
+    assert [s.name for s in first.sessions] == ["day1", "day2"] and zarr_before == 2
+    assert [(e["episode"], e["session"], e["session_episode"]) for e in first.kept] == [
+        (1, "day1", 1), (2, "day2", 1)]
+    # Each session has its own calibration: the cameras share serials across the days, and
+    # day 2's rebuilt gripper is reported, each day's widths calibrated on its own.
+    assert any("camera C3441325107001" in n and "day1" in n and "day2" in n
+               for n in first.notes)
+    # Adding day 3: only it computes; the two others come from their caches.
+    steps = {s.name: (s.result.computed_steps, s.result.computed_episodes)
+             for s in second.sessions}
+    assert steps["day1"] == (0, 0) and steps["day2"] == (0, 0) and steps["day3"][0] > 0
+    ds = HighLevelDataset(out / "highlevel.zarr")
+    assert ds.num_episodes == 3
+    infos = [ds.episode_info(e) for e in range(3)]
+    assert [(i["session"], i["session_episode"]) for i in infos] == [
+        ("day1", 1), ("day2", 1), ("day3", 1)]
+    assert [ds.prompt(e) for e in range(3)] == ["walk 1", "stroll 1", "walk 1"]
+    # Each episode keeps its own demonstrator's keypoint convention.
+    scales = {i["session"]: i["keypoints_convention"]["frame"] for i in infos}
+    assert set(scales.values()) == {"robot"}
+    sources = list(ds.group.attrs["sources"])
+    assert len(set(sources)) == 3 and all("#1" in s for s in sources)
+    motions = sorted(p.name for p in (out / "motions").glob("*.npz"))
+    assert motions == ["day1_episode_0001.npz", "day2_episode_0001.npz",
+                       "day3_episode_0001.npz"]
+    assert Motion.load(out / "motions" / "day2_episode_0001.npz").prompt == "stroll 1"
+    # The merged zarr holds what each session's own part holds.
+    own = HighLevelDataset(out / "sessions" / "day2" / "highlevel.zarr")
+    np.testing.assert_array_equal(ds.episode(1, "joint_pos"), own.episode(0, "joint_pos"))
+    np.testing.assert_array_equal(ds.episode(1, "camera0_rgb"), own.episode(0, "camera0_rgb"))
+    assert [s["name"] for s in read_sessions(out)] == ["day1", "day2", "day3"]
+    page = (out / "report" / "index.html").read_text()
+    assert "3 episode(s) kept" in page and all(f"<h2>day{i}</h2>" in page for i in (1, 2, 3))
+    assert "sessions/day3/report/index.html" in page
+
+
+def test_bad_input_on_a_dataset_of_sessions(two_then_three, sessions, tmp_path):
+    out = two_then_three[0]
+    before = sorted(p.name for p in (out / "motions").iterdir())
+    # The same session twice.
+    with pytest.raises(HumiError, match="given twice"):
+        process_sessions([sessions["day1"], sessions["day1"]], tmp_path / "x", CONFIG)
+    # A session left out without --remove: refused, nothing changes.
+    with pytest.raises(HumiError, match=r"holds sessions \['day3'\] that are not given"):
+        process_sessions([sessions["day1"], sessions["day2"]], out, CONFIG)
+    with pytest.raises(HumiError, match="not a session of"):
+        process_sessions([sessions["day1"]], out, CONFIG, remove=("day9",))
+    assert sorted(p.name for p in (out / "motions").iterdir()) == before
+    # A session that fails entirely (not calibrated): reported, the other merged.
+    broken = tmp_path / "day4"
+    shutil.copytree(sessions["day3"], broken)
+    meta = json.loads((broken / "session.json").read_text())
+    meta["calibration"] = {}
+    (broken / "session.json").write_text(json.dumps(meta))
+    other = tmp_path / "two"
+    result = process_sessions([sessions["day1"], broken], other, CONFIG)
+    assert [e["session"] for e in result.kept] == ["day1"]
+    failed = next(s for s in result.sessions if s.name == "day4")
+    assert "no tracker calibration" in failed.error
+    assert "no tracker calibration" in (other / "report" / "index.html").read_text()
+
+
+def test_remove_takes_a_session_out_by_command(two_then_three, tmp_path):
+    out = tmp_path / "copy"
+    shutil.copytree(two_then_three[0], out)
+    sessions = {s["name"]: s["path"] for s in read_sessions(out)}
+    proc = run_cli("process", sessions["day1"], sessions["day3"], "--out", str(out),
+                   "--remove", "day2", "--workers", "2", "--no-progress")
+    assert "removed day2" in proc.stdout
+    assert "episode 2 (day3 episode 1) kept" in proc.stdout
+    ds = HighLevelDataset(out / "highlevel.zarr")
+    assert [ds.episode_info(e)["session"] for e in range(ds.num_episodes)] == ["day1", "day3"]
+    assert not (out / "sessions" / "day2").exists()
+    assert not (out / "motions" / "day2_episode_0001.npz").exists()
+    assert Session.open(sessions["day2"]).episodes  # the session itself is untouched
+
+
+TINY = ["--backbone", "vit_tiny_patch16_224", "--random-init", "--backbone-kwargs",
+        '{"img_size": 32, "patch_size": 8, "depth": 1, "embed_dim": 32, "num_heads": 2}',
+        "--image-size", "32", "--down-dims", "32,64,128", "--batch-size", "8",
+        "--num-workers", "0", "--device", "cpu", "--epochs", "1", "--no-progress"]
+
+
+def test_highlevel_training_over_two_datasets_reads_both(two_then_three, tmp_path):
+    """Two sessions' datasets with different prompts train together: the episodes numbered
+    through both, each prompt carried into the checkpoint, the normalisers fitted over both;
+    a dataset whose image view differs is refused in one line."""
+    import torch
+
+    from humi.highlevel import ActionConfig
+    from humi.highlevel.samples import PolicyDataset
+
+    out = two_then_three[0]
+    a, b = (str(out / "sessions" / d / "highlevel.zarr") for d in ("day1", "day2"))
+    proc = run_cli("train", "highlevel", "--dataset", a, b, "--out", str(tmp_path / "run"),
+                   "--max-steps", "2", "--val-fraction", "0", *TINY)
+    assert "trained 2 steps" in proc.stdout
+    state = torch.load(tmp_path / "run" / "checkpoints" / "latest.pt", weights_only=False)
+    assert state["dataset"] == [a, b] and state["train_episodes"] == [0, 1]
+    assert [(p["dataset"], p["prompt"]) for p in state["episode_prompts"]] == [
+        (a, "walk 1"), (b, "stroll 1")]
+    both = PolicyDataset([a, b], ActionConfig())
+    one = PolicyDataset([a], ActionConfig())
+    assert both.data.num_episodes == 2 and len(both) == len(one) + len(PolicyDataset(
+        [b], ActionConfig()))
+    np.testing.assert_allclose(state["action_norm"]["offset"], both.action_norm.state()["offset"])
+    assert not np.allclose(state["action_norm"]["offset"], one.action_norm.state()["offset"])
+    # A dataset processed with another image view: refused, naming what differs.
+    import zarr
+
+    odd = tmp_path / "odd.zarr"
+    shutil.copytree(b, odd)
+    group = zarr.open_group(str(odd), mode="r+")
+    group.attrs["image"] = {**group.attrs["image"], "fov_deg": 1.0}
+    proc = __import__("subprocess").run(
+        [__import__("sys").executable, "-m", "humi.cli", "train", "highlevel", "--dataset", a,
+         str(odd), "--out", str(tmp_path / "run2"), "--max-steps", "1", *TINY],
+        capture_output=True, text=True)
+    assert proc.returncode == 2 and "its image" in proc.stderr and "differs from" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_highlevel_training_under_torchrun_averages_and_writes_one_checkpoint(two_then_three,
+                                                                             tmp_path):
+    """Two processes on this machine (CPU, gloo): each trains on half the windows, the
+    gradients are averaged (the weights end equal on both ranks: checked by the run), rank 0
+    alone writes the one checkpoint."""
+    import subprocess
+    import sys
+
+    out = two_then_three[0]
+    torchrun = Path(sys.executable).parent / "torchrun"
+    run = tmp_path / "ddp"
+    proc = subprocess.run(
+        [str(torchrun), "--nproc-per-node", "2", "--master-port", "29531", "-m", "humi.cli",
+         "train", "highlevel", "--dataset", str(out / "highlevel.zarr"), "--out", str(run),
+         "--max-steps", "2", "--val-fraction", "0", *TINY],
+        capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    ranks = sorted(line.split(" of ")[0] for line in proc.stdout.splitlines()
+                   if "weights equal on every rank" in line)
+    assert ranks == ["rank 0", "rank 1"], proc.stdout
+    assert sorted(p.name for p in (run / "checkpoints").iterdir()) == ["latest.pt"]
+
+
+def test_lowlevel_training_over_two_motion_folders(two_then_three, tmp_path):
+    out = two_then_three[0]
+    a, b = (out / "sessions" / d / "motions" for d in ("day1", "day3"))
+    proc = run_cli("train", "lowlevel", "--motions", str(a), str(b), "--out",
+                   str(tmp_path / "teacher"), "--num-envs", "2", "--max-iterations", "1",
+                   "--device", "cpu")
+    assert proc.returncode == 0
+    links = sorted(p.name for p in (tmp_path / "teacher" / "motions").iterdir())
+    assert links == ["00000_day1_episode_0001.npz", "00001_day3_episode_0001.npz"]
+    assert list((tmp_path / "teacher").glob("model_*.pt"))
+    with pytest.raises(HumiError, match="given twice"):
+        from humi.datasets import MotionLibrary
+
+        MotionLibrary([a, a])
+
+
+def test_exports_of_a_dataset_of_sessions_keep_each_episodes_session(two_then_three, tmp_path):
+    out = two_then_three[0]
+    printed = run_cli("export", "openhlm", str(out), "--out", str(tmp_path / "final_data")
+                      ).stdout
+    assert all(f"(day{i} episode 1)" in printed for i in (1, 2, 3)), printed
+    run_cli("export", "lerobot", str(out), "--out", str(tmp_path / "lerobot"))
+    lines = (tmp_path / "lerobot" / "meta" / "humi_episodes.jsonl").read_text().splitlines()
+    assert [(json.loads(x)["episode_index"], json.loads(x)["session"]) for x in lines] == [
+        (0, "day1"), (1, "day2"), (2, "day3")]
