@@ -1,10 +1,17 @@
-"""Gripper-width throughput against a UMI-style extraction, on a rendered 2.7K video.
+"""Gripper-width throughput against a UMI-style extraction and the decode floor, on a 2.7K60
+video at GoPro's bitrate.
 
     .venv/bin/python bench/gripper.py [--frames 480] [--resolution 2704x2028] [--fps 60]
+                                      [--bitrate 60]
 
-Both run as whole processes in the same bench run, timed from launch to exit (imports,
-worker start-up and all), on the same rendered video with known widths:
+The video is rendered with known widths (textured background, blur, noise), then re-encoded
+as a GoPro records: H.264 at ``--bitrate`` Mbit/s (60: a GoPro's 2.7K60). At a renderer's low
+bitrate decoding is several times cheaper and every method looks faster than it is on a real
+card. All three run as whole processes in the same bench run, timed from launch to exit
+(imports, worker start-up and all):
 
+* **decode only** (the floor of any method that reads every frame): PyAV with its frame
+  threads, each frame's luma plane touched;
 * **baseline, UMI-style** (what UMI's tag detection does, written plainly and competently):
   one process; PyAV decode with its frame threads (``thread_type = "AUTO"``); full-frame
   ``ArucoDetector.detectMarkers`` (subpixel corners) on every frame's grey image; fisheye
@@ -13,8 +20,8 @@ worker start-up and all), on the same rendered video with known widths:
 * **humi**: ``humi gripper-width`` (region of interest tracked frame to frame, decoding and
   detection in parallel over all cores).
 
-Printed: frames per second of each, the ratio (goal: humi at least 3x the baseline), and
-both errors against the rendered ground truth.
+Printed: frames per second of each, humi over the baseline (goal at least 1.6x) and over
+decode-only (goal at least 0.7x), and both methods' errors against the rendered truth.
 """
 
 from __future__ import annotations
@@ -69,6 +76,43 @@ json.dump(widths, open(out, "w"))
 '''
 
 
+DECODE_ONLY = r'''
+import sys
+import av, numpy as np
+with av.open(sys.argv[1]) as container:
+    stream = container.streams.video[0]
+    stream.thread_type = "AUTO"
+    total = 0
+    for frame in container.decode(stream):
+        plane = frame.planes[0]
+        total += int(np.frombuffer(plane, np.uint8)[:: 4096].sum())  # touch the luma
+print(total)
+'''
+
+
+def reencode(source: Path, out: Path, mbit: float) -> float:
+    """``source`` as H.264 at ``mbit`` Mbit/s (x264, as a GoPro card holds it); the achieved
+    Mbit/s."""
+    import av
+
+    with av.open(str(source)) as inp, av.open(str(out), "w") as outp:
+        src = inp.streams.video[0]
+        dst = outp.add_stream("libx264", rate=src.average_rate)
+        dst.width, dst.height, dst.pix_fmt = src.width, src.height, "yuv420p"
+        dst.bit_rate = int(mbit * 1e6)
+        dst.options = {"preset": "veryfast", "maxrate": f"{int(mbit)}M",
+                       "bufsize": f"{int(2 * mbit)}M", "g": "60"}
+        frames = 0
+        for frame in inp.decode(src):
+            for packet in dst.encode(frame.reformat(format="yuv420p")):
+                outp.mux(packet)
+            frames += 1
+        for packet in dst.encode():
+            outp.mux(packet)
+        rate = float(src.average_rate)
+    return out.stat().st_size * 8 / (frames / rate) / 1e6
+
+
 def _timed(cmd: list[str]) -> float:
     start = time.perf_counter()
     proc = subprocess.run(cmd, capture_output=True, text=True)
@@ -95,6 +139,8 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=480)
     parser.add_argument("--resolution", default="2704x2028")
     parser.add_argument("--fps", type=float, default=60.0)
+    parser.add_argument("--bitrate", type=float, default=60.0,
+                        help="Mbit/s of the re-encoded video (a GoPro's 2.7K60: about 60)")
     parser.add_argument("--texture-noise", type=float, default=3.0,
                         help="background grain (grey levels): 3 is a room as a GoPro sees it, "
                         "12 a grainy scene that makes full-frame detection twice as slow")
@@ -103,12 +149,18 @@ def main() -> None:
     t = np.arange(args.frames) / args.fps
     widths = 0.03 + 0.025 * (1 - np.cos(2 * np.pi * t / 3.0))
     with tempfile.TemporaryDirectory() as tmp:
-        video = Path(tmp) / "gripper.mp4"
+        rendered = Path(tmp) / "rendered.mp4"
         start = time.perf_counter()
-        truth = render_gripper_video(video, widths, fps=args.fps, resolution=(w, h), seed=1,
-                                     crf=23, texture_noise=args.texture_noise)
-        print(f"rendered {args.frames} frames at {w}x{h}, {args.fps:g} fps in "
-              f"{time.perf_counter() - start:.1f} s; {os.cpu_count()} cores")
+        truth = render_gripper_video(rendered, widths, fps=args.fps, resolution=(w, h), seed=1,
+                                     crf=18, texture_noise=args.texture_noise)
+        video = Path(tmp) / "GX010001.MP4"
+        mbit = reencode(rendered, video, args.bitrate)
+        print(f"rendered {args.frames} frames at {w}x{h}, {args.fps:g} fps, re-encoded at "
+              f"{mbit:.1f} Mbit/s in {time.perf_counter() - start:.1f} s; "
+              f"{os.cpu_count()} cores")
+        decode_script = Path(tmp) / "decode_only.py"
+        decode_script.write_text(DECODE_ONLY)
+        floor_s = _timed([sys.executable, str(decode_script), str(video)])
         script = Path(tmp) / "umi_style.py"
         script.write_text(BASELINE)
         base_out = Path(tmp) / "baseline.json"
@@ -116,12 +168,15 @@ def main() -> None:
         humi_out = Path(tmp) / "humi.npz"
         humi_s = _timed([sys.executable, "-m", "humi.cli", "gripper-width", str(video),
                          "--out", str(humi_out)])
+        floor = args.frames / floor_s
+        print(f"{'decode only (PyAV frame threads, luma)':<46} {floor:6.1f} frames/s "
+              f"({floor_s:5.1f} s)")
         base = _report("UMI-style baseline (1 process, full frame)", args.frames, base_s,
                        np.array(json.loads(base_out.read_text()), dtype=float), truth["width"])
-        ours = _report("humi gripper-width (ROI, all cores)", args.frames, humi_s,
+        ours = _report("humi gripper-width", args.frames, humi_s,
                        np.load(humi_out)["width"], truth["width"])
-        print(f"speed-up over the baseline: {ours / base:.2f}x (goal 3x)")
-
+        print(f"humi / baseline: {ours / base:.2f}x (goal 1.6x); humi / decode-only: "
+              f"{ours / floor:.2f}x (goal 0.7x)")
 
 if __name__ == "__main__":
     main()

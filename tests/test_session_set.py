@@ -17,6 +17,20 @@ from humi.process.sample_session import build_sample_session
 from humi.process.session_set import process_sessions, read_sessions
 from tests.conftest import REPO, run_cli
 
+
+def _humi(*argv: str) -> tuple[int, str, str]:
+    """``humi ARGV`` through the CLI's main in this process (torch, timm, lerobot and mjlab
+    imported once, not once per command): exit status, stdout, stderr."""
+    import contextlib
+    import io
+
+    from humi.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = main([str(a) for a in argv])
+    return code, out.getvalue(), err.getvalue()
+
 BVH = REPO / "data/sample/cmu_12_01_walk.bvh"
 # One worker builds the lab's sessions and their dataset once, for every test here.
 pytestmark = pytest.mark.xdist_group("session_set")
@@ -144,9 +158,9 @@ def test_highlevel_training_over_two_datasets_reads_both(two_then_three, tmp_pat
 
     out = two_then_three[0]
     a, b = (str(out / "sessions" / d / "highlevel.zarr") for d in ("day1", "day2"))
-    proc = run_cli("train", "highlevel", "--dataset", a, b, "--out", str(tmp_path / "run"),
-                   "--max-steps", "2", "--val-fraction", "0", *TINY)
-    assert "trained 2 steps" in proc.stdout
+    code, printed, err = _humi("train", "highlevel", "--dataset", a, b, "--out",
+                               tmp_path / "run", "--max-steps", "2", "--val-fraction", "0", *TINY)
+    assert code == 0 and "trained 2 steps" in printed, err
     state = torch.load(tmp_path / "run" / "checkpoints" / "latest.pt", weights_only=False)
     assert state["dataset"] == [a, b] and state["train_episodes"] == [0, 1]
     assert [(p["dataset"], p["prompt"]) for p in state["episode_prompts"]] == [
@@ -164,12 +178,10 @@ def test_highlevel_training_over_two_datasets_reads_both(two_then_three, tmp_pat
     shutil.copytree(b, odd)
     group = zarr.open_group(str(odd), mode="r+")
     group.attrs["image"] = {**group.attrs["image"], "fov_deg": 1.0}
-    proc = __import__("subprocess").run(
-        [__import__("sys").executable, "-m", "humi.cli", "train", "highlevel", "--dataset", a,
-         str(odd), "--out", str(tmp_path / "run2"), "--max-steps", "1", *TINY],
-        capture_output=True, text=True)
-    assert proc.returncode == 2 and "its image" in proc.stderr and "differs from" in proc.stderr
-    assert len(proc.stderr.strip().splitlines()) == 1
+    code, _, err = _humi("train", "highlevel", "--dataset", a, odd, "--out", tmp_path / "run2",
+                         "--max-steps", "1", *TINY)
+    assert code == 2 and "its image" in err and "differs from" in err
+    assert len(err.strip().splitlines()) == 1, err
 
 
 def test_highlevel_training_under_torchrun_averages_and_writes_one_checkpoint(two_then_three,
@@ -198,10 +210,9 @@ def test_highlevel_training_under_torchrun_averages_and_writes_one_checkpoint(tw
 def test_lowlevel_training_over_two_motion_folders(two_then_three, tmp_path):
     out = two_then_three[0]
     a, b = (out / "sessions" / d / "motions" for d in ("day1", "day3"))
-    proc = run_cli("train", "lowlevel", "--motions", str(a), str(b), "--out",
-                   str(tmp_path / "teacher"), "--num-envs", "2", "--max-iterations", "1",
-                   "--device", "cpu")
-    assert proc.returncode == 0
+    code, _, err = _humi("train", "lowlevel", "--motions", a, b, "--out", tmp_path / "teacher",
+                         "--num-envs", "2", "--max-iterations", "1", "--device", "cpu")
+    assert code == 0, err
     links = sorted(p.name for p in (tmp_path / "teacher" / "motions").iterdir())
     assert links == ["00000_day1_episode_0001.npz", "00001_day3_episode_0001.npz"]
     assert list((tmp_path / "teacher").glob("model_*.pt"))
@@ -213,10 +224,10 @@ def test_lowlevel_training_over_two_motion_folders(two_then_three, tmp_path):
 
 def test_exports_of_a_dataset_of_sessions_keep_each_episodes_session(two_then_three, tmp_path):
     out = two_then_three[0]
-    printed = run_cli("export", "openhlm", str(out), "--out", str(tmp_path / "final_data")
-                      ).stdout
-    assert all(f"(day{i} episode 1)" in printed for i in (1, 2, 3)), printed
-    run_cli("export", "lerobot", str(out), "--out", str(tmp_path / "lerobot"))
+    code, printed, err = _humi("export", "openhlm", out, "--out", tmp_path / "final_data")
+    assert code == 0 and all(f"(day{i} episode 1)" in printed for i in (1, 2, 3)), err
+    code, _, err = _humi("export", "lerobot", out, "--out", tmp_path / "lerobot")
+    assert code == 0, err
     lines = (tmp_path / "lerobot" / "meta" / "humi_episodes.jsonl").read_text().splitlines()
     assert [(json.loads(x)["episode_index"], json.loads(x)["session"]) for x in lines] == [
         (0, "day1"), (1, "day2"), (2, "day3")]
