@@ -4,8 +4,8 @@ video at GoPro's bitrate.
     .venv/bin/python bench/gripper.py [--frames 480] [--resolution 2704x2028] [--fps 60]
                                       [--bitrate 60]
 
-The video is rendered with known widths (textured background, blur, noise), then re-encoded
-as a GoPro records: H.264 at ``--bitrate`` Mbit/s (60: a GoPro's 2.7K60). At a renderer's low
+The video is rendered with known widths (textured background, blur, noise) and encoded as a
+GoPro records: H.264 at ``--bitrate`` Mbit/s (60: a GoPro's 2.7K60). At a renderer's low
 bitrate decoding is several times cheaper and every method looks faster than it is on a real
 card. All three run as whole processes in the same bench run, timed from launch to exit
 (imports, worker start-up and all):
@@ -90,27 +90,9 @@ print(total)
 '''
 
 
-def reencode(source: Path, out: Path, mbit: float) -> float:
-    """``source`` as H.264 at ``mbit`` Mbit/s (x264, as a GoPro card holds it); the achieved
-    Mbit/s."""
-    import av
-
-    with av.open(str(source)) as inp, av.open(str(out), "w") as outp:
-        src = inp.streams.video[0]
-        dst = outp.add_stream("libx264", rate=src.average_rate)
-        dst.width, dst.height, dst.pix_fmt = src.width, src.height, "yuv420p"
-        dst.bit_rate = int(mbit * 1e6)
-        dst.options = {"preset": "veryfast", "maxrate": f"{int(mbit)}M",
-                       "bufsize": f"{int(2 * mbit)}M", "g": "60"}
-        frames = 0
-        for frame in inp.decode(src):
-            for packet in dst.encode(frame.reformat(format="yuv420p")):
-                outp.mux(packet)
-            frames += 1
-        for packet in dst.encode():
-            outp.mux(packet)
-        rate = float(src.average_rate)
-    return out.stat().st_size * 8 / (frames / rate) / 1e6
+def bitrate(video: Path, frames: int, fps: float) -> float:
+    """The file's Mbit/s."""
+    return video.stat().st_size * 8 / (frames / fps) / 1e6
 
 
 def _timed(cmd: list[str]) -> float:
@@ -149,15 +131,13 @@ def main() -> None:
     t = np.arange(args.frames) / args.fps
     widths = 0.03 + 0.025 * (1 - np.cos(2 * np.pi * t / 3.0))
     with tempfile.TemporaryDirectory() as tmp:
-        rendered = Path(tmp) / "rendered.mp4"
-        start = time.perf_counter()
-        truth = render_gripper_video(rendered, widths, fps=args.fps, resolution=(w, h), seed=1,
-                                     crf=18, texture_noise=args.texture_noise)
         video = Path(tmp) / "GX010001.MP4"
-        mbit = reencode(rendered, video, args.bitrate)
-        print(f"rendered {args.frames} frames at {w}x{h}, {args.fps:g} fps, re-encoded at "
-              f"{mbit:.1f} Mbit/s in {time.perf_counter() - start:.1f} s; "
-              f"{os.cpu_count()} cores")
+        start = time.perf_counter()
+        truth = render_gripper_video(video, widths, fps=args.fps, resolution=(w, h), seed=1,
+                                     bitrate=args.bitrate, texture_noise=args.texture_noise)
+        print(f"rendered {args.frames} frames at {w}x{h}, {args.fps:g} fps, H.264 at "
+              f"{bitrate(video, args.frames, args.fps):.1f} Mbit/s in "
+              f"{time.perf_counter() - start:.1f} s; {os.cpu_count()} cores")
         decode_script = Path(tmp) / "decode_only.py"
         decode_script.write_text(DECODE_ONLY)
         floor_s = _timed([sys.executable, str(decode_script), str(video)])

@@ -79,11 +79,15 @@ def run_process(args: argparse.Namespace, session: Path, out: Path):
     from humi.process.pipeline import process_session
 
     output_dir(out, session)
-    config = config_from_args(ProcessConfig, args, camera_utc_offset=args.camera_utc_offset,
-                              progress=not args.no_progress and sys.stderr.isatty())
+    config = _config(args)
     result = process_session(session, out, config)
     print_summary(result, out)
     return result
+
+
+def _config(args: argparse.Namespace) -> ProcessConfig:
+    return config_from_args(ProcessConfig, args, camera_utc_offset=args.camera_utc_offset,
+                            progress=not args.no_progress and sys.stderr.isatty())
 
 
 def print_summary(result, out: Path) -> None:
@@ -137,8 +141,7 @@ def run_sessions(args: argparse.Namespace, sessions: list[Path], out: Path,
     from humi.process.session_set import process_sessions
 
     output_dir(out, *sessions)
-    config = config_from_args(ProcessConfig, args, camera_utc_offset=args.camera_utc_offset,
-                              progress=not args.no_progress and sys.stderr.isatty())
+    config = _config(args)
     result = process_sessions(sessions, out, config, remove)
     if result.kept_previous:
         raise HumiError(f"no session kept an episode; the dataset's {result.kept_previous} "

@@ -96,6 +96,8 @@ class SampleConfig:
     wobble_deg: float = 30.0
     crf: int = 30
     """x264 quality of the videos (the bundled sample must stay small)."""
+    bitrate: float | None = None
+    """Mbit/s: encode at this average rate instead of ``crf`` (a GoPro's 2.7K60: 60)."""
     seed: int = 0
     """Seed of every random draw (noise, wobble, the rendered pictures)."""
     clock_start: float = 1_797_240_612.25

@@ -169,6 +169,7 @@ def render_gripper_video(
     seed: int = 0,
     crf: int = 18,
     texture_noise: float = 12.0,
+    bitrate: float | None = None,
 ) -> dict[str, np.ndarray]:
     """Write the video and return its ground truth: ``time``, ``width``, ``occluded``.
 
@@ -176,6 +177,8 @@ def render_gripper_video(
     (the bundled sample's setting; the sensor noise is what costs bits). ``texture_noise``
     is the grey-level spread of the background's fine texture: 12 is a busy, grainy scene that
     is slow to search for tags; real rooms seen by a GoPro are smoother (about 3).
+    ``bitrate`` (Mbit/s) encodes at that average rate instead, as a camera does (a GoPro's
+    2.7K60: about 60; decoding costs grow with it).
     """
     import av
 
@@ -197,7 +200,11 @@ def render_gripper_video(
     with av.open(str(path), "w") as container:
         stream = container.add_stream("libx264", rate=round(fps))
         stream.width, stream.height, stream.pix_fmt = w, h, "yuv420p"
-        stream.options = {"crf": str(crf), "preset": "veryfast"}
+        stream.options = ({"crf": str(crf), "preset": "veryfast"} if bitrate is None else
+                          {"preset": "veryfast", "maxrate": f"{bitrate:g}M",
+                           "bufsize": f"{2 * bitrate:g}M"})
+        if bitrate is not None:
+            stream.codec_context.bit_rate = int(bitrate * 1e6)
         # A key frame every half second: short GOPs, as cameras write for editing, so that
         # a reader can start decoding anywhere (x264's default is one every 250 frames).
         stream.codec_context.gop_size = max(1, round(fps / 2))

@@ -243,7 +243,7 @@ def _write_clip(card: Path, names: list[str], widths: np.ndarray, gyro: np.ndarr
                              resolution=config.resolution,
                              scene=TagScene(gripper_id=GRIPPER_IDS[role]),
                              seed=int(rng.integers(1 << 30)), crf=config.crf,
-                             texture_noise=config.texture_noise)
+                             texture_noise=config.texture_noise, bitrate=config.bitrate)
         write_gopro_mp4(tmp / name, card / name, gyro[g0:g1], config.gyro_rate, accl[g0:g1],
                         config.gyro_rate, device=info.model, info=info)
         (tmp / name).unlink()
