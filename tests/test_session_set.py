@@ -231,3 +231,20 @@ def test_exports_of_a_dataset_of_sessions_keep_each_episodes_session(two_then_th
     lines = (tmp_path / "lerobot" / "meta" / "humi_episodes.jsonl").read_text().splitlines()
     assert [(json.loads(x)["episode_index"], json.loads(x)["session"]) for x in lines] == [
         (0, "day1"), (1, "day2"), (2, "day3")]
+
+
+def test_a_session_failing_later_keeps_its_episodes_in_the_dataset(two_then_three, sessions,
+                                                                    tmp_path):
+    """Day 2 cannot be processed any more (its calibration lost): the dataset keeps day 2's
+    episodes from its last run, with a warning, rather than shrinking."""
+    out = tmp_path / "copy"
+    shutil.copytree(two_then_three[0], out)
+    broken = tmp_path / "moved" / "day2"
+    shutil.copytree(sessions["day2"], broken)
+    meta = json.loads((broken / "session.json").read_text())
+    meta["calibration"] = {}
+    (broken / "session.json").write_text(json.dumps(meta))
+    result = process_sessions([sessions["day1"], broken, sessions["day3"]], out, CONFIG)
+    assert [e["session"] for e in result.kept] == ["day1", "day2", "day3"]
+    assert any("day2" in n and "stay" in n for n in result.notes)
+    assert HighLevelDataset(out / "highlevel.zarr").num_episodes == 3
