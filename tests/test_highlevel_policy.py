@@ -18,9 +18,9 @@ ACTIONS = ActionConfig(horizon=8)
 
 
 def tiny_policy(**overrides) -> PolicyConfig:
+    settings = {"down_dims": (32, 64), "time_embed_dim": 32, **overrides}
     return PolicyConfig(backbone="vit_tiny_patch16_224", backbone_kwargs=TINY, image_size=32,
-                        random_init=True,
-                        down_dims=(64, 128), time_embed_dim=64, **overrides)
+                        random_init=True, **settings)
 
 
 def test_dataset_samples(tmp_path):
@@ -138,7 +138,10 @@ def test_bimodal_demonstrations_give_both_modes(tmp_path):
     config = TrainConfig(dataset=str(tmp_path / "m.zarr"), out=str(tmp_path / "run"),
                          epochs=150, batch_size=32, warmup_steps=50, val_fraction=0.0,
                          num_workers=0, device="cpu", checkpoint_every=1000, augment=False,
-                         policy=tiny_policy(), actions=ACTIONS, lr=2e-3, backbone_lr=2e-4)
+                         # Two modes need more room than the other tests' U-Net: (32, 64)
+                         # learnt one mode and a blur here.
+                         policy=tiny_policy(down_dims=(64, 128), time_embed_dim=64),
+                         actions=ACTIONS, lr=2e-3, backbone_lr=2e-4)
     summary = train(config, progress=False)
     policy = Policy.load(summary["checkpoint"], device="cpu")
     w = PolicyDataset(tmp_path / "m.zarr", ACTIONS).data[0]
