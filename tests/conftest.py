@@ -64,6 +64,20 @@ def free_port_pair() -> int:
     raise RuntimeError("no free port pair")
 
 
+def run_main(*argv) -> tuple[int, str, str]:
+    """``humi ARGV`` through the CLI's main in this process (torch, timm, lerobot and mjlab
+    imported once per test worker, not once per command): exit status, stdout, stderr."""
+    import contextlib
+    import io
+
+    from humi.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = main([str(a) for a in argv])
+    return code, out.getvalue(), err.getvalue()
+
+
 def run_cli(*args: str, timeout: float = 900):
     """``humi ARGS`` in a subprocess; asserts success and returns the CompletedProcess."""
     import subprocess
@@ -88,19 +102,12 @@ def lowlevel_chain(walk_motions, tmp_path_factory) -> dict[str, Path]:
     """The low-level chain on the CPU, through the CLI's ``main`` in this process (mjlab is
     imported once, not once per command): a 2-iteration teacher, a 2-iteration student
     distilled from it, and the student exported to ONNX."""
-    import contextlib
-    import io
-
-    from humi.cli import main
-
     root = tmp_path_factory.mktemp("lowlevel")
 
     def humi(*args: str) -> str:
-        out = io.StringIO()
-        with contextlib.redirect_stdout(out):
-            code = main(list(args))
-        assert code == 0, f"humi {' '.join(args)} failed ({code}):\n{out.getvalue()[-3000:]}"
-        return out.getvalue()
+        code, out, err = run_main(*args)
+        assert code == 0, f"humi {' '.join(args)} failed ({code}):\n{(out + err)[-3000:]}"
+        return out
 
     humi("train", "lowlevel", "--motions", str(walk_motions), "--num-envs", "16",
          "--max-iterations", "2", "--device", "cpu", "--out", str(root / "teacher"))

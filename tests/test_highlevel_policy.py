@@ -11,6 +11,7 @@ from humi.highlevel.flow_policy import FlowMatchingPolicy, PolicyConfig, create_
 from humi.highlevel.inference import Policy, evaluate
 from humi.highlevel.samples import PolicyDataset
 from humi.highlevel.training import TrainConfig, lr_factor, split_episodes, train
+from tests.conftest import run_main
 from tests.highlevel_data import write_dataset
 
 TINY = dict(img_size=32, patch_size=8, depth=2, embed_dim=32, num_heads=2)
@@ -136,7 +137,7 @@ def test_bimodal_demonstrations_give_both_modes(tmp_path):
     write_dataset(tmp_path / "m.zarr", episodes=4, steps=24, modes=(0.4, -0.4))
     torch.manual_seed(0)
     config = TrainConfig(dataset=str(tmp_path / "m.zarr"), out=str(tmp_path / "run"),
-                         epochs=150, batch_size=32, warmup_steps=50, val_fraction=0.0,
+                         epochs=120, batch_size=32, warmup_steps=50, val_fraction=0.0,
                          num_workers=0, device="cpu", checkpoint_every=1000, augment=False,
                          # Two modes need more room than the other tests' U-Net: (32, 64)
                          # learnt one mode and a blur here.
@@ -155,20 +156,6 @@ def test_bimodal_demonstrations_give_both_modes(tmp_path):
     assert up + down > 0.8, final  # few samples between the modes (no averaging)
 
 
-def _humi(*argv: str) -> tuple[int, str, str]:
-    """``humi ARGV`` through the CLI's main in this process (torch and timm imported once,
-    not once per command): exit status, stdout, stderr."""
-    import contextlib
-    import io
-
-    from humi.cli import main
-
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        code = main(list(argv))
-    return code, out.getvalue(), err.getvalue()
-
-
 def test_cli_train_resume_and_eval(tmp_path, monkeypatch):
     import huggingface_hub.constants
 
@@ -180,29 +167,29 @@ def test_cli_train_resume_and_eval(tmp_path, monkeypatch):
     # No weights here and no --random-init: one line saying how to supply them.
     with monkeypatch.context() as empty_cache:
         empty_cache.setattr(huggingface_hub.constants, "HF_HUB_CACHE", str(tmp_path / "hf"))
-        code, _, err = _humi(*base)
+        code, _, err = run_main(*base)
     assert code == 2 and "--random-init" in err
     assert "Traceback" not in err and not (tmp_path / "run").exists()
-    code, out, err = _humi(*base, "--random-init", "--max-steps", "3")
+    code, out, err = run_main(*base, "--random-init", "--max-steps", "3")
     assert code == 0, err
     assert "trained 3 steps" in out and "random weights" in err
     assert torch.load(tmp_path / "run/checkpoints/latest.pt",
                       weights_only=False)["backbone_origin"] == "random"
     # The run is not overwritten by a new one.
-    code, _, err = _humi(*base, "--random-init")
+    code, _, err = run_main(*base, "--random-init")
     assert code == 2 and "is not empty" in err and "--resume" in err
     assert (tmp_path / "run" / "tensorboard").is_dir()
-    code, out, err = _humi(*base, "--resume")
+    code, out, err = run_main(*base, "--resume")
     assert code == 0, err
     assert "trained 15 steps" in out  # epoch 1 of 2 (12 batches) after the 3 steps
-    code, out, err = _humi("eval", "highlevel", "--checkpoint",
+    code, out, err = run_main("eval", "highlevel", "--checkpoint",
                            str(tmp_path / "run/checkpoints/latest.pt"), "--dataset",
                            str(tmp_path / "d.zarr"), "--windows", "8", "--json", "--device",
                            "cpu")
     assert code == 0, err
     result = json.loads(out)
     assert set(result["keypoints"]) == {"pelvis", "left_gripper", "right_gripper"}
-    code, _, err = _humi("eval", "highlevel", "--checkpoint", str(tmp_path / "nope.pt"),
+    code, _, err = run_main("eval", "highlevel", "--checkpoint", str(tmp_path / "nope.pt"),
                          "--dataset", str(tmp_path / "d.zarr"))
     assert code == 2 and "no such checkpoint" in err
 

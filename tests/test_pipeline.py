@@ -15,7 +15,15 @@ import pytest
 from humi.datasets import HighLevelDataset, Motion, MotionLibrary
 from humi.keypoints import KeypointTargets
 from humi.process.pipeline import ProcessConfig, process_session
-from tests.conftest import OPENPI_PYTHON, PEER, REPO, require_shared, run_cli, run_peer
+from tests.conftest import (
+    OPENPI_PYTHON,
+    PEER,
+    REPO,
+    require_shared,
+    run_cli,
+    run_main,
+    run_peer,
+)
 
 SAMPLE = REPO / "data/sample/session"
 
@@ -466,11 +474,10 @@ def test_a_damaged_dataset_is_refused_by_both_exports_leaving_nothing(processed,
     chunk.write_bytes(chunk.read_bytes()[: chunk.stat().st_size // 3])
     for command in (["export", "lerobot", str(damaged), "--out", str(tmp_path / "new" / "lr")],
                     ["export", "openhlm", str(damaged), "--out", str(tmp_path / "new" / "oh")]):
-        proc = subprocess.run([sys.executable, "-m", "humi.cli", *command], capture_output=True,
-                              text=True, timeout=600)
-        assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr[-2000:]
-        errors = [line for line in proc.stderr.splitlines() if "error:" in line]
-        assert len(errors) == 1 and "data/camera0_rgb" in errors[0], proc.stderr[-2000:]
+        code, _, err = run_main(*command)  # in this process: lerobot and torch imported once
+        assert code == 2 and "Traceback" not in err, err[-2000:]
+        errors = [line for line in err.splitlines() if "error:" in line]
+        assert len(errors) == 1 and "data/camera0_rgb" in errors[0], err[-2000:]
         assert "cannot be read" in errors[0] and str(damaged) in errors[0]
         assert not (tmp_path / "new").exists(), command
     assert sorted(p.name for p in tmp_path.iterdir()) == ["dataset"]

@@ -15,26 +15,13 @@ from humi.errors import HumiError
 from humi.process.config import ProcessConfig, SampleConfig
 from humi.process.sample_session import build_sample_session
 from humi.process.session_set import process_sessions, read_sessions
-from tests.conftest import REPO, run_cli
-
-
-def _humi(*argv: str) -> tuple[int, str, str]:
-    """``humi ARGV`` through the CLI's main in this process (torch, timm, lerobot and mjlab
-    imported once, not once per command): exit status, stdout, stderr."""
-    import contextlib
-    import io
-
-    from humi.cli import main
-
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        code = main([str(a) for a in argv])
-    return code, out.getvalue(), err.getvalue()
+from tests.conftest import REPO, run_cli, run_main
 
 BVH = REPO / "data/sample/cmu_12_01_walk.bvh"
 # One worker builds the lab's sessions and their dataset once, for every test here.
 pytestmark = pytest.mark.xdist_group("session_set")
-CONFIG = ProcessConfig(workers=2, progress=False)
+CONFIG = ProcessConfig(workers=1, progress=False)
+"""One process per session: the suite's other worker has the other core."""
 
 
 @pytest.fixture(scope="module")
@@ -131,7 +118,7 @@ def test_remove_takes_a_session_out_by_command(two_then_three, tmp_path):
     shutil.copytree(two_then_three[0], out)
     sessions = {s["name"]: s["path"] for s in read_sessions(out)}
     proc = run_cli("process", sessions["day1"], sessions["day3"], "--out", str(out),
-                   "--remove", "day2", "--workers", "2", "--no-progress")
+                   "--remove", "day2", "--workers", "1", "--no-progress")
     assert "removed day2" in proc.stdout
     assert "episode 2 (day3 episode 1) kept" in proc.stdout
     ds = HighLevelDataset(out / "highlevel.zarr")
@@ -158,7 +145,7 @@ def test_highlevel_training_over_two_datasets_reads_both(two_then_three, tmp_pat
 
     out = two_then_three[0]
     a, b = (str(out / "sessions" / d / "highlevel.zarr") for d in ("day1", "day2"))
-    code, printed, err = _humi("train", "highlevel", "--dataset", a, b, "--out",
+    code, printed, err = run_main("train", "highlevel", "--dataset", a, b, "--out",
                                tmp_path / "run", "--max-steps", "2", "--val-fraction", "0", *TINY)
     assert code == 0 and "trained 2 steps" in printed, err
     state = torch.load(tmp_path / "run" / "checkpoints" / "latest.pt", weights_only=False)
@@ -178,7 +165,7 @@ def test_highlevel_training_over_two_datasets_reads_both(two_then_three, tmp_pat
     shutil.copytree(b, odd)
     group = zarr.open_group(str(odd), mode="r+")
     group.attrs["image"] = {**group.attrs["image"], "fov_deg": 1.0}
-    code, _, err = _humi("train", "highlevel", "--dataset", a, odd, "--out", tmp_path / "run2",
+    code, _, err = run_main("train", "highlevel", "--dataset", a, odd, "--out", tmp_path / "run2",
                          "--max-steps", "1", *TINY)
     assert code == 2 and "its image" in err and "differs from" in err
     assert len(err.strip().splitlines()) == 1, err
@@ -210,7 +197,7 @@ def test_highlevel_training_under_torchrun_averages_and_writes_one_checkpoint(tw
 def test_lowlevel_training_over_two_motion_folders(two_then_three, tmp_path):
     out = two_then_three[0]
     a, b = (out / "sessions" / d / "motions" for d in ("day1", "day3"))
-    code, _, err = _humi("train", "lowlevel", "--motions", a, b, "--out", tmp_path / "teacher",
+    code, _, err = run_main("train", "lowlevel", "--motions", a, b, "--out", tmp_path / "teacher",
                          "--num-envs", "2", "--max-iterations", "1", "--device", "cpu")
     assert code == 0, err
     links = sorted(p.name for p in (tmp_path / "teacher" / "motions").iterdir())
@@ -224,9 +211,9 @@ def test_lowlevel_training_over_two_motion_folders(two_then_three, tmp_path):
 
 def test_exports_of_a_dataset_of_sessions_keep_each_episodes_session(two_then_three, tmp_path):
     out = two_then_three[0]
-    code, printed, err = _humi("export", "openhlm", out, "--out", tmp_path / "final_data")
+    code, printed, err = run_main("export", "openhlm", out, "--out", tmp_path / "final_data")
     assert code == 0 and all(f"(day{i} episode 1)" in printed for i in (1, 2, 3)), err
-    code, _, err = _humi("export", "lerobot", out, "--out", tmp_path / "lerobot")
+    code, _, err = run_main("export", "lerobot", out, "--out", tmp_path / "lerobot")
     assert code == 0, err
     lines = (tmp_path / "lerobot" / "meta" / "humi_episodes.jsonl").read_text().splitlines()
     assert [(json.loads(x)["episode_index"], json.loads(x)["session"]) for x in lines] == [
