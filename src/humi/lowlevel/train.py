@@ -20,7 +20,7 @@ from pathlib import Path
 import torch
 
 from humi.devices import pick_device
-from humi.errors import HumiError
+from humi.errors import HumiError, MissingDependencyError
 from humi.lowlevel.checkpoint import latest_checkpoint
 from humi.lowlevel.config import LowLevelTrainConfig
 
@@ -44,8 +44,13 @@ def _launch_multi_gpu(config: LowLevelTrainConfig) -> Path:
 
     import torchrunx
 
-    if torch.cuda.device_count() < config.gpus:
-        raise HumiError(f"--gpus {config.gpus}: only {torch.cuda.device_count()} CUDA devices")
+    found = torch.cuda.device_count()
+    if found < config.gpus:
+        where = (f" on each of --hosts {','.join(config.hosts)}" if len(config.hosts) > 1
+                 else "")
+        raise MissingDependencyError(
+            f"--gpus {config.gpus}{where}: only {found} CUDA devices here; rsl-rl's "
+            "multi-process training runs on NCCL, so every worker needs a CUDA GPU")
     os.environ.setdefault("TORCHRUNX_LOG_DIR", str(Path(config.out) / "torchrunx"))
     torchrunx.Launcher(hostnames=list(config.hosts), workers_per_host=config.gpus, backend=None,
                        copy_env_vars=(*torchrunx.DEFAULT_ENV_VARS_FOR_COPY, "MUJOCO*")
