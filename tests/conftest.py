@@ -74,8 +74,18 @@ def run_main(*argv) -> tuple[int, str, str]:
 
     out, err = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        code = main([str(a) for a in argv])
+        try:
+            code = main([str(a) for a in argv])
+        except SystemExit as exit_:  # argparse's usage errors end the process: status 2
+            code = exit_.code if isinstance(exit_.code, int) else 1
     return code, out.getvalue(), err.getvalue()
+
+
+def run_ok(*argv) -> str:
+    """``humi ARGV`` through :func:`run_main`; asserts success and returns what it printed."""
+    code, out, err = run_main(*argv)
+    assert code == 0, f"humi {' '.join(map(str, argv))} failed ({code}):\n{(out + err)[-3000:]}"
+    return out
 
 
 def run_cli(*args: str, timeout: float = 900):
@@ -89,38 +99,65 @@ def run_cli(*args: str, timeout: float = 900):
     return proc
 
 
+def built_once(tmp_path_factory, name: str, build):
+    """``build(folder)`` run once for the whole test run, by whichever pytest-xdist worker
+    asks first, into a folder all workers share; the others wait on a file lock and read
+    what it returned (pytest-xdist's pattern for a session fixture that must run once: a
+    worker that waits gives up no more than it would spend building the same thing itself).
+    What ``build`` returns must pickle; what it writes is read only to its users. A build
+    that fails is retried by the next worker that asks, so each reports the failure."""
+    import pickle
+
+    from filelock import FileLock
+
+    base = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        base = base.parent  # the run's folder, above each worker's own
+    folder, done = base / name, base / f"{name}.pickle"
+    with FileLock(str(base / f"{name}.lock")):
+        if done.exists():
+            return pickle.loads(done.read_bytes())
+        shutil.rmtree(folder, ignore_errors=True)  # what a failed build left
+        folder.mkdir()
+        result = build(folder)
+        done.write_bytes(pickle.dumps(result))
+        return result
+
+
 @pytest.fixture(scope="session")
 def walk_motions(tmp_path_factory) -> Path:
-    """The bundled CMU walk retargeted: a motion directory for the low-level tests."""
-    out = tmp_path_factory.mktemp("motions")
-    run_cli("retarget", str(SAMPLE_WALK), "--out", str(out / "walk.npz"), timeout=600)
-    return out
+    """The bundled CMU walk retargeted: a motion directory for the low-level tests (read
+    only: built once for all workers)."""
+
+    def build(out: Path) -> dict:
+        run_cli("retarget", str(SAMPLE_WALK), "--out", str(out / "walk.npz"), timeout=600)
+        return {"motions": out}
+
+    return built_once(tmp_path_factory, "walk_motions", build)["motions"]
 
 
 @pytest.fixture(scope="session")
 def lowlevel_chain(walk_motions, tmp_path_factory) -> dict[str, Path]:
     """The low-level chain on the CPU, through the CLI's ``main`` in this process (mjlab is
     imported once, not once per command): a 2-iteration teacher, a 2-iteration student
-    distilled from it, and the student exported to ONNX."""
-    root = tmp_path_factory.mktemp("lowlevel")
+    distilled from it, and the student exported to ONNX. Read only: built once for all
+    workers."""
 
-    def humi(*args: str) -> str:
-        code, out, err = run_main(*args)
-        assert code == 0, f"humi {' '.join(args)} failed ({code}):\n{(out + err)[-3000:]}"
-        return out
+    def build(root: Path) -> dict:
+        run_ok("train", "lowlevel", "--motions", str(walk_motions), "--num-envs", "16",
+             "--max-iterations", "2", "--device", "cpu", "--out", str(root / "teacher"))
+        teacher = sorted((root / "teacher").glob("model_*.pt"))[-1]
+        run_ok("train", "lowlevel-student", "--teacher", str(teacher), "--motions",
+             str(walk_motions), "--num-envs", "16", "--max-iterations", "2", "--device", "cpu",
+             "--out", str(root / "student"))
+        student = sorted((root / "student").glob("model_*.pt"))[-1]
+        export = run_ok("export", "lowlevel", "--checkpoint", str(student), "--out",
+                      str(root / "policy.onnx"))
+        return {"motions": walk_motions, "teacher": teacher, "teacher_run": root / "teacher",
+                "student": student, "student_run": root / "student",
+                "policy": root / "policy.onnx", "export_stdout": export}
 
-    humi("train", "lowlevel", "--motions", str(walk_motions), "--num-envs", "16",
-         "--max-iterations", "2", "--device", "cpu", "--out", str(root / "teacher"))
-    teacher = sorted((root / "teacher").glob("model_*.pt"))[-1]
-    humi("train", "lowlevel-student", "--teacher", str(teacher), "--motions",
-         str(walk_motions), "--num-envs", "16", "--max-iterations", "2", "--device", "cpu",
-         "--out", str(root / "student"))
-    student = sorted((root / "student").glob("model_*.pt"))[-1]
-    export = humi("export", "lowlevel", "--checkpoint", str(student), "--out",
-                  str(root / "policy.onnx"))
-    return {"motions": walk_motions, "teacher": teacher, "teacher_run": root / "teacher",
-            "student": student, "student_run": root / "student",
-            "policy": root / "policy.onnx", "export_stdout": export}
+    return built_once(tmp_path_factory, "lowlevel_chain", build)
 
 
 PEER = SHARED / "peers" / "openhlm"
@@ -177,5 +214,3 @@ def run_peer(peer: Path, driver: str, *args: str, timeout: float = 180,
     results = [line for line in proc.stdout.splitlines() if line.startswith("RESULT ")]
     assert results, proc.stdout[-4000:] + proc.stderr[-4000:]
     return json.loads(results[-1].removeprefix("RESULT "))
-
-

@@ -23,7 +23,7 @@ from humi.deploy.protocol import (
     encode,
 )
 from humi.highlevel.actions import Chunk
-from tests.conftest import REPO, free_port_pair, run_cli
+from tests.conftest import REPO, free_port_pair, run_main
 
 SAMPLE = REPO / "data" / "sample" / "session"
 
@@ -399,9 +399,10 @@ def test_oracle_hierarchy_on_the_bundled_sample(lowlevel_chain, tmp_path):
     dataset = tmp_path / "dataset"
     process_session(SAMPLE, dataset, ProcessConfig(min_feasible_fraction=0.3))
     assert sorted((dataset / "motions").glob("*.npz")), "the sample produced no episode"
-    proc = run_cli("eval", "hierarchy", "--policy", str(lowlevel_chain["policy"]),
-                   "--episodes", str(dataset), "--max-seconds", "1.0", "--json")
-    result = json.loads(proc.stdout)
+    code, printed, err = run_main("eval", "hierarchy", "--policy", lowlevel_chain["policy"],
+                                  "--episodes", dataset, "--max-seconds", "1.0", "--json")
+    assert code == 0, err
+    result = json.loads(printed)
     assert result["episodes"] >= 1 and len(result["runs"]) == 2
     assert {r["reference"] for r in result["runs"]} == {"target", "executed"}
     for run in result["runs"]:

@@ -14,7 +14,7 @@ from humi.lowlevel.student import (
     StudentObservationConfig,
     keypoint_command,
 )
-from tests.conftest import run_cli
+from tests.conftest import run_main
 
 
 def test_waypoints_and_sizes_follow_the_appendix():
@@ -257,9 +257,11 @@ def test_distil_export_and_sim2sim_end_to_end(lowlevel_chain, tmp_path):
         "wrist_yaw" in n for n in meta["action_joint_names"])
     assert meta["observation"]["interface"] == "ee_pelvis"
     assert meta["observation"]["dim"] == 25 * (29 + 9 + 27) + 360
-    proc = run_cli("eval", "sim2sim", "--policy", str(lowlevel_chain["policy"]), "--motions",
-                   str(lowlevel_chain["motions"]), "--max-seconds", "1.0", "--json")
-    result = json.loads(proc.stdout)
+    code, printed, err = run_main("eval", "sim2sim", "--policy", lowlevel_chain["policy"],
+                                  "--motions", lowlevel_chain["motions"], "--max-seconds", "1.0",
+                                  "--json")
+    assert code == 0, err
+    result = json.loads(printed)
     assert result["motions"] == 1 and result["interface"] == "ee_pelvis"
     for key in ("ee_position_mean_mm", "ee_position_p95_mm", "success_rate"):
         assert np.isfinite(result[key])

@@ -9,7 +9,7 @@ import pytest
 
 from humi.lowlevel.randomization import DomainRandomization
 from humi.robot import GRIPPER_JOINT_NAMES, GripperTransmission
-from tests.conftest import run_cli
+from tests.conftest import run_main
 
 
 def test_gripper_transmission():
@@ -175,9 +175,11 @@ def test_env_steps_with_variable_speed_and_teacher_observation(motions, tmp_path
 def test_cpu_smoke_training_and_evaluation(lowlevel_chain):
     run = lowlevel_chain["teacher_run"]
     assert sorted(run.glob("model_*.pt")) and any(run.glob("events.out.tfevents.*"))
-    proc = run_cli("eval", "lowlevel", "--checkpoint", str(lowlevel_chain["teacher"]),
-                   "--motions", str(lowlevel_chain["motions"]), "--max-steps", "25", "--json")
-    result = json.loads(proc.stdout)
+    code, printed, err = run_main("eval", "lowlevel", "--checkpoint", lowlevel_chain["teacher"],
+                                  "--motions", lowlevel_chain["motions"], "--max-steps", "25",
+                                  "--json")
+    assert code == 0, err
+    result = json.loads(printed)
     assert result["motions"] == 1
     for key in ("ee_position_mean_mm", "ee_position_p95_mm", "ee_rotation_mean_deg",
                 "mpjpe_mm", "tracked_to_end"):
@@ -187,23 +189,37 @@ def test_cpu_smoke_training_and_evaluation(lowlevel_chain):
 
 def test_evaluation_of_a_student_checkpoint(lowlevel_chain):
     """A distilled student is evaluated on its own observation, from its checkpoint alone."""
-    proc = run_cli("eval", "lowlevel", "--checkpoint", str(lowlevel_chain["student"]),
-                   "--motions", str(lowlevel_chain["motions"]), "--max-steps", "25", "--json")
-    result = json.loads(proc.stdout)
+    code, printed, err = run_main("eval", "lowlevel", "--checkpoint", lowlevel_chain["student"],
+                                  "--motions", lowlevel_chain["motions"], "--max-steps", "25",
+                                  "--json")
+    assert code == 0, err
+    result = json.loads(printed)
     assert result["policy"] == "student" and result["motions"] == 1
     assert math.isfinite(result["ee_position_mean_mm"])
     assert 0.0 <= result["tracked_to_end"] <= 1.0
 
 
-def test_multi_gpu_without_gpus_is_a_clear_error(tmp_path):
+@pytest.mark.parametrize("argv, says", [
+    (["--gpus", "2"], "--gpus 2: only 0 CUDA devices here; rsl-rl's multi-process training "
+                      "runs on NCCL"),
+    (["--hosts", "node1,node2"], "--gpus 1 on each of --hosts node1,node2: only 0 CUDA"),
+    (["--hosts", "node1,,node2"], "--hosts: must be HOST[,HOST...]: 'node1,,node2'"),
+    (["--hosts", "node1, my host"], "--hosts: must be HOST[,HOST...]"),
+])
+def test_multi_process_training_without_gpus_is_a_clear_error(argv, says, tmp_path):
+    """Several GPUs or hosts need CUDA (rsl-rl's runner starts NCCL): on a CPU-only machine
+    one line before any work, nothing written; a malformed host list is a usage error."""
     import torch
 
-    if torch.cuda.device_count() >= 2:
+    if torch.cuda.device_count() >= 1:
         pytest.skip("this machine has GPUs")
-    proc = subprocess.run([sys.executable, "-m", "humi.cli", "train", "lowlevel", "--motions",
-                           str(tmp_path), "--gpus", "2"], capture_output=True, text=True,
-                          timeout=300)
-    assert proc.returncode == 2 and "--gpus 2: only" in proc.stderr
+
+    (tmp_path / "motions").mkdir()
+    code, _, err = run_main("train", "lowlevel", "--motions", tmp_path / "motions", "--out",
+                            tmp_path / "run", *argv)
+    assert code == 2 and says in err.strip().splitlines()[-1], err  # one line says why
+    assert "Traceback" not in err
+    assert not (tmp_path / "run").exists()
 
 
 def test_mjlab_finds_the_task_through_its_entry_point():

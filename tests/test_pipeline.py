@@ -19,9 +19,10 @@ from tests.conftest import (
     OPENPI_PYTHON,
     PEER,
     REPO,
+    built_once,
     require_shared,
-    run_cli,
     run_main,
+    run_ok,
     run_peer,
 )
 
@@ -36,11 +37,19 @@ def sample(tmp_path_factory):
     return root, truth
 
 
-@pytest.fixture(scope="module")
-def processed(sample):
-    root, truth = sample
-    out = root / "dataset"
-    return out, process_session(root / "session", out, ProcessConfig(workers=2)), truth
+@pytest.fixture(scope="session")
+def processed(tmp_path_factory):
+    """The bundled sample processed into ``dataset`` beside its copy ``session``: the
+    dataset, the result and the ground truth. Read only (processed once for all workers);
+    a test that reprocesses copies both first."""
+
+    def build(root: Path):
+        shutil.copytree(SAMPLE, root / "session")
+        result = process_session(root / "session", root / "dataset", ProcessConfig(workers=2))
+        return root / "dataset", result
+
+    out, result = built_once(tmp_path_factory, "processed_sample", build)
+    return out, result, json.loads((SAMPLE / "ground_truth.json").read_text())
 
 
 def test_every_episode_kept_with_synced_recordings(processed):
@@ -161,9 +170,11 @@ def test_report_shows_plots_and_reasons(processed):
     assert "C3441325107001/GX010002" in page and "GX020002.MP4" in page  # the chapters
 
 
-def test_rerun_uses_the_cache_and_a_changed_video_redoes_its_episode(sample, processed):
-    root, _ = sample
-    out, first, _ = processed
+def test_rerun_uses_the_cache_and_a_changed_video_redoes_its_episode(processed, tmp_path):
+    first = processed[1]
+    root, out = tmp_path, tmp_path / "dataset"  # copies: the fixture's are read only
+    shutil.copytree(processed[0].parent / "session", root / "session")
+    shutil.copytree(processed[0], out)
     again = process_session(root / "session", out, ProcessConfig(workers=2))
     assert again.computed_steps == 0 and again.cached_steps == 6
     assert again.kept == first.kept  # bench/process.py times it: 0.1% of the first run
@@ -324,10 +335,10 @@ def test_the_learned_hierarchy_runs_closed_loop_in_simulation(processed, tiny_hi
     through the real low-level node, in lock step."""
     out, result, _ = processed
     episode = out / "motions" / result.kept[0]["motion"]
-    proc = run_cli("eval", "hierarchy", "--policy", str(lowlevel_chain["policy"]),
-                   "--highlevel", str(tiny_highlevel[0]), "--episodes", str(episode),
-                   "--max-seconds", "2", "--reference", "target", "--device", "cpu", "--json")
-    report = json.loads(proc.stdout)
+    report = json.loads(run_ok(
+        "eval", "hierarchy", "--policy", lowlevel_chain["policy"], "--highlevel",
+        tiny_highlevel[0], "--episodes", episode, "--max-seconds", "2", "--reference", "target",
+        "--device", "cpu", "--json"))
     assert report["highlevel"] == str(tiny_highlevel[0]) and report["episodes"] == 1
     (run,) = report["runs"]
     assert run["reference"] == "target" and run["chunks_published"] == 10
@@ -419,7 +430,7 @@ def test_export_lerobot_reads_back_through_lerobot(processed, tmp_path):
     out, _, _ = processed
     ds = HighLevelDataset(out / "highlevel.zarr")
     target = tmp_path / "lerobot"
-    run_cli("export", "lerobot", str(out), "--out", str(target), "--repo-id", "humi/sample")
+    run_ok("export", "lerobot", out, "--out", target, "--repo-id", "humi/sample")
     assert not (tmp_path / "lerobot.partial").exists()
     assert not [p for p in target.rglob("*") if p.is_dir() and not any(p.iterdir())]
     lr = LeRobotDataset("humi/sample", root=target, video_backend="pyav")
@@ -496,7 +507,7 @@ def test_export_openhlm_writes_their_final_data(processed, tmp_path):
     out, _, _ = processed
     ds = HighLevelDataset(out / "highlevel.zarr")
     final = tmp_path / "final_data"
-    printed = run_cli("export", "openhlm", str(out), "--out", str(final)).stdout
+    printed = run_ok("export", "openhlm", out, "--out", final)
     assert "at 30 Hz" in printed and "images repeated" in printed
     episodes = sorted(final.glob("episode_*"))
     assert [p.name for p in episodes] == [f"episode_{e:04d}" for e in range(ds.num_episodes)]
@@ -602,7 +613,7 @@ def test_export_openhlm_equals_their_generate_final(processed, peer, tmp_path):
     writer.release()
     run_peer(peer, "generate_final.py", str(theirs), timeout=600)
     ours = tmp_path / "ours"
-    run_cli("export", "openhlm", str(out), "--out", str(ours))
+    run_ok("export", "openhlm", out, "--out", ours)
     for e in range(ds.num_episodes):
         a = json.loads((ours / f"episode_{e:04d}" / "data.json").read_text())
         b = json.loads((theirs / "final_data" / f"episode_{e:04d}" / "data.json").read_text())
@@ -638,7 +649,7 @@ def test_exported_joints_put_their_hand_sites_on_humis_tcps(processed, peer, rob
 
     out, _, _ = processed
     ours = tmp_path / "ours"
-    run_cli("export", "openhlm", str(out), "--out", str(ours))
+    run_ok("export", "openhlm", out, "--out", ours)
     theirs = mujoco.MjModel.from_xml_path(str(peer / "g1_description" /
                                               "g1_29dof_rev_1_0.xml"))
     data = mujoco.MjData(theirs)
@@ -676,14 +687,14 @@ def test_export_lerobot_openhlm_layout_equals_their_converter(processed, tmp_pat
     out, _, _ = processed
     parent = tmp_path / "final"
     parent.mkdir()
-    run_cli("export", "openhlm", str(out), "--out", str(parent / "humi"))
+    run_ok("export", "openhlm", out, "--out", parent / "humi")
     with ThreadPoolExecutor(1) as pool:  # their conversion and ours side by side
         theirs = pool.submit(run_peer, tmp_path, "openpi_convert.py", str(parent), "humi",
                              "humi/theirs", str(tmp_path / "home"), timeout=600,
                              python=OPENPI_PYTHON)
         ours_dir = tmp_path / "ours"
-        printed = run_cli("export", "lerobot", str(out), "--layout", "openhlm", "--out",
-                          str(ours_dir), "--repo-id", "humi/ours").stdout
+        printed = run_ok("export", "lerobot", out, "--layout", "openhlm", "--out", ours_dir,
+                         "--repo-id", "humi/ours")
         theirs_dir = theirs.result()["root"]
     assert "(openhlm layout)" in printed and "at 30 Hz" in printed
     ours = LeRobotDataset("humi/ours", root=ours_dir, video_backend="pyav")
@@ -744,7 +755,7 @@ def test_their_offline_ik_into_humi_import(processed, peer, robot, tmp_path):
     assert len(files) == 1
     theirs = json.loads(files[0].read_text())["episode"]
     motions = tmp_path / "motions"
-    run_cli("import", "humi-ik", str(solved), "--out", str(motions))
+    run_ok("import", "humi-ik", solved, "--out", motions)
     motion = Motion.load(motions / "episode_0001.npz")
     with np.load(motions / "episode_0001.npz") as ours, \
             np.load(processed[0] / "motions" / "episode_0001.npz") as processed_motion:

@@ -3,6 +3,7 @@ own calibration and cameras, episodes numbered over the dataset, a session added
 computed alone, one taken out by --remove, and the bad input a lab meets."""
 
 import json
+import re
 import shutil
 from pathlib import Path
 
@@ -188,9 +189,8 @@ def test_highlevel_training_under_torchrun_averages_and_writes_one_checkpoint(tw
          "--max-steps", "2", "--val-fraction", "0", *TINY],
         capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    ranks = sorted(line.split(" of ")[0] for line in proc.stdout.splitlines()
-                   if "weights equal on every rank" in line)
-    assert ranks == ["rank 0", "rank 1"], proc.stdout
+    ranks = sorted(re.findall(r"rank (\d) of 2 \(weights equal on every rank\)", proc.stdout))
+    assert ranks == ["0", "1"], proc.stdout
     assert sorted(p.name for p in (run / "checkpoints").iterdir()) == ["latest.pt"]
 
 

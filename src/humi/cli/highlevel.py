@@ -73,8 +73,11 @@ def _run_train(args: argparse.Namespace) -> int:
     trend = f"loss {losses[0]:.4f} -> {losses[-1]:.4f}" if losses else "no epoch left to run"
     ranks = (f"rank {summary['rank']} of {summary['world_size']} (weights equal on every "
              "rank): " if summary["world_size"] > 1 else "")
+    # One write of a whole line: under torchrun every rank prints into the same pipe, and a
+    # line split over two writes interleaves with another rank's.
+    sys.stdout.flush()
     print(f"{ranks}trained {summary['steps']} steps; {trend}; checkpoint "
-          f"{summary['checkpoint']}; held-out episodes {summary['val_episodes']}")
+          f"{summary['checkpoint']}; held-out episodes {summary['val_episodes']}", flush=True)
     return 0
 
 
