@@ -217,11 +217,9 @@ def test_bad_clips_reject_only_their_episodes(sample, tmp_path):
     _strip_telemetry(broken / "videos" / "C3441325107001" / "GX020002.MP4", tmp_path)
     truncated = broken / "videos" / "C3441325107002" / "GX010003.MP4"
     truncated.write_bytes(truncated.read_bytes()[: truncated.stat().st_size // 2])
-    proc = subprocess.run([sys.executable, "-m", "humi.cli", "process", str(broken), "--out",
-                           str(tmp_path / "dataset")], capture_output=True, text=True,
-                          timeout=600)
-    assert proc.returncode == 0, proc.stderr
-    assert "episode 2 rejected" in proc.stdout and "no GPMF telemetry track" in proc.stdout
+    code, printed, err = run_main("process", broken, "--out", tmp_path / "dataset")
+    assert code == 0, err
+    assert "episode 2 rejected" in printed and "no GPMF telemetry track" in printed
     report = json.loads((tmp_path / "dataset" / "report" / "report.json").read_text())
     assert [e["episode"] for e in report["kept"]] == [1]
     reasons = {e["episode"]: e["reason"] for e in report["rejected"]}
@@ -232,10 +230,9 @@ def test_bad_clips_reject_only_their_episodes(sample, tmp_path):
     good = tmp_path / "dataset"
     motions = sorted(p.name for p in (good / "motions").iterdir())
     (broken / "trackers" / "left_gripper.bin").write_bytes(b"")
-    again = subprocess.run([sys.executable, "-m", "humi.cli", "process", str(broken), "--out",
-                            str(good)], capture_output=True, text=True, timeout=600)
-    assert again.returncode == 2 and "no episode was kept" in again.stderr
-    assert "left as they were" in again.stderr
+    code, _, err = run_main("process", broken, "--out", good)
+    assert code == 2 and "no episode was kept" in err
+    assert "left as they were" in err
     assert sorted(p.name for p in (good / "motions").iterdir()) == motions
     assert HighLevelDataset(good / "highlevel.zarr").num_episodes == 1
 
@@ -247,11 +244,9 @@ def test_an_uncalibrated_session_needs_a_flag_and_is_marked(sample, tmp_path):
     meta = json.loads((session / "session.json").read_text())
     meta["calibration"] = {}
     (session / "session.json").write_text(json.dumps(meta))
-    refused = subprocess.run([sys.executable, "-m", "humi.cli", "process", str(session),
-                              "--out", str(tmp_path / "a")], capture_output=True, text=True,
-                             timeout=600)
-    assert refused.returncode == 2 and "humi calibrate" in refused.stderr
-    assert "--uncalibrated" in refused.stderr and not (tmp_path / "a" / "motions").exists()
+    code, _, err = run_main("process", session, "--out", tmp_path / "a")
+    assert code == 2 and "humi calibrate" in err
+    assert "--uncalibrated" in err and not (tmp_path / "a" / "motions").exists()
     result = process_session(session, tmp_path / "b", ProcessConfig(
         workers=2, uncalibrated=True, gripper_calibration=False, min_feasible_fraction=0.0))
     assert result.kept and not result.tracker_calibrated
@@ -467,9 +462,8 @@ def test_export_lerobot_reads_back_through_lerobot(processed, tmp_path):
                 assert np.abs(image - stored).mean() < 12, (name, e, t)  # lossy video
         start += n
     # A second export into the same folder is refused before any work.
-    proc = subprocess.run([sys.executable, "-m", "humi.cli", "export", "lerobot", str(out),
-                           "--out", str(target)], capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 2 and "not empty" in proc.stderr
+    code, _, err = run_main("export", "lerobot", out, "--out", target)
+    assert code == 2 and "not empty" in err
 
 
 def test_a_damaged_dataset_is_refused_by_both_exports_leaving_nothing(processed, tmp_path):
@@ -540,9 +534,8 @@ def test_export_openhlm_writes_their_final_data(processed, tmp_path):
             error = np.abs(np.stack(frames).astype(float) - stored.astype(float)).mean()
             assert error < 12, (name, error)  # mp4v is lossy; a wrong frame is far off
     before = (episodes[0] / "data.json").read_bytes()
-    again = subprocess.run([sys.executable, "-m", "humi.cli", "export", "openhlm", str(out),
-                            "--out", str(final)], capture_output=True, text=True, timeout=300)
-    assert again.returncode == 2 and "is not empty" in again.stderr
+    code, _, err = run_main("export", "openhlm", out, "--out", final)
+    assert code == 2 and "is not empty" in err
     assert (episodes[0] / "data.json").read_bytes() == before
     # A delay longer than the episodes: one line, and no folder left (nor its parent).
     from humi.cli import main
@@ -723,9 +716,16 @@ def test_export_lerobot_openhlm_layout_equals_their_converter(processed, tmp_pat
     # Their training's input transform (G1Inputs, G1Outputs of g1_policy.py) reads ours.
     read = run_peer(tmp_path, "g1_inputs.py", str(ours_dir), "humi/ours", timeout=300,
                     python=OPENPI_PYTHON)["frames"]
-    states = np.stack(a["state"])
+    states, actions = np.stack(a["state"]), np.stack(a["actions"])
+    episode_of = np.stack(a["episode_index"])
     for frame in read:
-        np.testing.assert_array_equal(np.float32(frame["state"]), states[frame["index"]])
+        i = frame["index"]
+        np.testing.assert_array_equal(np.float32(frame["state"]), states[i])
+        # The chunk: this step's action and the next nine, the episode's last repeated past
+        # its end (lerobot's padding).
+        last = np.flatnonzero(episode_of == episode_of[i]).max()
+        np.testing.assert_array_equal(np.float32(frame["chunk"]),
+                                      actions[np.minimum(np.arange(i, i + 10), last)])
         assert frame["actions_shape"] == [10, 34] and frame["output_width"] == 34
         assert frame["mask"] == {"base_0_rgb": False, "left_wrist_0_rgb": True,
                                  "right_wrist_0_rgb": True}  # the black head masked out
