@@ -2,15 +2,13 @@
 deliberately offset "tracker", then the deployed pelvis pose through the calibration."""
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 
 from humi.geometry import quat_distance, quat_from_euler, quat_multiply
 from humi.robot import KinematicModel
-from tests.conftest import free_port_pair, run_cli
+from tests.conftest import free_port_pair, run_main, run_ok
 
 TRUE_MOUNT_POS = np.array([-0.12, 0.01, 0.07])
 TRUE_MOUNT_QUAT = quat_from_euler([8.0, -5.0, 3.0], "xyz", degrees=True)
@@ -128,23 +126,22 @@ def test_roll_and_pitch_come_from_the_imu_heading_from_the_tracker(standing, cal
 def test_calibrate_robot_and_deploy_through_the_cli(tmp_path, lowlevel_chain):
     out = tmp_path / "robot.json"
     mount = "--sim-tracker=-0.12,0.01,0.07,8,-5,3"
-    proc = run_cli("calibrate", "robot", "--backend", "sim", mount, "--sim-tracker-floor",
-                   "0.4", "--floor-z", "0.4", "--mount=-0.12,0.01,0,0,0,3", "--out", str(out))
-    printed = json.loads(proc.stdout)
+    printed = json.loads(run_ok("calibrate", "robot", "--backend", "sim", mount,
+                                "--sim-tracker-floor", "0.4", "--floor-z", "0.4",
+                                "--mount=-0.12,0.01,0,0,0,3", "--out", out))
     np.testing.assert_allclose(printed["tracker_pos"], TRUE_MOUNT_POS, atol=1e-3)
     assert json.loads(out.read_text())["schema"] == "humi.robot_calibration/1"
     deploy = ["deploy", "lowlevel", "--policy", str(lowlevel_chain["policy"]), "--backend",
               "sim", "--port", str(free_port_pair())]
     # The node runs on the calibrated simulated tracker (waiting: no high level here).
-    ran = run_cli(*deploy, mount, "--sim-tracker-floor", "0.4", "--robot-calibration",
-                  str(out), "--duration", "0.5")
-    assert json.loads(ran.stdout.strip().splitlines()[-1])["mode"] == "waiting"
+    ran = run_ok(*deploy, mount, "--sim-tracker-floor", "0.4", "--robot-calibration", out,
+                 "--duration", "0.5")
+    assert json.loads(ran.strip().splitlines()[-1])["mode"] == "waiting"
     # A robot calibration is refused where it cannot apply, and a garbage file is named.
     bad = tmp_path / "bad.json"
     bad.write_text("{}")
     for extra, words in ((["--robot-calibration", str(out)], "needs --sim-tracker"),
                          ([mount], "needs --robot-calibration"),
                          ([mount, "--robot-calibration", str(bad)], "not a robot calibration")):
-        p = subprocess.run([sys.executable, "-m", "humi.cli", *deploy, *extra],
-                           capture_output=True, text=True, timeout=300)
-        assert p.returncode == 2 and words in p.stderr, p.stderr
+        code, _, err = run_main(*deploy, *extra)
+        assert code == 2 and words in err, err

@@ -4,8 +4,6 @@ one image preprocessing shared by processing and deployment."""
 
 import json
 import shutil
-import subprocess
-import sys
 from datetime import UTC, datetime
 
 import numpy as np
@@ -19,7 +17,7 @@ from humi.process.gopro_metadata import parse_chapter_name, read_gopro_metadata
 from humi.process.sync import synchronize
 from humi.process.telemetry import parse_gpsu, read_telemetry
 from humi.process.tracker_simulation import lengthen_gyro, simulate_tracker, surround_gyro
-from tests.conftest import REPO, SHARED, require_shared
+from tests.conftest import REPO, SHARED, require_shared, run_main, run_ok
 
 MAX = SHARED / "data/gopro/max-heromode.mp4"
 MOUNT = so3_exp([0.3, -1.2, 2.0])
@@ -102,11 +100,8 @@ def test_cli_sync_finds_a_clip_in_a_unix_time_session(real, tmp_path):
     for i in range(len(tt)):
         writer.add("right_gripper", tt[i], np.zeros(3), np.nan_to_num(q[i]), bool(v[i]))
     writer.close()
-    proc = subprocess.run([sys.executable, "-m", "humi.cli", "sync", "--video", str(path),
-                           "--trackers", str(tmp_path / "session"), "--role", "right_gripper",
-                           "--json"], capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 0, proc.stderr
-    out = json.loads(proc.stdout)
+    out = json.loads(run_ok("sync", "--video", path, "--trackers", tmp_path / "session",
+                            "--role", "right_gripper", "--json"))
     assert abs(out["offset_s"] - truth) < 5e-4 and out["prior"]["source"] == "gps"
 
 
@@ -126,28 +121,23 @@ def test_add_videos_from_a_card(real, tmp_path):
     card.mkdir(parents=True)
     shutil.copy(path, card / "GX010042.MP4")
     session = _session_at(tmp_path / "session", GPS_START - 100.0)
-    cmd = [sys.executable, "-m", "humi.cli", "session", "add-videos", str(session),
-           str(tmp_path / "card")]
+    cmd = ["session", "add-videos", session, tmp_path / "card"]
     # No finger tags in this clip: its role cannot be found, and nobody guesses one.
-    unknown = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
-    assert unknown.returncode == 2 and "pass --role" in unknown.stdout
-    given = subprocess.run([*cmd, "--role", "right_gripper"], capture_output=True, text=True,
-                           timeout=300)
-    assert given.returncode == 0, given.stderr
+    code, printed, _ = run_main(*cmd)
+    assert code == 2 and "pass --role" in printed
+    run_ok(*cmd, "--role", "right_gripper")
     (rec,) = Session.open(session).recordings
     assert rec.camera == "C3353424500199" and rec.role == "right_gripper"
     assert rec.chapters == ("C3353424500199/GX010042.MP4",)
     assert (session / "videos" / rec.chapters[0]).stat().st_size == path.stat().st_size
     # Added again: skipped, not duplicated.
-    twice = subprocess.run([*cmd, "--role", "right_gripper"], capture_output=True, text=True,
-                           timeout=300)
-    assert "already in the session" in twice.stdout and len(Session.open(session).recordings) == 1
+    _, printed, _ = run_main(*cmd, "--role", "right_gripper")
+    assert "already in the session" in printed and len(Session.open(session).recordings) == 1
     # Another day's session: the clip is skipped with the reason, kept for the report.
     other = _session_at(tmp_path / "other", GPS_START + 3 * 86400.0)
-    later = subprocess.run([sys.executable, "-m", "humi.cli", "session", "add-videos",
-                            str(other), str(tmp_path / "card"), "--role", "left_gripper"],
-                           capture_output=True, text=True, timeout=300)
-    assert later.returncode == 2 and "outside the session's span" in later.stdout
+    code, printed, _ = run_main("session", "add-videos", other, tmp_path / "card", "--role",
+                                "left_gripper")
+    assert code == 2 and "outside the session's span" in printed
     meta = json.loads((other / "session.json").read_text())
     assert meta["recordings"] == [] and "outside" in meta["skipped_videos"][0]["reason"]
 

@@ -1,8 +1,6 @@
 """Video-to-tracker sync: ground truth from simulated trackers on real and synthetic gyro."""
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -12,7 +10,7 @@ from humi.geometry import quat_distance, so3_exp
 from humi.process.sync import SyncConfig, synchronize, tracker_angular_velocity
 from humi.process.telemetry import read_telemetry
 from humi.process.tracker_simulation import integrate_gyro, lengthen_gyro, simulate_tracker
-from tests.conftest import SHARED, require_shared
+from tests.conftest import SHARED, require_shared, run_main, run_ok
 
 MOUNT = so3_exp([0.3, -1.2, 2.0])  # a deliberately awkward camera-to-tracker rotation
 
@@ -120,12 +118,8 @@ def test_cli_json_and_plot(tmp_path, real_gyro):
     trackers = tmp_path / "right.npz"
     np.savez(trackers, time=tt, quat=q, valid=v)
     video = SHARED / "data/gopro/max-heromode.mp4"
-    proc = subprocess.run([sys.executable, "-m", "humi.cli", "sync", "--video", str(video),
-                           "--trackers", str(trackers), "--role", "right_gripper", "--json",
-                           "--plot", str(tmp_path / "sync.png")],
-                          capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 0, proc.stderr
-    out = json.loads(proc.stdout)
+    out = json.loads(run_ok("sync", "--video", video, "--trackers", trackers, "--role",
+                            "right_gripper", "--json", "--plot", tmp_path / "sync.png"))
     assert abs(out["offset_s"] - 1.5) < 1e-3
     assert set(out) >= {"offset_s", "drift_ppm", "confidence", "camera_to_tracker_quat"}
     assert (tmp_path / "sync.png").stat().st_size > 10_000
@@ -141,15 +135,12 @@ def test_cli_reads_the_tracker_from_a_session(tmp_path, real_gyro):
         writer.add("left_gripper", tt[i], np.zeros(3), np.nan_to_num(q[i]), bool(v[i]))
     writer.close()
     video = SHARED / "data/gopro/max-heromode.mp4"
-    proc = subprocess.run([sys.executable, "-m", "humi.cli", "sync", "--video", str(video),
-                           "--trackers", str(tmp_path / "session"), "--role", "left_gripper",
-                           "--json"], capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 0, proc.stderr
-    assert abs(json.loads(proc.stdout)["offset_s"] - 4.25) < 1e-3
-    missing = subprocess.run([sys.executable, "-m", "humi.cli", "sync", "--video", str(video),
-                              "--trackers", str(tmp_path / "session"), "--role", "pelvis"],
-                             capture_output=True, text=True, timeout=300)
-    assert missing.returncode == 2 and "no pelvis stream" in missing.stderr
+    printed = run_ok("sync", "--video", video, "--trackers", tmp_path / "session", "--role",
+                     "left_gripper", "--json")
+    assert abs(json.loads(printed)["offset_s"] - 4.25) < 1e-3
+    code, _, err = run_main("sync", "--video", video, "--trackers", tmp_path / "session",
+                            "--role", "pelvis")
+    assert code == 2 and "no pelvis stream" in err
 
 
 def test_cli_video_without_telemetry_fails_clearly(tmp_path):
@@ -158,8 +149,6 @@ def test_cli_video_without_telemetry_fails_clearly(tmp_path):
     video = write_video_without_telemetry(tmp_path / "plain.mp4")
     trackers = tmp_path / "t.npz"
     np.savez(trackers, time=np.arange(10.0), quat=np.tile([1.0, 0, 0, 0], (10, 1)))
-    proc = subprocess.run([sys.executable, "-m", "humi.cli", "sync", "--video", str(video),
-                           "--trackers", str(trackers)], capture_output=True, text=True,
-                          timeout=300)
-    assert proc.returncode == 2
-    assert proc.stderr.startswith("humi: error:") and "no GPMF telemetry track" in proc.stderr
+    code, _, err = run_main("sync", "--video", video, "--trackers", trackers)
+    assert code == 2
+    assert err.startswith("humi: error:") and "no GPMF telemetry track" in err
