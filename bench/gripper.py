@@ -115,7 +115,7 @@ def _report(name: str, frames: int, seconds: float, width: np.ndarray, truth: np
 
 
 def main() -> None:
-    from humi.process.render import render_gripper_video
+    from humi.synthetic.render import render_gripper_video
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--frames", type=int, default=480)

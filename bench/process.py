@@ -106,7 +106,7 @@ def bench_sample(workers: int) -> None:
 
 
 def bench_27k(workers: int, episodes: int, bitrate: float) -> None:
-    from humi.process.sample_session import SampleConfig, build_sample_session
+    from humi.synthetic.sample_session import SampleConfig, build_sample_session
 
     with tempfile.TemporaryDirectory() as tmp:
         session = Path(tmp) / "session"

@@ -21,7 +21,7 @@ import numpy as np
 from humi.geometry import quat_distance, so3_exp
 from humi.process.sync import SyncConfig, synchronize
 from humi.process.telemetry import read_telemetry
-from humi.process.tracker_simulation import lengthen_gyro, simulate_tracker
+from humi.synthetic.tracker_simulation import lengthen_gyro, simulate_tracker
 
 REPO = Path(__file__).resolve().parents[1]
 VIDEO = REPO.parent / "shared/data/gopro/max-heromode.mp4"

@@ -3,9 +3,15 @@
 import numpy as np
 import pytest
 
-from humi.process.gpmf_writer import GYRO_SCALE, SensorStream, encode_payloads, klv, write_gopro_mp4
-from humi.process.render import render_gripper_video
 from humi.process.telemetry import from_camera_frame, read_telemetry, to_camera_frame
+from humi.synthetic.gpmf_writer import (
+    GYRO_SCALE,
+    SensorStream,
+    encode_payloads,
+    klv,
+    write_gopro_mp4,
+)
+from humi.synthetic.render import render_gripper_video
 
 
 @pytest.mark.parametrize("order", ["XzY", "YxZ", "name:ZXY", "name:xYz"])

@@ -15,7 +15,7 @@ from humi.process.gripper_width import (
     calibrate_gripper,
     measure_gripper_widths,
 )
-from humi.process.render import render_gripper_video
+from humi.synthetic.render import render_gripper_video
 
 N = 120
 FPS = 30.0

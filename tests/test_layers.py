@@ -22,7 +22,7 @@ LAYERS: dict[str, int] = {
     "capture": 2,
     "retarget": 3,
     "preview": 4, "process": 4,
-    "interop": 5, "highlevel": 5, "lowlevel": 5,
+    "interop": 5, "highlevel": 5, "lowlevel": 5, "synthetic": 5,
     "deploy": 6,
     "cli": 7,
 }

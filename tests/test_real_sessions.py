@@ -16,7 +16,7 @@ from humi.process.clock_prior import parse_utc_offset, video_start_prior
 from humi.process.gopro_metadata import parse_chapter_name, read_gopro_metadata
 from humi.process.sync import synchronize
 from humi.process.telemetry import parse_gpsu, read_telemetry
-from humi.process.tracker_simulation import lengthen_gyro, simulate_tracker, surround_gyro
+from humi.synthetic.tracker_simulation import lengthen_gyro, simulate_tracker, surround_gyro
 from tests.conftest import REPO, SHARED, require_shared, run_main, run_ok
 
 MAX = SHARED / "data/gopro/max-heromode.mp4"

@@ -13,10 +13,10 @@ from humi.geometry import quat_distance
 from humi.process.clock_prior import video_start_prior
 from humi.process.gopro_metadata import read_gopro_metadata
 from humi.process.gripper_width import GripperWidthConfig, measure_gripper_widths
-from humi.process.sample_session import CAMERAS, GRIPPER_IDS, SampleConfig, build_sample_session
 from humi.process.sync import synchronize
 from humi.process.telemetry import join_chapters, read_telemetry
 from humi.robot import KEYPOINT_NAMES
+from humi.synthetic.sample_session import CAMERAS, GRIPPER_IDS, SampleConfig, build_sample_session
 from tests.conftest import REPO
 
 BVH = REPO / "data/sample/cmu_12_01_walk.bvh"

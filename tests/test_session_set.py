@@ -13,9 +13,10 @@ import pytest
 from humi.capture.session import Session
 from humi.datasets import HighLevelDataset, Motion
 from humi.errors import HumiError
-from humi.process.config import ProcessConfig, SampleConfig
-from humi.process.sample_session import build_sample_session
+from humi.process.config import ProcessConfig
 from humi.process.session_set import process_sessions, read_sessions
+from humi.synthetic.config import SampleConfig
+from humi.synthetic.sample_session import build_sample_session
 from tests.conftest import REPO, run_cli, run_main
 
 BVH = REPO / "data/sample/cmu_12_01_walk.bvh"

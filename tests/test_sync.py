@@ -9,7 +9,7 @@ from humi.errors import HumiError
 from humi.geometry import quat_distance, so3_exp
 from humi.process.sync import SyncConfig, synchronize, tracker_angular_velocity
 from humi.process.telemetry import read_telemetry
-from humi.process.tracker_simulation import integrate_gyro, lengthen_gyro, simulate_tracker
+from humi.synthetic.tracker_simulation import integrate_gyro, lengthen_gyro, simulate_tracker
 from tests.conftest import SHARED, require_shared, run_main, run_ok
 
 MOUNT = so3_exp([0.3, -1.2, 2.0])  # a deliberately awkward camera-to-tracker rotation

@@ -11,7 +11,8 @@ from humi.cli.config_arguments import add_config_arguments, config_from_args
 from humi.cli.outputs import output_dir
 from humi.cli.sensors import add_camera_utc_offset
 from humi.errors import HumiError
-from humi.process.config import ProcessConfig, SampleConfig
+from humi.process.config import ProcessConfig
+from humi.synthetic.config import SampleConfig
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
@@ -160,7 +161,7 @@ def run_sessions(args: argparse.Namespace, sessions: list[Path], out: Path,
 
 
 def _run_make_sample(args: argparse.Namespace) -> int:
-    from humi.process.sample_session import build_sample_session
+    from humi.synthetic.sample_session import build_sample_session
 
     output_dir(args.out, args.bvh)
     truth = build_sample_session(args.out, args.bvh, config_from_args(SampleConfig, args,

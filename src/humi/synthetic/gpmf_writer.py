@@ -13,7 +13,7 @@ parser reads them back unchanged (to the int16 quantisation of ``SCAL``).
 
 **The MP4**: one payload per second in a data track whose codec tag is ``gpmd`` and whose
 handler is "GoPro MET", 1 ms time base, its samples at the end of the file's media data
-(written box by box, :mod:`humi.process.mp4_track`: PyAV 15 cannot write such a stream).
+(written box by box, :mod:`humi.synthetic.mp4_track`: PyAV 15 cannot write such a stream).
 
 **Camera metadata** (:class:`GoProFileInfo`), as a GoPro writes it: ``creation_time`` (the
 camera's local wall clock with a ``Z``), the first frame's ``timecode`` (FFmpeg writes a
@@ -32,8 +32,8 @@ from pathlib import Path
 import numpy as np
 
 from humi.errors import HumiError
-from humi.process.mp4_track import append_track, gpmd_track, timecode_track
 from humi.process.telemetry import from_camera_frame
+from humi.synthetic.mp4_track import append_track, gpmd_track, timecode_track
 
 ORIN = "XzY"
 """The GoPro Max's axis order, used for everything humi writes."""

@@ -9,8 +9,8 @@ episode and gripper, a GoPro clip starts ``lead`` seconds before the pass and st
 seconds after it, as a demonstrator starts and stops the cameras:
 
 * its picture stream shows that gripper's two finger tags at known widths
-  (:func:`humi.process.render.render_gripper_video`);
-* its GPMF track (:mod:`humi.process.gpmf_writer`, read back by GoPro's own parser) holds the
+  (:func:`humi.synthetic.render.render_gripper_video`);
+* its GPMF track (:mod:`humi.synthetic.gpmf_writer`, read back by GoPro's own parser) holds the
   camera's angular velocity and specific force, derived from the same gripper pose through
   a known camera-to-tracker mount, with gyro noise and bias, at the known clock offset.
 
@@ -57,11 +57,11 @@ from humi.geometry import (
     quat_slerp,
     so3_exp,
 )
-from humi.process.config import SampleConfig
-from humi.process.gpmf_writer import GoProFileInfo, write_gopro_mp4
 from humi.process.gripper_layout import PRESETS
-from humi.process.render import TagScene, render_gripper_video
 from humi.robot import KEYPOINT_NAMES
+from humi.synthetic.config import SampleConfig
+from humi.synthetic.gpmf_writer import GoProFileInfo, write_gopro_mp4
+from humi.synthetic.render import TagScene, render_gripper_video
 
 GRIPPER_IDS = dict(PRESETS["umi"].grippers)
 """The sample's grippers: the ``umi`` layout (:mod:`humi.process.gripper_layout`)."""
