@@ -19,7 +19,7 @@ from humi.capture.session import Session
 
 def build_report(session: Session, result) -> dict:
     from humi.ik.config import FeasibilityConfig
-    from humi.process.pipeline import SCHEMA
+    from humi.process.results import SCHEMA
 
     return {"schema": SCHEMA, "session": str(session.path),
             "tracker_calibrated": result.tracker_calibrated,

@@ -54,7 +54,7 @@ class SessionOutcome:
     name: str
     path: str
     result: object | None = None
-    """Its :class:`~humi.process.pipeline.ProcessResult`, when it ran."""
+    """Its :class:`~humi.process.results.ProcessResult`, when it ran."""
     error: str | None = None
     """Why this run kept nothing of it, when it did not."""
     kept: list[dict] = field(default_factory=list)
@@ -115,7 +115,8 @@ def process_sessions(paths: list[str | Path], out: str | Path,
                      echo=print) -> SessionSetResult:
     """Process each session into ``DATASET/sessions/<name>`` and merge (module docstring);
     ``echo`` gets one line per session as it finishes."""
-    from humi.process.pipeline import process_session, swap_in
+    from humi.process.dataset_writer import swap_in
+    from humi.process.pipeline import process_session
 
     config = config or ProcessConfig()
     config.check()
