@@ -103,3 +103,43 @@ def test_the_library_never_imports_the_command_line():
                        and any(_unit(m) == "cli" for m in _imports(p)))
     assert offenders == []
     assert sorted(p.name for p in ROOT.rglob("commands.py")) == []
+
+
+def _module_imports(path: Path, modules: set[str]) -> set[str]:
+    """The ``humi`` modules ``path`` imports by name, at the top or inside a function: ``from
+    a.b import c`` is the module ``a.b.c`` where that is one, else ``a.b`` (its ``__init__``);
+    the parent packages Python runs on the way are not counted."""
+    found: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            found.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            for a in node.names:
+                name = f"{node.module}.{a.name}"
+                found.add(name if name in modules else node.module)
+    return {m for m in found if m in modules}
+
+
+def test_no_cycle_between_modules():
+    """No module imports one that imports it back, inside a package included (a package's
+    ``__init__`` counts as a module: ``from humi.robot import x`` inside ``humi.robot`` runs
+    back into it)."""
+    paths = {_module_name(p): p for p in ROOT.rglob("*.py")}
+    graph = {m: _module_imports(p, set(paths)) - {m} for m, p in paths.items()}
+    state: dict[str, int] = {}
+    cycles = []
+
+    def visit(node: str, trail: list[str]) -> None:
+        state[node] = 1
+        for nxt in sorted(graph[node]):
+            if state.get(nxt) == 1:
+                loop = trail[trail.index(nxt):] if nxt in trail else []
+                cycles.append(" -> ".join([*loop, node, nxt]))
+            elif nxt not in state:
+                visit(nxt, [*trail, node])
+        state[node] = 2
+
+    for start in sorted(graph):
+        if start not in state:
+            visit(start, [])
+    assert cycles == []

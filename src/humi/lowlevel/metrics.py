@@ -6,15 +6,12 @@ command imports them (never the mdp terms, which read the command from the envir
 from __future__ import annotations
 
 import functools
-from typing import TYPE_CHECKING
 
 import torch
+from mjlab.tasks.tracking.mdp.commands import MotionCommand
 from mjlab.utils.lab_api.math import quat_apply
 
 from humi.lowlevel import rewards as r
-
-if TYPE_CHECKING:
-    from humi.lowlevel.motion_command import HumiMotionCommand
 
 END_EFFECTORS = ("left_wrist_pitch_link", "right_wrist_pitch_link")
 """The links the gripper TCPs are measured from. Not the wrist-yaw links: their yaw is the
@@ -26,7 +23,7 @@ a TCP on them would turn with every opening of the gripper."""
 def tcp_in_wrist_pitch() -> tuple[float, float, float]:
     """The gripper TCP in ``*_wrist_pitch_link`` (humi.robot's keypoint link of the gripper;
     the same on both sides)."""
-    from humi.robot import default_robot
+    from humi.robot.g1 import default_robot
 
     links = default_robot().keypoint_links
     if links["left_gripper"].link != END_EFFECTORS[0]:
@@ -34,7 +31,7 @@ def tcp_in_wrist_pitch() -> tuple[float, float, float]:
     return links["left_gripper"].pos
 
 
-def _ee_index(cmd: HumiMotionCommand) -> list[int]:
+def _ee_index(cmd: MotionCommand) -> list[int]:
     return [cmd.cfg.body_names.index(b) for b in END_EFFECTORS]
 
 
@@ -43,7 +40,7 @@ def _tcp(pos: torch.Tensor, quat: torch.Tensor) -> torch.Tensor:
     return pos + quat_apply(quat, offset)
 
 
-def ee_state(cmd: HumiMotionCommand) -> dict[str, torch.Tensor]:
+def ee_state(cmd: MotionCommand) -> dict[str, torch.Tensor]:
     """Both grippers' TCP poses (reference and robot), TCP and base velocities."""
     idx = _ee_index(cmd)
     ref_q = cmd.body_quat_relative_w[:, idx]
@@ -58,7 +55,7 @@ def ee_state(cmd: HumiMotionCommand) -> dict[str, torch.Tensor]:
             "v_base": cmd.body_lin_vel_w[:, cmd.cfg.body_names.index("pelvis")]}
 
 
-def ee_tracking_error(cmd: HumiMotionCommand) -> tuple[torch.Tensor, torch.Tensor]:
+def ee_tracking_error(cmd: MotionCommand) -> tuple[torch.Tensor, torch.Tensor]:
     """(N, 2) TCP position error (m) and rotation error (rad): the evaluation's figures."""
     s = ee_state(cmd)
     return (s["ref_p"] - s["p"]).norm(dim=-1), r.quat_error_angle(s["ref_q"], s["q"])

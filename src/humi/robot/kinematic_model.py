@@ -44,7 +44,7 @@ class KinematicModel:
     def from_robot(cls, robot=None) -> KinematicModel:
         """humi's G1 (:func:`humi.robot.default_robot` when None)."""
         if robot is None:
-            from humi.robot import default_robot
+            from humi.robot.g1 import default_robot
 
             robot = default_robot()
         return cls(robot.model, "")
