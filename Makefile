@@ -16,6 +16,11 @@ PEER_STAMP := $(PEER_VENV)/.installed
 # released v3.0 writer and the torch it needs (pinned as humi's, so pip's cache serves it).
 OPENPI_VENV := .venv-openpi
 OPENPI_STAMP := $(OPENPI_VENV)/.installed
+# TWIST2's released tracker and the code that drives it (../shared/peers/twist2) in one more,
+# with their dependencies (their README; torch pinned as humi's, so pip's cache serves it):
+# tests/test_twist2_peer.py runs their sim2sim low level and motion server against humi.
+TWIST2_VENV := .venv-twist2
+TWIST2_STAMP := $(TWIST2_VENV)/.installed
 
 .PHONY: demo test lint bench bench-smoke clean
 
@@ -55,10 +60,20 @@ $(OPENPI_STAMP):
 		opencv-python-headless tqdm numpy
 	@touch $(OPENPI_STAMP)
 
+$(TWIST2_STAMP):
+	@test -n "$(PYTHON)" || { echo "humi needs Python 3.12 (python3.12 or pyenv's 3.12)" >&2; exit 1; }
+	rm -rf $(TWIST2_VENV) && $(PYTHON) -m venv $(TWIST2_VENV)
+	$(TWIST2_VENV)/bin/python -m pip install -q --upgrade pip
+	$(TWIST2_VENV)/bin/python -m pip install -q "torch==2.14.1"
+	@# NumPy 1: their motion library patches numpy._core for pickles, which recurses on NumPy 2.
+	$(TWIST2_VENV)/bin/python -m pip install -q onnxruntime mujoco "numpy<2" "scipy<1.14" \
+		"matplotlib<3.10" "contourpy<1.3.1" redis rich tqdm pyyaml
+	@touch $(TWIST2_STAMP)
+
 # The suite runs on TEST_WORKERS processes (pytest-xdist; the tests of one trained fixture
 # share a worker: --dist loadgroup). TEST_WORKERS=0 runs it in this process.
 TEST_WORKERS ?= 2
-test: $(STAMP) $(PEER_STAMP) $(OPENPI_STAMP)
+test: $(STAMP) $(PEER_STAMP) $(OPENPI_STAMP) $(TWIST2_STAMP)
 	$(BIN)/ruff check src tests bench
 	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadgroup
 

@@ -115,7 +115,7 @@ def run_lowlevel(policy: Path, motion: Path | None, port: int, seconds: float,
                  with_highlevel: bool, log: Path, spin: bool = True,
                  flood_rate: float = 0.0) -> dict:
     cmd = [*HUMI, "deploy", "lowlevel", "--policy", str(policy), "--port", str(port),
-           "--duration", str(seconds), "--log", str(log)]
+           "--duration", str(seconds), "--log", str(log), "--json"]
     if not spin:
         cmd.append("--no-spin")
     # The smoke student falls and its joints leave their limits; keep it running anyway (the

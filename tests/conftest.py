@@ -19,6 +19,9 @@ if os.environ.get("PYTEST_XDIST_WORKER"):
     for _name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
         os.environ.setdefault(_name, "1")
 
+pytest_plugins = ["tests.fixtures.sample"]
+"""Fixtures several modules read, in their own modules (the processed sample)."""
+
 REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared"
 MOCAP = SHARED / "data" / "mocap"

@@ -351,7 +351,7 @@ def start_lowlevel(chain, log, seconds: float, *extra: str):
     motion = sorted(chain["motions"].glob("*.npz"))[0]
     ll = subprocess.Popen([sys.executable, "-m", "humi.cli", "deploy", "lowlevel", "--policy",
                            str(chain["policy"]), "--start", str(motion), "--port", str(port),
-                           "--duration", str(seconds), "--log", str(log), *extra],
+                           "--duration", str(seconds), "--log", str(log), "--json", *extra],
                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     return ll, port, motion
 

@@ -135,7 +135,7 @@ def test_calibrate_robot_and_deploy_through_the_cli(tmp_path, lowlevel_chain):
               "sim", "--port", str(free_port_pair())]
     # The node runs on the calibrated simulated tracker (waiting: no high level here).
     ran = run_ok(*deploy, mount, "--sim-tracker-floor", "0.4", "--robot-calibration", out,
-                 "--duration", "0.5")
+                 "--duration", "0.5", "--json")
     assert json.loads(ran.strip().splitlines()[-1])["mode"] == "waiting"
     # A robot calibration is refused where it cannot apply, and a garbage file is named.
     bad = tmp_path / "bad.json"

@@ -18,15 +18,12 @@ from humi.process.pipeline import ProcessConfig, process_session
 from tests.conftest import (
     OPENPI_PYTHON,
     PEER,
-    REPO,
-    built_once,
     require_shared,
     run_main,
     run_ok,
     run_peer,
 )
-
-SAMPLE = REPO / "data/sample/session"
+from tests.fixtures.sample import SAMPLE
 
 
 @pytest.fixture(scope="module")
@@ -35,21 +32,6 @@ def sample(tmp_path_factory):
     shutil.copytree(SAMPLE, root / "session")
     truth = json.loads((SAMPLE / "ground_truth.json").read_text())
     return root, truth
-
-
-@pytest.fixture(scope="session")
-def processed(tmp_path_factory):
-    """The bundled sample processed into ``dataset`` beside its copy ``session``: the
-    dataset, the result and the ground truth. Read only (processed once for all workers);
-    a test that reprocesses copies both first."""
-
-    def build(root: Path):
-        shutil.copytree(SAMPLE, root / "session")
-        result = process_session(root / "session", root / "dataset", ProcessConfig(workers=2))
-        return root / "dataset", result
-
-    out, result = built_once(tmp_path_factory, "processed_sample", build)
-    return out, result, json.loads((SAMPLE / "ground_truth.json").read_text())
 
 
 def test_every_episode_kept_with_synced_recordings(processed):

@@ -11,6 +11,7 @@ from pathlib import Path
 from humi.cli.config_arguments import add_config_arguments, config_from_args
 from humi.cli.outputs import add_force, output_dir, output_file
 from humi.deploy.config import (
+    TRACKER_INTERFACE,
     HierarchyEvalConfig,
     HighLevelNodeConfig,
     LowLevelNodeConfig,
@@ -106,12 +107,39 @@ def add_eval(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_run_eval)
 
 
-def _controller(policy_path: Path):
+def _controller(policy_path: Path, tracker: str | None = None,
+                interface: str = TRACKER_INTERFACE):
+    """The policy file and the controller the node runs: a humi student, or with
+    ``tracker`` a released tracker (:mod:`humi.deploy.tracker`) on chunks of ``interface``."""
+    if tracker is not None:
+        from humi.deploy.tracker.controller import TrackerConfig, TrackerController
+        from humi.deploy.tracker.twist2 import Twist2Policy
+
+        policy = Twist2Policy(policy_path)
+        if policy.release is None:
+            print(f"humi: WARNING: {policy_path} is not a TWIST2 release humi knows (digest "
+                  f"{policy.digest}); it has TWIST2's shapes and runs as TWIST2",
+                  file=sys.stderr)
+        with contextlib.redirect_stdout(sys.stderr):
+            controller = TrackerController(policy, TrackerConfig(interface=interface))
+        return policy, controller
     from humi.deploy.controller import LowLevelController
     from humi.deploy.onnx_policy import OnnxPolicy
 
     policy = OnnxPolicy(policy_path)
     return policy, LowLevelController(policy)
+
+
+def _simulated_g1(policy, controller):
+    """The simulated G1 the controller drives: an exported student's own robot model, or for
+    a tracker the training scene (HuMI's grippers and GoPros) with its gains and torque
+    limits."""
+    from humi.deploy.sim import SimulatedG1
+
+    with contextlib.redirect_stdout(sys.stderr):
+        if hasattr(controller, "torque_limits"):
+            return SimulatedG1.for_tracker(controller)
+        return SimulatedG1.from_policy(policy.metadata)
 
 
 def _run_lowlevel(args: argparse.Namespace) -> int:
@@ -122,9 +150,10 @@ def _run_lowlevel(args: argparse.Namespace) -> int:
                               safety=config_from_args(SafetyConfig, args))
     if config.log is not None:
         output_file(config.log, config.policy, force=args.force)
-    policy, controller = _controller(config.policy)
-    backend = (_sim_backend(config, policy.metadata, controller.default_joint_pos)
-               if config.backend == "sim" else _unitree_backend(config, policy.metadata))
+    policy, controller = _controller(config.policy, config.tracker, config.interface)
+    backend = (_sim_backend(config, _simulated_g1(policy, controller),
+                            controller.default_joint_pos)
+               if config.backend == "sim" else _unitree_backend(config, controller.joint_names))
     log = EventLog(config.log)
     link, keys = _robot_link(config, log)
     node = LowLevelNode(controller, backend, link, config.safety, log)
@@ -140,21 +169,33 @@ def _run_lowlevel(args: argparse.Namespace) -> int:
         log.close()
         backend.close()
     # "running": the periods in which the student ran (the stand hold runs it too).
-    print(json.dumps({"mode": node.mode, "reason": node.reason, "rejected": node.rejected,
-                      "all": stats.summary(rate),
-                      "running": stats.summary(rate, ("run", "hold-stand"))}))
+    summary = {"mode": node.mode, "reason": node.reason, "rejected": node.rejected,
+               "policy": str(config.policy), "tracker": config.tracker,
+               **stats.posture(), "all": stats.summary(rate),
+               "running": stats.summary(rate, ("run", "hold-stand"))}
+    if config.json:
+        print(json.dumps(summary))
+        return 0
+    timing = summary["all"]
+    print(f"humi deploy lowlevel: {timing.get('periods', 0)} periods, jitter p99 "
+          f"{figure(timing.get('jitter_p99_ms'))} ms; mode at the end {node.mode}"
+          + (f" ({node.reason})" if node.reason else "") + f"; {node.rejected} message(s) "
+          "rejected")
+    if summary["pelvis_min_m"] is not None:
+        print(f"  pelvis lowest {summary['pelvis_min_m']:.3f} m, last "
+              f"{summary['pelvis_last_m']:.3f} m: "
+              + ("FELL" if summary["fell"] else "no fall"))
     return 0
 
 
-def _sim_backend(config: LowLevelNodeConfig, meta: dict, default_joint_pos):
-    """The simulated G1 of the policy's robot model, in --start's first pose or the default
-    stance; with --sim-tracker, localised through a simulated pelvis tracker."""
+def _sim_backend(config: LowLevelNodeConfig, sim, default_joint_pos):
+    """``sim`` (:func:`_simulated_g1`) in --start's first pose or the default stance; with
+    --sim-tracker, localised through a simulated pelvis tracker."""
     import numpy as np
 
     from humi.datasets import Motion
     from humi.deploy.backends import SimBackend, SimTracker
     from humi.deploy.localisation import PelvisMount
-    from humi.deploy.sim import SimulatedG1
 
     if (config.sim_tracker is None) != (config.robot_calibration is None):
         raise HumiError("--sim-tracker needs --robot-calibration (write one with humi "
@@ -162,8 +203,6 @@ def _sim_backend(config: LowLevelNodeConfig, meta: dict, default_joint_pos):
                         if config.sim_tracker is not None else
                         "--robot-calibration with --backend sim needs --sim-tracker (the "
                         "simulator's own pelvis pose needs no calibration)")
-    with contextlib.redirect_stdout(sys.stderr):
-        sim = SimulatedG1.from_policy(meta)
     if config.start is not None:
         m = Motion.load(config.start)
         pose = (m.joint_pos[0], m.body_pos_w[0, 0], m.body_quat_w[0, 0])
@@ -178,7 +217,7 @@ def _sim_backend(config: LowLevelNodeConfig, meta: dict, default_joint_pos):
     return SimBackend(sim, *pose, tracker=tracker, localiser=localiser)
 
 
-def _unitree_backend(config: LowLevelNodeConfig, meta: dict):
+def _unitree_backend(config: LowLevelNodeConfig, joint_names: list[str]):
     """The real G1 over Unitree's SDK, localised by the pelvis tracker."""
     import importlib.util
 
@@ -195,7 +234,7 @@ def _unitree_backend(config: LowLevelNodeConfig, meta: dict):
     else:
         print("humi deploy lowlevel: WARNING: no --robot-calibration: the pelvis pose is the "
               "raw tracker's (off by its mount; run humi calibrate robot)", file=sys.stderr)
-    return UnitreeBackend(meta["joint_names"], config.network_interface,
+    return UnitreeBackend(joint_names, config.network_interface,
                           _pelvis_pose_source(config.pelvis_tracker), localiser)
 
 
@@ -462,7 +501,8 @@ def _run_eval(args: argparse.Namespace) -> int:
         result = evaluate_hierarchy(config.policy, config.episodes, config.references,
                                     max_seconds=config.max_seconds,
                                     blind_drift=(0.0, 0.0, config.blind_drift),
-                                    highlevel=config.highlevel, device=config.device)
+                                    highlevel=config.highlevel, device=config.device,
+                                    tracker=config.tracker, interface=config.interface)
     if config.json:
         print(json.dumps(result, indent=2))
         return 0

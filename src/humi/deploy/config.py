@@ -27,6 +27,14 @@ BackendName = Literal["sim", "unitree"]
 """``sim``: the plain-MuJoCo G1 of the policy's robot model; ``unitree``: the real G1 over
 Unitree's SDK."""
 
+TrackerName = Literal["twist2"]
+"""A released whole-body tracker humi runs as its low level (:mod:`humi.deploy.tracker`):
+``twist2``, TWIST2's (MIT licence), whose ONNX release is ``--policy``."""
+
+TRACKER_INTERFACE: InterfaceName = "ee_pelvis_feet"
+"""The keypoints a tracker's chunks carry by default: all five (a tracker follows joint
+positions, so it steps only where the chunk's feet step)."""
+
 Reference = Literal["target", "executed"]
 """What each chunk is referenced to: the previous chunk's schedule, or the robot's pose."""
 
@@ -83,7 +91,12 @@ class SafetyConfig:
 @dataclass
 class LowLevelNodeConfig:
     policy: Path
-    """`humi export lowlevel`'s .onnx."""
+    """`humi export lowlevel`'s .onnx, or with --tracker the tracker's released .onnx."""
+    tracker: TrackerName | None = None
+    """Run a released whole-body tracker instead of a humi student: twist2 (it stands by
+    itself, before a high level connects too; needs humi[capture] for the IK)."""
+    interface: InterfaceName = TRACKER_INTERFACE
+    """--tracker: the keypoints the high level's chunks carry (a student's file says)."""
     backend: BackendName = "sim"
     """The robot: the simulated G1 (sim) or the real one (unitree)."""
     port: int = field(default=DEFAULT_PORT, metadata={"parse": port_number})
@@ -120,6 +133,9 @@ class LowLevelNodeConfig:
     milliseconds of latency and jitter)."""
     realtime: bool = False
     """Run the loop under SCHED_FIFO (needs root or CAP_SYS_NICE)."""
+    json: bool = False
+    """Print the summary as JSON (loop timing, the mode, the pelvis's lowest and last height
+    and whether the robot fell)."""
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     """When the node holds the robot (its own options)."""
 
@@ -165,9 +181,15 @@ class HighLevelNodeConfig:
 @dataclass
 class HierarchyEvalConfig:
     policy: tuple[Path, ...] = field(metadata={"append": True})
-    """An exported student (repeat to compare, e.g. relative vs absolute blind keypoints)."""
+    """An exported student (repeat to compare, e.g. relative vs absolute blind keypoints), or
+    with --tracker the tracker's released .onnx."""
     episodes: Path
     """humi process's dataset (or its motions/), or one motion file."""
+    tracker: TrackerName | None = None
+    """Run a released whole-body tracker (twist2) as the low level instead of a student; the
+    ablations then run it with relative and absolute blind keypoints."""
+    interface: InterfaceName = TRACKER_INTERFACE
+    """--tracker: the keypoints the chunks carry."""
     highlevel: Path | None = None
     """A `humi train highlevel` checkpoint: its chunks, from the simulated wrist cameras,
     instead of the oracle's."""

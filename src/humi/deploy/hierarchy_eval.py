@@ -44,6 +44,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from humi.deploy.config import TRACKER_INTERFACE
 from humi.errors import HumiError
 from humi.geometry import quat_distance, quat_rotate
 from humi.stats import mean_p95
@@ -272,20 +273,49 @@ def run_episode(controller, sim, motion, reference: str = "target",
             **measures.summary(max(1, round(duration / dt)), dt)}
 
 
+def _controllers(path: str | Path, tracker: str | None, interface: str):
+    """``(controller, sim)`` pairs to run for one policy file: the student with its
+    simulated G1, or a released tracker once per blind mode (relative, absolute: the
+    ablation a student answers with two files), on the training scene."""
+    from humi.deploy.sim import SimulatedG1
+
+    if tracker is not None:
+        from humi.deploy.tracker.controller import TrackerConfig, TrackerController
+        from humi.deploy.tracker.twist2 import Twist2Policy
+
+        policy = Twist2Policy(path)
+        pairs = []
+        for blind in ("relative", "absolute"):
+            with contextlib.redirect_stdout(sys.stderr):
+                config = TrackerConfig(interface=interface, blind_mode=blind)
+                controller = TrackerController(policy, config)
+                pairs.append((controller, SimulatedG1.for_tracker(controller)))
+        return pairs
+    from humi.deploy.controller import LowLevelController
+    from humi.deploy.onnx_policy import OnnxPolicy
+
+    student = OnnxPolicy(path)
+    meta = student.metadata
+    with contextlib.redirect_stdout(sys.stderr):
+        sim = SimulatedG1(meta["joint_names"], meta["joint_stiffness"], meta["joint_damping"])
+    return [(LowLevelController(student), sim)]
+
+
 def evaluate_hierarchy(policies: list[str | Path], episodes: str | Path,
                        references: tuple[str, ...] = ("target", "executed"),
                        max_seconds: float | None = None,
                        blind_drift: tuple[float, float, float] = (0.0, 0.0, -0.02),
-                       highlevel: str | Path | None = None, device: str = "auto") -> dict:
+                       highlevel: str | Path | None = None, device: str = "auto",
+                       tracker: str | None = None, interface: str = TRACKER_INTERFACE
+                       ) -> dict:
     """Every policy x reference over every episode; see the module docstring. With
     ``highlevel`` (a ``humi train highlevel`` checkpoint) the chunks come from that policy on
-    the simulated wrist cameras (:func:`policy_source`) instead of the oracle."""
+    the simulated wrist cameras (:func:`policy_source`) instead of the oracle. With
+    ``tracker`` (``twist2``) each policy is that released tracker's file, run with relative
+    and with absolute blind keypoints on chunks of ``interface``."""
     from tqdm import tqdm
 
     from humi.datasets import Motion
-    from humi.deploy.controller import LowLevelController
-    from humi.deploy.onnx_policy import OnnxPolicy
-    from humi.deploy.sim import SimulatedG1
 
     files = episode_files(Path(episodes))
     motions = [(f.stem, Motion.load(f)) for f in files]
@@ -295,13 +325,8 @@ def evaluate_hierarchy(policies: list[str | Path], episodes: str | Path,
 
         learned = Policy.load(highlevel, device=device)
     runs = []
-    for path in policies:
-        policy = OnnxPolicy(path)
-        meta = policy.metadata
-        controller = LowLevelController(policy)
-        with contextlib.redirect_stdout(sys.stderr):
-            sim = SimulatedG1(meta["joint_names"], meta["joint_stiffness"],
-                              meta["joint_damping"])
+    for path, (controller, sim) in ((p, pair) for p in policies
+                                    for pair in _controllers(p, tracker, interface)):
         if learned is not None:
             check_interfaces(learned, controller)
             sim.wrist_images(learned.image_view.size, learned.image_view.fov_deg)  # GL?
@@ -316,7 +341,8 @@ def evaluate_hierarchy(policies: list[str | Path], episodes: str | Path,
                 per_episode.append({"episode": name, **r})
             runs.append(_summary(per_episode, str(path), controller.config.blind_mode,
                                  reference, highlevel))
-    return {"episodes": len(motions), "highlevel": "oracle" if highlevel is None
+    return {"episodes": len(motions), "lowlevel": tracker or "student",
+            "highlevel": "oracle" if highlevel is None
             else str(highlevel), "blind_drift_m_s": list(blind_drift) if highlevel is None
             else None, "runs": runs}
 
@@ -333,6 +359,8 @@ def _summary(per_episode: list[dict], policy: str, blind: str, reference: str,
                "highlevel": "oracle" if highlevel is None else str(highlevel),
                "chunks_published": int(sum(r["chunks_published"] for r in per_episode)),
                "success_rate": float(np.mean([r["success"] for r in per_episode])),
+               "falls": int(sum(r["fell_at_s"] is not None for r in per_episode)),
+               "run_fraction": float(np.mean([r["run_fraction"] for r in per_episode])),
                **mean_p95(errors, "ee_position", "mm", 1000.0),
                "pelvis_drift_mm": float(np.mean([r["pelvis_drift_mm"] for r in per_episode]))}
     for key in ("boundary_jump_mean_mm", "boundary_jump_max_mm", "boundary_peak_jerk_m_s3"):

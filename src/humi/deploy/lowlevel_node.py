@@ -26,9 +26,14 @@ because a humanoid on joint PD alone falls over (measured: the G1 in the default
 collapses within 3 s even with 8 times the policy's gains). Only when the policy itself is
 the fault (a non-finite action, a joint past its limits) does the node fall back to a
 damped posture: targets blended from where the robot is to the default stance over
-``hold_blend_s``, damping raised ``hold_damping_scale`` times. While ``waiting`` for the
+``hold_blend_s``, damping raised ``hold_damping_scale`` times. A controller that stands by
+itself (it has ``stance_step``: :class:`humi.deploy.tracker.controller.TrackerController`)
+holds a fault of the robot's own state (a joint past its limit) in its ``stance`` instead,
+the policy on its standing reference; only a non-finite action or observation drops it to
+the damped posture. While ``waiting`` for the
 first resume the robot holds its posture on PD (the simulated one hangs still, as on a
-gantry).
+gantry); a controller that stands by itself stands in its stance instead, so a tracker
+balances the robot before any high level connects.
 """
 
 from __future__ import annotations
@@ -36,7 +41,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
@@ -59,12 +64,23 @@ from humi.deploy.protocol import (
 from humi.errors import HumiError
 from humi.highlevel.actions import Chunk
 
+if TYPE_CHECKING:
+    from humi.deploy.tracker.controller import TrackerController
+
 Clock = Callable[[], float]
 Mode = Literal["waiting", "run", "hold"]
 """``waiting`` for the first resume, ``run`` on the latest chunk, ``hold`` until a resume."""
-HoldKind = Literal["", "stand", "posture"]
-"""How the robot holds: ``stand`` (the policy on a stationary command) or ``posture``
-(damped PD towards the default stance); empty outside a hold."""
+HoldKind = Literal["", "stand", "stance", "posture"]
+"""How the robot holds: ``stand`` (the policy on a stationary command), ``stance`` (a
+controller that stands by itself, a released tracker, on its standing reference) or
+``posture`` (damped PD towards the default stance); empty outside a hold."""
+_HOLD_RANK = {"": 0, "stand": 1, "stance": 2, "posture": 3}
+
+
+FALL_PELVIS_HEIGHT_M = 0.5
+"""A pelvis below this has fallen (the G1 stands at 0.78 m, squats to about 0.55 m)."""
+FALL_TILT_RAD = 0.8
+"""A pelvis tilted further than this has fallen (mjlab's anchor termination)."""
 
 
 @dataclass
@@ -77,6 +93,28 @@ class LoopStats:
     chunk_latency: list[float] = field(default_factory=list)
     """Arrival minus the ``sent`` stamp (the high level stamps chunks on the robot's clock)
     of every accepted chunk, s."""
+    pelvis_height: list[float] = field(default_factory=list)
+    """The pelvis's height after each tick, m."""
+    pelvis_tilt: list[float] = field(default_factory=list)
+    """The angle between the pelvis's up axis and the world's after each tick, rad."""
+
+    def record_posture(self, state: RobotState) -> None:
+        from humi.geometry import quat_rotate
+
+        up = quat_rotate(state.base_quat, [0.0, 0.0, 1.0])
+        self.pelvis_height.append(float(state.base_pos[2]))
+        self.pelvis_tilt.append(float(np.arccos(np.clip(up[2], -1.0, 1.0))))
+
+    def posture(self) -> dict:
+        """The pelvis's lowest and last height and whether the robot fell: the pelvis below
+        :data:`FALL_PELVIS_HEIGHT_M` or tilted past :data:`FALL_TILT_RAD` at any tick."""
+        if not self.pelvis_height:
+            return {"pelvis_min_m": None, "pelvis_last_m": None, "fell": None}
+        z = np.asarray(self.pelvis_height)
+        fell = bool(np.nanmin(z) < FALL_PELVIS_HEIGHT_M
+                    or np.nanmax(self.pelvis_tilt) > FALL_TILT_RAD)
+        return {"pelvis_min_m": float(np.nanmin(z)), "pelvis_last_m": float(z[-1]),
+                "max_tilt_rad": float(np.nanmax(self.pelvis_tilt)), "fell": fell}
 
     def summary(self, rate: float, modes: tuple[str, ...] | None = None) -> dict:
         """Period jitter (|period - 1/rate|) and compute time, of the periods that ended in
@@ -102,7 +140,7 @@ class LoopStats:
 class LowLevelNode:
     """The robot's 50 Hz loop (see the module docstring)."""
 
-    def __init__(self, controller: LowLevelController, backend: Backend,
+    def __init__(self, controller: LowLevelController | TrackerController, backend: Backend,
                  link: RobotLink | None = None,
                  safety: SafetyConfig | None = None, log: EventLog | None = None,
                  clock: Clock = time.monotonic) -> None:
@@ -252,8 +290,8 @@ class LowLevelNode:
         self.log.write({"t": now, "event": "resume", "reason": "resume commanded"})
 
     def hold(self, now: float, reason: str, kind: HoldKind = "stand") -> None:
-        """Enter (or, for ``posture``, escalate) the safe hold."""
-        if self.mode == "hold" and (self.hold_kind == "posture" or kind == "stand"):
+        """Enter the safe hold, or escalate it (stand, then stance, then posture)."""
+        if self.mode == "hold" and _HOLD_RANK[kind] <= _HOLD_RANK[self.hold_kind]:
             return
         self.mode, self.reason, self.hold_kind = "hold", reason, kind
         self._hold_from = None
@@ -303,24 +341,39 @@ class LowLevelNode:
                 if self._drive(state, self.chunk):
                     return self._report(now, state)
             else:  # the robot's own state at fault: no stand-in-place on it
-                self.hold(now, why, "stand" if self._excursion(state) is None else "posture")
+                self.hold(now, why, "stand" if self._excursion(state) is None
+                          else self._state_fault_hold())
         if self.mode == "hold" and self.hold_kind == "stand":
             excursion = self._excursion(state)
             if excursion is not None:
-                self.hold(now, excursion, "posture")
+                self.hold(now, excursion, self._state_fault_hold())
             elif self._drive(state, self._stand(now, state)):
                 return self._report(now, state)
+        if self.mode == "hold" and self.hold_kind == "stance" and self._drive(state, None):
+            return self._report(now, state)
+        if self.mode == "waiting" and self._stands_alone() and self._drive(state, None):
+            return self._report(now, state)  # a tracker stands by itself while it waits
         if not (self.mode == "waiting" and self.backend.idle()):
             targets, damping = self._hold_targets(now, state)
             self.backend.send(targets, c.stiffness, damping)
         self._report(now, state)
 
-    def _drive(self, state: RobotState, chunk: Chunk) -> bool:
-        """One policy step on ``chunk``; False (nothing sent, posture hold) where the
-        observation or the action is not finite."""
+    def _stands_alone(self) -> bool:
+        """The controller has a stance of its own (a released tracker)."""
+        return hasattr(self.controller, "stance_step")
+
+    def _state_fault_hold(self) -> HoldKind:
+        """The hold for a fault of the robot's own state: the controller's stance where it
+        has one, else the damped posture."""
+        return "stance" if self._stands_alone() else "posture"
+
+    def _drive(self, state: RobotState, chunk: Chunk | None) -> bool:
+        """One policy step on ``chunk`` (None: the controller's stance); False (nothing sent,
+        posture hold) where the observation or the action is not finite."""
         c = self.controller
         try:
-            out = c.step(state, chunk)  # OnnxPolicy refuses a non-finite observation
+            # The policies refuse a non-finite observation.
+            out = c.step(state, chunk) if chunk is not None else c.stance_step(state)
             why = None if np.all(np.isfinite(out.joint_targets)) else "non-finite action"
         except HumiError as exc:
             why = str(exc)
@@ -388,6 +441,8 @@ class LowLevelNode:
             self.stats.compute.append(self.clock() - now)
             self.stats.modes.append(self.mode if self.mode != "hold" else
                                     f"hold-{self.hold_kind}")
+            if self._last_state is not None:
+                self.stats.record_posture(self._last_state)
             next_tick += period
             if self.clock() > next_tick + period:  # fell behind: skip, do not burst
                 self.log.write({"t": now, "event": "overrun",

@@ -70,6 +70,15 @@ class SimulatedG1:
             scene = (robot_model(meta).model, int(carried["decimation"]))
         return cls(meta["joint_names"], meta["joint_stiffness"], meta["joint_damping"], scene)
 
+    @classmethod
+    def for_tracker(cls, controller) -> SimulatedG1:
+        """The training scene (HuMI's grippers and GoPros, compiled by mjlab) for a released
+        tracker (:class:`humi.deploy.tracker.controller.TrackerController`): its joints, its
+        gains and its torque limits."""
+        sim = cls(controller.joint_names, controller.stiffness, controller.damping)
+        sim.limit_torques(controller.torque_limits)
+        return sim
+
     def set_gains(self, stiffness: np.ndarray, damping: np.ndarray) -> None:
         """Position actuators with :math:`k_p`, :math:`k_d` per joint."""
         m = self.model
@@ -77,6 +86,15 @@ class SimulatedG1:
             m.actuator_gainprm[a, 0] = stiffness[i]
             m.actuator_biasprm[a, 1] = -stiffness[i]
             m.actuator_biasprm[a, 2] = -damping[i]
+
+    def limit_torques(self, limits: np.ndarray) -> None:
+        """Clip each joint's actuator force to ``limits`` (N m) where that is below the
+        motor's own limit (a controller's torque clip, as TWIST2's sim2sim applies it)."""
+        m = self.model
+        for i, a in enumerate(self.actuator):
+            limit = min(float(m.actuator_forcerange[a, 1]), float(limits[i]))
+            m.actuator_forcerange[a] = (-limit, limit)
+            m.actuator_forcelimited[a] = 1
 
     def reset(self, joint_pos: np.ndarray, base_pos: np.ndarray, base_quat: np.ndarray,
               joint_vel: np.ndarray | None = None) -> None:
