@@ -84,7 +84,7 @@ def test_the_low_level_node_runs_from_the_policy_file_alone(lowlevel_chain, tmp_
         from humi.cli import main
         code = main(["deploy", "lowlevel", "--policy", {str(lowlevel_chain['policy'])!r},
                      "--backend", "sim", "--start", {str(motion)!r}, "--port", "{port}",
-                     "--duration", "8", "--log", {str(log)!r}])
+                     "--duration", "8", "--log", {str(log)!r}, "--json"])
         loaded = sorted(m for m in sys.modules if m.split(".")[0] in {UNAVAILABLE!r})
         print(json.dumps({{"loaded": loaded}}))
         sys.exit(code)

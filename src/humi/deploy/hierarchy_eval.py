@@ -273,9 +273,10 @@ def run_episode(controller, sim, motion, reference: str = "target",
             **measures.summary(max(1, round(duration / dt)), dt)}
 
 
-def _controllers(path: str | Path, tracker: str | None, interface: str):
+def controllers(path: str | Path, tracker: str | None, interface: str,
+                blind_modes: tuple[str, ...] = ("relative", "absolute")):
     """``(controller, sim)`` pairs to run for one policy file: the student with its
-    simulated G1, or a released tracker once per blind mode (relative, absolute: the
+    simulated G1, or a released tracker once per blind mode (relative, then absolute: the
     ablation a student answers with two files), on the training scene."""
     from humi.deploy.sim import SimulatedG1
 
@@ -285,7 +286,7 @@ def _controllers(path: str | Path, tracker: str | None, interface: str):
 
         policy = Twist2Policy(path)
         pairs = []
-        for blind in ("relative", "absolute"):
+        for blind in blind_modes:
             with contextlib.redirect_stdout(sys.stderr):
                 config = TrackerConfig(interface=interface, blind_mode=blind)
                 controller = TrackerController(policy, config)
@@ -326,7 +327,7 @@ def evaluate_hierarchy(policies: list[str | Path], episodes: str | Path,
         learned = Policy.load(highlevel, device=device)
     runs = []
     for path, (controller, sim) in ((p, pair) for p in policies
-                                    for pair in _controllers(p, tracker, interface)):
+                                    for pair in controllers(p, tracker, interface)):
         if learned is not None:
             check_interfaces(learned, controller)
             sim.wrist_images(learned.image_view.size, learned.image_view.fov_deg)  # GL?

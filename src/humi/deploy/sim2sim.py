@@ -1,5 +1,7 @@
 """``humi eval sim2sim``: the exported student on plain MuJoCo (CPU), fed as on the robot.
 
+The low level is the exported student, or with ``tracker`` a released whole-body tracker
+(:mod:`humi.deploy.tracker`, absolute blind keypoints on all five) on the training scene.
 For every motion: the simulated G1 (:class:`humi.deploy.sim.SimulatedG1`, 200 Hz physics,
 the policy's PD gains) starts in the motion's first pose; every 0.2 s the oracle high level
 (:class:`humi.deploy.oracle.OracleChunker`) publishes a chunk of the motion's keypoints
@@ -15,12 +17,12 @@ end (mm), and success: the motion played to its end without a fall
 
 from __future__ import annotations
 
-import contextlib
 import sys
 from pathlib import Path
 
 import numpy as np
 
+from humi.deploy.config import TRACKER_INTERFACE
 from humi.errors import HumiError
 from humi.lowlevel.config import Sim2SimConfig
 from humi.stats import mean_p95
@@ -32,17 +34,11 @@ def evaluate_sim2sim(config: Sim2SimConfig) -> dict:
 
     from humi.datasets import Motion
     from humi.datasets.motion import check_joint_order
-    from humi.deploy.controller import LowLevelController
-    from humi.deploy.hierarchy_eval import episode_files, run_episode
-    from humi.deploy.onnx_policy import OnnxPolicy
-    from humi.deploy.sim import SimulatedG1
+    from humi.deploy.hierarchy_eval import controllers, episode_files, run_episode
 
     policy_path, video, reference = config.policy, config.video, config.reference
-    policy = OnnxPolicy(policy_path)
-    meta = policy.metadata
-    controller = LowLevelController(policy)
-    with contextlib.redirect_stdout(sys.stderr):
-        sim = SimulatedG1(meta["joint_names"], meta["joint_stiffness"], meta["joint_damping"])
+    [(controller, sim)] = controllers(policy_path, config.tracker, TRACKER_INTERFACE,
+                                      ("absolute",))
     if abs(sim.control_dt - controller.control_dt) > 1e-9:
         raise HumiError(f"the simulator steps control at {sim.control_dt} s, the policy at "
                         f"{controller.control_dt} s")
@@ -51,7 +47,7 @@ def evaluate_sim2sim(config: Sim2SimConfig) -> dict:
     for path in tqdm(episode_files(Path(config.motions)), desc="sim2sim", unit="motion",
                      disable=not sys.stderr.isatty()):
         name, motion = path.stem, Motion.load(path)
-        check_joint_order(motion, tuple(meta["joint_names"]), path)
+        check_joint_order(motion, tuple(controller.joint_names), path)
         r = run_episode(controller, sim, motion, reference, config.max_seconds,
                         chunk_hz=config.chunk_hz,
                         keypoints_from="reference",
@@ -68,7 +64,8 @@ def evaluate_sim2sim(config: Sim2SimConfig) -> dict:
         writer.close()
     pe = np.concatenate(pos_err) if pos_err else np.zeros(0)
     re = np.degrees(np.concatenate(rot_err)) if rot_err else np.zeros(0)
-    return {"policy": str(policy_path), "interface": controller.config.interface,
+    return {"policy": str(policy_path), "lowlevel": config.tracker or "student",
+            "interface": controller.config.interface,
             "reference": reference, "motions": len(per_motion),
             "success_rate": float(np.mean([m["success"] for m in per_motion])),
             **mean_p95(pe, "ee_position", "mm", 1000.0), **mean_p95(re, "ee_rotation", "deg"),

@@ -106,9 +106,12 @@ class LowLevelEvalConfig:
 @dataclass
 class Sim2SimConfig:
     policy: Path
-    """`humi export lowlevel`'s .onnx."""
+    """`humi export lowlevel`'s .onnx, or with --tracker the tracker's released .onnx."""
     motions: Path
     """A directory of motion files, or one file."""
+    tracker: Literal["twist2"] | None = None
+    """Run a released whole-body tracker (twist2: TWIST2's) instead of a humi student, on
+    chunks of all five keypoints (needs humi[capture] for the IK)."""
     max_seconds: float | None = field(default=None, metadata={"parse": positive_float})
     """Stop each motion after this long, s."""
     reference: Literal["target", "executed"] = "target"
