@@ -90,6 +90,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/highlevel_latency.py
 	$(BIN)/python bench/lowlevel_env.py
 	$(BIN)/python bench/deploy_latency.py
+	$(BIN)/python bench/tracker.py --motions demo_out/dataset/motions $(TRACKER_MOTIONS)
 
 # Every bench at a tiny size (CI runs it: a bench that no longer runs fails CI).
 bench-smoke: $(STAMP)

@@ -33,3 +33,23 @@ done
 "$HUMI" export lowlevel --checkpoint "$STUDENT" --out "$OUT/policy.onnx" | tee -a "$OUT/summary.txt"
 "$HUMI" eval sim2sim --policy "$OUT/policy.onnx" --motions "$MOTIONS" --json \
   | tee -a "$OUT/summary.txt"
+# The baseline: TWIST2's released tracker on the same motions through the same sim2sim
+# (issue 33: does the manipulation-centric student beat a released tracker?).
+TWIST2_ONNX=${TWIST2_ONNX:-../shared/peers/twist2/assets/ckpts/twist2_1017_20k.onnx}
+if [ -f "$TWIST2_ONNX" ]; then
+  "$HUMI" eval sim2sim --policy "$OUT/policy.onnx" --motions "$MOTIONS" --json \
+    > "$OUT/student_sim2sim.json"
+  "$HUMI" eval sim2sim --tracker twist2 --policy "$TWIST2_ONNX" --motions "$MOTIONS" --json \
+    > "$OUT/twist2_sim2sim.json"
+  "$PY" - "$OUT/student_sim2sim.json" "$OUT/twist2_sim2sim.json" <<'PYEOF' | tee -a "$OUT/summary.txt"
+import json, sys
+for name, path in zip(("humi student", "TWIST2 (released)"), sys.argv[1:]):
+    r = json.load(open(path))
+    falls = sum(m["fell_at_s"] is not None for m in r["per_motion"])
+    print(f"{name:>18}: TCP error mean {r['ee_position_mean_mm']:.0f} mm, p95 "
+          f"{r['ee_position_p95_mm']:.0f} mm, success {100 * r['success_rate']:.0f}%, "
+          f"falls {falls}/{r['motions']}")
+PYEOF
+else
+  echo "no TWIST2 release at $TWIST2_ONNX: the tracker baseline is skipped" | tee -a "$OUT/summary.txt"
+fi

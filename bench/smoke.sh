@@ -20,5 +20,6 @@ run "$PY" bench/highlevel_latency.py --repeats 1 --steps 1
 run "$PY" bench/lowlevel_env.py --num-envs 4 --steps 5
 run "$PY" bench/student_command.py --calls 50
 run "$PY" bench/deploy_latency.py --seconds 12 --flood 20
+run "$PY" bench/tracker.py --steps 20 --seconds 0.5
 run bash bench/gpu_lowlevel.sh --smoke
 run bash bench/gpu_student.sh --smoke

@@ -106,9 +106,12 @@ def student_cost(path: Path, motion, steps: int) -> dict:
 
 def track(controller, sim, motion, seconds: float | None) -> dict:
     """``motion``'s own reference through the tracker in ``sim`` (either simulator): whether
-    it fell, and the joint and gripper-TCP errors before that."""
+    it fell, and the joint and gripper-TCP errors before that: in the world (what a keypoint
+    target asks for) and in the pelvis's frame (the body's shape, without the root's drift:
+    a velocity tracker's position drifts by design)."""
     from humi.deploy.controller import KeypointKinematics, RobotState
     from humi.deploy.tracker.twist2 import MotionFrames
+    from humi.geometry import quat_conjugate, quat_rotate
 
     frames = MotionFrames.from_motion(motion)
     grippers = KeypointKinematics(("left_gripper", "right_gripper"))
@@ -116,7 +119,7 @@ def track(controller, sim, motion, seconds: float | None) -> dict:
     sim.set_gains(controller.stiffness, controller.damping)
     controller.reset()
     n = int(min(frames.length, seconds or frames.length) / controller.control_dt)
-    joint_err, tcp_err, fell_at = [], [], None
+    joint_err, tcp_err, local_err, fell_at = [], [], [], None
     for k in range(n):
         t = k * controller.control_dt
         state = sim.state(t)
@@ -127,17 +130,24 @@ def track(controller, sim, motion, seconds: float | None) -> dict:
         ref_state = RobotState(t, motion.joint_pos[i], np.zeros(29), np.zeros(3), np.zeros(3),
                                motion.body_pos_w[i, 0], motion.body_quat_w[i, 0])
         joint_err.append(np.abs(state.joint_pos - motion.joint_pos[i]).mean())
-        tcp_err.append(np.linalg.norm(grippers.poses(state)[0] - grippers.poses(ref_state)[0],
-                                      axis=-1))
+        mine, wanted = grippers.poses(state)[0], grippers.poses(ref_state)[0]
+        tcp_err.append(np.linalg.norm(mine - wanted, axis=-1))
+        local_err.append(np.linalg.norm(
+            quat_rotate(quat_conjugate(state.base_quat), mine - state.base_pos)
+            - quat_rotate(quat_conjugate(ref_state.base_quat), wanted - ref_state.base_pos),
+            axis=-1))
         ref = frames.reference(t + controller.spec.reference_lead_steps * controller.control_dt)
         ref[6 + controller.gripper_index] = 0.0  # the grippers closed
         out = controller._run(state, ref)
         sim.step(out.joint_targets)
     tcp = np.concatenate(tcp_err) if tcp_err else np.full(1, np.nan)
+    local = np.concatenate(local_err) if local_err else np.full(1, np.nan)
     return {"seconds": n * controller.control_dt, "fell_at_s": fell_at,
             "joint_error_mean_rad": float(np.mean(joint_err)) if joint_err else None,
             "tcp_error_mean_mm": float(1000 * np.nanmean(tcp)),
-            "tcp_error_p95_mm": float(1000 * np.nanpercentile(tcp, 95))}
+            "tcp_error_p95_mm": float(1000 * np.nanpercentile(tcp, 95)),
+            "tcp_in_pelvis_error_mean_mm": float(1000 * np.nanmean(local)),
+            "tcp_in_pelvis_error_p95_mm": float(1000 * np.nanpercentile(local, 95))}
 
 
 def _motions(paths: list[Path]):
@@ -201,8 +211,8 @@ def main() -> None:
     if args.their_model.is_file():
         theirs = TorqueG1(args.their_model, controller.joint_names, controller.torque_limits)
     rows = []
-    print(f"\n{'motion':<28} {'sim':<6} {'fell at':>8} {'joint rad':>10} {'TCP mm':>8} "
-          f"{'p95':>7}")
+    print(f"\n{'motion':<38} {'sim':<6} {'fell at':>8} {'joint rad':>10} {'TCP mm':>7} "
+          f"{'p95':>6} {'in pelvis':>10} {'p95':>6}")
     for name, motion in motions:
         for label, sim in (("humi", ours), ("twist2", theirs)):
             if sim is None:
@@ -211,17 +221,20 @@ def main() -> None:
             rows.append(r)
             fell = "-" if r["fell_at_s"] is None else f"{r['fell_at_s']:.2f} s"
             joint = r["joint_error_mean_rad"]
-            print(f"{name:<28} {label:<6} {fell:>8} "
+            print(f"{name:<38} {label:<6} {fell:>8} "
                   f"{'-' if joint is None else f'{joint:.3f}':>10} "
-                  f"{r['tcp_error_mean_mm']:>8.0f} {r['tcp_error_p95_mm']:>7.0f}")
+                  f"{r['tcp_error_mean_mm']:>7.0f} {r['tcp_error_p95_mm']:>6.0f} "
+                  f"{r['tcp_in_pelvis_error_mean_mm']:>10.0f} "
+                  f"{r['tcp_in_pelvis_error_p95_mm']:>6.0f}")
     result["tracking"] = rows
     for label in ("humi", "twist2"):
         mine = [r for r in rows if r["sim"] == label]
         if mine:
             falls = sum(r["fell_at_s"] is not None for r in mine)
             tcp = np.nanmean([r["tcp_error_mean_mm"] for r in mine])
-            print(f"{label}: {falls} fall(s) in {len(mine)} motions, TCP error mean "
-                  f"{tcp:.0f} mm")
+            local = np.nanmean([r["tcp_in_pelvis_error_mean_mm"] for r in mine])
+            print(f"{label}: {falls} fall(s) in {len(mine)} motions; TCP error mean "
+                  f"{tcp:.0f} mm in the world, {local:.0f} mm in the pelvis frame")
     if args.json is not None:
         args.json.write_text(json.dumps(result, indent=2) + "\n")
 

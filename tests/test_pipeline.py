@@ -18,6 +18,7 @@ from humi.process.pipeline import ProcessConfig, process_session
 from tests.conftest import (
     OPENPI_PYTHON,
     PEER,
+    TWIST2_RELEASE,
     require_shared,
     run_main,
     run_ok,
@@ -329,6 +330,24 @@ def test_the_learned_hierarchy_runs_closed_loop_in_simulation(processed, tiny_hi
     assert 0.0 <= ep["run_fraction"] <= 1.0
     if ep["run_fraction"] == 0.0:
         assert not ep["success"] and ep["rejected_messages"] > 0
+
+
+def test_the_learned_high_level_drives_the_released_tracker(processed, tiny_highlevel):
+    """The same closed loop with TWIST2's released tracker as the low level (``--tracker
+    twist2`` on the policy's own interface, ee_pelvis): the learned chunks reach the node and
+    the tracker, both blind modes are reported, and the robot does not fall in the second."""
+    require_shared(TWIST2_RELEASE)
+    out, result, _ = processed
+    episode = out / "motions" / result.kept[0]["motion"]
+    report = json.loads(run_ok(
+        "eval", "hierarchy", "--tracker", "twist2", "--policy", TWIST2_RELEASE, "--interface",
+        "ee_pelvis", "--highlevel", tiny_highlevel[0], "--episodes", episode, "--max-seconds",
+        "1", "--reference", "target", "--device", "cpu", "--json"))
+    assert report["lowlevel"] == "twist2" and report["highlevel"] == str(tiny_highlevel[0])
+    assert [r["blind"] for r in report["runs"]] == ["relative", "absolute"]
+    for run in report["runs"]:
+        (ep,) = run["episodes"]
+        assert ep["chunks_published"] == 5 and ep["fell_at_s"] is None
 
 
 def test_the_seams_agree_from_process_to_deployment(processed, tiny_highlevel, lowlevel_chain):

@@ -12,10 +12,9 @@ import numpy as np
 import pytest
 
 from humi.deploy.protocol import ChunkMessage, Command, Heartbeat, SyncRequest, encode
-from tests.conftest import REPO, SHARED, free_port_pair, require_shared, run_main
+from tests.conftest import TWIST2_RELEASE as RELEASE
+from tests.conftest import free_port_pair, require_shared, run_main
 
-RELEASE = SHARED / "peers" / "twist2" / "assets" / "ckpts" / "twist2_1017_20k.onnx"
-EPISODE = REPO / "demo_out" / "dataset" / "motions" / "episode_0001.npz"
 STANDING_M = 0.65
 """The pelvis stays above this: the robot stands."""
 

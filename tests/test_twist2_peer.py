@@ -15,12 +15,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.conftest import PEER_DRIVERS, REPO, SHARED, require_shared
+from tests.conftest import PEER_DRIVERS, REPO, TWIST2, require_shared
+from tests.conftest import TWIST2_RELEASE as RELEASE
 
-TWIST2 = SHARED / "peers" / "twist2"
 TWIST2_PYTHON = REPO / ".venv-twist2" / "bin" / "python"
 """Their virtualenv (``make .venv-twist2/.installed``)."""
-RELEASE = TWIST2 / "assets" / "ckpts" / "twist2_1017_20k.onnx"
 EXAMPLE = TWIST2 / "assets" / "example_motions" / "0807_yanjie_walk_001.pkl"
 
 
