@@ -15,7 +15,8 @@ ROOT = Path(humi.__file__).parent
 LAYERS: dict[str, int] = {
     # base: one-file modules beside errors.py, and the robot model beneath everything
     **dict.fromkeys(("humi", "errors", "parsers", "geometry", "geometry_torch", "io",
-                     "stats", "spans", "bundled", "devices", "camera", "keypoints", "robot"), 0),
+                     "stats", "spans", "bundled", "devices", "camera", "keypoints", "robot",
+                     "schema"), 0),
     # the formats the stages hand over, beneath both the stage that writes and the one that
     # reads them
     "ik": 1, "datasets": 1,

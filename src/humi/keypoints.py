@@ -43,6 +43,7 @@ from humi.errors import ConventionError, HumiError, InputError
 from humi.geometry import quat_make_continuous, quat_slerp
 from humi.io import load_npz
 from humi.robot import KEYPOINT_NAMES
+from humi.schema import check_schema
 
 SCHEMA = "humi.keypoint_targets/1"
 
@@ -246,6 +247,9 @@ class KeypointTargets:
     def load(cls, path: str | Path) -> KeypointTargets:
         """Read a keypoint-target ``.npz``; any defect is a :class:`HumiError`."""
         arrays = load_npz(path, ("time", "keypoints", "pos", "quat"), "keypoint-target file")
+        if "schema" in arrays:  # hand-made keypoint files may carry none
+            check_schema(str(arrays["schema"]), SCHEMA, path, "a keypoint-target file",
+                         "write it anew with humi.keypoints.KeypointTargets.save")
         names = tuple(str(n) for n in np.atleast_1d(arrays["keypoints"]))
         try:
             scale = None

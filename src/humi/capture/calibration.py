@@ -37,6 +37,7 @@ from humi.errors import InputError
 from humi.geometry import pose_compose
 from humi.keypoints import pelvis_height_scale
 from humi.robot import KEYPOINT_NAMES
+from humi.schema import check_schema
 
 SCHEMA = "humi.calibration/1"
 
@@ -86,9 +87,8 @@ class Calibration:
         names ``where`` and the field."""
         if not isinstance(data, dict):
             raise InputError(f"{where}: not a calibration (a JSON object), got {data!r}")
-        schema = data.get("schema", SCHEMA)
-        if schema != SCHEMA:
-            raise InputError(f"{where}: schema {schema!r}, expected {SCHEMA}")
+        check_schema(data.get("schema", SCHEMA), SCHEMA, where, "a calibration",
+                     "run `humi calibrate` again")
         missing = [k for k in ("offsets", "floor_height", "standing_pelvis_height",
                                "pelvis_height_scale", "standing_window") if k not in data]
         if missing:

@@ -39,6 +39,7 @@ from humi import __version__
 from humi.capture.calibration import Calibration
 from humi.errors import InputError, warn
 from humi.robot import KEYPOINT_NAMES
+from humi.schema import check_schema
 
 SCHEMA = "humi.session/1"
 RECORD = np.dtype([("time", "<f8"), ("pos", "<f8", (3,)), ("quat", "<f8", (4,)),
@@ -259,8 +260,8 @@ class Session:
             raise InputError(f"{meta_path}: unreadable ({exc})") from None
         if not isinstance(meta, dict):
             raise InputError(f"{meta_path}: not a session description (a JSON object)")
-        if meta.get("schema") != SCHEMA:
-            raise InputError(f"{meta_path}: schema {meta.get('schema')!r}, expected {SCHEMA}")
+        check_schema(meta.get("schema"), SCHEMA, meta_path, "a humi session description",
+                     "record the session with humi record or humi import")
         if "roles" not in meta:
             raise InputError(f"{meta_path}: no \"roles\" (the tracker roles recorded, some of "
                             f"{list(KEYPOINT_NAMES)}): the description is incomplete")

@@ -31,6 +31,7 @@ import numpy as np
 
 from humi.errors import InputError
 from humi.robot import KEYPOINT_NAMES, SIGHTED_KEYPOINTS
+from humi.schema import check_schema
 
 SCHEMA = "humi.highlevel/1"
 LOWDIM_BYTES = 4096
@@ -153,9 +154,8 @@ class HighLevelDataset:
             self.group = zarr.open_group(str(self.path), mode="r")
         except Exception as exc:  # zarr raises several types for a non-zarr folder
             raise InputError(f"{self.path}: not a zarr dataset ({exc})") from None
-        if self.group.attrs.get("schema") != SCHEMA:
-            raise InputError(f"{self.path}: schema {self.group.attrs.get('schema')!r}, "
-                            f"expected {SCHEMA}")
+        check_schema(self.group.attrs.get("schema"), SCHEMA, self.path,
+                     "a humi high-level dataset", "write it anew with humi process")
         self.windows = windows or DEFAULT_WINDOWS
         missing = [k for k in self.windows if f"data/{k}" not in self.group]
         if missing:

@@ -36,6 +36,7 @@ import numpy as np
 from humi.errors import InputError
 from humi.io import load_npz, save_npz_atomic
 from humi.robot import G1Robot
+from humi.schema import check_schema
 
 SCHEMA = "humi.lowlevel_motion/1"
 MJLAB_KEYS = (
@@ -115,6 +116,9 @@ class Motion:
         def names(key: str) -> tuple[str, ...]:
             return tuple(str(n) for n in d[key]) if key in d else ()
 
+        if "schema" in d:  # mjlab's own motion files carry none
+            check_schema(str(d["schema"]), SCHEMA, path, "a humi motion file",
+                         "write it anew with humi retarget or humi process")
         _check_motion_arrays(path, d)
         return cls(
             fps=float(np.atleast_1d(d["fps"])[0]),

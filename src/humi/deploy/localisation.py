@@ -50,6 +50,7 @@ from humi.geometry import (
     with_heading,
 )
 from humi.robot.kinematic_model import KinematicModel
+from humi.schema import check_schema
 
 SCHEMA = "humi.robot_calibration/1"
 SIDES = ("left", "right")
@@ -112,10 +113,8 @@ class PelvisTrackerCalibration:
             data = json.loads(Path(path).read_text())
         except (OSError, ValueError) as exc:
             raise HumiError(f"{path}: not a robot calibration ({exc})") from None
-        if not isinstance(data, dict) or data.get("schema") != SCHEMA:
-            raise HumiError(f"{path}: not a robot calibration (schema "
-                            f"{data.get('schema') if isinstance(data, dict) else None!r}, "
-                            f"expected {SCHEMA!r}); write one with humi calibrate robot")
+        check_schema(data.get("schema") if isinstance(data, dict) else None, SCHEMA, path,
+                     "a robot calibration", "write one with humi calibrate robot")
         try:
             out = cls(**data)
             values = [*out.tracker_pos, *out.tracker_quat, out.floor_z]

@@ -30,6 +30,7 @@ from humi.highlevel.actions import ActionConfig
 from humi.highlevel.config import PolicyConfig, TrainConfig
 from humi.highlevel.flow_policy import EMA, FlowMatchingPolicy, backbone_origin
 from humi.highlevel.samples import Normalizer, PolicyDataset
+from humi.schema import check_schema
 
 CHECKPOINT_SCHEMA = "humi.highlevel_checkpoint/1"
 
@@ -97,8 +98,8 @@ def load_checkpoint(path: str | Path, device: str | torch.device = "cpu") -> dic
         state = torch.load(path, map_location=device, weights_only=False)
     except Exception as exc:  # torch raises many types for a bad file
         raise HumiError(f"{path}: not a readable checkpoint ({exc})") from None
-    if not isinstance(state, dict) or state.get("schema") != CHECKPOINT_SCHEMA:
-        raise HumiError(f"{path}: not a humi high-level checkpoint")
+    check_schema(state.get("schema") if isinstance(state, dict) else None, CHECKPOINT_SCHEMA,
+                 path, "a humi high-level checkpoint", "train one with humi train highlevel")
     return state
 
 

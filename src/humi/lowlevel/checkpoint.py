@@ -18,6 +18,7 @@ from typing import Any
 
 from humi.errors import HumiError
 from humi.lowlevel.policy_metadata import POLICY_SCHEMA
+from humi.schema import check_schema
 
 __all__ = ["check_teacher", "latest_checkpoint", "load_student", "read_checkpoint",
            "student_metadata"]
@@ -79,9 +80,8 @@ def load_student(path: str | Path, saved: dict[str, Any] | None = None):
     if not meta:
         raise HumiError(f"{path}: not a humi student checkpoint (train one with `humi train "
                         "lowlevel-student`; a teacher checkpoint has no student)")
-    if meta.get("schema") != POLICY_SCHEMA:
-        raise HumiError(f"{path}: metadata schema {meta.get('schema')!r}, expected "
-                        f"{POLICY_SCHEMA!r}")
+    check_schema(meta.get("schema"), POLICY_SCHEMA, path, "a humi student checkpoint",
+                 "train it again with humi train lowlevel-student")
     cfg = copy.deepcopy(meta["model"])
     cfg.pop("class_name", None)
     cfg["hidden_dims"] = tuple(cfg["hidden_dims"])

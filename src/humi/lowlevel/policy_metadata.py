@@ -17,6 +17,7 @@ from pathlib import Path
 
 from humi.errors import HumiError
 from humi.robot.kinematic_model import KinematicModel
+from humi.schema import check_schema
 
 POLICY_SCHEMA = "humi.lowlevel_policy/1"
 
@@ -38,9 +39,8 @@ def read_onnx_metadata(path: str | Path) -> dict:
         raise HumiError(f"{path}: an ONNX model without humi metadata (export it with "
                         "`humi export lowlevel`)")
     meta = json.loads(props["humi"])
-    if meta.get("schema") != POLICY_SCHEMA:
-        raise HumiError(f"{path}: metadata schema {meta.get('schema')!r}, expected "
-                        f"{POLICY_SCHEMA!r}")
+    check_schema(meta.get("schema"), POLICY_SCHEMA, path, "a humi low-level policy",
+                 "export it again with humi export lowlevel")
     return meta
 
 

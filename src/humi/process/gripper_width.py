@@ -44,8 +44,10 @@ from humi.errors import HumiError
 from humi.io import save_npz_atomic
 from humi.parsers import nonnegative_float, nonnegative_int, positive_float
 from humi.process.gripper_layout import GripperLayout
+from humi.schema import SchemaError, check_schema
 
 SCHEMA = "humi.gripper_width/1"
+CALIBRATION_SCHEMA = "humi.gripper_calibration/1"
 
 
 @dataclass
@@ -133,19 +135,24 @@ class GripperCalibration:
         return np.clip(width, self.closed_width, open_width)
 
     def save(self, path: str | Path) -> None:
-        Path(path).write_text(json.dumps({"schema": "humi.gripper_calibration/1",
+        Path(path).write_text(json.dumps({"schema": CALIBRATION_SCHEMA,
                                           **asdict(self)}, indent=2) + "\n")
 
     @classmethod
     def load(cls, path: str | Path) -> GripperCalibration:
         try:
             data = json.loads(Path(path).read_text())
-            data.pop("schema", None)
+            if isinstance(data, dict):  # a hand-written one may carry no schema
+                check_schema(data.pop("schema", CALIBRATION_SCHEMA), CALIBRATION_SCHEMA, path,
+                             "a gripper calibration",
+                             "measure it anew with humi gripper-calibrate")
             return cls(**data)
         except FileNotFoundError:
             raise HumiError(f"{path}: no such file") from None
         except (json.JSONDecodeError, TypeError, AttributeError, UnicodeDecodeError) as exc:
             raise HumiError(f"{path}: not a gripper calibration ({exc})") from None
+        except SchemaError:
+            raise
         except HumiError as exc:
             raise HumiError(f"{path}: {exc}") from None
 

@@ -185,7 +185,8 @@ def _run_episodes(session: Session, out: Path, config: ProcessConfig, result: Pr
         result.kept_previous = previous
         return
     swap_in(staging, out)
-    manifest.write_text(json.dumps({"key": run_key, "kept": result.kept,
+    manifest.write_text(json.dumps({"schema": DATASET_SCHEMA, "key": run_key,
+                                    "kept": result.kept,
                                     "rejected": result.rejected,
                                     "gripper_calibrations": result.gripper_calibrations})
                         + "\n")

@@ -15,13 +15,16 @@ from dataclasses import asdict
 from pathlib import Path
 
 from humi.capture.session import Session
+from humi.process.results import ProcessResult
+
+REPORT_SCHEMA = "humi.process_report/1"
+"""The version of ``report.json``'s contents (its own: the caches have theirs)."""
 
 
-def build_report(session: Session, result) -> dict:
+def build_report(session: Session, result: ProcessResult) -> dict:
     from humi.ik.config import FeasibilityConfig
-    from humi.process.results import SCHEMA
 
-    return {"schema": SCHEMA, "session": str(session.path),
+    return {"schema": REPORT_SCHEMA, "session": str(session.path),
             "tracker_calibrated": result.tracker_calibrated,
             "recordings": [asdict(r) for r in result.recordings],
             "gripper_calibrations": result.gripper_calibrations,
@@ -30,7 +33,7 @@ def build_report(session: Session, result) -> dict:
             "reach_threshold_m": FeasibilityConfig().max_position_error}
 
 
-def write_report(report_dir: Path, session: Session, result) -> dict:
+def write_report(report_dir: Path, session: Session, result: ProcessResult) -> dict:
     """Write ``report.json`` and ``index.html`` into ``report_dir``; return the report."""
     report = build_report(session, result)
     report_dir.mkdir(parents=True, exist_ok=True)

@@ -38,6 +38,7 @@ import numpy as np
 
 from humi.errors import ConfigError, HumiError, InputError, OutputError, warn
 from humi.process.config import ProcessConfig
+from humi.schema import check_schema
 
 SCHEMA = "humi.sessions/1"
 CONSISTENT_ATTRS = ("fps", "keypoints", "cameras", "joint_names", "image", "clock")
@@ -103,8 +104,8 @@ def read_sessions(out: Path) -> list[dict]:
         return []
     try:
         data = json.loads(path.read_text())
-        if data.get("schema") != SCHEMA:
-            raise ValueError(f"schema {data.get('schema')!r}, expected {SCHEMA}")
+        check_schema(data.get("schema"), SCHEMA, path, "a dataset's session list",
+                     "restore it or use a new --out")
         return [{"name": str(s["name"]), "path": str(s["path"])} for s in data["sessions"]]
     except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
         raise InputError(f"{path}: unreadable ({exc}); restore it or use a new --out") from None

@@ -37,6 +37,7 @@ import numpy as np
 
 from humi.errors import HumiError
 from humi.io import load_npz, save_npz_atomic
+from humi.schema import check_schema
 
 SCHEMA = "humi.telemetry/1"
 _AXES = "XYZ"
@@ -107,6 +108,9 @@ class Telemetry:
     def load(cls, path: str | Path) -> Telemetry:
         d = load_npz(path, ("gyro", "gyro_time", "gyro_rate", "gyro_axis_order"),
                      "telemetry file")
+        if "schema" in d:
+            check_schema(str(d["schema"]), SCHEMA, path, "a humi telemetry file",
+                         "extract it anew with humi telemetry")
         try:
             gyro = IMUStream(d["gyro_time"], d["gyro"], float(d["gyro_rate"]),
                              str(d["gyro_axis_order"]))
