@@ -48,6 +48,18 @@ def mocap_dir() -> Path:
 SAMPLE_WALK = REPO / "data" / "sample" / "cmu_12_01_walk.bvh"
 
 
+def wait_for(predicate, timeout: float) -> bool:
+    """Poll ``predicate`` every 20 ms until it holds (True) or ``timeout`` s pass (False)."""
+    import time
+
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.02)
+    return False
+
+
 def free_port_pair() -> int:
     """A loopback TCP port whose next port is free too (the robot's node binds both)."""
     import socket

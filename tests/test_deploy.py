@@ -23,7 +23,7 @@ from humi.deploy.protocol import (
     encode,
 )
 from humi.highlevel.actions import Chunk
-from tests.conftest import REPO, free_port_pair, run_main
+from tests.conftest import REPO, free_port_pair, run_main, wait_for
 
 SAMPLE = REPO / "data" / "sample" / "session"
 
@@ -335,15 +335,6 @@ def test_a_non_finite_sensor_reading_holds_the_damped_posture(node_parts, tmp_pa
     assert "non-finite observation" in node.reason
 
 
-def _wait_for(predicate, timeout):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.02)
-    return False
-
-
 def start_lowlevel(chain, log, seconds: float, *extra: str):
     """``humi deploy lowlevel`` (sim) on a free loopback port, starting at the first motion's
     first frame; returns the process, its port and that motion."""
@@ -361,18 +352,18 @@ def test_killing_the_high_level_holds_the_robot_within_300_ms(lowlevel_chain, tm
     ll, port, motion = start_lowlevel(lowlevel_chain, log, 60)
     hl = None
     try:
-        assert _wait_for(lambda: log.exists() and log.stat().st_size > 0, 120), \
+        assert wait_for(lambda: log.exists() and log.stat().st_size > 0, 120), \
             "the low-level node did not start"
         hl = subprocess.Popen([sys.executable, "-m", "humi.cli", "deploy", "highlevel",
                                "--oracle", str(motion), "--robot", f"tcp://127.0.0.1:{port}"],
                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-        assert _wait_for(lambda: '"event": "resume"' in log.read_text(), 120), \
+        assert wait_for(lambda: '"event": "resume"' in log.read_text(), 120), \
             "the hierarchy never started"
         time.sleep(0.4)
         killed_at = time.monotonic()
         hl.send_signal(signal.SIGKILL)
         hl.wait()
-        assert _wait_for(lambda: '"event": "hold"' in log.read_text(), 5)
+        assert wait_for(lambda: '"event": "hold"' in log.read_text(), 5)
         time.sleep(0.3)
     finally:
         ll.send_signal(signal.SIGINT)

@@ -8,8 +8,9 @@ import time
 from collections import deque
 
 from humi.deploy.links import WorkstationLink
+from tests.conftest import wait_for
 from tests.link_fuzz import KINDS, REASONS, FloodProcess
-from tests.test_deploy import _wait_for, start_lowlevel
+from tests.test_deploy import start_lowlevel
 
 
 class RecordingLink(WorkstationLink):
@@ -52,14 +53,14 @@ def test_hostile_traffic_moves_no_joint_and_locks_nobody_out(lowlevel_chain, tmp
     stop = threading.Event()
     thread = None
     try:
-        assert _wait_for(lambda: log.exists() and log.stat().st_size > 0, 120), \
+        assert wait_for(lambda: log.exists() and log.stat().st_size > 0, 120), \
             "the low-level node did not start"
         link = RecordingLink(f"tcp://127.0.0.1:{port}")
         node = HighLevelNode(source, link)
         node.sync_clock()
         thread = threading.Thread(target=node.run, kwargs={"stop": stop.is_set})
         thread.start()
-        assert _wait_for(lambda: '"event": "resume"' in log.read_text(), 30), \
+        assert wait_for(lambda: '"event": "resume"' in log.read_text(), 30), \
             "the hierarchy never started"
         # The flood comes from its own process, as an attacker's would: under one GIL with
         # the real high level it could starve that high level's heartbeats.
@@ -70,7 +71,7 @@ def test_hostile_traffic_moves_no_joint_and_locks_nobody_out(lowlevel_chain, tmp
         flood_end = time.monotonic()
         # The node takes what was sent as fast as its ticks leave time for (a slow machine
         # is slower): wait until every sent message has been refused, at most 60 s.
-        _wait_for(lambda: log.read_text().count('"event": "rejected"') >= flooder.total, 60)
+        wait_for(lambda: log.read_text().count('"event": "rejected"') >= flooder.total, 60)
     finally:
         stop.set()
         if thread is not None:

@@ -7,13 +7,17 @@ code in tests/test_twist2_peer.py."""
 from __future__ import annotations
 
 import json
+import signal
+import subprocess
+import sys
+import time
 
 import numpy as np
 import pytest
 
 from humi.deploy.protocol import ChunkMessage, Command, Heartbeat, SyncRequest, encode
 from tests.conftest import TWIST2_RELEASE as RELEASE
-from tests.conftest import free_port_pair, require_shared, run_main
+from tests.conftest import free_port_pair, require_shared, run_main, wait_for
 
 STANDING_M = 0.65
 """The pelvis stays above this: the robot stands."""
@@ -100,14 +104,14 @@ def _run(tracker, motion, fault: str, seconds: float = 21.0) -> tuple[object, np
 
 
 @pytest.mark.parametrize(("fault", "reason", "kind"), [
-    ("heartbeat", "heartbeat lost", "stand"),
-    ("stale", "stale chunk", "stand"),
+    ("heartbeat", "heartbeat lost", "stance"),
+    ("stale", "stale chunk", "stance"),
     ("knee", "joint limit excursion: left_knee_joint", "stance"),
 ])
 def test_every_hold_keeps_the_g1_standing_for_20_s(tracker, walk, fault, reason, kind):
-    """Walking the sample, then the fault at 1 s: the node holds (the tracker on a
-    stationary command, or in its stance for the robot's own fault) and the robot stands
-    20 s more, the pelvis above 0.65 m throughout."""
+    """Walking the sample, then the fault at 1 s: the node holds the tracker in its stance
+    (the standing reference, reached over 2 s) and the robot stands 20 s more, the pelvis
+    above 0.65 m throughout."""
     node, heights = _run(tracker, walk, fault)
     assert node.mode == "hold" and node.hold_kind == kind and node.reason.startswith(reason)
     assert heights.min() > STANDING_M, (fault, heights.min())
@@ -179,3 +183,46 @@ def test_eval_hierarchy_with_the_tracker_on_the_bundled_sample(processed):
     assert paper["run_fraction"] >= 0.95
     assert paper["boundary_jump_mean_mm"] < 1.0  # target-referenced chunks join smoothly
     assert runs[("absolute", "executed")]["boundary_jump_mean_mm"] > 10.0
+
+
+def test_kill_9_of_the_high_level_leaves_the_g1_standing(processed, tmp_path):
+    """A real ``humi deploy lowlevel --tracker twist2`` (ZeroMQ, sim) driven by a real
+    ``humi deploy highlevel --oracle`` on the sample's first episode; the high level is
+    killed with SIGKILL a second into the episode: the node holds within 0.3 s and the G1
+    stands 20 s more (the summary's pelvis never below 0.65 m, no fall)."""
+    require_shared(RELEASE)
+    out, result, _ = processed
+    motion = out / "motions" / result.kept[0]["motion"]
+    log, port = tmp_path / "ll.jsonl", free_port_pair()
+    ll = subprocess.Popen([sys.executable, "-m", "humi.cli", "deploy", "lowlevel", "--tracker",
+                           "twist2", "--policy", str(RELEASE), "--start", str(motion),
+                           "--port", str(port), "--duration", "60", "--log", str(log),
+                           "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    hl = None
+    try:
+        assert wait_for(lambda: log.exists() and log.stat().st_size > 0, 180), \
+            "the low-level node did not start"
+        hl = subprocess.Popen([sys.executable, "-m", "humi.cli", "deploy", "highlevel",
+                               "--oracle", str(motion), "--interface", "ee_pelvis_feet",
+                               "--robot", f"tcp://127.0.0.1:{port}"],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        assert wait_for(lambda: '"event": "resume"' in log.read_text(), 180), \
+            "the hierarchy never started"
+        time.sleep(1.0)
+        killed_at = time.monotonic()
+        hl.send_signal(signal.SIGKILL)
+        hl.wait()
+        assert wait_for(lambda: '"event": "hold"' in log.read_text(), 5)
+        time.sleep(20.0)
+    finally:
+        ll.send_signal(signal.SIGINT)
+        stdout, stderr = ll.communicate(timeout=60)
+        if hl is not None and hl.poll() is None:
+            hl.kill()
+    records = [json.loads(line) for line in log.read_text().splitlines()]
+    hold = next(r for r in records if r["event"] == "hold")
+    assert hold["reason"] == "heartbeat lost" and 0.0 < hold["t"] - killed_at < 0.3
+    after = [r["pelvis"][2] for r in records if r["event"] == "tick" and r["t"] > hold["t"]]
+    assert len(after) > 900 and min(after) > STANDING_M, (len(after), min(after))
+    summary = json.loads(stdout.strip().splitlines()[-1])
+    assert summary["fell"] is False and summary["pelvis_min_m"] > STANDING_M, stderr[-2000:]

@@ -28,9 +28,11 @@ the fault (a non-finite action, a joint past its limits) does the node fall back
 damped posture: targets blended from where the robot is to the default stance over
 ``hold_blend_s``, damping raised ``hold_damping_scale`` times. A controller that stands by
 itself (it has ``stance_step``: :class:`humi.deploy.tracker.controller.TrackerController`)
-holds a fault of the robot's own state (a joint past its limit) in its ``stance`` instead,
-the policy on its standing reference; only a non-finite action or observation drops it to
-the damped posture. While ``waiting`` for the
+holds in its ``stance`` instead, for a lost heartbeat or a stale chunk as for a fault of the
+robot's own state (a joint past its limit): the policy brought to its standing reference
+(holding a tracker's keypoints where they are froze a walking robot mid-step: it fell in 6
+of 21 holds taken mid-walk on the sample, the stance in 1); only a non-finite action or
+observation drops it to the damped posture. While ``waiting`` for the
 first resume the robot holds its posture on PD (the simulated one hangs still, as on a
 gantry); a controller that stands by itself stands in its stance instead, so a tracker
 balances the robot before any high level connects.
@@ -290,7 +292,10 @@ class LowLevelNode:
         self.log.write({"t": now, "event": "resume", "reason": "resume commanded"})
 
     def hold(self, now: float, reason: str, kind: HoldKind = "stand") -> None:
-        """Enter the safe hold, or escalate it (stand, then stance, then posture)."""
+        """Enter the safe hold, or escalate it (stand, then stance, then posture). A
+        controller that stands by itself holds in its stance where a student would stand."""
+        if kind == "stand" and self._stands_alone():
+            kind = "stance"
         if self.mode == "hold" and _HOLD_RANK[kind] <= _HOLD_RANK[self.hold_kind]:
             return
         self.mode, self.reason, self.hold_kind = "hold", reason, kind

@@ -21,9 +21,9 @@ protocol, clock handshake, heartbeats, holds, limits, CURVE and logging unchange
 still, the default pose), the grippers held, reached from the last reference linearly over
 :attr:`TrackerConfig.stance_blend_s` (2 s), as their motion server returns to it when it
 stops. The node waits in it before the first resume (the tracker balances the robot with no
-high level), and holds there when the robot's own state is at fault (a joint past its limit),
-where a student falls back to damped PD; a non-finite action still drops to the damped
-posture.
+high level), and holds there for every fault (a lost heartbeat, a stale chunk, a joint past
+its limit) where a student stands on a stationary command or falls back to damped PD; a
+non-finite action still drops to the damped posture.
 """
 
 from __future__ import annotations
