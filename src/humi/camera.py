@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from humi.bundled import umi_file
-from humi.errors import HumiError
+from humi.errors import ConfigError, InputError
 
 
 @dataclass(frozen=True)
@@ -33,7 +33,8 @@ class FisheyeIntrinsics:
             data = json.loads(path.read_text())
             intr = data["intrinsics"]
             if data.get("intrinsic_type", "FISHEYE") != "FISHEYE":
-                raise HumiError(f"{path}: intrinsic_type {data['intrinsic_type']!r} is not FISHEYE")
+                raise InputError(f"{path}: intrinsic_type {data['intrinsic_type']!r} is not "
+                                 "FISHEYE")
             f = float(intr["focal_length"])
             K = np.array([
                 [f, float(intr.get("skew", 0.0)), float(intr["principal_pt_x"])],
@@ -43,9 +44,9 @@ class FisheyeIntrinsics:
             D = np.array([float(intr[f"radial_distortion_{i}"]) for i in range(1, 5)])
             return cls(int(data["image_width"]), int(data["image_height"]), K, D)
         except FileNotFoundError:
-            raise HumiError(f"{path}: no such file") from None
+            raise InputError(f"{path}: no such file") from None
         except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
-            raise HumiError(f"{path}: not a UMI intrinsics JSON ({exc})") from None
+            raise InputError(f"{path}: not a UMI intrinsics JSON ({exc})") from None
 
     def scaled_to(self, width: int, height: int) -> FisheyeIntrinsics:
         """The same camera at another resolution of the same aspect ratio."""
@@ -53,7 +54,7 @@ class FisheyeIntrinsics:
             return self
         sx, sy = width / self.width, height / self.height
         if abs(sx - sy) > 0.01 * sx:
-            raise HumiError(
+            raise InputError(
                 f"intrinsics are for {self.width}x{self.height}, the video is {width}x{height}: a "
                 "different aspect ratio is a different crop; calibrate this mode"
             )
@@ -96,13 +97,13 @@ class ArucoConfig:
             default = float(size_map.get("default", 0.0))
             sizes = {int(k): float(v) for k, v in size_map.items() if k != "default"}
         except FileNotFoundError:
-            raise HumiError(f"{path}: no such file") from None
+            raise InputError(f"{path}: no such file") from None
         except (yaml.YAMLError, KeyError, TypeError, ValueError) as exc:
-            raise HumiError(f"{path}: not a UMI ArUco config ({exc})") from None
+            raise ConfigError(f"{path}: not a UMI ArUco config ({exc})") from None
         import cv2
 
         if not hasattr(cv2.aruco, name):
-            raise HumiError(f"{path}: unknown ArUco dictionary {name!r}")
+            raise InputError(f"{path}: unknown ArUco dictionary {name!r}")
         return cls(name, sizes, default)
 
     def size(self, marker_id: int) -> float:
@@ -125,7 +126,7 @@ class PinholeView:
 
     def __post_init__(self) -> None:
         if self.size < 8 or not 10.0 <= self.fov_deg < 170.0:
-            raise HumiError(f"pinhole view {self.size} px, {self.fov_deg} deg: needs at least 8 "
+            raise InputError(f"pinhole view {self.size} px, {self.fov_deg} deg: needs at least 8 "
                             "pixels and a field of view in [10, 170) degrees")
 
     @property
@@ -199,7 +200,7 @@ class PinholeRectifier:
         import cv2
 
         if rgb.ndim != 3 or rgb.shape[2] != 3:
-            raise HumiError(f"expected an (H, W, 3) RGB frame, got {rgb.shape}")
+            raise InputError(f"expected an (H, W, 3) RGB frame, got {rgb.shape}")
         height, width = rgb.shape[:2]
         (x0, y0, x1, y1), factor, map1, map2 = self._plan(width, height)
         region = rgb[y0:y1, x0:x1]

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 
-from humi.errors import HumiError
+from humi.errors import ConfigError, MissingDependencyError
 
 
 def pick_device(name: str = "auto") -> torch.device:
@@ -13,8 +13,8 @@ def pick_device(name: str = "auto") -> torch.device:
     if name == "auto":
         return torch.device("cuda:0" if torch.cuda.is_available() else "cpu")
     if name.startswith("cuda") and not torch.cuda.is_available():
-        raise HumiError(f"--device {name}: no CUDA device here")
+        raise MissingDependencyError(f"--device {name}: no CUDA device here")
     try:
         return torch.device(name)
     except RuntimeError as exc:
-        raise HumiError(f"--device {name}: {exc}") from None
+        raise ConfigError(f"--device {name}: {exc}") from None

@@ -39,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from humi.errors import ConventionError, HumiError, InputError
+from humi.errors import ConfigError, ConventionError, HumiError, InputError
 from humi.geometry import quat_make_continuous, quat_slerp
 from humi.io import load_npz
 from humi.robot import KEYPOINT_NAMES
@@ -129,13 +129,13 @@ class KeypointTargets:
     def check(self) -> None:
         """Raise :class:`HumiError` naming the first problem found."""
         if tuple(self.keypoints) != KEYPOINT_NAMES:
-            raise HumiError(
+            raise InputError(
                 f"keypoints must be {list(KEYPOINT_NAMES)} in that order, "
                 f"got {list(self.keypoints)}"
             )
         t = self.time
         if t.ndim != 1 or t.shape[0] < 1:
-            raise HumiError(f"time must have shape (T,) with T >= 1, got {t.shape}")
+            raise InputError(f"time must have shape (T,) with T >= 1, got {t.shape}")
         n, k = t.shape[0], len(KEYPOINT_NAMES)
         for name, arr, shape in (
             ("pos", self.pos, (n, k, 3)),
@@ -143,25 +143,25 @@ class KeypointTargets:
             ("valid", self.valid, (n, k)),
         ):
             if arr.shape != shape:
-                raise HumiError(f"{name} must have shape {shape} (T={n}), got {arr.shape}")
+                raise InputError(f"{name} must have shape {shape} (T={n}), got {arr.shape}")
         if not np.all(np.isfinite(t)):
-            raise HumiError("time contains NaN or infinite values")
+            raise InputError("time contains NaN or infinite values")
         if n > 1 and np.any(np.diff(t) <= 0):
-            raise HumiError("time must be strictly increasing")
+            raise InputError("time must be strictly increasing")
         v = self.valid
         bad = ~np.isfinite(self.pos).all(-1) | ~np.isfinite(self.quat).all(-1)
         if np.any(bad & v):
             f, kp = np.argwhere(bad & v)[0]
-            raise HumiError(
+            raise InputError(
                 f"NaN or infinite target at frame {f} for {KEYPOINT_NAMES[kp]} "
                 f"(mark it invalid instead)"
             )
         norms = np.linalg.norm(self.quat, axis=-1)
         if np.any(v & (np.abs(norms - 1.0) > 1e-3)):
             f, kp = np.argwhere(v & (np.abs(norms - 1.0) > 1e-3))[0]
-            raise HumiError(f"quaternion at frame {f} for {KEYPOINT_NAMES[kp]} is not unit-norm")
+            raise InputError(f"quaternion at frame {f} for {KEYPOINT_NAMES[kp]} is not unit-norm")
         if not np.any(v):
-            raise HumiError("no valid target in any frame")
+            raise InputError("no valid target in any frame")
 
     def in_robot_convention(self, pelvis_height_scale: float) -> KeypointTargets:
         r"""The demonstrator's keypoints (calibrated, floor at z = 0) in the robot's convention:
@@ -205,7 +205,7 @@ class KeypointTargets:
         were (both neighbours, or the one it coincides with).
         """
         if fps <= 0:
-            raise HumiError(f"fps must be positive, got {fps}")
+            raise ConfigError(f"fps must be positive, got {fps}")
         t0, t1 = self.time[0], self.time[-1]
         n = int(np.floor((t1 - t0) * fps + 1e-9)) + 1
         new_t = t0 + np.arange(n) / fps
@@ -263,4 +263,4 @@ class KeypointTargets:
                 arrays["time"], arrays["pos"], arrays["quat"], arrays.get("valid"), names, scale
             )
         except HumiError as exc:
-            raise HumiError(f"{path}: {exc}") from None
+            raise InputError(f"{path}: {exc}") from None

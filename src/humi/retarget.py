@@ -21,7 +21,7 @@ import numpy as np
 from humi import __version__
 from humi.capture.mocap import BVHSource, MocapConfig
 from humi.datasets.motion import Motion, motion_from_qpos
-from humi.errors import ConfigError, HumiError, warn
+from humi.errors import ConfigError, InputError, warn
 from humi.ik.config import IKConfig
 from humi.keypoints import KeypointTargets, pelvis_height_scale
 from humi.parsers import positive_float, rate_hz
@@ -60,7 +60,7 @@ def load_targets(
     """Keypoint targets from a ``.bvh`` or keypoint ``.npz`` file, and what was calibrated."""
     path = Path(path)
     if not path.exists():
-        raise HumiError(f"{path}: no such file")
+        raise InputError(f"{path}: no such file")
     suffix = path.suffix.lower()
     if suffix == ".bvh":
         source = BVHSource(path, mocap or MocapConfig())
@@ -78,7 +78,7 @@ def load_targets(
         return source.targets(), info
     if suffix == ".npz":
         return KeypointTargets.load(path), {"source": "keypoints"}
-    raise HumiError(f"{path}: unsupported input; give a .bvh file or a keypoint .npz file")
+    raise InputError(f"{path}: unsupported input; give a .bvh file or a keypoint .npz file")
 
 
 def is_session(path: str | Path) -> bool:
@@ -95,7 +95,7 @@ def session_episodes(path: str | Path) -> list[tuple[str, KeypointTargets, dict]
     session = Session.open(path)
     calibration = session.calibration
     if calibration is None:
-        raise HumiError(f"{session.path}: not calibrated; run `humi calibrate {session.path}` "
+        raise InputError(f"{session.path}: not calibrated; run `humi calibrate {session.path}` "
                         "first (tracker poses are not keypoint frames without it)")
     first = session.streams[next(iter(session.streams))].time if session.streams else []
     out = []
@@ -116,7 +116,7 @@ def session_episodes(path: str | Path) -> list[tuple[str, KeypointTargets, dict]
         out.append((f"episode_{e.index:04d}", session_targets(session, times)
                     .in_robot_convention(calibration.pelvis_height_scale), info))
     if not out:
-        raise HumiError(f"{session.path}: no complete, accepted episode to retarget")
+        raise InputError(f"{session.path}: no complete, accepted episode to retarget")
     return out
 
 
@@ -144,12 +144,12 @@ def retarget_targets(
     config = config or RetargetConfig()
     robot = robot or default_robot()
     if config.mode not in ("batch", "streaming"):
-        raise HumiError(f"mode must be 'batch' or 'streaming', not {config.mode!r}")
+        raise ConfigError(f"mode must be 'batch' or 'streaming', not {config.mode!r}")
     if not config.fps > 0:
-        raise HumiError(f"fps must be positive, got {config.fps}")
+        raise ConfigError(f"fps must be positive, got {config.fps}")
     path = name
     if targets.num_frames < 2:
-        raise HumiError(f"{path}: needs at least two frames to retarget")
+        raise InputError(f"{path}: needs at least two frames to retarget")
     targets = _in_robot_convention(targets, info, config.pelvis_height_scale, robot, path)
     targets = targets.resampled(config.fps)
     from humi.ik.solver import WholeBodyIK

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from humi.errors import HumiError
+from humi.errors import InputError
 from humi.geometry import quat_from_euler, quat_identity, quat_multiply, quat_rotate
 
 _ROTATION_CHANNELS = {"Xrotation": "X", "Yrotation": "Y", "Zrotation": "Z"}
@@ -61,7 +61,7 @@ class BVHClip:
         try:
             return self.joint_names.index(name)
         except ValueError:
-            raise HumiError(f"{self.path.name}: no joint named {name!r}") from None
+            raise InputError(f"{self.path.name}: no joint named {name!r}") from None
 
     def forward_kinematics(self) -> tuple[np.ndarray, np.ndarray]:
         """Global joint positions ``(F, J, 3)`` and wxyz orientations ``(F, J, 4)``."""
@@ -111,7 +111,7 @@ class _Tokens:
 
     def next(self, what: str) -> str:
         if self.pos >= len(self.items):
-            raise HumiError(f"{self.path.name}: file ends while reading {what}")
+            raise InputError(f"{self.path.name}: file ends while reading {what}")
         tok = self.items[self.pos][0]
         self.pos += 1
         return tok
@@ -119,14 +119,14 @@ class _Tokens:
     def expect(self, word: str) -> None:
         tok = self.next(repr(word))
         if tok != word:
-            raise HumiError(f"{self.path.name}:{self.line}: expected {word!r}, found {tok!r}")
+            raise InputError(f"{self.path.name}:{self.line}: expected {word!r}, found {tok!r}")
 
     def number(self, what: str) -> float:
         tok = self.next(what)
         try:
             return float(tok)
         except ValueError:
-            raise HumiError(
+            raise InputError(
                 f"{self.path.name}:{self.line}: expected a number for {what}, found {tok!r}"
             ) from None
 
@@ -139,45 +139,45 @@ def read_bvh(path: str | Path) -> BVHClip:
     """Parse a BVH file (any line endings). Raises :class:`HumiError` on any defect."""
     path = Path(path)
     if not path.is_file():
-        raise HumiError(f"{path}: no such file")
+        raise InputError(f"{path}: no such file")
     try:
         text = path.read_text(encoding="utf-8", errors="replace")
     except OSError as exc:
-        raise HumiError(f"{path}: cannot read ({exc.strerror})") from None
+        raise InputError(f"{path}: cannot read ({exc.strerror})") from None
     lines = text.splitlines()  # universal newlines: CRLF, LF and mixed files alike
     try:
         motion_line = next(i for i, line in enumerate(lines) if line.strip() == "MOTION")
     except StopIteration:
-        raise HumiError(f"{path.name}: no MOTION section (truncated or not a BVH file)") from None
+        raise InputError(f"{path.name}: no MOTION section (truncated or not a BVH file)") from None
     tokens = _Tokens(lines[:motion_line], path)
     if tokens.next("the header") != "HIERARCHY":
-        raise HumiError(f"{path.name}: does not start with HIERARCHY (not a BVH file)")
+        raise InputError(f"{path.name}: does not start with HIERARCHY (not a BVH file)")
     joints: list[BVHJoint] = []
     kind = tokens.next("the root")
     if kind != "ROOT":
-        raise HumiError(f"{path.name}:{tokens.line}: expected ROOT, found {kind!r}")
+        raise InputError(f"{path.name}:{tokens.line}: expected ROOT, found {kind!r}")
     channel_count = _parse_joint(tokens, joints, parent=-1, channel_start=0)
     if tokens.pos != len(tokens.items):
-        raise HumiError(f"{path.name}:{tokens.line}: unexpected {tokens.next('')!r} after ROOT")
+        raise InputError(f"{path.name}:{tokens.line}: unexpected {tokens.next('')!r} after ROOT")
 
     frames, frame_time, first_row = _parse_motion_header(lines, motion_line, path)
     rows = [line for line in lines[first_row:] if line.strip()]
     if len(rows) < frames:
-        raise HumiError(f"{path.name}: truncated: declares {frames} frames but holds {len(rows)}")
+        raise InputError(f"{path.name}: truncated: declares {frames} frames but holds {len(rows)}")
     motion = np.empty((frames, channel_count))
     for f, row in enumerate(rows[:frames]):
         values = row.split()
         if len(values) != channel_count:
-            raise HumiError(
+            raise InputError(
                 f"{path.name}: frame {f} has {len(values)} values, the hierarchy declares "
                 f"{channel_count} channels (truncated or corrupt)"
             )
         try:
             motion[f] = [float(v) for v in values]
         except ValueError:
-            raise HumiError(f"{path.name}: frame {f} holds a non-number") from None
+            raise InputError(f"{path.name}: frame {f} holds a non-number") from None
     if not np.all(np.isfinite(motion)):
-        raise HumiError(f"{path.name}: motion holds NaN or infinite values")
+        raise InputError(f"{path.name}: motion holds NaN or infinite values")
     return BVHClip(path, tuple(joints), frame_time, motion)
 
 
@@ -191,7 +191,7 @@ def _parse_joint(tokens: _Tokens, joints: list[BVHJoint], parent: int, channel_s
     channels = tuple(tokens.next(f"the channels of {name}") for _ in range(count))
     for channel in channels:
         if channel not in _ROTATION_CHANNELS and channel not in _POSITION_CHANNELS:
-            raise HumiError(f"{tokens.path.name}:{tokens.line}: unknown channel {channel!r}")
+            raise InputError(f"{tokens.path.name}:{tokens.line}: unknown channel {channel!r}")
     index = len(joints)
     joints.append(BVHJoint(name, parent, offset, channels, channel_start, None))
     next_channel = channel_start + count
@@ -210,7 +210,7 @@ def _parse_joint(tokens: _Tokens, joints: list[BVHJoint], parent: int, channel_s
             j = joints[index]
             joints[index] = BVHJoint(j.name, j.parent, j.offset, j.channels, j.channel_start, end)
         else:
-            raise HumiError(f"{tokens.path.name}:{tokens.line}: unexpected {tok!r} in {name}")
+            raise InputError(f"{tokens.path.name}:{tokens.line}: unexpected {tok!r} in {name}")
 
 
 def _parse_motion_header(lines: list[str], motion_line: int, path: Path) -> tuple[int, float, int]:
@@ -224,12 +224,12 @@ def _parse_motion_header(lines: list[str], motion_line: int, path: Path) -> tupl
         or not header[0][1].startswith("Frames:")
         or not header[1][1].startswith("Frame Time:")
     ):
-        raise HumiError(f"{path.name}: MOTION lacks 'Frames:' and 'Frame Time:' lines")
+        raise InputError(f"{path.name}: MOTION lacks 'Frames:' and 'Frame Time:' lines")
     try:
         frames = int(header[0][1].split(":", 1)[1])
         frame_time = float(header[1][1].split(":", 1)[1])
     except ValueError:
-        raise HumiError(f"{path.name}: unreadable 'Frames:' or 'Frame Time:' line") from None
+        raise InputError(f"{path.name}: unreadable 'Frames:' or 'Frame Time:' line") from None
     if frames < 1 or not frame_time > 0:
-        raise HumiError(f"{path.name}: needs at least one frame and a positive frame time")
+        raise InputError(f"{path.name}: needs at least one frame and a positive frame time")
     return frames, frame_time, header[1][0] + 1

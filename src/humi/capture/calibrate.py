@@ -32,7 +32,7 @@ import numpy as np
 
 from humi.capture.calibration import Calibration
 from humi.capture.session import Session
-from humi.errors import HumiError, InputError
+from humi.errors import InputError
 from humi.geometry import (
     quat_between,
     quat_conjugate,
@@ -123,7 +123,7 @@ def _standing_windows(session: Session, config: CalibrationConfig) -> list[tuple
         return [config.standing]
     ref = session.streams[KEYPOINT_NAMES[0]]
     if len(ref.time) < 10:
-        raise HumiError(f"{session.path}: too few samples to calibrate")
+        raise InputError(f"{session.path}: too few samples to calibrate")
     t0, t1 = ref.time[0], ref.time[-1]
     starts = np.arange(t0, max(t0, t1 - config.window) + 1e-9, config.window / 4)
     # Standing is (nearly) the highest the waist gets: a still kneel or squat is no candidate.
@@ -144,7 +144,7 @@ def _standing_windows(session: Session, config: CalibrationConfig) -> list[tuple
         if np.isfinite(motion):
             scored.append((motion, float(s)))
     if not scored:
-        raise HumiError(f"{session.path}: no window where all five trackers are valid")
+        raise InputError(f"{session.path}: no window where all five trackers are valid")
     return [(s, s + config.window) for _, s in sorted(scored)]
 
 
@@ -156,7 +156,7 @@ def _window_pose(session: Session, lo: float, hi: float
         st = session.streams[role]
         sel = (st.time >= lo) & (st.time <= hi) & st.valid
         if sel.sum() < 3:
-            raise HumiError(f"{role}: no valid samples in the standing window {lo:.2f}-{hi:.2f} s")
+            raise InputError(f"{role}: no valid samples in the standing window {lo:.2f}-{hi:.2f} s")
         q = st.quat[sel]
         q = q * np.sign(np.sum(q * q[:1], axis=1, keepdims=True))
         mean_q = q.mean(axis=0)
@@ -187,7 +187,7 @@ def calibrate(session: Session, config: CalibrationConfig | None = None) -> Cali
     config = config or CalibrationConfig()
     missing = [r for r in KEYPOINT_NAMES if r not in session.streams]
     if missing:
-        raise HumiError(f"{session.path}: no stream for {missing}")
+        raise InputError(f"{session.path}: no stream for {missing}")
     first_problems = None
     for lo, hi in _standing_windows(session, config):
         pose = _window_pose(session, lo, hi)
@@ -200,7 +200,7 @@ def calibrate(session: Session, config: CalibrationConfig | None = None) -> Cali
         start = session.streams[KEYPOINT_NAMES[0]].time[0]
         where = ("" if config.standing is not None else " (no calm window is a standing "
                  f"pose; the calmest, {lo - start:.1f} s in, has these problems)")
-        raise HumiError("role check failed" + where + ": " + "; ".join(problems))
+        raise InputError("role check failed" + where + ": " + "; ".join(problems))
 
     def offset(role: str, frame_pos: np.ndarray) -> tuple[list[float], list[float]]:
         tp, tq = pose[role]

@@ -35,7 +35,7 @@ import numpy as np
 
 from humi.capture.bvh import BVHClip, read_bvh
 from humi.capture.source import PoseFrame, Source, frames_of
-from humi.errors import HumiError
+from humi.errors import ConfigError, InputError
 from humi.geometry import (
     matrix_to_quat,
     quat_between,
@@ -144,7 +144,7 @@ def detect_mapping(clip: BVHClip) -> SkeletonMapping:
         f"{fam}: {', '.join(sorted(set(m.joints().values()) - names))}"
         for fam, m in SKELETON_FAMILIES.items()
     )
-    raise HumiError(
+    raise InputError(
         f"{clip.path.name}: the skeleton lacks the hips, hands and feet joints of every known "
         f"family (missing per family: {needed}); pass an explicit mapping"
     )
@@ -165,7 +165,7 @@ def detect_unit(clip: BVHClip, mapping: SkeletonMapping) -> tuple[float, str]:
     leg = float(np.linalg.norm(rest[clip.index(mapping.left_foot)]
                                - rest[clip.index(mapping.left_hip)]))
     if not leg > 0:
-        raise HumiError(f"{clip.path.name}: the rest pose has no leg length; pass --bvh-scale")
+        raise ConfigError(f"{clip.path.name}: the rest pose has no leg length; pass --bvh-scale")
     found = []
     for name, unit in UNITS.items():
         own = unit is None
@@ -174,7 +174,7 @@ def detect_unit(clip: BVHClip, mapping: SkeletonMapping) -> tuple[float, str]:
             found.append((-1.0 if own else abs(np.log(leg * unit / LEG_LENGTH_M)), unit, name))
     if not found:
         tried = ", ".join(list(UNITS)[1:])
-        raise HumiError(f"{clip.path.name}: a leg {leg:.4g} units long is no human leg in "
+        raise ConfigError(f"{clip.path.name}: a leg {leg:.4g} units long is no human leg in "
                         f"{tried}; pass --bvh-scale METRES_PER_UNIT")
     _, unit, name = min(found)
     return unit, name
@@ -234,9 +234,9 @@ class BVHSource(Source):
         self.mapping = self.config.mapping or detect_mapping(self.clip)
         for role, joint in self.mapping.joints().items():
             if joint not in self.clip.joint_names:
-                raise HumiError(f"{self.clip.path.name}: mapped {role} joint {joint!r} not found")
+                raise InputError(f"{self.clip.path.name}: mapped {role} joint {joint!r} not found")
         if self.clip.num_frames <= self.mapping.skip_frames:
-            raise HumiError(f"{self.clip.path.name}: no frames left after skipping the T-pose")
+            raise InputError(f"{self.clip.path.name}: no frames left after skipping the T-pose")
         self.rate = self.clip.fps
         self._targets, self.calibration = self._convert()
 
@@ -261,7 +261,7 @@ class BVHSource(Source):
         elif cfg.up_axis == "z":
             axes = np.eye(3)
         else:
-            raise HumiError(f"up axis must be 'y' or 'z', not {cfg.up_axis!r}")
+            raise InputError(f"up axis must be 'y' or 'z', not {cfg.up_axis!r}")
         axes_q = matrix_to_quat(axes)
         scale = cfg.metres_per_unit or detect_unit(clip, mp)[0]
         self.metres_per_unit = scale
@@ -287,7 +287,7 @@ class BVHSource(Source):
         lateral = pos[ref, jid("left_hip")] - pos[ref, jid("right_hip")]
         lateral[2] = 0.0
         if np.linalg.norm(lateral) < 1e-6:
-            raise HumiError(f"{clip.path.name}: hip joints coincide; cannot find the facing")
+            raise InputError(f"{clip.path.name}: hip joints coincide; cannot find the facing")
         # Upright frame facing away from the body at the reference frame: y to the left.
         pelvis_frame = quat_between([0.0, 1.0, 0.0], lateral)
         out_pos = np.empty((len(time), len(KEYPOINT_NAMES), 3))
@@ -368,7 +368,7 @@ class BVHSource(Source):
         candidates = np.flatnonzero(both) if both.any() else np.arange(len(time))
         reference = int(candidates[np.argmin(np.abs(pelvis_height[candidates] - standing))])
         if not standing > 0.2:
-            raise HumiError(
+            raise InputError(
                 f"{self.clip.path.name}: implausible standing pelvis height {standing:.3f} m "
                 "(wrong unit or up axis?)"
             )

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from humi.capture.source import PoseFrame, Source
-from humi.errors import HumiError
+from humi.errors import ConfigError, InputError, MissingDependencyError
 from humi.geometry import matrix_to_quat
 from humi.robot import KEYPOINT_NAMES
 
@@ -77,7 +77,7 @@ class OpenVRSource(Source):
     def __init__(self, serial_to_role: dict[str, str], rate: float = 90.0) -> None:
         unknown = set(serial_to_role.values()) - set(KEYPOINT_NAMES)
         if unknown:
-            raise HumiError(f"tracker roles must be among {list(KEYPOINT_NAMES)}, "
+            raise InputError(f"tracker roles must be among {list(KEYPOINT_NAMES)}, "
                             f"got {sorted(unknown)}")
         self.serial_to_role = serial_to_role
         self.rate = rate
@@ -94,14 +94,14 @@ class OpenVRSource(Source):
             try:
                 serial_to_role = json.loads(Path(path).read_text()).get("serial_to_role", {})
             except (OSError, json.JSONDecodeError) as exc:
-                raise HumiError(f"{path}: cannot read the tracker map ({exc})") from None
+                raise InputError(f"{path}: cannot read the tracker map ({exc})") from None
         return cls(serial_to_role)
 
     def _connect(self) -> None:
         try:
             import openvr
         except ImportError:
-            raise HumiError(
+            raise MissingDependencyError(
                 "the openvr package is missing: pip install 'humi[capture]' (and install "
                 "SteamVR with the Vive trackers paired)"
             ) from None
@@ -112,14 +112,14 @@ class OpenVRSource(Source):
                 self._vr = openvr.init(openvr.VRApplication_Background)
         except openvr.OpenVRError as exc:
             detail = str(exc).strip() or type(exc).__name__
-            raise HumiError(
+            raise MissingDependencyError(
                 f"SteamVR is not running or not installed ({detail}); start SteamVR with the "
                 "trackers paired, then try again"
             ) from None
         self._openvr = openvr
         if not self.serial_to_role:
             serials = self._serials()
-            raise HumiError(
+            raise ConfigError(
                 f"no tracker-to-role map given; trackers seen: {sorted(serials)}; pass "
                 "--source openvr:MAP.json with {\"serial_to_role\": {SERIAL: ROLE, ...}}"
             )

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from humi.errors import HumiError
+from humi.errors import ConfigError, InputError
 
 
 class Prompts:
@@ -28,7 +28,7 @@ class Prompts:
         bad = next((c for c in text if (ord(c) < 32 and c != "\t") or 127 <= ord(c) < 160),
                    None)
         if bad is not None:
-            raise HumiError(f"{where}: the prompt holds the control character {bad!r} "
+            raise InputError(f"{where}: the prompt holds the control character {bad!r} "
                             f"(at {text.index(bad)}); write the task in words")
         return text
 
@@ -36,18 +36,18 @@ class Prompts:
     def from_args(cls, text: str | None, file: Path | None) -> Prompts:
         """``--prompt`` (one prompt for every episode) or ``--prompt-file`` (one a line)."""
         if text is not None and file is not None:
-            raise HumiError("--prompt and --prompt-file: give one")
+            raise ConfigError("--prompt and --prompt-file: give one")
         if file is None:
             return cls([cls.check(text, "--prompt")] if text else [])
         try:
             lines = Path(file).read_text(encoding="utf-8").splitlines()
         except (OSError, UnicodeDecodeError) as exc:
-            raise HumiError(f"--prompt-file {file}: {exc}") from None
+            raise ConfigError(f"--prompt-file {file}: {exc}") from None
         for number, line in enumerate(lines, start=1):
             cls.check(line, f"--prompt-file {file} line {number}")
         prompts = cls(lines)
         if not prompts.lines:
-            raise HumiError(f"--prompt-file {file}: no prompt in it (one a line)")
+            raise ConfigError(f"--prompt-file {file}: no prompt in it (one a line)")
         return prompts
 
     def for_episode(self, number: int) -> str:

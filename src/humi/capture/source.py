@@ -23,7 +23,7 @@ from types import TracebackType
 import numpy as np
 
 from humi.capture.session import Session
-from humi.errors import HumiError
+from humi.errors import ConfigError, InputError
 from humi.geometry import interpolate_poses
 from humi.keypoints import KeypointTargets
 from humi.robot import KEYPOINT_NAMES
@@ -84,7 +84,7 @@ class PacedSource(Source):
     def __init__(self, targets: KeypointTargets, loop: bool = True, speed: float = 1.0,
                  name: str = "clip", raw_trackers: bool = False) -> None:
         if not speed > 0:
-            raise HumiError(f"speed must be positive, got {speed}")
+            raise ConfigError(f"speed must be positive, got {speed}")
         self.targets = targets
         self.loop = loop
         self.speed = speed
@@ -133,10 +133,10 @@ def session_targets(session: Session, times: np.ndarray | None = None,
     streams = [session.streams.get(r) for r in KEYPOINT_NAMES]
     if any(s is None for s in streams):
         missing = [r for r, s in zip(KEYPOINT_NAMES, streams, strict=True) if s is None]
-        raise HumiError(f"{session.path}: no stream for {missing}")
+        raise InputError(f"{session.path}: no stream for {missing}")
     empty = [r for r, s in zip(KEYPOINT_NAMES, streams, strict=True) if len(s.time) < 2]
     if empty:
-        raise HumiError(f"{session.path}: fewer than two samples recorded for {empty}")
+        raise InputError(f"{session.path}: fewer than two samples recorded for {empty}")
     if times is None:
         times = streams[0].time[np.concatenate([[True], np.diff(streams[0].time) > 0])]
     calibration = session.calibration if calibrated else None

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from humi.cli.config_arguments import add_config_arguments, config_from_args
 from humi.cli.outputs import output_dir
-from humi.errors import HumiError
+from humi.errors import ConfigError, HumiError, InputError
 from humi.parsers import positive_float, utc_offset
 from humi.preview.config import ServeConfig
 
@@ -156,7 +156,7 @@ def _refuse_other_mode(args: argparse.Namespace, mode: str) -> None:
     given = [a.option_strings[0] for a in args.mode_options[other]
              if getattr(args, a.dest) != a.default]
     if given:
-        raise HumiError(f"{', '.join(given)}: only for humi calibrate "
+        raise InputError(f"{', '.join(given)}: only for humi calibrate "
                         f"{'robot' if other == 'robot' else 'SESSION'}, not for calibrating "
                         f"{'the robot' if mode == 'robot' else 'a session'}")
 
@@ -178,7 +178,7 @@ def _run_calibrate(args: argparse.Namespace) -> int:
         try:
             a, b = (float(x) for x in args.standing.split(":"))
         except ValueError:
-            raise HumiError(
+            raise ConfigError(
                 f"--standing must be START:END in seconds, got {args.standing!r}") from None
         standing = (a, b)
     session = Session.open(args.session, read_calibration=False)  # replaced: damaged is fine
@@ -191,7 +191,7 @@ def _run_calibrate(args: argparse.Namespace) -> int:
         mounted = config.with_mounts(args.mounts)
         if (args.foot_tracker_height != CalibrationConfig.foot_tracker_height
                 and mounted.foot_tracker_height != config.foot_tracker_height):
-            raise HumiError(f"--foot-tracker-height {config.foot_tracker_height:g} and --mounts "
+            raise ConfigError(f"--foot-tracker-height {config.foot_tracker_height:g} and --mounts "
                             f"{mounted.foot_tracker_height:g}: give the foot tracker's height once")
         config = mounted
     calibration = calibrate(session, config)
@@ -254,7 +254,7 @@ def _remote(source, method: str, out: Path, *params, lost: tuple[int, int] = (0,
         hook(*params)
     except HumiError as exc:
         kept = (f"; {lost[0]} of its {lost[1]} frames had no pose" if lost[0] else "")
-        raise HumiError(f"the remote recorder's {method} failed ({exc}); humi's own session "
+        raise InputError(f"the remote recorder's {method} failed ({exc}); humi's own session "
                         f"{out} is kept{kept}") from None
 
 
@@ -272,7 +272,7 @@ def _run_add_videos(args: argparse.Namespace) -> int:
     print(f"{len(result.added)} recording(s) added to {args.session}, "
           f"{len(result.skipped)} skipped")
     if not result.added and result.skipped:
-        raise HumiError("no recording was added (see the reasons above)")
+        raise InputError("no recording was added (see the reasons above)")
     return 0
 
 

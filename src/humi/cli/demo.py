@@ -10,7 +10,7 @@ from pathlib import Path
 from humi.bundled import SAMPLE_SESSION
 from humi.cli.config_arguments import add_config_arguments
 from humi.cli.process import add_process_options, run_process
-from humi.errors import HumiError
+from humi.errors import ConfigError
 from humi.preview.config import ServeConfig
 
 
@@ -34,7 +34,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
 
 def _run_demo(args: argparse.Namespace) -> int:
     if not (args.session / "session.json").is_file():
-        raise HumiError(f"{args.session}: no session here (the bundled sample is "
+        raise ConfigError(f"{args.session}: no session here (the bundled sample is "
                         f"{SAMPLE_SESSION}; pass --session, or write one with humi "
                         "make-sample)")
     if not args.no_serve:  # before the minutes of processing, not after

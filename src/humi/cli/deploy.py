@@ -18,7 +18,7 @@ from humi.deploy.config import (
     RobotCalibrationConfig,
     SafetyConfig,
 )
-from humi.errors import HumiError
+from humi.errors import ConfigError, InputError, MissingDependencyError
 from humi.stats import figure
 
 
@@ -198,7 +198,7 @@ def _sim_backend(config: LowLevelNodeConfig, sim, default_joint_pos):
     from humi.deploy.localisation import PelvisMount
 
     if (config.sim_tracker is None) != (config.robot_calibration is None):
-        raise HumiError("--sim-tracker needs --robot-calibration (write one with humi "
+        raise ConfigError("--sim-tracker needs --robot-calibration (write one with humi "
                         "calibrate robot --backend sim --sim-tracker ...)"
                         if config.sim_tracker is not None else
                         "--robot-calibration with --backend sim needs --sim-tracker (the "
@@ -224,10 +224,11 @@ def _unitree_backend(config: LowLevelNodeConfig, joint_names: list[str]):
     from humi.deploy.backends import UnitreeBackend
 
     if config.pelvis_tracker is None:
-        raise HumiError("--backend unitree needs --pelvis-tracker SERIAL: the student needs "
+        raise ConfigError("--backend unitree needs --pelvis-tracker SERIAL: the student needs "
                         "the pelvis pose in the world")
     if importlib.util.find_spec("unitree_sdk2py") is None:
-        raise HumiError("the unitree backend needs Unitree's SDK: pip install 'humi[robot]'")
+        raise MissingDependencyError("the unitree backend needs Unitree's SDK: pip install "
+                                     "'humi[robot]'")
     localiser = None
     if config.robot_calibration is not None:
         localiser = _localiser(config.robot_calibration)
@@ -258,7 +259,7 @@ def _switch_to_realtime() -> None:
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(50))
     except (PermissionError, OSError) as exc:
-        raise HumiError(f"--realtime: cannot switch to SCHED_FIFO ({exc})") from None
+        raise ConfigError(f"--realtime: cannot switch to SCHED_FIFO ({exc})") from None
 
 
 def _announce(config: LowLevelNodeConfig, keys) -> None:
@@ -333,7 +334,7 @@ def run_calibrate_robot(args: argparse.Namespace) -> int:
     finally:
         backend.close()
     if not (np.isfinite(pos).all() and np.isfinite(quat).all()):
-        raise HumiError("the pelvis tracker lost tracking during the calibration; try again")
+        raise InputError("the pelvis tracker lost tracking during the calibration; try again")
     calibration = calibrate_pelvis_tracker(pos, quat, joint_pos, model, joint_names,
                                            config.floor_z, PelvisMount.parse(config.mount),
                                            imu, tracker=name)
@@ -393,7 +394,7 @@ def _standing_unitree(config: RobotCalibrationConfig, joint_names):
     from humi.deploy.backends import UnitreeBackend
 
     if config.pelvis_tracker is None:
-        raise HumiError("humi calibrate robot --backend unitree needs --pelvis-tracker SERIAL")
+        raise ConfigError("humi calibrate robot --backend unitree needs --pelvis-tracker SERIAL")
     tracker = _pelvis_pose_source(config.pelvis_tracker)
     backend = UnitreeBackend(list(joint_names), config.network_interface, tracker,
                              release_motion_mode=False)

@@ -11,7 +11,7 @@ from pathlib import Path
 
 from humi.cli.config_arguments import add_config_arguments, config_from_args
 from humi.cli.outputs import output_dir
-from humi.errors import HumiError
+from humi.errors import ConfigError, InputError, OutputError
 from humi.interop.config import LeRobotExportConfig, OpenHLMExportConfig, TrackerServerConfig
 
 
@@ -155,7 +155,7 @@ def _run_recordings(args: argparse.Namespace) -> int:
 
     output_dir(args.out, args.directory)
     if (args.out / "session.json").exists():
-        raise HumiError(f"{args.out}: a session already exists there; choose a new path")
+        raise OutputError(f"{args.out}: a session already exists there; choose a new path")
     report = import_recordings(args.directory, args.out, args.preset, args.tracker_config)
     seconds = sum(e["seconds"] for e in report.episodes)
     return _report(args, asdict(report), f"{report.session}: {len(report.episodes)} "
@@ -206,7 +206,7 @@ def _run_serve(args: argparse.Namespace) -> int:
     if getattr(source, "raw_trackers", False):
         source = _calibrated(source, config.calibration, config.source)
     elif config.calibration is not None:
-        raise HumiError(f"--calibration: {config.source} already gives keypoint frames")
+        raise ConfigError(f"--calibration: {config.source} already gives keypoint frames")
     server = TrackerServer(source, f"tcp://{config.bind}:{config.port}", config.out)
     print(f"humi serve-trackers: {config.source} on {server.endpoint} (no authentication); "
           f"recordings into {config.out}", file=sys.stderr)
@@ -225,12 +225,12 @@ def _calibrated(source, session_dir: Path | None, spec: str):
 
     if session_dir is None:
         source.close()
-        raise HumiError(f"{spec} gives raw tracker poses: pass --calibration SESSION (a "
+        raise ConfigError(f"{spec} gives raw tracker poses: pass --calibration SESSION (a "
                         "session humi calibrate has calibrated with these trackers)")
     calibration = Session.open(session_dir).calibration
     if calibration is None:
         source.close()
-        raise HumiError(f"{session_dir}: not calibrated (run humi calibrate {session_dir})")
+        raise InputError(f"{session_dir}: not calibrated (run humi calibrate {session_dir})")
 
     class Calibrated(Source):
         rate = source.rate

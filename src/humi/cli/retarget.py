@@ -10,7 +10,7 @@ from pathlib import Path
 from humi.capture.mocap import MOCAP_CALIBRATED, MocapConfig
 from humi.cli.config_arguments import add_config_arguments, config_from_args
 from humi.cli.outputs import add_force, output_dir, output_file
-from humi.errors import HumiError
+from humi.errors import ConfigError
 from humi.retarget import RetargetConfig
 
 
@@ -67,7 +67,7 @@ def _run_retarget(args: argparse.Namespace) -> int:
     if is_session(args.input):
         return _retarget_session(args, config)
     if args.out.suffix != ".npz":
-        raise HumiError(f"--out must name a .npz file, got {args.out}")
+        raise ConfigError(f"--out must name a .npz file, got {args.out}")
     output_file(args.out, args.input, force=args.force)
     if args.report is not None:
         output_file(args.report, args.input, args.out, force=args.force)
@@ -89,10 +89,10 @@ def _retarget_session(args: argparse.Namespace, config) -> int:
     episodes = session_episodes(args.input)
     several = len(episodes) > 1
     if several and args.out.suffix == ".npz":
-        raise HumiError(f"{args.input} has {len(episodes)} episodes: give --out a folder "
+        raise ConfigError(f"{args.input} has {len(episodes)} episodes: give --out a folder "
                         "(each becomes FOLDER/episode_NNNN.npz)")
     if several and args.report is not None:
-        raise HumiError(f"--report names one file; {args.input} has {len(episodes)} episodes, "
+        raise ConfigError(f"--report names one file; {args.input} has {len(episodes)} episodes, "
                         "each report is written beside its motion (FOLDER/episode_NNNN"
                         ".report.json)")
     if several:
@@ -103,7 +103,7 @@ def _retarget_session(args: argparse.Namespace, config) -> int:
                 for name, _, _ in episodes]
     else:
         if args.out.suffix != ".npz":
-            raise HumiError(f"--out must name a .npz file for one episode, got {args.out}")
+            raise ConfigError(f"--out must name a .npz file for one episode, got {args.out}")
         report = (None if args.report is None else
                   output_file(args.report, args.input, args.out, force=args.force))
         outs = [(output_file(args.out, args.input, force=args.force), report)]

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from humi.cli.config_arguments import add_config_arguments, config_from_args
 from humi.cli.outputs import add_force, output_file
-from humi.errors import HumiError
+from humi.errors import ConfigError, InputError
 from humi.parsers import positive_float, utc_offset
 
 
@@ -93,7 +93,7 @@ def _load_tracker(path: Path, role: str):
 
         session = Session.open(path)
         if role not in session.streams:
-            raise HumiError(f"{path}: no {role} stream (roles: {sorted(session.streams)})")
+            raise InputError(f"{path}: no {role} stream (roles: {sorted(session.streams)})")
         stream = session.streams[role]
         return stream.time, stream.quat, stream.valid
     from humi.io import load_npz
@@ -102,7 +102,7 @@ def _load_tracker(path: Path, role: str):
     time, quat = data["time"].astype(float), data["quat"].astype(float)
     valid = data["valid"].astype(bool) if "valid" in data else np.ones(len(time), bool)
     if quat.shape != (len(time), 4) or valid.shape != (len(time),):
-        raise HumiError(f"{path}: quat must be (N, 4) and valid (N,) for time (N,)")
+        raise InputError(f"{path}: quat must be (N, 4) and valid (N,) for time (N,)")
     return time, quat, valid
 
 
@@ -120,7 +120,7 @@ def _run_sync(args: argparse.Namespace) -> int:
     time, quat, valid = _load_tracker(args.trackers, args.role)
     prior = video_prior(args.video, tel.gps_start_utc, args.camera_utc_offset)
     if args.max_offset is not None and prior is None and abs(float(time[0])) > 1e8:
-        raise HumiError(f"--max-offset needs the video's start time, and {args.video.name} "
+        raise ConfigError(f"--max-offset needs the video's start time, and {args.video.name} "
                         "has neither GPS time nor a timecode; leave --max-offset out")
     result = synchronize(tel.gyro.time, tel.gyro.data, time, quat, valid,
                          SyncConfig(max_offset=args.max_offset), prior)
@@ -222,11 +222,11 @@ def _run_gripper_width(args: argparse.Namespace) -> int:
         output_file(args.plot, args.video, args.calibration, args.out, force=args.force)
     calibration = GripperCalibration.load(args.calibration) if args.calibration else None
     if calibration is not None and calibration.gripper_id != args.gripper_id:
-        raise HumiError(f"{args.calibration} is for gripper {calibration.gripper_id}, not "
+        raise InputError(f"{args.calibration} is for gripper {calibration.gripper_id}, not "
                         f"{args.gripper_id}")
     widths = _measure(args, calibration)
     if not np.isfinite(widths.raw_width).any():  # nothing measured: say so, write nothing
-        raise HumiError(f"{args.video}: {widths.messages[0]}")
+        raise InputError(f"{args.video}: {widths.messages[0]}")
     if args.plot:  # first: a plot that cannot be written leaves no widths behind either
         from humi.process.plots import plot_gripper_widths
 

@@ -16,7 +16,7 @@ from pathlib import Path
 
 from humi.capture.session import Session
 from humi.capture.source import PacedSource, Source, session_targets
-from humi.errors import HumiError
+from humi.errors import ConfigError, InputError
 
 
 def make_source(spec: str, speed: float = 1.0) -> Source:
@@ -24,14 +24,14 @@ def make_source(spec: str, speed: float = 1.0) -> Source:
     kind, _, arg = spec.partition(":")
     if kind == "bvh":
         if not arg:
-            raise HumiError("--source bvh:FILE needs a file")
+            raise ConfigError("--source bvh:FILE needs a file")
         from humi.capture.mocap import BVHSource
 
         clip = BVHSource(Path(arg))
         return PacedSource(clip.robot_targets(), loop=True, speed=speed, name=f"bvh:{arg}")
     if kind == "replay":
         if not arg:
-            raise HumiError("--source replay:SESSION needs a session directory")
+            raise ConfigError("--source replay:SESSION needs a session directory")
         session = Session.open(arg)
         if session.calibration is None:  # raw tracker poses: the preview can calibrate them
             return PacedSource(session_targets(session), loop=False, speed=speed,
@@ -48,7 +48,7 @@ def make_source(spec: str, speed: float = 1.0) -> Source:
 
         endpoint, _, preset = arg.partition("#")
         if not endpoint.startswith("tcp://"):
-            raise HumiError(f"--source {spec!r}: humi-rpc:tcp://HOST:PORT[#PRESET]")
+            raise ConfigError(f"--source {spec!r}: humi-rpc:tcp://HOST:PORT[#PRESET]")
         return HumiRpcSource(endpoint, preset=preset or "default")
-    raise HumiError(f"unknown source {spec!r}: use openvr, bvh:FILE, replay:SESSION or "
+    raise InputError(f"unknown source {spec!r}: use openvr, bvh:FILE, replay:SESSION or "
                     "humi-rpc:tcp://HOST:PORT")

@@ -18,7 +18,7 @@ import numpy as np
 
 from humi.deploy.controller import RobotState
 from humi.deploy.localisation import Localiser, PelvisTrackerCalibration
-from humi.errors import HumiError
+from humi.errors import InputError, MissingDependencyError
 
 
 class Backend(Protocol):
@@ -81,7 +81,7 @@ class SimBackend:
         self._gains: tuple[np.ndarray, np.ndarray] | None = None
         self.tracker, self.localiser = tracker, localiser
         if (tracker is None) != (localiser is None):
-            raise HumiError("a simulated pelvis tracker needs its calibration, and back")
+            raise InputError("a simulated pelvis tracker needs its calibration, and back")
 
     def read(self, now: float) -> RobotState:
         state = self.sim.state(time=now)
@@ -181,7 +181,7 @@ class UnitreeBackend:
             from unitree_sdk2py.idl.unitree_hg.msg.dds_ import LowCmd_, LowState_
             from unitree_sdk2py.utils.crc import CRC
         except ImportError as exc:
-            raise HumiError(f"the unitree backend needs Unitree's SDK: pip install "
+            raise MissingDependencyError(f"the unitree backend needs Unitree's SDK: pip install "
                             f"'humi[robot]' ({exc})") from None
         self.joint_names = list(joint_names)
         self.pose_source = pose_source
@@ -201,7 +201,7 @@ class UnitreeBackend:
             time.sleep(0.5)
         else:
             if release_motion_mode:
-                raise HumiError("Unitree's motion mode did not release; stop it from the app")
+                raise InputError("Unitree's motion mode did not release; stop it from the app")
         self._crc = CRC()
         self._cmd = unitree_hg_msg_dds__LowCmd_()
         self._lock = threading.Lock()
@@ -213,7 +213,7 @@ class UnitreeBackend:
         deadline = time.monotonic() + 3.0
         while self._low_state is None:
             if time.monotonic() > deadline:
-                raise HumiError("no rt/lowstate from the robot in 3 s (network interface?)")
+                raise InputError("no rt/lowstate from the robot in 3 s (network interface?)")
             time.sleep(0.01)
 
     def _on_state(self, message) -> None:
@@ -243,7 +243,7 @@ class UnitreeBackend:
 
     def send(self, targets: np.ndarray, kp: np.ndarray, kd: np.ndarray) -> None:
         if not self.commanding:
-            raise HumiError("this unitree backend only reads the robot (motion mode kept)")
+            raise InputError("this unitree backend only reads the robot (motion mode kept)")
         cmd = self._cmd
         with self._lock:
             cmd.mode_machine = self._low_state.mode_machine

@@ -13,7 +13,7 @@ from humi.camera import (
     PinholeView,
     default_intrinsics,
 )
-from humi.errors import HumiError
+from humi.errors import HumiError, InputError
 
 
 def prepare_frame(rectify: PinholeRectifier, bgr: np.ndarray) -> np.ndarray:
@@ -37,7 +37,7 @@ class UvcCameras:
         import cv2
 
         if len(indices) != 2:
-            raise HumiError(f"two cameras (left, right gripper), not {len(indices)}")
+            raise InputError(f"two cameras (left, right gripper), not {len(indices)}")
         self._cv2 = cv2
         self.rectify = PinholeRectifier(intrinsics or default_intrinsics(), view)
         self.max_age_s = max_age_s
@@ -45,7 +45,7 @@ class UvcCameras:
         for i in indices:
             cap = cv2.VideoCapture(i)
             if not cap.isOpened():
-                raise HumiError(f"camera {i}: cannot open the UVC device")
+                raise InputError(f"camera {i}: cannot open the UVC device")
             cap.set(cv2.CAP_PROP_BUFFERSIZE, 1)
             self._captures.append(cap)
         self._frames: list[tuple[float, np.ndarray] | None] = [None, None]
@@ -80,11 +80,11 @@ class UvcCameras:
 
         now = time.monotonic()
         if self.error:
-            raise HumiError(self.error)
+            raise InputError(self.error)
         out = []
         for k, frame in enumerate(self._frames):
             if frame is None or now - frame[0] > self.max_age_s:
-                raise HumiError(f"camera {k}: no frame for {self.max_age_s} s")
+                raise InputError(f"camera {k}: no frame for {self.max_age_s} s")
             out.append(frame[1])
         return out
 
@@ -123,6 +123,6 @@ class SimCameras:
         if self.latest_state is not None:
             state = self.latest_state()
             if state is None:
-                raise HumiError("no robot state yet to render the simulated cameras from")
+                raise InputError("no robot state yet to render the simulated cameras from")
             self.sim.set_pose(state)
         return self.sim.wrist_images(self.view.size, self.view.fov_deg)

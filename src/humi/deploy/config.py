@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
-from humi.errors import HumiError
+from humi.errors import ConfigError, HumiError
 from humi.parsers import finite_float, port_number, positive_float
 from humi.robot.keypoints import InterfaceName
 
@@ -174,7 +174,7 @@ class HighLevelNodeConfig:
         except ValueError:
             indices = []
         if len(indices) != 2:
-            raise HumiError(f"--cameras {self.cameras!r}: two device indices or sim")
+            raise ConfigError(f"--cameras {self.cameras!r}: two device indices or sim")
         return indices
 
 

@@ -26,7 +26,7 @@ from dataclasses import asdict, dataclass, field
 import mujoco
 import numpy as np
 
-from humi.errors import HumiError
+from humi.errors import InputError
 from humi.geometry import pose_compose, quat_conjugate, quat_rotate
 from humi.highlevel.actions import Chunk
 from humi.lowlevel.policy_metadata import robot_model
@@ -132,7 +132,7 @@ class LowLevelController:
         self.layout = [tuple(t) for t in obs["layout"]]
         expected = self.config.layout(len(names), len(self.action_index))
         if self.layout != expected:
-            raise HumiError(f"observation layout {self.layout} is not this version's "
+            raise InputError(f"observation layout {self.layout} is not this version's "
                             f"{expected}")
         sizes = {"joint_pos": len(names), "base_lin_vel": 3, "base_ang_vel": 3,
                  "projected_gravity": 3, "actions": len(self.action_index)}

@@ -45,7 +45,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from humi.deploy.config import TRACKER_INTERFACE
-from humi.errors import HumiError
+from humi.errors import ConfigError, InputError
 from humi.geometry import quat_distance, quat_rotate
 from humi.stats import mean_p95
 
@@ -73,12 +73,12 @@ def episode_files(path: Path) -> list[Path]:
     if path.is_file():
         return [path]
     if not path.is_dir():
-        raise HumiError(f"{path}: no such motion directory or file")
+        raise InputError(f"{path}: no such motion directory or file")
     if (path / "motions").is_dir():
         path = path / "motions"
     files = sorted(path.glob("*.npz"))
     if not files:
-        raise HumiError(f"{path}: no motion files (pass humi process's dataset or its "
+        raise InputError(f"{path}: no motion files (pass humi process's dataset or its "
                         "motions/ directory)")
     return files
 
@@ -113,7 +113,7 @@ def check_interfaces(policy, controller) -> None:
     """The high level must command the keypoints the low-level policy tracks."""
     keypoints = tuple(policy.action_config.keypoints)
     if keypoints != tuple(controller.config.keypoints):
-        raise HumiError(f"the high level commands {list(keypoints)}, the low-level policy "
+        raise ConfigError(f"the high level commands {list(keypoints)}, the low-level policy "
                         f"tracks {list(controller.config.keypoints)}: train both on one "
                         "interface")
 

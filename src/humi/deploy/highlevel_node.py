@@ -37,7 +37,7 @@ from humi.deploy.protocol import (
     decode,
     encode,
 )
-from humi.errors import HumiError
+from humi.errors import InputError
 from humi.highlevel.actions import Chunk
 
 
@@ -176,7 +176,7 @@ class HighLevelNode:
                 keys = ("with these keys: the robot may hold another key pair"
                         if getattr(self.link, "secure", False) else
                         "without keys: a robot started with --keys refuses it")
-                raise HumiError(f"no clock reply from the robot in {timeout_s:.0f} s (is "
+                raise InputError(f"no clock reply from the robot in {timeout_s:.0f} s (is "
                                 "`humi deploy lowlevel` running and reachable? this node "
                                 f"connects {keys})")
             seq = self._send(lambda s: SyncRequest(s, self.clock(), self.clock(),

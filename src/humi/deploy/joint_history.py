@@ -15,7 +15,7 @@ from collections import deque
 
 import numpy as np
 
-from humi.errors import HumiError
+from humi.errors import InputError
 
 
 class JointHistory:
@@ -42,7 +42,7 @@ class JointHistory:
     def sample(self, t: float, steps: int, dt: float) -> np.ndarray:
         """``(steps, n)`` joint angles at ``t - (steps - 1) dt, ..., t``."""
         if not self._times:
-            raise HumiError("no robot state yet for the joint history")
+            raise InputError("no robot state yet for the joint history")
         times = np.asarray(self._times)
         joints = np.stack(self._joints)
         wanted = t - np.arange(steps - 1, -1, -1) * dt

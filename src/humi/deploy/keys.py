@@ -26,7 +26,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from humi.errors import HumiError
+from humi.errors import InputError, OutputError
 
 ROBOT, WORKSTATION = "robot", "workstation"
 
@@ -37,10 +37,10 @@ def create_keys(out: str | Path) -> Path:
 
     out = Path(out)
     if out.exists() and not out.is_dir():
-        raise HumiError(f"{out}: exists and is not a folder")
+        raise OutputError(f"{out}: exists and is not a folder")
     existing = [str(p.relative_to(out)) for p in out.rglob("*.key*")] if out.is_dir() else []
     if existing:
-        raise HumiError(f"{out}: already holds keys ({', '.join(sorted(existing))}); write new "
+        raise InputError(f"{out}: already holds keys ({', '.join(sorted(existing))}); write new "
                         "keys to a new folder (rotating keys never overwrites the old ones)")
     out.mkdir(parents=True, exist_ok=True)
     for name in (ROBOT, WORKSTATION):
@@ -55,13 +55,13 @@ def _load_pair(path: Path) -> tuple[bytes, bytes]:
     import zmq.auth
 
     if not path.is_file():
-        raise HumiError(f"{path}: missing (write keys with `humi deploy keys --out DIR`)")
+        raise InputError(f"{path}: missing (write keys with `humi deploy keys --out DIR`)")
     try:
         public, secret = zmq.auth.load_certificate(str(path))
     except (ValueError, OSError) as exc:
-        raise HumiError(f"{path}: not a ZeroMQ certificate ({exc})") from None
+        raise InputError(f"{path}: not a ZeroMQ certificate ({exc})") from None
     if secret is None:
-        raise HumiError(f"{path}: holds no secret key")
+        raise InputError(f"{path}: holds no secret key")
     return public, secret
 
 
@@ -69,11 +69,11 @@ def _load_public(path: Path) -> bytes:
     import zmq.auth
 
     if not path.is_file():
-        raise HumiError(f"{path}: missing (write keys with `humi deploy keys --out DIR`)")
+        raise InputError(f"{path}: missing (write keys with `humi deploy keys --out DIR`)")
     try:
         return zmq.auth.load_certificate(str(path))[0]
     except (ValueError, OSError) as exc:
-        raise HumiError(f"{path}: not a ZeroMQ certificate ({exc})") from None
+        raise InputError(f"{path}: not a ZeroMQ certificate ({exc})") from None
 
 
 @dataclass(frozen=True)
@@ -89,7 +89,7 @@ class RobotKeys:
         public, secret = _load_pair(directory / f"{ROBOT}.key_secret")
         allowed = frozenset(_load_public(p) for p in sorted((directory / "allowed").glob("*.key")))
         if not allowed:
-            raise HumiError(f"{directory / 'allowed'}: lists no workstation key; the robot would "
+            raise InputError(f"{directory / 'allowed'}: lists no workstation key; the robot would "
                             "accept nobody")
         return cls(public, secret, allowed)
 

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from humi.errors import HumiError
+from humi.errors import ConfigError, InputError
 
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
 
@@ -35,12 +35,12 @@ def is_loopback(host: str) -> bool:
 def parse_endpoint(endpoint: str) -> tuple[str, int]:
     """``tcp://HOST:PORT`` to ``(HOST, PORT)``."""
     if not endpoint.startswith("tcp://") or ":" not in endpoint[6:]:
-        raise HumiError(f"{endpoint!r}: expected tcp://HOST:PORT")
+        raise InputError(f"{endpoint!r}: expected tcp://HOST:PORT")
     host, port = endpoint[6:].rsplit(":", 1)
     try:
         return host, int(port)
     except ValueError:
-        raise HumiError(f"{endpoint!r}: the port is not a number") from None
+        raise InputError(f"{endpoint!r}: the port is not a number") from None
 
 
 class RobotLink:
@@ -53,9 +53,9 @@ class RobotLink:
         from humi.deploy.keys import serve_curve, start_authenticator
 
         if not 1 <= port <= 65534:
-            raise HumiError(f"port {port}: use 1..65534 (the state goes out on port + 1)")
+            raise InputError(f"port {port}: use 1..65534 (the state goes out on port + 1)")
         if keys is None and not insecure and not is_loopback(host):
-            raise HumiError(f"binding {host} without keys would let anyone on that network "
+            raise ConfigError(f"binding {host} without keys would let anyone on that network "
                             "drive the robot: pass --keys DIR (`humi deploy keys`), or "
                             "--insecure on a network you trust")
         self._zmq = zmq
@@ -83,7 +83,7 @@ class RobotLink:
             self.outbox.bind(f"tcp://{host}:{port + 1}")
         except zmq.ZMQError as exc:
             self.close()
-            raise HumiError(f"cannot listen on {host}, ports {port} and {port + 1}: {exc}"
+            raise InputError(f"cannot listen on {host}, ports {port} and {port + 1}: {exc}"
                             ) from None
         self.dropped = 0
 
@@ -148,7 +148,7 @@ class WorkstationLink:
         self._zmq = zmq
         host, port = parse_endpoint(endpoint)
         if not 1 <= port <= 65534:
-            raise HumiError(f"{endpoint}: port {port} not in 1..65534")
+            raise InputError(f"{endpoint}: port {port} not in 1..65534")
         self.secure = keys is not None
         ctx = zmq.Context.instance()
         self.outbox = ctx.socket(zmq.PUSH)

@@ -37,7 +37,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from humi.errors import HumiError
+from humi.errors import InputError
 from humi.geometry import (
     heading,
     quat_conjugate,
@@ -112,18 +112,18 @@ class PelvisTrackerCalibration:
         try:
             data = json.loads(Path(path).read_text())
         except (OSError, ValueError) as exc:
-            raise HumiError(f"{path}: not a robot calibration ({exc})") from None
+            raise InputError(f"{path}: not a robot calibration ({exc})") from None
         check_schema(data.get("schema") if isinstance(data, dict) else None, SCHEMA, path,
                      "a robot calibration", "write one with humi calibrate robot")
         try:
             out = cls(**data)
             values = [*out.tracker_pos, *out.tracker_quat, out.floor_z]
         except TypeError as exc:
-            raise HumiError(f"{path}: malformed robot calibration ({exc})") from None
+            raise InputError(f"{path}: malformed robot calibration ({exc})") from None
         if (len(out.tracker_pos) != 3 or len(out.tracker_quat) != 4
                 or not np.isfinite(values).all()
                 or abs(np.linalg.norm(out.tracker_quat) - 1.0) > 1e-3):
-            raise HumiError(f"{path}: the mount must be 3 finite metres and a unit wxyz "
+            raise InputError(f"{path}: the mount must be 3 finite metres and a unit wxyz "
                             "quaternion, the floor a finite height")
         return out
 
@@ -151,7 +151,7 @@ def standing_pelvis(model: KinematicModel, joint_names: tuple[str, ...], joint_p
                 soles.append(r.T @ data.geom_xpos[g] - m.geom_size[g, 0] * np.array(
                     [0, 0, 1.0]))
     if not soles:
-        raise HumiError("the robot model has no foot collision geometry to stand on")
+        raise InputError("the robot model has no foot collision geometry to stand on")
     tilt = quat_mean(np.stack(tilts))
     tilt = with_heading(tilt, 0.0)
     sole_in_ankle_z = np.mean([s[2] for s in soles])
@@ -171,12 +171,12 @@ def calibrate_pelvis_tracker(tracker_pos: np.ndarray, tracker_quat: np.ndarray,
     (N, 29) in ``joint_names`` order, optionally the IMU orientation (N, 4)."""
     mount = mount or PelvisMount()
     if len(tracker_pos) < 2:
-        raise HumiError("the calibration needs a still window of tracker samples, got "
+        raise InputError("the calibration needs a still window of tracker samples, got "
                         f"{len(tracker_pos)}")
     p_wt, q_wt = np.asarray(tracker_pos, float).mean(axis=0), quat_mean(tracker_quat)
     spread = float(np.linalg.norm(np.asarray(tracker_pos) - p_wt, axis=1).max())
     if spread > 0.02:
-        raise HumiError(f"the pelvis tracker moved {100 * spread:.1f} cm during the "
+        raise InputError(f"the pelvis tracker moved {100 * spread:.1f} cm during the "
                         "calibration: the robot must stand still")
     height, tilt = standing_pelvis(model, joint_names, np.mean(joint_pos, axis=0))
     psi = heading(quat_multiply(q_wt, quat_conjugate(mount.quat)))

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from humi.errors import HumiError
+from humi.errors import InputError
 from humi.lowlevel.policy_metadata import read_onnx_metadata
 
 
@@ -26,17 +26,17 @@ class OnnxPolicy:
             self.session = ort.InferenceSession(str(self.path), options,
                                                 providers=["CPUExecutionProvider"])
         except Exception as exc:  # onnxruntime raises its own exception types
-            raise HumiError(f"{self.path}: onnxruntime cannot load it ({exc})") from None
+            raise InputError(f"{self.path}: onnxruntime cannot load it ({exc})") from None
         inputs = self.session.get_inputs()
         self.input_name = inputs[0].name
         self.obs_dim = int(self.metadata["observation"]["dim"])
         if int(inputs[0].shape[-1]) != self.obs_dim:
-            raise HumiError(f"{self.path}: the graph takes {inputs[0].shape[-1]} numbers, the "
+            raise InputError(f"{self.path}: the graph takes {inputs[0].shape[-1]} numbers, the "
                             f"metadata says {self.obs_dim}")
         self.num_actions = len(self.metadata["action_joint_names"])
 
     def __call__(self, observation: np.ndarray) -> np.ndarray:
         obs = np.asarray(observation, np.float32).reshape(1, self.obs_dim)
         if not np.all(np.isfinite(obs)):
-            raise HumiError("non-finite observation; refusing to run the policy on it")
+            raise InputError("non-finite observation; refusing to run the policy on it")
         return self.session.run(None, {self.input_name: obs})[0][0]

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from humi.datasets import Motion
-from humi.errors import HumiError
+from humi.errors import InputError
 from humi.geometry import interpolate_poses, quat_multiply, quat_rotate
 from humi.highlevel.actions import (
     ActionConfig,
@@ -54,7 +54,7 @@ class Demonstration:
         with ``"targets"`` the demonstrator's calibrated keypoints the IK was given (what a
         high-level policy learns to predict), the reference where a target is invalid."""
         if source not in ("reference", "targets"):
-            raise HumiError(f"keypoint source {source!r}: use 'reference' or 'targets'")
+            raise InputError(f"keypoint source {source!r}: use 'reference' or 'targets'")
         links = default_robot().keypoint_links
         pos, quat = [], []
         for k in keypoints:
@@ -87,7 +87,7 @@ class Demonstration:
             pos[:, k], quat[:, k], ok = interpolate_poses(
                 self.time, self.pos[:, k], self.quat[:, k], valid, t, max_gap=np.inf)
             if not ok.all():
-                raise HumiError("demonstration interpolation failed")
+                raise InputError("demonstration interpolation failed")
         widths = np.stack([np.interp(t, self.time, self.widths[:, i]) for i in range(2)], -1)
         return pos, quat, widths
 
@@ -104,7 +104,7 @@ class OracleChunker:
         self.config = config or ActionConfig(keypoints=demo.keypoints)
         missing = [k for k in self.config.keypoints if k not in demo.keypoints]
         if missing:
-            raise HumiError(f"the demonstration has no {missing}")
+            raise InputError(f"the demonstration has no {missing}")
         self.index = [demo.keypoints.index(k) for k in self.config.keypoints]
         self.demo = demo
         self.reference = ChunkReference(reference)

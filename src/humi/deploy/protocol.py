@@ -36,7 +36,7 @@ import msgpack
 import numpy as np
 
 from humi.deploy.controller import RobotState
-from humi.errors import HumiError, InputError
+from humi.errors import InputError
 from humi.highlevel.actions import Chunk
 from humi.robot import BLIND_KEYPOINTS, KEYPOINT_NAMES
 
@@ -277,7 +277,7 @@ def clock_offset(exchanges: list[tuple[float, float, float, float]]) -> tuple[fl
     """``(offset, round_trip)`` from NTP exchanges ``(t0, t1, t2, t3)``: the offset (robot
     clock minus ours) of the exchange with the smallest round trip."""
     if not exchanges:
-        raise HumiError("no clock exchanges")
+        raise InputError("no clock exchanges")
     best = min(exchanges, key=lambda e: (e[3] - e[0]) - (e[2] - e[1]))
     t0, t1, t2, t3 = best
     return ((t1 - t0) + (t2 - t3)) / 2.0, (t3 - t0) - (t2 - t1)

@@ -19,7 +19,7 @@ import mujoco
 import numpy as np
 
 from humi.deploy.controller import RobotState
-from humi.errors import HumiError
+from humi.errors import InputError, MissingDependencyError
 from humi.lowlevel.scene import PREFIX, WRIST_CAMERA_FOVY, WRIST_CAMERAS
 
 __all__ = ["PREFIX", "WRIST_CAMERAS", "SimulatedG1"]
@@ -44,7 +44,7 @@ class SimulatedG1:
         try:
             joints = [m.joint(PREFIX + n) for n in self.joint_names]
         except KeyError as exc:
-            raise HumiError(f"the simulated G1 has no joint {exc}") from None
+            raise InputError(f"the simulated G1 has no joint {exc}") from None
         self.qpos_adr = np.array([j.qposadr[0] for j in joints])
         self.dof_adr = np.array([j.dofadr[0] for j in joints])
         by_joint = {int(m.actuator_trnid[a, 0]): a for a in range(m.nu)}
@@ -146,7 +146,8 @@ class SimulatedG1:
                 self._camera_renderer = mujoco.Renderer(self.model, size, size)
             except Exception as exc:  # no EGL/OSMesa/GLFW
                 self._camera_renderer = None
-                raise HumiError(f"the simulated wrist cameras need an OpenGL backend (set "
+                raise MissingDependencyError(f"the simulated wrist cameras need an OpenGL "
+                                             "backend (set "
                                 f"MUJOCO_GL=egl or osmesa): {exc}") from None
             atexit.register(self.close)  # before the GL library's own exit handler
         out = []

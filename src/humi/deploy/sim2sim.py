@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from humi.deploy.config import TRACKER_INTERFACE
-from humi.errors import HumiError
+from humi.errors import InputError
 from humi.lowlevel.config import Sim2SimConfig
 from humi.stats import mean_p95
 
@@ -40,7 +40,7 @@ def evaluate_sim2sim(config: Sim2SimConfig) -> dict:
     [(controller, sim)] = controllers(policy_path, config.tracker, TRACKER_INTERFACE,
                                       ("absolute",))
     if abs(sim.control_dt - controller.control_dt) > 1e-9:
-        raise HumiError(f"the simulator steps control at {sim.control_dt} s, the policy at "
+        raise InputError(f"the simulator steps control at {sim.control_dt} s, the policy at "
                         f"{controller.control_dt} s")
     writer = _VideoWriter(Path(video), round(1 / sim.control_dt)) if video else None
     per_motion, pos_err, rot_err = [], [], []

@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from humi.errors import HumiError
+from humi.errors import ConfigError, InputError
 from humi.geometry import matrix_to_quat, quat_to_matrix
 from humi.robot import BLIND_KEYPOINTS as BLIND
 from humi.robot import INTERFACES, KEYPOINT_NAMES
@@ -47,9 +47,9 @@ class ActionConfig:
     def __post_init__(self) -> None:
         unknown = [k for k in self.keypoints if k not in KEYPOINT_NAMES]
         if unknown:
-            raise HumiError(f"unknown keypoints {unknown}; use some of {list(KEYPOINT_NAMES)}")
+            raise InputError(f"unknown keypoints {unknown}; use some of {list(KEYPOINT_NAMES)}")
         if self.horizon < 1:
-            raise HumiError("the action horizon must be at least 1")
+            raise ConfigError("the action horizon must be at least 1")
 
     @property
     def dim(self) -> int:
@@ -163,7 +163,7 @@ class Chunk:
         """The same chunk restricted to (and ordered as) ``keypoints``."""
         missing = [k for k in keypoints if k not in self.keypoints]
         if missing:
-            raise HumiError(f"the chunk has no {missing} (it carries {list(self.keypoints)})")
+            raise InputError(f"the chunk has no {missing} (it carries {list(self.keypoints)})")
         idx = [self.keypoints.index(k) for k in keypoints]
         blind = self.blind[idx] if len(self.blind) else self.blind
         return Chunk(self.time, tuple(keypoints), self.pos[:, idx], self.quat[:, idx],
@@ -179,7 +179,7 @@ class ChunkReference:
 
     def __init__(self, mode: str = "target") -> None:
         if mode not in ("target", "executed"):
-            raise HumiError(f"reference mode must be 'target' or 'executed', not {mode!r}")
+            raise InputError(f"reference mode must be 'target' or 'executed', not {mode!r}")
         self.mode = mode
         self.previous: Chunk | None = None
 

@@ -35,7 +35,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from humi.errors import ConfigError, HumiError, InputError, MissingDependencyError
+from humi.errors import ConfigError, InputError, MissingDependencyError
 from humi.highlevel.config import PolicyConfig
 
 
@@ -229,7 +229,7 @@ class FlowMatchingPolicy(nn.Module):
     def __init__(self, config: PolicyConfig) -> None:
         super().__init__()
         if config.horizon % (2 ** (len(config.down_dims) - 1)):
-            raise HumiError(f"the horizon {config.horizon} must divide by "
+            raise ConfigError(f"the horizon {config.horizon} must divide by "
                             f"{2 ** (len(config.down_dims) - 1)} (the U-Net's down-sampling)")
         self.config = config
         self.encoder = ObservationEncoder(config)

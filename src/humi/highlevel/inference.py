@@ -18,7 +18,7 @@ import torch
 
 from humi.camera import PinholeView
 from humi.devices import pick_device
-from humi.errors import HumiError
+from humi.errors import ConfigError, InputError
 from humi.highlevel.actions import ActionConfig, Chunk, chunk_times, decode_chunk
 from humi.highlevel.config import HighLevelEvalConfig
 from humi.highlevel.flow_policy import FlowMatchingPolicy, PolicyConfig
@@ -58,7 +58,7 @@ class Policy:
         policy.val_episodes = list(state.get("val_episodes", []))
         view = state.get("image_view") or {}
         if view.get("model", "pinhole") != "pinhole":
-            raise HumiError(f"{checkpoint}: trained on {view.get('model')} images; the "
+            raise InputError(f"{checkpoint}: trained on {view.get('model')} images; the "
                             "deployment's cameras deliver the pinhole view")
         policy.image_view = PinholeView(int(view.get("size", 224)),
                                         float(view.get("fov_deg", 90.0)))
@@ -74,13 +74,13 @@ class Policy:
                 img = np.asarray(o[key])
                 img = img[-1] if img.ndim == 4 else img
                 if img.dtype != np.uint8 or img.ndim != 3 or img.shape[-1] != 3:
-                    raise HumiError(f"obs[{key!r}] must be an (S, S, 3) uint8 image, got "
+                    raise InputError(f"obs[{key!r}] must be an (S, S, 3) uint8 image, got "
                                     f"{img.dtype} {img.shape}")
                 cams.append(img)
             images.append(np.stack(cams))
             joints = np.asarray(o["joint_pos"], dtype=float)
             if joints.ndim != 2 or len(joints) != horizon:
-                raise HumiError(f"obs['joint_pos'] must hold the last {horizon} steps, got "
+                raise InputError(f"obs['joint_pos'] must hold the last {horizon} steps, got "
                                 f"shape {joints.shape}")
             lower = joints[:, LOWER_BODY] if joints.shape[1] > 15 else joints
             proprio.append(self.proprio_norm.normalize(lower))
@@ -102,7 +102,7 @@ class Policy:
         ref_quat = np.asarray(obs["reference_quat"], dtype=float)
         k = len(self.action_config.keypoints)
         if ref_pos.shape != (k, 3) or ref_quat.shape != (k, 4):
-            raise HumiError(f"the reference must be ({k}, 3) and ({k}, 4) for "
+            raise ConfigError(f"the reference must be ({k}, 3) and ({k}, 4) for "
                             f"{list(self.action_config.keypoints)}")
         actions = self.predict_actions([obs], generator)[0]
         pos, quat, widths = decode_chunk(actions, ref_pos, ref_quat)

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from humi.datasets.highlevel import HighLevelDataset, HighLevelDatasets, Window
-from humi.errors import HumiError
+from humi.errors import ConfigError
 from humi.highlevel.actions import GRIPPERS, ActionConfig, encode_chunk
 
 MIN_SCALE = 1e-4
@@ -105,7 +105,7 @@ class PolicyDataset:
         self.config = config
         self.data = HighLevelDatasets(path, windows(config, proprio_horizon), episodes)
         if abs(self.data.fps - config.fps) > 1e-6:
-            raise HumiError(f"{path}: dataset at {self.data.fps} Hz, the policy expects "
+            raise ConfigError(f"{path}: dataset at {self.data.fps} Hz, the policy expects "
                             f"{config.fps} Hz")
         chosen = episodes if episodes is not None else list(range(self.data.num_episodes))
         if action_norm is None or proprio_norm is None:

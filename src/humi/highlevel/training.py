@@ -25,7 +25,7 @@ import numpy as np
 import torch
 
 from humi.devices import pick_device
-from humi.errors import HumiError
+from humi.errors import ConfigError, HumiError, InputError
 from humi.highlevel.actions import ActionConfig
 from humi.highlevel.config import PolicyConfig, TrainConfig
 from humi.highlevel.flow_policy import EMA, FlowMatchingPolicy, backbone_origin
@@ -93,11 +93,11 @@ def save_checkpoint(path: Path, **state) -> None:
 def load_checkpoint(path: str | Path, device: str | torch.device = "cpu") -> dict:
     path = Path(path)
     if not path.is_file():
-        raise HumiError(f"{path}: no such checkpoint")
+        raise InputError(f"{path}: no such checkpoint")
     try:
         state = torch.load(path, map_location=device, weights_only=False)
     except Exception as exc:  # torch raises many types for a bad file
-        raise HumiError(f"{path}: not a readable checkpoint ({exc})") from None
+        raise InputError(f"{path}: not a readable checkpoint ({exc})") from None
     check_schema(state.get("schema") if isinstance(state, dict) else None, CHECKPOINT_SCHEMA,
                  path, "a humi high-level checkpoint", "train one with humi train highlevel")
     return state
@@ -257,10 +257,10 @@ def _resume_state(config: TrainConfig, ckpt_path: Path) -> dict | None:
     """The checkpoint to continue with ``resume``; refuses to start over an existing run."""
     if config.resume:
         if not ckpt_path.exists():
-            raise HumiError(f"--resume: no checkpoint at {ckpt_path}")
+            raise ConfigError(f"--resume: no checkpoint at {ckpt_path}")
         return load_checkpoint(ckpt_path)
     if ckpt_path.exists():
-        raise HumiError(f"{config.out} already holds a run ({ckpt_path}): --resume continues "
+        raise ConfigError(f"{config.out} already holds a run ({ckpt_path}): --resume continues "
                         "it; choose another --out for a new one")
     return None
 
@@ -274,7 +274,7 @@ def _data(config: TrainConfig, resume_state: dict | None) -> _Data:
         proprio_norm = Normalizer.from_state(resume_state["proprio_norm"])
     else:
         if not config.dataset:
-            raise HumiError("no dataset: give --dataset DATASET/highlevel.zarr (or several)")
+            raise ConfigError("no dataset: give --dataset DATASET/highlevel.zarr (or several)")
         probe = PolicyDataset(list(config.dataset), config.actions)
         train_eps, val_eps = split_episodes(probe.data.num_episodes, config.val_fraction,
                                             config.seed)
@@ -291,7 +291,7 @@ def _data(config: TrainConfig, resume_state: dict | None) -> _Data:
                    for p in data.parts}
     frames = {str((p.attrs.get("keypoints_convention") or {}).get("frame")) for p in data.parts}
     if len(frames) > 1:
-        raise HumiError(f"the datasets' keypoints are in different frames ({sorted(frames)}): "
+        raise InputError(f"the datasets' keypoints are in different frames ({sorted(frames)}): "
                         "train on datasets processed alike (all calibrated)")
     convention = data.attrs.get("keypoints_convention") if len(conventions) == 1 else {
         "frame": "robot"}  # each dataset's demonstrators keep their own pelvis scales

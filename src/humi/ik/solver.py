@@ -40,7 +40,7 @@ import mujoco
 import numpy as np
 from tqdm import tqdm
 
-from humi.errors import HumiError
+from humi.errors import ConfigError, InputError
 from humi.geometry import quat_make_continuous
 from humi.ik.config import IKConfig
 from humi.ik.feasibility import FeasibilityMonitor, FeasibilityReport, FrameFeasibility
@@ -87,7 +87,7 @@ class WholeBodyIK:
         model = self.robot.model
         missing = set(self.robot.keypoint_names) - set(cfg.keypoint_costs)
         if missing:
-            raise HumiError(f"IK config has no cost for keypoints {sorted(missing)}")
+            raise ConfigError(f"IK config has no cost for keypoints {sorted(missing)}")
         self.configuration = mink.Configuration(model, q=self.robot.natural_qpos.copy())
         self.frame_tasks = [
             mink.FrameTask(
@@ -136,7 +136,7 @@ class WholeBodyIK:
         ranges = self.robot.joint_limits.copy()
         for name, (lower, upper) in self.config.joint_ranges.items():
             if name not in self.robot.joint_names:
-                raise HumiError(f"IK joint range names an unknown joint {name!r}")
+                raise InputError(f"IK joint range names an unknown joint {name!r}")
             j = self.robot.joint_names.index(name)
             if lower is not None:
                 ranges[j, 0] = max(ranges[j, 0], lower)

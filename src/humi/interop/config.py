@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
-from humi.errors import HumiError
+from humi.errors import ConfigError
 from humi.parsers import nonnegative_float, positive_float, rate_hz, tcp_port, unit_fraction
 from humi.robot.keypoints import InterfaceName
 
@@ -45,7 +45,7 @@ class LeRobotExportConfig:
 
     def __post_init__(self) -> None:
         if "/" not in self.repo_id.strip("/"):
-            raise HumiError(f"--repo-id {self.repo_id!r}: use USER/NAME")
+            raise ConfigError(f"--repo-id {self.repo_id!r}: use USER/NAME")
 
 
 @dataclass

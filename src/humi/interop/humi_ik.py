@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from humi.datasets.motion import Motion
-from humi.errors import HumiError
+from humi.errors import HumiError, InputError
 from humi.geometry import quat_normalize, quat_slerp
 from humi.keypoints import KeypointTargets
 from humi.robot import KEYPOINT_NAMES, G1Robot
@@ -74,25 +74,25 @@ def read_ik_episode(path: str | Path) -> IKEpisode:
             q = np.asarray(frame["q"], dtype=float)
             time[i] = float(frame["timestamp"])
         except (KeyError, TypeError, ValueError) as exc:
-            raise HumiError(f"{path}: frame {i} has no usable q and timestamp "
+            raise InputError(f"{path}: frame {i} has no usable q and timestamp "
                             f"({type(exc).__name__}: {exc})") from None
         if q.shape != (NQ,):
-            raise HumiError(f"{path}: frame {i}: q has {q.size} numbers, the G1 has {NQ} "
+            raise InputError(f"{path}: frame {i}: q has {q.size} numbers, the G1 has {NQ} "
                             "(base 7 + 29 joints)")
         qpos[i] = q
     bad = ~np.isfinite(qpos).all(axis=1) | ~np.isfinite(time)
     if bad.any():
-        raise HumiError(f"{path}: frame {int(np.argmax(bad))}: not finite")
+        raise InputError(f"{path}: frame {int(np.argmax(bad))}: not finite")
     norm = np.linalg.norm(qpos[:, 3:7], axis=1)
     off = np.abs(norm - 1.0) > 1e-3
     if off.any():
         i = int(np.argmax(off))
-        raise HumiError(f"{path}: frame {i}: base quaternion has norm {norm[i]:.4f}, not 1")
+        raise InputError(f"{path}: frame {i}: base quaternion has norm {norm[i]:.4f}, not 1")
     back = np.flatnonzero(np.diff(time) <= 0)
     if len(back):
-        raise HumiError(f"{path}: frame {int(back[0]) + 1}: time goes back")
+        raise InputError(f"{path}: frame {int(back[0]) + 1}: time goes back")
     if len(time) < 2:
-        raise HumiError(f"{path}: one frame is no motion")
+        raise InputError(f"{path}: one frame is no motion")
     check_span(float(time[0]), float(time[-1]), str(path))
     return IKEpisode(path, time, qpos, str(data.get("prompt") or ""))
 
@@ -116,10 +116,10 @@ def import_ik(directory: str | Path, out: str | Path, fps: float = 50.0,
 
     robot = robot or default_robot()
     if robot.model.nq != NQ:
-        raise HumiError(f"humi's G1 has nq {robot.model.nq}, their IK files {NQ}")
+        raise InputError(f"humi's G1 has nq {robot.model.nq}, their IK files {NQ}")
     files = sorted(p for p in Path(directory).glob(FILE_GLOB) if p.is_file())
     if not files:
-        raise HumiError(f"{directory}: no .json files (offline-ik's output folder)")
+        raise InputError(f"{directory}: no .json files (offline-ik's output folder)")
     episodes, skipped = [], []
     for path in files:
         try:
@@ -127,7 +127,7 @@ def import_ik(directory: str | Path, out: str | Path, fps: float = 50.0,
         except HumiError as exc:
             skipped.append(str(exc))
     if not episodes:
-        raise HumiError(f"{directory}: no IK file could be imported:\n  " + "\n  ".join(skipped))
+        raise InputError(f"{directory}: no IK file could be imported:\n  " + "\n  ".join(skipped))
     episodes.sort(key=lambda e: e.time[0])
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -46,7 +46,7 @@ from pathlib import Path
 
 import numpy as np
 
-from humi.errors import HumiError
+from humi.errors import ConfigError, HumiError, InputError
 from humi.geometry import (
     heading,
     pose_compose,
@@ -123,10 +123,10 @@ def episode_json(path: Path, what: str) -> tuple[dict, list]:
     try:
         data = json.loads(path.read_text())
     except (OSError, ValueError) as exc:
-        raise HumiError(f"{path}: not a {what} ({exc})") from None
+        raise InputError(f"{path}: not a {what} ({exc})") from None
     frames = data.get("episode") if isinstance(data, dict) else None
     if not isinstance(frames, list) or not frames:
-        raise HumiError(f"{path}: no frames (expected {{\"episode\": [frame, ...]}})")
+        raise InputError(f"{path}: no frames (expected {{\"episode\": [frame, ...]}})")
     return data, frames
 
 
@@ -144,13 +144,13 @@ def read_recording(path: str | Path) -> Recording:
             for role in ROLES:
                 pose = frame.get(f"{role}_pose")
                 if pose is None:
-                    raise HumiError(f"{path}: frame {i} has no {role}_pose")
+                    raise InputError(f"{path}: frame {i} has no {role}_pose")
                 pos[role][i] = pose["position"]
                 quat[role][i] = pose["quaternion_wxyz"]
         except HumiError:
             raise
         except (KeyError, TypeError, ValueError) as exc:
-            raise HumiError(f"{path}: frame {i} is malformed ({type(exc).__name__}: {exc})"
+            raise InputError(f"{path}: frame {i} is malformed ({type(exc).__name__}: {exc})"
                             ) from None
     _check(path, time, pos, quat)
     prompt = data.get("prompt") or ""
@@ -162,25 +162,25 @@ def _check(path: Path, time: np.ndarray, pos: dict, quat: dict) -> None:
 
     bad = ~np.isfinite(time)
     if bad.any():
-        raise HumiError(f"{path}: frame {int(np.argmax(bad))}: timestamp is not finite")
+        raise InputError(f"{path}: frame {int(np.argmax(bad))}: timestamp is not finite")
     back = np.flatnonzero(np.diff(time) <= 0)
     if len(back):
         i = int(back[0]) + 1
-        raise HumiError(f"{path}: frame {i}: time goes back ({time[i]:.6f} after "
+        raise InputError(f"{path}: frame {i}: time goes back ({time[i]:.6f} after "
                         f"{time[i - 1]:.6f})")
     if len(time) < 2:
-        raise HumiError(f"{path}: one frame is no episode")
+        raise InputError(f"{path}: one frame is no episode")
     check_span(float(time[0]), float(time[-1]), str(path))
     for role in ROLES:
         finite = np.isfinite(pos[role]).all(axis=1) & np.isfinite(quat[role]).all(axis=1)
         if not finite.all():
-            raise HumiError(f"{path}: frame {int(np.argmax(~finite))}: {role} pose is not "
+            raise InputError(f"{path}: frame {int(np.argmax(~finite))}: {role} pose is not "
                             "finite")
         norm = np.linalg.norm(quat[role], axis=1)
         off = np.abs(norm - 1.0) > QUAT_NORM_TOLERANCE
         if off.any():
             i = int(np.argmax(off))
-            raise HumiError(f"{path}: frame {i}: {role} quaternion has norm {norm[i]:.4f}, "
+            raise InputError(f"{path}: frame {i}: {role} quaternion has norm {norm[i]:.4f}, "
                             "not 1")
 
 
@@ -287,7 +287,7 @@ def _ankle_pitch_to_sole(robot: G1Robot, foot: str) -> np.ndarray:
     roll = m.body(link.link)
     side = foot.split("_")[0]
     if m.body(int(roll.parentid[0])).name != f"{side}_ankle_pitch_link":
-        raise HumiError("the G1 model's foot keypoint is not on the ankle-roll link")
+        raise InputError("the G1 model's foot keypoint is not on the ankle-roll link")
     return np.asarray(roll.pos) + quat_rotate(roll.quat, link.pos)
 
 
@@ -308,7 +308,7 @@ class ImportReport:
 def recording_files(directory: Path) -> list[Path]:
     files = sorted(Path(directory).glob(FILE_GLOB))
     if not files:
-        raise HumiError(f"{directory}: no {FILE_GLOB} files (the HuMI recorder's episodes)")
+        raise InputError(f"{directory}: no {FILE_GLOB} files (the HuMI recorder's episodes)")
     return files
 
 
@@ -322,7 +322,7 @@ def import_recordings(directory: str | Path, out: str | Path, preset: str = "def
     from humi.robot import default_robot
 
     if preset not in PRESETS:
-        raise HumiError(f"--preset {preset!r}: one of {', '.join(PRESETS)}")
+        raise ConfigError(f"--preset {preset!r}: one of {', '.join(PRESETS)}")
     robot = robot or default_robot()
     serial_to_role = _serials(tracker_config) if tracker_config is not None else {}
     readable, skipped = [], []
@@ -340,7 +340,7 @@ def import_recordings(directory: str | Path, out: str | Path, preset: str = "def
             continue
         kept.append(rec)
     if not kept:
-        raise HumiError(f"{directory}: no recording could be imported:\n  " +
+        raise InputError(f"{directory}: no recording could be imported:\n  " +
                         "\n  ".join(skipped))
     converted = []
     for rec in kept:
@@ -352,7 +352,7 @@ def import_recordings(directory: str | Path, out: str | Path, preset: str = "def
             continue
         converted.append((rec, pos, quat))
     if not converted:
-        raise HumiError(f"{directory}: no recording could be imported:\n  " +
+        raise InputError(f"{directory}: no recording could be imported:\n  " +
                         "\n  ".join(skipped))
     kept = [rec for rec, _, _ in converted]
     floor, pelvis = _standing(converted)
@@ -410,7 +410,7 @@ def _standing(converted) -> tuple[float, float]:
     heights = [float(pos[0, pelvis, 2]) - floor for _, pos, _ in converted]
     height = float(np.median(heights))
     if not 0.3 < height < 1.5:
-        raise HumiError(f"the pelvis stands {height:.2f} m above the feet at the episodes' "
+        raise InputError(f"the pelvis stands {height:.2f} m above the feet at the episodes' "
                         "first frames: not a standing start (wrong --preset, or roles?)")
     return floor, height
 
@@ -420,9 +420,9 @@ def _serials(path: str | Path) -> dict[str, str]:
     try:
         data = json.loads(Path(path).read_text())
     except (OSError, ValueError) as exc:
-        raise HumiError(f"{path}: not a tracker config ({exc})") from None
+        raise ConfigError(f"{path}: not a tracker config ({exc})") from None
     if not isinstance(data, dict):
-        raise HumiError(f"{path}: a tracker config is {{role: serial}}")
+        raise ConfigError(f"{path}: a tracker config is {{role: serial}}")
     out = {}
     for role, serial in data.items():
         if role in ROLES:

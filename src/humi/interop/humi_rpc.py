@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from humi.capture.source import PoseFrame, Source
-from humi.errors import HumiError
+from humi.errors import ConfigError, HumiError, InputError
 from humi.interop.config import RPC_PORT
 from humi.interop.humi_recordings import PRESETS, ROLES, RoleCalibration
 from humi.robot import KEYPOINT_NAMES
@@ -72,12 +72,12 @@ class RpcClient:
             while True:
                 left = deadline - time.monotonic()
                 if left <= 0 or not self._socket.poll(int(1000 * left)):
-                    raise HumiError(f"{self.endpoint}: no answer to {method} in "
+                    raise InputError(f"{self.endpoint}: no answer to {method} in "
                                     f"{self.timeout_s:g} s (is the recorder serving?)")
                 frames = self._socket.recv_multipart()
                 reply = _decode(frames[-1])
                 if "code" in reply and "message" in reply and "result" not in reply:
-                    raise HumiError(f"{self.endpoint}: {method}: {reply['code']}: "
+                    raise InputError(f"{self.endpoint}: {method}: {reply['code']}: "
                                     f"{reply['message']}")
                 if reply.get("id") == request["id"]:
                     return reply.get("result")
@@ -91,9 +91,9 @@ def _decode(payload: bytes) -> dict:
     try:
         obj = json.loads(payload.decode("utf-8"))
     except (UnicodeDecodeError, ValueError) as exc:
-        raise HumiError(f"not a JSON RPC message ({exc})") from None
+        raise InputError(f"not a JSON RPC message ({exc})") from None
     if not isinstance(obj, dict):
-        raise HumiError("not a JSON RPC message (not an object)")
+        raise InputError("not a JSON RPC message (not an object)")
     return obj
 
 
@@ -106,15 +106,15 @@ def pose_rows(result) -> tuple[np.ndarray, np.ndarray] | None:
         pos = np.asarray(result["pos"], dtype=float)
         quat = np.asarray(result["quat_wxyz"], dtype=float)
     except (KeyError, TypeError, ValueError) as exc:
-        raise HumiError(f"get_pose_data: malformed result ({exc})") from None
+        raise InputError(f"get_pose_data: malformed result ({exc})") from None
     if pos.shape != (5, 3) or quat.shape != (5, 4):
-        raise HumiError(f"get_pose_data: shapes {pos.shape} and {quat.shape}, expected "
+        raise InputError(f"get_pose_data: shapes {pos.shape} and {quat.shape}, expected "
                         "(5, 3) and (5, 4)")
     if not (np.isfinite(pos).all() and np.isfinite(quat).all()):
-        raise HumiError("get_pose_data: non-finite pose")
+        raise InputError("get_pose_data: non-finite pose")
     norm = np.linalg.norm(quat, axis=1)
     if np.any(np.abs(norm - 1.0) > 1e-3):
-        raise HumiError(f"get_pose_data: a quaternion of norm {norm.min():.3f}..."
+        raise InputError(f"get_pose_data: a quaternion of norm {norm.min():.3f}..."
                         f"{norm.max():.3f}, not 1")
     return pos, quat
 
@@ -134,7 +134,7 @@ class HumiRpcSource(Source):
         from humi.robot import default_robot
 
         if preset not in PRESETS:
-            raise HumiError(f"humi-rpc preset {preset!r}: one of {', '.join(PRESETS)}")
+            raise ConfigError(f"humi-rpc preset {preset!r}: one of {', '.join(PRESETS)}")
         self.endpoint, self.rate, self.preset = endpoint, rate, PRESETS[preset]
         self.robot = default_robot()
         self.client = RpcClient(endpoint, timeout_s)
@@ -145,7 +145,7 @@ class HumiRpcSource(Source):
         self.client.timeout_s = connect_timeout_s
         try:
             if self.client.call("ping") != "pong":
-                raise HumiError(f"{endpoint}: ping did not answer pong")
+                raise InputError(f"{endpoint}: ping did not answer pong")
         except HumiError:
             self.client.close()
             raise
@@ -246,7 +246,7 @@ class TrackerServer:
             self._socket.bind(bind)
         except zmq.ZMQError as exc:
             self._socket.close()
-            raise HumiError(f"cannot serve on {bind}: {exc}") from None
+            raise InputError(f"cannot serve on {bind}: {exc}") from None
         self.endpoint = self._socket.getsockopt(zmq.LAST_ENDPOINT).decode()
         self._latest: tuple[float, dict, dict] | None = None
         self._frames: list[dict] | None = None

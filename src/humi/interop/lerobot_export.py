@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from humi.errors import HumiError, MissingDependencyError, UnknownNameError
+from humi.errors import InputError, MissingDependencyError, UnknownNameError
 from humi.interop.config import LeRobotExportConfig
 from humi.interop.openhlm_export import episode_origin
 from humi.robot import INTERFACES, KEYPOINT_NAMES, SIGHTED_KEYPOINTS
@@ -87,7 +87,7 @@ def export_lerobot(dataset: str | Path, out: str | Path,
         raise UnknownNameError("layout", config.layout, ("humi", "openhlm"))
     out = Path(out)
     if out.exists() and any(out.iterdir()):
-        raise HumiError(f"{out}: not empty; a LeRobot dataset needs a new folder")
+        raise InputError(f"{out}: not empty; a LeRobot dataset needs a new folder")
     partial = out.with_name(out.name + ".partial")
     shutil.rmtree(partial, ignore_errors=True)
     writer = _create(config.repo_id, fps, spec, partial)
@@ -131,13 +131,13 @@ def _humi_plan(path: Path, interface: str) -> tuple[int, dict, list]:
     data = HighLevelDataset(path)
     fps = float(data.fps)
     if abs(fps - round(fps)) > 1e-9 or fps < 1:
-        raise HumiError(f"{path}: {fps} Hz; a LeRobot dataset needs a whole number of frames "
+        raise InputError(f"{path}: {fps} Hz; a LeRobot dataset needs a whole number of frames "
                         "per second")
     joint_names = list(data.group.attrs["joint_names"])
     image_shape = data.group[f"data/{CAMERAS['observation.images.left_wrist']}"].shape[1:]
     for e in range(data.num_episodes):
         if not data.prompt(e):
-            raise HumiError(f"episode {e} has no prompt; LeRobot needs a task per frame")
+            raise InputError(f"episode {e} has no prompt; LeRobot needs a task per frame")
     return (round(fps), features(joint_names, keypoints, image_shape),
             [partial(_episode, data=data, e=e, joint_names=joint_names, keypoints=keypoints)
              for e in range(data.num_episodes)])
@@ -160,7 +160,7 @@ def _openhlm_plan(path: Path) -> tuple[int, dict, list]:
             for e in range(data.num_episodes)]
     for e in range(data.num_episodes):
         if not data.prompt(e):
-            raise HumiError(f"episode {e} has no prompt; LeRobot needs a task per frame")
+            raise InputError(f"episode {e} has no prompt; LeRobot needs a task per frame")
     return (round(config.fps), openpi_layout.features(),
             [partial(_openhlm_episode, data=data, e=e, rows=r) for e, r in enumerate(rows)])
 
@@ -212,7 +212,7 @@ def _episode(writer, data, e: int, joint_names: list[str], keypoints: tuple[str,
     """humi's layout: episode ``e``'s frames."""
     steps = len(data.episode(e, "timestamp"))
     if steps == 0:
-        raise HumiError(f"episode {e} has no steps")
+        raise InputError(f"episode {e} has no steps")
     widths = np.concatenate([data.episode(e, f"{g}_width") for g in SIGHTED_KEYPOINTS], 1)
     poses = {k: np.concatenate([data.episode(e, f"{k}_pos"), data.episode(e, f"{k}_quat")], 1)
              for k in KEYPOINT_NAMES}

@@ -51,7 +51,7 @@ from pathlib import Path
 
 import numpy as np
 
-from humi.errors import HumiError
+from humi.errors import ConfigError, InputError, OutputError
 from humi.interop.config import OpenHLMExportConfig
 
 CAMERAS = {"wrist_rgb_left": "camera0_rgb", "wrist_rgb_right": "camera1_rgb"}
@@ -91,7 +91,7 @@ def export_openhlm(dataset: str | Path, out: str | Path,
     data = HighLevelDataset(zarr_path)
     out = Path(out)
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise HumiError(f"{out} exists and is not an empty folder: the export writes a new "
+        raise OutputError(f"{out} exists and is not an empty folder: the export writes a new "
                         "final_data folder; choose another --out")
     episodes = [checked_episode(data, e, motions, config) for e in range(data.num_episodes)]
     staging = out.parent / f".{out.name}.partial-{os.getpid()}"
@@ -126,7 +126,7 @@ def dataset_paths(path: Path) -> tuple[Path, Path]:
         path = path / "highlevel.zarr"
     motions = path.parent / "motions"
     if not motions.is_dir():
-        raise HumiError(f"{path}: no motions folder beside it ({motions}); the export takes "
+        raise InputError(f"{path}: no motions folder beside it ({motions}); the export takes "
                         "the body from the IK's motion files: give the folder humi process "
                         "wrote")
     return path, motions
@@ -140,7 +140,7 @@ def checked_episode(data, e: int, motions: Path, config: OpenHLMExportConfig) ->
     ranges = info.get("width_range")
     missing = [role for role in HANDS.values() if not (ranges or {}).get(role)]
     if missing:
-        raise HumiError(
+        raise InputError(
             f"episode {e}: no gripper calibration for {', '.join(missing)} (the widths are "
             "raw tag separations): their generate_final.py needs each gripper's calibrated "
             "range, so neither writes final_data without it; process the session with "
@@ -151,7 +151,7 @@ def checked_episode(data, e: int, motions: Path, config: OpenHLMExportConfig) ->
     motion_path = (motions / info["motion"] if info.get("motion") else  # older: by number
                    motions / f"episode_{int(index):04d}.npz" if index.isdigit() else None)
     if motion_path is None or not motion_path.exists():
-        raise HumiError(f"episode {e} ({source}): its motion file {motion_path} is missing")
+        raise InputError(f"episode {e} ({source}): its motion file {motion_path} is missing")
     motion = Motion.load(motion_path)
     steps = resample_episode(data.episode(e, "timestamp"), motion.time, motion.joint_pos,
                              motion.body_quat_w[:, 0],
@@ -159,7 +159,7 @@ def checked_episode(data, e: int, motions: Path, config: OpenHLMExportConfig) ->
                               for hand, role in HANDS.items()}, config.fps)
     delay_steps = round(max(0.0, config.delay) * config.fps)
     if len(steps.times) <= delay_steps:
-        raise HumiError(f"episode {e}: {len(steps.times)} steps at {config.fps:g} Hz, not "
+        raise ConfigError(f"episode {e}: {len(steps.times)} steps at {config.fps:g} Hz, not "
                         f"more than the {config.delay:g} s delay; lower --delay")
     return Steps(steps.times, steps.joint_pos, steps.pelvis_quat,
                  {hand: _hand_fraction(w, ranges[HANDS[hand]])
@@ -191,7 +191,7 @@ def _hand_fraction(widths: np.ndarray, width_range: list[float]) -> np.ndarray:
     """Their ``clip(width / (max_width - min_width), 0, 1)``."""
     low, high = float(width_range[0]), float(width_range[1])
     if not high > low:
-        raise HumiError(f"gripper width range {width_range}: max must exceed min")
+        raise InputError(f"gripper width range {width_range}: max must exceed min")
     return np.clip(widths / (high - low), 0.0, 1.0)
 
 
@@ -288,7 +288,7 @@ def _write_video(path: Path, rgb: np.ndarray, rows: np.ndarray, fps: float) -> N
     writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*CODEC), max(fps, 1.0),
                              (int(width), int(height)))
     if not writer.isOpened():
-        raise HumiError(f"{path}: OpenCV cannot write {CODEC} video here")
+        raise OutputError(f"{path}: OpenCV cannot write {CODEC} video here")
     try:
         for row in rows:
             writer.write(cv2.cvtColor(np.ascontiguousarray(rgb[int(row)]), cv2.COLOR_RGB2BGR))

@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from humi.errors import HumiError
+from humi.errors import InputError
 from humi.lowlevel.policy_metadata import POLICY_SCHEMA
 from humi.schema import check_schema
 
@@ -41,14 +41,14 @@ def read_checkpoint(path: str | Path, what: str = "checkpoint") -> dict[str, Any
 
     path = Path(path)
     if not path.is_file():
-        raise HumiError(f"{path}: no such {what}")
+        raise InputError(f"{path}: no such {what}")
     try:
         saved = torch.load(path, map_location="cpu", weights_only=False)
     except Exception as exc:  # torch raises many types for a file that is not a checkpoint
-        raise HumiError(f"{path}: not a {what} (torch cannot read it: {type(exc).__name__})"
+        raise InputError(f"{path}: not a {what} (torch cannot read it: {type(exc).__name__})"
                         ) from None
     if not isinstance(saved, dict):
-        raise HumiError(f"{path}: not a {what} (it holds a {type(saved).__name__}, not "
+        raise InputError(f"{path}: not a {what} (it holds a {type(saved).__name__}, not "
                         "rsl-rl's dict)")
     return saved
 
@@ -64,7 +64,7 @@ def check_teacher(path: str | Path) -> None:
     """Refuse, before minutes of set-up, a teacher file that is not an rsl-rl checkpoint."""
     saved = read_checkpoint(path, "Humi-Tracking-G1 teacher checkpoint")
     if not any(key.endswith("state_dict") for key in saved):
-        raise HumiError(f"{path}: not a Humi-Tracking-G1 teacher checkpoint (no model "
+        raise InputError(f"{path}: not a Humi-Tracking-G1 teacher checkpoint (no model "
                         "weights in it)")
 
 
@@ -78,7 +78,7 @@ def load_student(path: str | Path, saved: dict[str, Any] | None = None):
     saved = read_checkpoint(path) if saved is None else saved
     meta = student_metadata(saved)
     if not meta:
-        raise HumiError(f"{path}: not a humi student checkpoint (train one with `humi train "
+        raise InputError(f"{path}: not a humi student checkpoint (train one with `humi train "
                         "lowlevel-student`; a teacher checkpoint has no student)")
     check_schema(meta.get("schema"), POLICY_SCHEMA, path, "a humi student checkpoint",
                  "train it again with humi train lowlevel-student")

@@ -25,7 +25,7 @@ import torch
 from rsl_rl.runners import DistillationRunner
 
 from humi.devices import pick_device
-from humi.errors import HumiError
+from humi.errors import InputError
 from humi.lowlevel.checkpoint import check_teacher
 from humi.lowlevel.config import StudentTrainConfig
 from humi.lowlevel.policy_metadata import POLICY_SCHEMA
@@ -153,7 +153,7 @@ def train_student(config: StudentTrainConfig) -> Path:
     try:
         runner.load(str(teacher), map_location=device)
     except Exception as exc:  # torch/rsl-rl raise many types for a mismatched checkpoint
-        raise HumiError(f"{teacher}: not a Humi-Tracking-G1 teacher checkpoint ({exc})"
+        raise InputError(f"{teacher}: not a Humi-Tracking-G1 teacher checkpoint ({exc})"
                         ) from None
     runner.learn(num_learning_iterations=config.max_iterations, init_at_random_ep_len=True)
     last = out / f"model_{runner.current_learning_iteration}.pt"

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import torch
 
-from humi.errors import HumiError
+from humi.errors import InputError
 from humi.lowlevel.checkpoint import load_student
 
 __all__ = ["check_export", "export_lowlevel"]
@@ -89,5 +89,5 @@ def check_export(checkpoint: str | Path, onnx_path: str | Path, samples: int = 8
             b = model(TensorDict({"student": torch.from_numpy(x)}, batch_size=[1])).numpy()
         worst = max(worst, float(np.abs(a - b).max()))
     if worst > 1e-5:
-        raise HumiError(f"{onnx_path}: onnxruntime differs from torch by {worst:.2e} (> 1e-5)")
+        raise InputError(f"{onnx_path}: onnxruntime differs from torch by {worst:.2e} (> 1e-5)")
     return worst

@@ -27,7 +27,7 @@ from mjlab.tasks.tracking.mdp.commands import MotionCommand, MotionCommandCfg
 from mjlab.utils.lab_api.math import quat_from_euler_xyz, quat_mul, sample_uniform
 
 from humi.datasets.motion import MJLAB_KEYS, Motion, check_joint_order
-from humi.errors import HumiError
+from humi.errors import InputError
 from humi.lowlevel.metrics import ee_tracking_error
 from humi.lowlevel.speed import reference_at, reset_shift, sample_speed
 from humi.robot import default_robot
@@ -79,7 +79,7 @@ class HumiMotionCommand(MotionCommand):
     def __init__(self, cfg: HumiMotionCommandCfg, env) -> None:
         source = Path(cfg.motions or cfg.motion_file)
         if not source.exists():
-            raise HumiError(f"{source}: no motions (pass a directory of motion files)")
+            raise InputError(f"{source}: no motions (pass a directory of motion files)")
         self._tmp = tempfile.TemporaryDirectory(prefix="humi-motions-")
         merged = Path(self._tmp.name) / "library.npz"
         if source.is_dir():
@@ -92,7 +92,7 @@ class HumiMotionCommand(MotionCommand):
             m.save(merged)
             starts, fps = np.array([0, m.num_frames]), m.fps
         if abs(fps * env.step_dt - 1.0) > 1e-6:
-            raise HumiError(f"motions at {fps} Hz; the controller steps at {1 / env.step_dt} Hz")
+            raise InputError(f"motions at {fps} Hz; the controller steps at {1 / env.step_dt} Hz")
         cfg.motion_file = str(merged)
         super().__init__(cfg, env)
         self.fps = fps

@@ -15,7 +15,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from humi.errors import HumiError
+from humi.errors import InputError, MissingDependencyError
 from humi.robot.kinematic_model import KinematicModel
 from humi.schema import check_schema
 
@@ -29,14 +29,14 @@ def read_onnx_metadata(path: str | Path) -> dict:
 
     path = Path(path)
     if not path.is_file():
-        raise HumiError(f"{path}: no such policy file")
+        raise InputError(f"{path}: no such policy file")
     try:
         session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
     except Exception as exc:  # onnxruntime raises its own exception types
-        raise HumiError(f"{path}: not an ONNX model ({exc})") from None
+        raise InputError(f"{path}: not an ONNX model ({exc})") from None
     props = dict(session.get_modelmeta().custom_metadata_map)
     if "humi" not in props:
-        raise HumiError(f"{path}: an ONNX model without humi metadata (export it with "
+        raise InputError(f"{path}: an ONNX model without humi metadata (export it with "
                         "`humi export lowlevel`)")
     meta = json.loads(props["humi"])
     check_schema(meta.get("schema"), POLICY_SCHEMA, path, "a humi low-level policy",
@@ -53,7 +53,8 @@ def robot_model(meta: dict) -> KinematicModel:
     import importlib.util
 
     if importlib.util.find_spec("mjlab") is None:
-        raise HumiError("this policy file carries no robot model (it was exported by an "
+        raise MissingDependencyError("this policy file carries no robot model (it was "
+                                     "exported by an "
                         "older humi) and mjlab is not installed here: re-export it with "
                         "`humi export lowlevel`")
     return KinematicModel.from_robot()

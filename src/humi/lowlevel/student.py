@@ -37,7 +37,7 @@ from typing import Literal
 
 import numpy as np
 
-from humi.errors import HumiError
+from humi.errors import ConfigError, InputError
 from humi.geometry import quat_conjugate, quat_multiply, quat_rotate, quat_to_matrix, so3_log
 from humi.robot.keypoints import INTERFACES, SIGHTED_KEYPOINTS, InterfaceName
 
@@ -68,12 +68,12 @@ class StudentObservationConfig:
 
     def __post_init__(self) -> None:
         if self.blind_mode not in ("relative", "absolute"):
-            raise HumiError(f"blind_mode {self.blind_mode!r}: use 'relative' or 'absolute'")
+            raise InputError(f"blind_mode {self.blind_mode!r}: use 'relative' or 'absolute'")
         if self.interface not in INTERFACES:
-            raise HumiError(f"unknown interface {self.interface!r}; use one of "
+            raise ConfigError(f"unknown interface {self.interface!r}; use one of "
                             f"{sorted(INTERFACES)}")
         if self.history < 1 or self.waypoints < 1:
-            raise HumiError("history and waypoints must be at least 1")
+            raise ConfigError("history and waypoints must be at least 1")
 
     @classmethod
     def from_metadata(cls, observation: dict) -> StudentObservationConfig:
@@ -163,7 +163,7 @@ def check_reference_shape(config: StudentObservationConfig,
     config's waypoints and keypoints."""
     n, w, m = shape[:3]
     if m != len(config.keypoints) or w != config.waypoints:
-        raise HumiError(f"reference has {w} waypoints x {m} keypoints; the config wants "
+        raise ConfigError(f"reference has {w} waypoints x {m} keypoints; the config wants "
                         f"{config.waypoints} x {len(config.keypoints)}")
     return n, w, m
 
@@ -183,7 +183,7 @@ class ObservationHistory:
 
     def push(self, values: dict[str, np.ndarray]) -> None:
         if set(values) != set(self.sizes):
-            raise HumiError(f"history terms {sorted(values)}; expected {sorted(self.sizes)}")
+            raise InputError(f"history terms {sorted(values)}; expected {sorted(self.sizes)}")
         arrays = {k: np.asarray(values[k], np.float32).reshape(self.sizes[k]) for k in values}
         if self._buffers is None:
             self._buffers = {k: np.repeat(v[None], self.length, 0) for k, v in arrays.items()}
@@ -195,5 +195,5 @@ class ObservationHistory:
 
     def flat(self, order: tuple[str, ...]) -> np.ndarray:
         if self._buffers is None:
-            raise HumiError("the observation history is empty: push a state first")
+            raise InputError("the observation history is empty: push a state first")
         return np.concatenate([self._buffers[k].reshape(-1) for k in order])

@@ -44,7 +44,7 @@ from mjlab.tasks.tracking.config.g1.env_cfgs import unitree_g1_flat_tracking_env
 from mjlab.tasks.tracking.config.g1.rl_cfg import unitree_g1_tracking_ppo_runner_cfg
 from mjlab.utils.noise import UniformNoiseCfg as Unoise
 
-from humi.errors import HumiError
+from humi.errors import InputError
 from humi.lowlevel import mdp
 from humi.lowlevel.gripper_action import GripperActionCfg
 from humi.lowlevel.motion_command import HumiMotionCommandCfg
@@ -270,7 +270,7 @@ def make_env(motions: str | Path, num_envs: int, device: str, play: bool = False
     from mjlab.envs import ManagerBasedRlEnv
 
     if not Path(motions).exists():
-        raise HumiError(f"{motions}: no such motion directory or file")
+        raise InputError(f"{motions}: no such motion directory or file")
     cfg = humi_tracking_env_cfg(motions=str(motions), play=play, student=student)
     cfg.scene.num_envs = num_envs
     cfg.seed = seed

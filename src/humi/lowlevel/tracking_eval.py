@@ -21,7 +21,7 @@ import numpy as np
 import torch
 
 from humi.devices import pick_device
-from humi.errors import HumiError
+from humi.errors import InputError
 from humi.lowlevel.checkpoint import load_student, read_checkpoint, student_metadata
 from humi.lowlevel.config import LowLevelEvalConfig
 from humi.lowlevel.student import StudentObservationConfig
@@ -42,12 +42,12 @@ class _Errors:
         """Position (m), rotation (degrees), MPJPE (m); raises when nothing was tracked or
         a figure is not finite."""
         if not self.position:
-            raise HumiError("no step was tracked: every environment failed at its first step "
+            raise InputError("no step was tracked: every environment failed at its first step "
                             "(nothing to report)")
         pe, mp = np.concatenate(self.position), np.concatenate(self.mpjpe)
         re = np.degrees(np.concatenate(self.rotation))
         if not (np.isfinite(pe).all() and np.isfinite(re).all() and np.isfinite(mp).all()):
-            raise HumiError("the tracking errors are not finite (the simulation diverged: a "
+            raise InputError("the tracking errors are not finite (the simulation diverged: a "
                             "motion or the policy produces NaN); no figures reported")
         return pe, re, mp
 
@@ -107,7 +107,7 @@ def _policy(checkpoint: Path, student_saved: dict | None, wrapped, device: str) 
         try:
             runner.load(str(checkpoint), map_location=device)
         except Exception as exc:  # torch/rsl-rl raise many types for a wrong file
-            raise HumiError(f"{checkpoint}: not a Humi-Tracking-G1 checkpoint ({exc})"
+            raise InputError(f"{checkpoint}: not a Humi-Tracking-G1 checkpoint ({exc})"
                             ) from None
     return runner.get_inference_policy(device=device)
 

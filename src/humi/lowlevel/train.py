@@ -20,7 +20,7 @@ from pathlib import Path
 import torch
 
 from humi.devices import pick_device
-from humi.errors import HumiError, MissingDependencyError
+from humi.errors import ConfigError, HumiError, MissingDependencyError
 from humi.lowlevel.checkpoint import latest_checkpoint
 from humi.lowlevel.config import LowLevelTrainConfig
 
@@ -89,7 +89,7 @@ def _train_one(config: LowLevelTrainConfig) -> Path:
     if config.resume:
         latest = latest_checkpoint(out)
         if latest is None:
-            raise HumiError(f"--resume: no checkpoint in {out}")
+            raise ConfigError(f"--resume: no checkpoint in {out}")
         runner.load(str(latest))
     runner.learn(num_learning_iterations=config.max_iterations, init_at_random_ep_len=True)
     last = out / f"model_{runner.current_learning_iteration}.pt"

@@ -30,7 +30,7 @@ from humi.capture.calibration import Calibration
 from humi.capture.prompts import Prompts
 from humi.capture.session import SessionWriter
 from humi.capture.source import Source
-from humi.errors import HumiError
+from humi.errors import ConfigError, HumiError, InputError
 from humi.ik import IKConfig
 from humi.ik.solver import WholeBodyIK
 from humi.keypoints import KeypointTargets
@@ -88,11 +88,11 @@ def check_can_serve(host: str, port: int) -> None:
     import socket
 
     if not 0 <= port <= 65535:
-        raise HumiError(f"port {port}: use 1..65535 (0: any free port)")
+        raise InputError(f"port {port}: use 1..65535 (0: any free port)")
     try:
         infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
     except (socket.gaierror, UnicodeError) as exc:
-        raise HumiError(f"--host {host}: not an address of this machine ({exc})") from None
+        raise ConfigError(f"--host {host}: not an address of this machine ({exc})") from None
     family, kind, proto, _, address = infos[0]
     with socket.socket(family, kind, proto) as sock:
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
@@ -102,7 +102,7 @@ def check_can_serve(host: str, port: int) -> None:
             taken = exc.errno in (errno.EADDRINUSE, errno.EACCES)
             hint = ("another program (a preview already running?) has it; pass --port N"
                     if taken else "not an address of this machine")
-            raise HumiError(f"cannot serve on {host}:{port}: {exc.strerror} ({hint})"
+            raise InputError(f"cannot serve on {host}:{port}: {exc.strerror} ({hint})"
                             ) from None
 
 
@@ -138,7 +138,7 @@ class PreviewApp:
         self.port = self.server.get_port()
         if port != 0 and self.port != port:  # taken between the check and the start: viser moved on
             self.server.stop()
-            raise HumiError(f"port {port} on {host} was taken as the preview started; "
+            raise ConfigError(f"port {port} on {host} was taken as the preview started; "
                             "try again or pass --port")
         self.url = f"http://{host}:{self.port}"
         self._lock = threading.Lock()

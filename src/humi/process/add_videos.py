@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from humi.capture.session import Session, VideoRecording, write_session_meta
-from humi.errors import HumiError
+from humi.errors import ConfigError, HumiError, InputError
 from humi.process.gripper_layout import GRIPPER_ROLES, GripperLayout
 
 VIDEO_SUFFIXES = (".mp4",)
@@ -72,7 +72,7 @@ def _scan(folders: list[Path], result: AddVideosResult) -> list[_Found]:
     found = []
     for folder in folders:
         if not folder.is_dir():
-            raise HumiError(f"{folder}: not a folder (give the card's folder of MP4s)")
+            raise InputError(f"{folder}: not a folder (give the card's folder of MP4s)")
         files = sorted(p for p in folder.rglob("*") if p.is_file()
                        and p.suffix.lower() in VIDEO_SUFFIXES and not p.name.startswith("."))
         if not files:
@@ -132,7 +132,7 @@ def _link_or_copy(source: Path, target: Path, copy: bool) -> None:
     if target.exists():
         if target.stat().st_size == source.stat().st_size:
             return
-        raise HumiError(f"{target}: exists with other content; not replaced")
+        raise InputError(f"{target}: exists with other content; not replaced")
     tmp = target.with_name(target.name + ".partial")
     if not copy:
         try:
@@ -150,7 +150,7 @@ def add_videos(session_path: str | Path, folders: list[str | Path],
     """Add the recordings found in ``folders`` to a session (see the module docstring)."""
     config = config or AddVideosConfig()
     if config.role is not None and config.role not in GRIPPER_ROLES:
-        raise HumiError(f"--role {config.role!r}: use one of {list(GRIPPER_ROLES)}")
+        raise ConfigError(f"--role {config.role!r}: use one of {list(GRIPPER_ROLES)}")
     session = Session.open(session_path)
     existing = session.recordings
     meta = session.meta
@@ -168,7 +168,7 @@ def add_videos(session_path: str | Path, folders: list[str | Path],
         try:
             if name in known:
                 present.append(name)
-                raise HumiError(f"{name} is already in the session")
+                raise InputError(f"{name} is already in the session")
             _check_clock(chapters, span, config)
             role, source = _role(first, layout, config)
         except HumiError as exc:
@@ -201,7 +201,7 @@ def _session_layout(session: Session, config: AddVideosConfig) -> GripperLayout:
         layout = preset(config.gripper_layout)
         if "gripper_layout" in meta and GripperLayout.from_dict(
                 meta["gripper_layout"]) != layout and session.recordings:
-            raise HumiError(f"{session.path}: its recordings were added under another gripper "
+            raise InputError(f"{session.path}: its recordings were added under another gripper "
                             "layout; make a new session to change it")
         return layout
     return GripperLayout.from_dict(meta.get("gripper_layout", "umi"))
@@ -222,7 +222,7 @@ def _check_clock(chapters: list, span: tuple[float, float] | None,
             prior = video_prior(f.path, tel.gps_start_utc, config.camera_utc_offset)
     outside = None if span is None or prior is None else prior.outside(duration, span)
     if outside:
-        raise HumiError(outside)
+        raise InputError(outside)
 
 
 def _role(first, layout: GripperLayout, config: AddVideosConfig) -> tuple[str, str]:
@@ -238,7 +238,7 @@ def _role(first, layout: GripperLayout, config: AddVideosConfig) -> tuple[str, s
     except HumiError as exc:
         identity, reason = None, str(exc)
     if identity is None or identity.role is None:
-        raise HumiError(f"its gripper is unknown: {reason}; pass --role for this card")
+        raise ConfigError(f"its gripper is unknown: {reason}; pass --role for this card")
     return identity.role, (f"finger tags of gripper {identity.gripper_id} in "
                            f"{identity.frames_seen[identity.gripper_id]} of "
                            f"{identity.frames_checked} frames ({layout.name} layout)")

@@ -25,7 +25,7 @@ from datetime import UTC, datetime, timedelta
 from pathlib import Path
 from zoneinfo import ZoneInfo
 
-from humi.errors import HumiError
+from humi.errors import InputError
 from humi.process.gopro_metadata import GoProMetadata, read_gopro_metadata
 
 GPS_TOLERANCE = 120.0
@@ -87,7 +87,7 @@ def parse_utc_offset(text: str, local: datetime) -> timedelta:
             return fixed
         zone = ZoneInfo(utc_offset(text))
     except argparse.ArgumentTypeError as exc:
-        raise HumiError(f"camera UTC offset: {exc}") from None
+        raise InputError(f"camera UTC offset: {exc}") from None
     offset = local.replace(tzinfo=zone).utcoffset()
     return offset if offset is not None else timedelta(0)
 

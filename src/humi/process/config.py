@@ -8,7 +8,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 
 from humi.camera import PinholeView
-from humi.errors import HumiError
+from humi.errors import ConfigError, InputError
 from humi.parsers import (
     nonnegative_float,
     nonnegative_int,
@@ -67,9 +67,9 @@ class ProcessConfig:
 
     def check(self) -> None:
         if not 0.0 <= self.min_feasible_fraction <= 1.0:
-            raise HumiError(f"min feasible fraction {self.min_feasible_fraction} not in [0, 1]")
+            raise InputError(f"min feasible fraction {self.min_feasible_fraction} not in [0, 1]")
         if self.workers < 0:
-            raise HumiError("workers must be 0 (all cores) or more")
+            raise ConfigError("workers must be 0 (all cores) or more")
         if not (self.fps > 0 and self.motion_fps > 0 and self.min_covered >= 0):
-            raise HumiError("fps and motion fps must be positive, min covered at least 0")
+            raise ConfigError("fps and motion fps must be positive, min covered at least 0")
         self.view  # noqa: B018 (validates the image settings)

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from humi.errors import HumiError
+from humi.errors import InputError
 
 _CHAPTER = re.compile(r"^(?:(G[XHLS])(\d\d)(\d{4})|(GOPR)(\d{4})|(GP)(\d\d)(\d{4}))\.MP4$",
                       re.IGNORECASE)
@@ -74,7 +74,7 @@ def read_gopro_metadata(path: str | Path) -> GoProMetadata:
     try:
         container = av.open(str(path))
     except av.error.FFmpegError as exc:
-        raise HumiError(f"{path.name}: not a readable MP4 ({exc})") from None
+        raise InputError(f"{path.name}: not a readable MP4 ({exc})") from None
     with container:
         meta = dict(container.metadata)
         timecode, rate = meta.get("timecode"), None

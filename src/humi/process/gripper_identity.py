@@ -18,7 +18,7 @@ from pathlib import Path
 
 from humi.bundled import umi_file
 from humi.camera import ArucoConfig, FisheyeIntrinsics
-from humi.errors import HumiError
+from humi.errors import InputError
 from humi.process.gripper_layout import GripperLayout
 from humi.process.gripper_width import tag_x_depth
 
@@ -74,7 +74,7 @@ def identify_gripper(video: str | Path, layout: GripperLayout,
                 for g in grippers:
                     seen[g] = seen.get(g, 0) + 1
     except (av.error.FFmpegError, IndexError) as exc:
-        raise HumiError(f"{video.name}: cannot decode to find its gripper ({exc})") from None
+        raise InputError(f"{video.name}: cannot decode to find its gripper ({exc})") from None
     return _decide(seen, checked, layout, min_fraction)
 
 

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field, replace
 
-from humi.errors import HumiError, UnknownNameError
+from humi.errors import InputError, UnknownNameError
 
 GRIPPER_ROLES = ("left_gripper", "right_gripper")
 
@@ -42,15 +42,15 @@ class GripperLayout:
 
     def __post_init__(self) -> None:
         if set(self.grippers) != set(GRIPPER_ROLES):
-            raise HumiError(f"gripper layout {self.name!r}: needs a gripper id for each of "
+            raise InputError(f"gripper layout {self.name!r}: needs a gripper id for each of "
                             f"{list(GRIPPER_ROLES)}, has {sorted(self.grippers)}")
         ids = list(self.grippers.values())
         if len(set(ids)) != len(ids) or min(ids) < 0:
-            raise HumiError(f"gripper layout {self.name!r}: gripper ids must be distinct and "
+            raise InputError(f"gripper layout {self.name!r}: gripper ids must be distinct and "
                             f">= 0, not {self.grippers}")
         if self.tags_per_gripper < 2 or not self.depth_tolerance > 0 or not (
                 self.nominal_depth > 0):
-            raise HumiError(f"gripper layout {self.name!r}: needs tags_per_gripper >= 2 and a "
+            raise InputError(f"gripper layout {self.name!r}: needs tags_per_gripper >= 2 and a "
                             "positive depth gate")
 
     def gripper_id(self, role: str) -> int:
@@ -80,7 +80,7 @@ class GripperLayout:
             return cls(**{**data, "grippers": {str(k): int(v)
                                                for k, v in data["grippers"].items()}})
         except (TypeError, KeyError, ValueError, AttributeError) as exc:
-            raise HumiError(f"not a gripper layout ({exc}): {data!r}") from None
+            raise InputError(f"not a gripper layout ({exc}): {data!r}") from None
 
 
 PRESETS = {

@@ -40,7 +40,7 @@ from humi.camera import (
     PinholeRectifier,
     PinholeView,
 )
-from humi.errors import HumiError
+from humi.errors import ConfigError, HumiError, InputError
 from humi.io import save_npz_atomic
 from humi.parsers import nonnegative_float, nonnegative_int, positive_float
 from humi.process.gripper_layout import GripperLayout
@@ -108,13 +108,13 @@ class GripperCalibration:
         if self.open_width is not None:
             numbers.append(self.open_width)
         if not all(isinstance(x, int | float) and np.isfinite(x) for x in numbers):
-            raise HumiError(f"gripper calibration: non-finite or non-numeric values {numbers}")
+            raise InputError(f"gripper calibration: non-finite or non-numeric values {numbers}")
         if not self.open_raw > self.closed_raw:
-            raise HumiError(f"gripper calibration: the open separation {self.open_raw:.4f} m is "
+            raise InputError(f"gripper calibration: the open separation {self.open_raw:.4f} m is "
                             f"not above the closed one {self.closed_raw:.4f} m")
         if self.closed_width < 0 or (self.open_width is not None
                                      and not self.open_width > self.closed_width):
-            raise HumiError(f"gripper calibration: widths closed {self.closed_width} m, open "
+            raise InputError(f"gripper calibration: widths closed {self.closed_width} m, open "
                             f"{self.open_width} m (open must exceed closed, closed >= 0)")
 
     @property
@@ -129,7 +129,7 @@ class GripperCalibration:
         open_width = self.width_range[1]
         span = self.open_raw - self.closed_raw
         if not span > 0:
-            raise HumiError("gripper calibration has open_raw <= closed_raw")
+            raise InputError("gripper calibration has open_raw <= closed_raw")
         gain = (open_width - self.closed_width) / span
         width = self.closed_width + (raw - self.closed_raw) * gain
         return np.clip(width, self.closed_width, open_width)
@@ -148,13 +148,13 @@ class GripperCalibration:
                              "measure it anew with humi gripper-calibrate")
             return cls(**data)
         except FileNotFoundError:
-            raise HumiError(f"{path}: no such file") from None
+            raise InputError(f"{path}: no such file") from None
         except (json.JSONDecodeError, TypeError, AttributeError, UnicodeDecodeError) as exc:
-            raise HumiError(f"{path}: not a gripper calibration ({exc})") from None
+            raise InputError(f"{path}: not a gripper calibration ({exc})") from None
         except SchemaError:
             raise
         except HumiError as exc:
-            raise HumiError(f"{path}: {exc}") from None
+            raise InputError(f"{path}: {exc}") from None
 
 
 @dataclass
@@ -367,16 +367,16 @@ def _frame_pts(path: Path) -> tuple[np.ndarray, float, int, int, np.ndarray]:
     try:
         container = av.open(str(path))
     except av.error.FFmpegError as exc:
-        raise HumiError(f"{path.name}: not a readable video ({exc})") from None
+        raise InputError(f"{path.name}: not a readable video ({exc})") from None
     with container:
         if not container.streams.video:
-            raise HumiError(f"{path.name}: holds no video stream")
+            raise InputError(f"{path.name}: holds no video stream")
         stream = container.streams.video[0]
         width, height = stream.codec_context.width, stream.codec_context.height
         packets = [(p.pts, p.is_keyframe) for p in container.demux(stream) if p.pts is not None]
         base = float(stream.time_base)
     if not packets:
-        raise HumiError(f"{path.name}: the video stream holds no frames")
+        raise InputError(f"{path.name}: the video stream holds no frames")
     packets.sort()
     keys = np.flatnonzero([k for _, k in packets])
     return np.asarray([p for p, _ in packets], dtype=np.int64), base, width, height, keys
@@ -462,12 +462,12 @@ def measure_gripper_widths(
 
     video = Path(video)
     if not video.is_file():
-        raise HumiError(f"{video}: no such file")
+        raise InputError(f"{video}: no such file")
     config = config or GripperWidthConfig()
     aruco = aruco or ArucoConfig.from_umi_yaml(umi_file("aruco_config.yaml"))
     markers = len(aruco.dictionary_object().bytesList)
     if max(config.tag_ids) >= markers:
-        raise HumiError(f"gripper {config.gripper_id}'s finger tags (ids "
+        raise ConfigError(f"gripper {config.gripper_id}'s finger tags (ids "
                         f"{', '.join(map(str, config.tag_ids))}) are not in {aruco.dictionary} "
                         f"(ids 0 to {markers - 1}): check --gripper-id")
     base = intrinsics or FisheyeIntrinsics.from_umi_json(umi_file("gopro_intrinsics_2_7k.json"))
@@ -482,7 +482,7 @@ def measure_gripper_widths(
     if thumbnails is not None:
         if len(thumbnails.frame_indices) and (thumbnails.frame_indices.max() >= n
                                               or thumbnails.frame_indices.min() < 0):
-            raise HumiError(f"{video.name}: thumbnail frame index outside 0..{n - 1}")
+            raise InputError(f"{video.name}: thumbnail frame index outside 0..{n - 1}")
         thumbnails.create()
     threaded = len(bounds) == 2 and (config.workers or os.cpu_count() or 1) > 1
     jobs = [(video, int(a), int(b), int(pts[a]), int(pts[b - 1]), intrinsics, aruco, config,
@@ -550,9 +550,9 @@ def calibration_from_raw(raw: np.ndarray, gripper_id: int,
     raw = np.asarray(raw, dtype=float)
     raw = raw[np.isfinite(raw)]
     if len(raw) < 10:
-        raise HumiError("too few frames with finger tags to calibrate (need at least 10)")
+        raise InputError("too few frames with finger tags to calibrate (need at least 10)")
     closed, opened = np.percentile(raw, [1.0, 99.0])
     if opened - closed < 0.01:
-        raise HumiError(f"the gripper barely moved ({1000 * (opened - closed):.1f} mm): close "
+        raise InputError(f"the gripper barely moved ({1000 * (opened - closed):.1f} mm): close "
                         "it fully and open it fully during the calibration video")
     return GripperCalibration(gripper_id, float(closed), float(opened), closed_width, open_width)

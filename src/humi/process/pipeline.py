@@ -52,7 +52,7 @@ from multiprocessing import get_context
 from pathlib import Path
 
 from humi.capture.session import Session, VideoRecording
-from humi.errors import HumiError
+from humi.errors import ConfigError, HumiError, InputError, OutputError
 from humi.io import load_npz
 from humi.process.config import ProcessConfig
 from humi.process.dataset_writer import existing_episodes, swap_in, write_outputs
@@ -75,21 +75,21 @@ def _session_layout(session: Session) -> GripperLayout:
     try:
         return GripperLayout.from_dict(session.meta.get("gripper_layout", "umi"))
     except HumiError as exc:
-        raise HumiError(f"{session.path / 'session.json'}: gripper_layout: {exc}") from None
+        raise InputError(f"{session.path / 'session.json'}: gripper_layout: {exc}") from None
 
 
 
 def _check_session(session: Session, config: ProcessConfig) -> list[VideoRecording]:
     recordings = session.recordings
     if not recordings:
-        raise HumiError(f"{session.path}: no videos in the session; add a GoPro card's files "
+        raise InputError(f"{session.path}: no videos in the session; add a GoPro card's files "
                         f"with `humi session add-videos {session.path} CARD_DIR`")
     for r in recordings:
         if r.role not in GRIPPER_ROLES:
-            raise HumiError(f"{session.path}: recording {r.name} has role {r.role!r}; use one "
+            raise InputError(f"{session.path}: recording {r.name} has role {r.role!r}; use one "
                             f"of {list(GRIPPER_ROLES)}")
     if session.calibration is None and not config.uncalibrated:
-        raise HumiError(f"{session.path}: no tracker calibration; run `humi calibrate "
+        raise ConfigError(f"{session.path}: no tracker calibration; run `humi calibrate "
                         f"{session.path}` first, or pass --uncalibrated to process the raw "
                         "tracker poses (the dataset then records that it is uncalibrated)")
     return recordings
@@ -107,10 +107,10 @@ def process_session(session_path: str | Path, out: str | Path,
     layout = _session_layout(session)
     out = Path(out)
     if out.exists() and not out.is_dir():
-        raise HumiError(f"{out}: exists and is not a folder; --out names the dataset folder")
+        raise OutputError(f"{out}: exists and is not a folder; --out names the dataset folder")
     if out.resolve() == session.path.resolve() or session.path.resolve() in out.resolve(
             ).parents:
-        raise HumiError(f"{out}: inside the session; write the dataset elsewhere")
+        raise OutputError(f"{out}: inside the session; write the dataset elsewhere")
     cache = out / "cache"
     cache.mkdir(parents=True, exist_ok=True)
     result = ProcessResult(tracker_calibrated=session.calibration is not None,

@@ -16,7 +16,7 @@ import numpy as np
 
 from humi.camera import PinholeView
 from humi.capture.session import Session, VideoRecording
-from humi.errors import HumiError
+from humi.errors import HumiError, InputError
 from humi.io import load_npz, save_npz_atomic
 from humi.process.config import ProcessConfig
 from humi.process.episode_plan import episode_grid
@@ -61,7 +61,7 @@ def recording_step(task: RecordingTask) -> RecordingResult:
     arrays: dict[str, np.ndarray] = {}
     try:
         if not len(t_time):
-            raise HumiError(f"no {r.role} tracker stream in the session")
+            raise InputError(f"no {r.role} tracker stream in the session")
         parts, tel, chapter_starts, sync = _sync_recording(task, out)
         frame_times = sync.video_to_tracker(tel.frame_times)
         out.offset_s, out.drift_ppm = sync.offset_s, sync.drift_ppm
@@ -101,7 +101,7 @@ def _sync_recording(task: RecordingTask, out: RecordingResult):
     span = (float(np.nanmin(t_time)), float(np.nanmax(t_time)))
     outside = None if prior is None else prior.outside(float(tel.duration or 0.0), span)
     if outside:
-        raise HumiError(outside)
+        raise InputError(outside)
     sync = synchronize(tel.gyro.time, tel.gyro.data, t_time, t_quat, t_valid, prior=prior)
     return parts, tel, chapter_starts, sync
 
@@ -130,14 +130,14 @@ def _raw_widths(task: RecordingTask, parts: list, frames: np.ndarray
                             task.view, rows=np.flatnonzero(mine), preallocated=True)
         widths = measure_gripper_widths(path, config=config, thumbnails=thumbs)
         if len(widths.time) != counts[c]:
-            raise HumiError(f"{path.name}: {len(widths.time)} frames decoded, the container "
+            raise InputError(f"{path.name}: {len(widths.time)} frames decoded, the container "
                             f"lists {counts[c]} (truncated or corrupt)")
         raw.append(widths.width)
         valid.append(widths.valid)
     raw_width, width_valid = np.concatenate(raw), np.concatenate(valid)
     if not width_valid.any():
         left, right = config.tag_ids
-        raise HumiError(f"gripper {config.gripper_id}'s finger tags (ids {left}, {right}) "
+        raise InputError(f"gripper {config.gripper_id}'s finger tags (ids {left}, {right}) "
                         "never seen at the depth gate")
     return raw_width, width_valid
 

@@ -42,7 +42,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-from humi.errors import HumiError
+from humi.errors import InputError
 from humi.geometry import matrix_to_quat, quat_conjugate, quat_multiply, so3_log
 from humi.process.clock_prior import ClockPrior, format_time
 
@@ -257,14 +257,14 @@ def _prepare(video_gyro_time: np.ndarray, video_gyro: np.ndarray, tracker_time: 
     tc = np.asarray(video_gyro_time, dtype=float)
     wc = np.asarray(video_gyro, dtype=float)
     if len(tc) < 10 or wc.shape != (len(tc), 3):
-        raise HumiError("camera gyro needs (N, 3) samples with N >= 10")
+        raise InputError("camera gyro needs (N, 3) samples with N >= 10")
     tracker_time = np.asarray(tracker_time, dtype=float)
     finite = tracker_time[np.isfinite(tracker_time)]
     reference = float(np.floor(finite[0])) if len(finite) else 0.0
     starts, ends, wt = tracker_angular_velocity(tracker_time - reference, tracker_quat,
                                                 tracker_valid, cfg.max_gap)
     if len(starts) < 10:
-        raise HumiError("the tracker stream has fewer than 10 valid sample pairs")
+        raise InputError("the tracker stream has fewer than 10 valid sample pairs")
     return _Streams(tc, wc, starts, ends, wt, reference)
 
 
@@ -280,7 +280,7 @@ def _correlation(s: _Streams, cfg: SyncConfig, prior: ClockPrior | None
                                     cfg.rate, cfg.smoothing, cfg.max_gap)
     motion = (float(np.nanstd(a)), float(np.nanstd(b)))
     if min(motion) < cfg.min_motion:
-        raise HumiError(
+        raise InputError(
             f"motion too weak to sync: angular speed varies by {motion[0]:.2f} rad/s (camera) "
             f"and {motion[1]:.2f} rad/s (tracker), at least {cfg.min_motion:g} is needed; "
             "rotate the gripper briskly for a few seconds while both record"
@@ -298,7 +298,7 @@ def _correlation(s: _Streams, cfg: SyncConfig, prior: ClockPrior | None
     if not usable.any():
         window = ("anywhere in the tracker recording" if cfg.max_offset is None
                   else f"within ±{cfg.max_offset:g} s")
-        raise HumiError(
+        raise InputError(
             f"the streams never overlap by {least:.1f} s {window}; check that the video "
             "belongs to this session (and that the recording ran while the camera did)"
         )
@@ -339,14 +339,14 @@ def _choose(candidates: list[Candidate], cfg: SyncConfig, prior: ClockPrior | No
                     "correlation")
     best = pool[0]
     if best.correlation < cfg.min_correlation:
-        raise HumiError(
+        raise InputError(
             f"no convincing match: best correlation {best.correlation:.2f} < "
             f"{cfg.min_correlation:g}; the video and tracker may not belong together"
         )
     second = pool[1] if len(pool) > 1 else None
     ambiguity = max(second.correlation, 0.0) / best.correlation if second else 0.0
     if second is not None and ambiguity > cfg.max_ambiguity:
-        raise HumiError(
+        raise InputError(
             f"ambiguous sync: two candidates are near-equal, video start at "
             f"{format_time(best.offset_s)} (correlation {best.correlation:.2f}) and at "
             f"{format_time(second.offset_s)} ({second.correlation:.2f}, "
@@ -445,7 +445,7 @@ def synchronize(
     residual = float(np.sqrt(_cost(s, camera, offset, drift, rot)))
     scale = float(np.sqrt(np.mean(np.sum(s.tracker_rate**2, axis=1))))
     if residual > cfg.max_relative_residual * scale:
-        raise HumiError(
+        raise InputError(
             f"no consistent match: after alignment (video start at "
             f"{format_time(s.reference + offset)}) the angular velocities still differ by "
             f"{residual:.2f} rad/s RMS ({100 * residual / scale:.0f}% of the motion); the "

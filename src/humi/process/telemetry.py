@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from humi.errors import HumiError
+from humi.errors import HumiError, InputError
 from humi.io import load_npz, save_npz_atomic
 from humi.schema import check_schema
 
@@ -120,7 +120,7 @@ class Telemetry:
             return cls(str(d["source"]), str(d["camera"]), gyro, accl, d.get("frame_times"),
                        tuple(str(w) for w in d["warnings"]), gps)
         except (ValueError, KeyError) as exc:
-            raise HumiError(f"{path}: not a readable telemetry file ({exc})") from None
+            raise InputError(f"{path}: not a readable telemetry file ({exc})") from None
 
 
 # ORIN labels to humi's camera frame (see the module docstring): humi x = -ORIN X,
@@ -137,7 +137,7 @@ def to_camera_frame(stored: np.ndarray, axis_order: str) -> np.ndarray:
     named = axis_order.startswith("name:")
     letters = axis_order[5:] if named else axis_order
     if len(letters) != 3 or {c.upper() for c in letters} != set(_AXES):
-        raise HumiError(f"unusable axis order {axis_order!r} (expected a permutation of XYZ)")
+        raise InputError(f"unusable axis order {axis_order!r} (expected a permutation of XYZ)")
     out = np.empty_like(stored, dtype=float)
     for channel, letter in enumerate(letters):
         out[:, _AXES.index(letter.upper())] = stored[:, channel] * (1.0 if letter.isupper()
@@ -151,7 +151,7 @@ def from_camera_frame(camera: np.ndarray, axis_order: str) -> np.ndarray:
     named = axis_order.startswith("name:")
     letters = axis_order[5:] if named else axis_order
     if len(letters) != 3 or {c.upper() for c in letters} != set(_AXES):
-        raise HumiError(f"unusable axis order {axis_order!r} (expected a permutation of XYZ)")
+        raise InputError(f"unusable axis order {axis_order!r} (expected a permutation of XYZ)")
     labelled = np.asarray(camera, dtype=float) if named else np.asarray(camera) @ _ORIN_TO_HUMI
     out = np.empty_like(labelled)
     for channel, letter in enumerate(letters):
@@ -171,7 +171,7 @@ def _axis_order(orin: str | None, name: str | None) -> str:
         letters = "".join(_WORDS.get(p, p) for p in parts).upper()
         if len(letters) == 3 and set(letters) == set(_AXES):
             return "name:" + letters
-    raise HumiError(f"the GPMF stream {name!r} carries no ORIN and no axis order in its name")
+    raise InputError(f"the GPMF stream {name!r} carries no ORIN and no axis order in its name")
 
 
 def _fourcc(key: int) -> str:
@@ -187,7 +187,7 @@ def parse_gpsu(text: str) -> float:
             tzinfo=UTC)
         fraction = float("0" + text.strip()[12:]) if len(text.strip()) > 12 else 0.0
     except ValueError:
-        raise HumiError(f"unreadable GPSU time {text!r}") from None
+        raise InputError(f"unreadable GPSU time {text!r}") from None
     return stamp.timestamp() + fraction
 
 
@@ -199,7 +199,7 @@ def _parse_payload(words: np.ndarray) -> tuple[dict[str, list[tuple[np.ndarray, 
     ok = gp.GPMF_ERROR.GPMF_OK
     ret, stream = gp.GPMF_Init(words, int(words.nbytes))
     if ret != ok:
-        raise HumiError(f"not a GPMF payload (parser error {ret})")
+        raise InputError(f"not a GPMF payload (parser error {ret})")
     blocks: dict[str, list[tuple[np.ndarray, str]]] = {"GYRO": [], "ACCL": []}
     sticky: dict[str, str] = {}
     device = ""
@@ -228,7 +228,7 @@ def _parse_payload(words: np.ndarray) -> tuple[dict[str, list[tuple[np.ndarray, 
                 stream, samples * elements * 8, 0, samples, gp.GPMF_SampleType.DOUBLE
             )
             if ret != ok:
-                raise HumiError(f"cannot scale the {key} samples (parser error {ret})")
+                raise InputError(f"cannot scale the {key} samples (parser error {ret})")
             values = np.asarray(data[: samples * elements], dtype=float).reshape(samples, 3)
             blocks[key].append((values, _axis_order(sticky.get("ORIN"), sticky.get("STNM"))))
     return blocks, device
@@ -238,7 +238,7 @@ def _stream(blocks: list[tuple[np.ndarray, str]], start: float, rate: float, key
             ) -> IMUStream:
     orders = {order for _, order in blocks}
     if len(orders) != 1:
-        raise HumiError(f"the {key} axis order changes within the file: {sorted(orders)}")
+        raise InputError(f"the {key} axis order changes within the file: {sorted(orders)}")
     order = orders.pop()
     data = to_camera_frame(np.concatenate([b for b, _ in blocks]), order)
     time = start + np.arange(len(data)) / rate
@@ -249,7 +249,7 @@ def read_telemetry(path: str | Path) -> Telemetry:
     """GYRO (and ACCL) of a GoPro MP4 or a raw GPMF payload; see the module docstring."""
     path = Path(path)
     if not path.is_file():
-        raise HumiError(f"{path}: no such file")
+        raise InputError(f"{path}: no such file")
     with path.open("rb") as fh:
         head = fh.read(8)
     if head[:4] == b"DEVC":
@@ -263,9 +263,9 @@ def _read_raw_payload(path: Path) -> Telemetry:
     try:
         blocks, device = _parse_payload(np.frombuffer(data, dtype=np.uint32).copy())
     except HumiError as exc:
-        raise HumiError(f"{path.name}: {exc}") from None
+        raise InputError(f"{path.name}: {exc}") from None
     if not blocks["GYRO"]:
-        raise HumiError(f"{path.name}: the GPMF payload holds no GYRO samples")
+        raise InputError(f"{path.name}: the GPMF payload holds no GYRO samples")
     n_gyro = sum(len(b) for b, _ in blocks["GYRO"])
     gyro = _stream(blocks["GYRO"], 0.0, float(n_gyro), "GYRO")
     accl = None
@@ -285,16 +285,16 @@ def _video_frame_times(path: Path) -> tuple[np.ndarray, bool]:
     except av.error.FFmpegError as exc:
         text = str(exc)
         if "moov atom not found" in text or "Invalid data" in text:
-            raise HumiError(
+            raise InputError(
                 f"{path.name}: not a readable MP4 (truncated or corrupt: {exc.strerror or text})"
             ) from None
-        raise HumiError(f"{path.name}: cannot open ({text})") from None
+        raise InputError(f"{path.name}: cannot open ({text})") from None
     with container:
         videos = [s for s in container.streams if s.type == "video"]
         has_met = any("GoPro MET" in s.metadata.get("handler_name", "")
                       for s in container.streams if s.type == "data")
         if not videos:
-            raise HumiError(f"{path.name}: holds no video stream")
+            raise InputError(f"{path.name}: holds no video stream")
         video = videos[0]
         times = []
         try:
@@ -302,9 +302,9 @@ def _video_frame_times(path: Path) -> tuple[np.ndarray, bool]:
                 if packet.pts is not None:
                     times.append(float(packet.pts * packet.time_base))
         except av.error.FFmpegError as exc:
-            raise HumiError(f"{path.name}: truncated or corrupt video data ({exc})") from None
+            raise InputError(f"{path.name}: truncated or corrupt video data ({exc})") from None
     if not times:
-        raise HumiError(f"{path.name}: the video stream holds no frames")
+        raise InputError(f"{path.name}: the video stream holds no frames")
     return np.sort(np.asarray(times)), has_met
 
 
@@ -313,14 +313,14 @@ def _read_mp4(path: Path) -> Telemetry:
 
     frame_times, has_met = _video_frame_times(path)
     if not has_met:
-        raise HumiError(
+        raise InputError(
             f"{path.name}: no GPMF telemetry track ('GoPro MET'): not a GoPro recording, or "
             "recorded with a setting that drops the metadata track (some GoPro Labs settings "
             "do); re-record with telemetry on"
         )
     handle = gp.OpenMP4Source(str(path), gp.MOV_GPMF_TRAK_TYPE, gp.MOV_GPMF_TRAK_SUBTYPE, 0)
     if not handle:
-        raise HumiError(f"{path.name}: the GPMF track cannot be read (truncated or corrupt)")
+        raise InputError(f"{path.name}: the GPMF track cannot be read (truncated or corrupt)")
     warnings: list[str] = []
     try:
         blocks: dict[str, list[tuple[np.ndarray, str]]] = {"GYRO": [], "ACCL": []}
@@ -331,11 +331,11 @@ def _read_mp4(path: Path) -> Telemetry:
             resource = gp.GetPayloadResource(handle, 0, size)
             payload = gp.GetPayload(handle, resource, i, size)
             if not payload:
-                raise HumiError(f"{path.name}: GPMF payload {i} is missing (truncated file)")
+                raise InputError(f"{path.name}: GPMF payload {i} is missing (truncated file)")
             try:
                 part, name = _parse_payload(np.asarray(payload, dtype=np.uint32))
             except HumiError as exc:
-                raise HumiError(f"{path.name}: GPMF payload {i} is corrupt ({exc})") from None
+                raise InputError(f"{path.name}: GPMF payload {i} is corrupt ({exc})") from None
             device = device or name
             for key in blocks:
                 blocks[key].extend(part[key])
@@ -343,7 +343,7 @@ def _read_mp4(path: Path) -> Telemetry:
                 _, payload_start, _ = gp.GetPayloadTime(handle, i)
                 gps_start = float(part["GPSU"][0][0][0]) - float(payload_start)
         if not blocks["GYRO"]:
-            raise HumiError(f"{path.name}: the GPMF track holds no GYRO samples")
+            raise InputError(f"{path.name}: the GPMF track holds no GYRO samples")
         streams = {}
         for key in ("GYRO", "ACCL"):
             if not blocks[key]:
@@ -352,7 +352,7 @@ def _read_mp4(path: Path) -> Telemetry:
                 handle, gp.Str2FourCC(key), gp.Str2FourCC("SHUT")
             )
             if not rate > 0:
-                raise HumiError(f"{path.name}: no sample rate for {key} in the GPMF track")
+                raise InputError(f"{path.name}: no sample rate for {key} in the GPMF track")
             streams[key] = _stream(blocks[key], float(start), float(rate), key)
             n = len(streams[key].time)
             span = n / rate
@@ -381,9 +381,9 @@ def join_chapters(parts: list[Telemetry]) -> tuple[Telemetry, np.ndarray]:
     chapters are shifted by the sum of the earlier chapters' durations.
     """
     if not parts:
-        raise HumiError("a recording needs at least one chapter")
+        raise InputError("a recording needs at least one chapter")
     if any(p.frame_times is None or p.duration is None for p in parts):
-        raise HumiError("chapters must be MP4s with video frames (not raw payloads)")
+        raise InputError("chapters must be MP4s with video frames (not raw payloads)")
     starts = np.concatenate([[0.0], np.cumsum([p.duration for p in parts[:-1]])])
     if len(parts) == 1:
         return parts[0], starts
@@ -393,7 +393,7 @@ def join_chapters(parts: list[Telemetry]) -> tuple[Telemetry, np.ndarray]:
             return None
         orders = {s.axis_order for s in streams}
         if len(orders) != 1:
-            raise HumiError(f"the chapters' axis orders differ: {sorted(orders)}")
+            raise InputError(f"the chapters' axis orders differ: {sorted(orders)}")
         rate = float(np.mean([s.rate for s in streams]))
         return IMUStream(np.concatenate([s.time + t0 for s, t0 in zip(streams, starts,
                                                                        strict=True)]),

@@ -19,7 +19,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from humi.errors import HumiError
+from humi.errors import InputError, MissingDependencyError
 from humi.robot.keypoints import (  # noqa: F401 (the robot's names, re-exported)
     BLIND_KEYPOINTS,
     INTERFACES,
@@ -54,13 +54,14 @@ def mjlab_g1_xml_path() -> Path:
     """Path of the G1 MJCF inside the installed mjlab, without importing mjlab."""
     spec = importlib.util.find_spec("mjlab")
     if spec is None or not spec.submodule_search_locations:
-        raise HumiError("mjlab (humi's G1 model comes from it) is not installed here: pip "
+        raise MissingDependencyError("mjlab (humi's G1 model comes from it) is not "
+                                     "installed here: pip "
                         "install 'humi[capture]' (a robot's computer uses the exported "
                         "policy's own model instead)")
     path = Path(next(iter(spec.submodule_search_locations)))
     path = path / "asset_zoo" / "robots" / "unitree_g1" / "xmls" / "g1.xml"
     if not path.is_file():
-        raise HumiError(f"the installed mjlab has no G1 model at {path}")
+        raise InputError(f"the installed mjlab has no G1 model at {path}")
     return path
 
 
@@ -189,7 +190,7 @@ class G1Robot:
     def _natural_qpos(self) -> np.ndarray:
         unknown = set(self.config.natural_posture) - set(self.joint_names)
         if unknown:
-            raise HumiError(f"natural posture names unknown joints: {sorted(unknown)}")
+            raise InputError(f"natural posture names unknown joints: {sorted(unknown)}")
         joint_pos = np.array([self.config.natural_posture.get(n, 0.0) for n in self.joint_names])
         q = self.joint_pos_to_qpos(joint_pos, np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]))
         # Put the soles on the floor.

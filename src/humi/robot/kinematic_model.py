@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from humi.errors import HumiError
+from humi.errors import InputError
 
 
 @dataclass
@@ -37,7 +37,7 @@ class KinematicModel:
         try:
             model = mujoco.MjModel.from_xml_string(xml)
         except ValueError as exc:
-            raise HumiError(f"the robot model does not compile: {exc}") from None
+            raise InputError(f"the robot model does not compile: {exc}") from None
         return cls(model, prefix)
 
     @classmethod
@@ -53,14 +53,14 @@ class KinematicModel:
         try:
             return int(self.model.body(self.prefix + name).id)
         except KeyError:
-            raise HumiError(f"the robot model has no body {name!r}") from None
+            raise InputError(f"the robot model has no body {name!r}") from None
 
     def joint_qpos_adr(self, names) -> np.ndarray:
         """``qpos`` addresses of hinge joints by name."""
         try:
             return np.array([self.model.joint(self.prefix + n).qposadr[0] for n in names])
         except KeyError as exc:
-            raise HumiError(f"the robot model has no joint {exc}") from None
+            raise InputError(f"the robot model has no joint {exc}") from None
 
     @functools.cached_property
     def base_qpos_adr(self) -> int:
@@ -68,7 +68,7 @@ class KinematicModel:
         m = self.model
         free = [j for j in range(m.njnt) if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE]
         if len(free) != 1:
-            raise HumiError(f"the robot model has {len(free)} free joints; expected one")
+            raise InputError(f"the robot model has {len(free)} free joints; expected one")
         return int(m.jnt_qposadr[free[0]])
 
     def qpos(self, joint_adr: np.ndarray, joint_pos: np.ndarray, base_pos: np.ndarray,

@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from humi.errors import HumiError
+from humi.errors import InputError
 from humi.process.telemetry import from_camera_frame
 from humi.synthetic.mp4_track import append_track, gpmd_track, timecode_track
 
@@ -83,7 +83,7 @@ def _stream_entry(stream: SensorStream, first: int, count: int) -> bytes:
     stored = from_camera_frame(stream.data[first:first + count], ORIN)
     quantised = np.round(stored * stream.scale)
     if np.abs(quantised).max(initial=0) > 32767:
-        raise HumiError(f"{stream.fourcc} exceeds the int16 range at scale {stream.scale}")
+        raise InputError(f"{stream.fourcc} exceeds the int16 range at scale {stream.scale}")
     samples = quantised.astype(">i2").tobytes()
     return nest("STRM", [
         klv("STMP", "J", 8, 1, struct.pack(">Q", round(first / stream.rate * 1e6))),
@@ -173,12 +173,12 @@ def _add_user_data(path: Path, box: bytes) -> None:
     while pos + 8 <= len(data):
         size, kind = struct.unpack(">I4s", data[pos:pos + 8])
         if size < 8:
-            raise HumiError(f"{path.name}: unexpected MP4 box layout")
+            raise InputError(f"{path.name}: unexpected MP4 box layout")
         if kind == b"moov":
             moov = pos
         pos += size
     if not moov or moov + struct.unpack(">I", data[moov:moov + 4])[0] != len(data):
-        raise HumiError(f"{path.name}: moov is not the last box; cannot add user data")
+        raise InputError(f"{path.name}: moov is not the last box; cannot add user data")
     pos, end = moov + 8, len(data)
     while pos + 8 <= end:
         size, kind = struct.unpack(">I4s", data[pos:pos + 8])

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
 
-from humi.errors import HumiError
+from humi.errors import InputError
 
 MATRIX = struct.pack(">9I", 0x10000, 0, 0, 0, 0x10000, 0, 0, 0, 0x40000000)
 """The identity transform of tkhd."""
@@ -61,7 +61,7 @@ def top_level_boxes(data: bytes | bytearray) -> list[tuple[bytes, int, int]]:
         elif size == 0:
             size = len(data) - pos
         if size < 8:
-            raise HumiError(f"unexpected MP4 box layout at byte {pos}")
+            raise InputError(f"unexpected MP4 box layout at byte {pos}")
         out.append((kind, pos, size))
         pos += size
     return out
@@ -95,7 +95,7 @@ def timecode_track(timecode: str, rate: Fraction, frames: int) -> Track:
     try:
         h, m, sec, ff = (int(x) for x in timecode.replace(";", ":").split(":"))
     except ValueError:
-        raise HumiError(f"timecode {timecode!r}: use HH:MM:SS:FF") from None
+        raise InputError(f"timecode {timecode!r}: use HH:MM:SS:FF") from None
     per_second = round(rate)
     number = ((h * 60 + m) * 60 + sec) * per_second + ff
     entry = box(b"tmcd", bytes(6), struct.pack(">H", 1), bytes(4),
@@ -108,11 +108,11 @@ def append_track(path: str | Path, track: Track) -> None:
     """Append ``track`` to the MP4 at ``path``, in place (see the module docstring)."""
     path = Path(path)
     if len(track.samples) != len(track.durations) or not track.samples:
-        raise HumiError(f"{path.name}: a track needs one duration per sample")
+        raise InputError(f"{path.name}: a track needs one duration per sample")
     data = bytearray(path.read_bytes())
     boxes = top_level_boxes(data)
     if not boxes or boxes[-1][0] != b"moov":
-        raise HumiError(f"{path.name}: moov is not the last box; cannot add a track")
+        raise InputError(f"{path.name}: moov is not the last box; cannot add a track")
     _, moov_at, moov_size = boxes[-1]
     moov = bytes(data[moov_at:moov_at + moov_size])
     offsets, at = [], moov_at
@@ -122,9 +122,9 @@ def append_track(path: str | Path, track: Track) -> None:
     head = bytearray(data[:moov_at])
     kind, mdat_at, mdat_size = boxes[-2] if len(boxes) > 1 else (b"", 0, 0)
     if kind != b"mdat" or struct.unpack(">I", head[mdat_at:mdat_at + 4])[0] != mdat_size:
-        raise HumiError(f"{path.name}: no 32-bit mdat in front of moov; cannot add a track")
+        raise InputError(f"{path.name}: no 32-bit mdat in front of moov; cannot add a track")
     if mdat_size + at - moov_at >= 2**32:
-        raise HumiError(f"{path.name}: over 4 GB of media data; cannot add a track")
+        raise InputError(f"{path.name}: over 4 GB of media data; cannot add a track")
     # The samples join the video's media data (GoPro's parser reads one mdat).
     struct.pack_into(">I", head, mdat_at, mdat_size + at - moov_at)
     moov = _with_track(moov, offsets, track, path.name)
@@ -135,7 +135,7 @@ def _with_track(moov: bytes, offsets: list[int], track: Track, name: str) -> byt
     children = moov[8:]
     at = children.find(b"mvhd") - 4
     if at < 0:
-        raise HumiError(f"{name}: no mvhd in moov")
+        raise InputError(f"{name}: no mvhd in moov")
     mvhd = bytearray(children[at:at + struct.unpack(">I", children[at:at + 4])[0]])
     version = mvhd[8]
     # timescale and duration follow creation and modification times (4 or 8 bytes each)

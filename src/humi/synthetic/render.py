@@ -23,7 +23,7 @@ import numpy as np
 
 from humi.bundled import umi_file
 from humi.camera import ArucoConfig, FisheyeIntrinsics
-from humi.errors import HumiError
+from humi.errors import InputError
 from humi.geometry import quat_from_euler, quat_to_matrix
 
 
@@ -187,7 +187,7 @@ def render_gripper_video(
     intrinsics = (intrinsics or FisheyeIntrinsics.from_umi_json(
         umi_file("gopro_intrinsics_2_7k.json"))).scaled_to(*resolution)
     if resolution[0] % 2 or resolution[1] % 2:
-        raise HumiError(f"H.264 (yuv420p) needs even frame sizes, got {resolution}")
+        raise InputError(f"H.264 (yuv420p) needs even frame sizes, got {resolution}")
     widths = np.asarray(widths, dtype=float)
     n = len(widths)
     occluded = np.zeros(n, bool) if occluded is None else np.asarray(occluded, bool)

@@ -44,7 +44,7 @@ import numpy as np
 from humi.capture.calibrate import CalibrationConfig, calibrate
 from humi.capture.mocap import BVHSource
 from humi.capture.session import Session, SessionWriter
-from humi.errors import HumiError
+from humi.errors import InputError
 from humi.geometry import (
     angular_velocity,
     interpolate_poses,
@@ -257,7 +257,7 @@ def build_sample_session(out: str | Path, bvh: str | Path,
     config = config or SampleConfig()
     out = Path(out)
     if out.exists():
-        raise HumiError(f"{out}: exists; choose a new path")
+        raise InputError(f"{out}: exists; choose a new path")
     rng = np.random.default_rng(config.seed)
     clip = BVHSource(Path(bvh))
     act = _Performance(clip, config, rng)
@@ -309,7 +309,7 @@ def build_sample_session(out: str | Path, bvh: str | Path,
     wrong = {r.name: r.role for r in added.added
              if truth["recordings"].get(r.name, {}).get("role") != r.role}
     if wrong or len(added.added) != len(truth["recordings"]):
-        raise HumiError(f"the sample's videos were not added as made: {wrong or added.skipped}")
+        raise InputError(f"the sample's videos were not added as made: {wrong or added.skipped}")
     # Calibrated as a user calibrates it: `humi calibrate SESSION --mounts SESSION/mounts.json`
     # (the rig's measured mounts), on the session's own clock.
     mounts = out / "mounts.json"
