@@ -29,7 +29,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
 
     p = deploy_sub.add_parser(
         "lowlevel",
-        help="the robot's 50 Hz controller: ONNX student, safety hold, sim or real G1",
+        help="the robot's 50 Hz controller: ONNX student (or --tracker twist2), safety hold, "
+        "sim or real G1",
         description="Listens on tcp://ADDRESS:PORT (chunks, heartbeats, commands, clock "
         "requests; 127.0.0.1 unless --bind) and publishes the robot state on PORT+1; with "
         "--keys both are CURVE-encrypted and only the listed workstation keys may connect "
@@ -39,7 +40,10 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "student on the latest chunk, send joint targets with the policy's PD gains. Starts "
         "waiting; runs after a resume command with a fresh chunk and heartbeat; a lost "
         "heartbeat (0.2 s), a stale chunk (1 s), a joint-limit excursion or a non-finite "
-        "action holds it (logged with the reason) until the next resume.",
+        "action holds it (logged with the reason) until the next resume. With --tracker "
+        "twist2 the controller is TWIST2's released whole-body tracker (--policy: its ONNX "
+        "release): each chunk becomes a whole-body reference through the streaming IK, and the "
+        "tracker stands the robot by itself while waiting and in every hold.",
     )
     add_config_arguments(p, LowLevelNodeConfig, skip=("safety",),
                          metavars={"port": "PORT", "bind": "ADDRESS", "keys": "DIR",

@@ -10,23 +10,29 @@ from humi.errors import InputError
 from humi.lowlevel.policy_metadata import read_onnx_metadata
 
 
+def cpu_session(path: Path, threads: int = 1):
+    """An onnxruntime session of ``path`` on the CPU, ``threads`` for the graph's operators
+    and one between them (the robot's 50 Hz loop must not compete for cores); a file it
+    cannot load is an :class:`InputError`."""
+    import onnxruntime as ort
+
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = threads
+    options.inter_op_num_threads = 1
+    try:
+        return ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+    except Exception as exc:  # onnxruntime raises its own exception types
+        raise InputError(f"{path}: onnxruntime cannot load it ({exc})") from None
+
+
 class OnnxPolicy:
     """``actions = policy(observation)`` for one robot, single-threaded (the 50 Hz loop
     must not compete with the rest of the robot computer for cores)."""
 
     def __init__(self, path: str | Path, threads: int = 1) -> None:
-        import onnxruntime as ort
-
         self.path = Path(path)
         self.metadata = read_onnx_metadata(self.path)
-        options = ort.SessionOptions()
-        options.intra_op_num_threads = threads
-        options.inter_op_num_threads = 1
-        try:
-            self.session = ort.InferenceSession(str(self.path), options,
-                                                providers=["CPUExecutionProvider"])
-        except Exception as exc:  # onnxruntime raises its own exception types
-            raise InputError(f"{self.path}: onnxruntime cannot load it ({exc})") from None
+        self.session = cpu_session(self.path, threads)
         inputs = self.session.get_inputs()
         self.input_name = inputs[0].name
         self.obs_dim = int(self.metadata["observation"]["dim"])

@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from humi.errors import ConfigError, InputError, MissingDependencyError
+from humi.errors import ConfigError, InputError
 from humi.geometry import quat_conjugate, quat_rotate, so3_log
 
 _LEGS = (-0.2, 0.0, 0.0, 0.4, -0.2, 0.0)
@@ -264,23 +264,13 @@ class Twist2Policy:
     line, before a motor command exists."""
 
     def __init__(self, path: str | Path, spec: Twist2Spec = TWIST2, threads: int = 1) -> None:
-        try:
-            import onnxruntime as ort
-        except ImportError:
-            raise MissingDependencyError("the TWIST2 tracker needs onnxruntime "
-                                         "(pip install humi)") from None
+        from humi.deploy.onnx_policy import cpu_session
+
         self.path, self.spec = Path(path), spec
         if not self.path.is_file():
             raise InputError(f"{self.path}: no such policy file (TWIST2's release is "
                              "assets/ckpts/twist2_1017_20k.onnx in their repository)")
-        options = ort.SessionOptions()
-        options.intra_op_num_threads = threads
-        options.inter_op_num_threads = 1
-        try:
-            self.session = ort.InferenceSession(str(self.path), options,
-                                                providers=["CPUExecutionProvider"])
-        except Exception as exc:  # onnxruntime raises its own exception types
-            raise InputError(f"{self.path}: onnxruntime cannot load it ({exc})") from None
+        self.session = cpu_session(self.path, threads)
         inputs, outputs = self.session.get_inputs(), self.session.get_outputs()
         shape_in = inputs[0].shape[-1] if len(inputs) == 1 else None
         shape_out = outputs[0].shape[-1] if outputs else None
