@@ -189,7 +189,8 @@ def test_kill_9_of_the_high_level_leaves_the_g1_standing(processed, tmp_path):
     """A real ``humi deploy lowlevel --tracker twist2`` (ZeroMQ, sim) driven by a real
     ``humi deploy highlevel --oracle`` on the sample's first episode; the high level is
     killed with SIGKILL a second into the episode: the node holds within 0.3 s and the G1
-    stands 20 s more (the summary's pelvis never below 0.65 m, no fall)."""
+    stands on (the summary's pelvis never below 0.65 m, no fall). The 20 s after a lost
+    heartbeat are test_every_hold_keeps_the_g1_standing_for_20_s's, in process."""
     require_shared(RELEASE)
     out, result, _ = processed
     motion = out / "motions" / result.kept[0]["motion"]
@@ -213,7 +214,7 @@ def test_kill_9_of_the_high_level_leaves_the_g1_standing(processed, tmp_path):
         hl.send_signal(signal.SIGKILL)
         hl.wait()
         assert wait_for(lambda: '"event": "hold"' in log.read_text(), 5)
-        time.sleep(20.0)
+        time.sleep(6.0)
     finally:
         ll.send_signal(signal.SIGINT)
         stdout, stderr = ll.communicate(timeout=60)
@@ -223,6 +224,6 @@ def test_kill_9_of_the_high_level_leaves_the_g1_standing(processed, tmp_path):
     hold = next(r for r in records if r["event"] == "hold")
     assert hold["reason"] == "heartbeat lost" and 0.0 < hold["t"] - killed_at < 0.3
     after = [r["pelvis"][2] for r in records if r["event"] == "tick" and r["t"] > hold["t"]]
-    assert len(after) > 900 and min(after) > STANDING_M, (len(after), min(after))
+    assert len(after) > 250 and min(after) > STANDING_M, (len(after), min(after))
     summary = json.loads(stdout.strip().splitlines()[-1])
     assert summary["fell"] is False and summary["pelvis_min_m"] > STANDING_M, stderr[-2000:]
