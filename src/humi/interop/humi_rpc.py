@@ -87,14 +87,62 @@ class RpcClient:
         self._socket.close(linger=0)
 
 
+MAX_MESSAGE_BYTES = 65536
+"""The largest request the server reads (theirs are a few hundred bytes)."""
+MAX_DEPTH = 8
+"""The deepest nesting of arrays and objects a request may have (theirs: 2)."""
+PARAM_TYPES: dict[str, dict[str, tuple[type, ...]]] = {
+    "start_recording": {"prompt": (str, type(None))},
+    "delete_last_episode": {"confirm": (bool,)},
+}
+"""The parameters each method takes, and their types (every other method takes none)."""
+
+
+def _too_deep(obj: object, limit: int) -> bool:
+    """Whether ``obj`` nests arrays and objects deeper than ``limit`` (iteratively)."""
+    stack = [(obj, 1)]
+    while stack:
+        item, depth = stack.pop()
+        if isinstance(item, dict | list):
+            if depth > limit:
+                return True
+            stack.extend((v, depth + 1) for v in (item.values() if isinstance(item, dict)
+                                                   else item))
+    return False
+
+
 def _decode(payload: bytes) -> dict:
+    """One request, checked: at most :data:`MAX_MESSAGE_BYTES`, UTF-8 JSON, an object nested
+    at most :data:`MAX_DEPTH` deep; an :class:`InputError` otherwise."""
+    if len(payload) > MAX_MESSAGE_BYTES:
+        raise InputError(f"a message of {len(payload)} bytes (at most {MAX_MESSAGE_BYTES})")
     try:
         obj = json.loads(payload.decode("utf-8"))
+    except RecursionError:
+        raise InputError(f"nested deeper than {MAX_DEPTH}") from None
     except (UnicodeDecodeError, ValueError) as exc:
         raise InputError(f"not a JSON RPC message ({exc})") from None
     if not isinstance(obj, dict):
         raise InputError("not a JSON RPC message (not an object)")
+    if _too_deep(obj, MAX_DEPTH):
+        raise InputError(f"nested deeper than {MAX_DEPTH}")
     return obj
+
+
+def _check_request(request: dict) -> tuple[str, str, dict]:
+    """``(method, id, params)`` of a decoded request, every field's type checked."""
+    method, rid = request.get("method"), request.get("id")
+    if not isinstance(method, str) or not isinstance(rid, str):
+        raise InputError("id and method must be strings")
+    params = request.get("params") or {}
+    if not isinstance(params, dict):
+        raise InputError("params must be an object")
+    allowed = PARAM_TYPES.get(method, {})
+    for key, value in params.items():
+        if key not in allowed or not isinstance(value, allowed[key]):
+            raise InputError(f"{method} takes no parameter {key!r} of type "
+                             f"{type(value).__name__}")
+    return method, rid, params
 
 
 def pose_rows(result) -> tuple[np.ndarray, np.ndarray] | None:
@@ -286,8 +334,11 @@ class TrackerServer:
                 frames = self._socket.recv_multipart()
                 if len(frames) < 3 or frames[-2] != b"":
                     continue  # not their framing: nothing to answer
-                self._socket.send_multipart([frames[0], b"", json.dumps(
-                    self.handle(frames[-1])).encode()])
+                try:
+                    reply = self.handle(frames[-1])
+                except Exception as exc:  # never die on one message: answer and go on
+                    reply = {"code": "internal_error", "message": f"Handler error: {exc!r}"}
+                self._socket.send_multipart([frames[0], b"", json.dumps(reply).encode()])
                 self.served += 1
         finally:
             self._idle.set()
@@ -296,15 +347,16 @@ class TrackerServer:
         """One request's response (or error), as their server words them."""
         try:
             request = _decode(payload)
-            method, rid = request["method"], request["id"]
-        except (HumiError, KeyError) as exc:
+        except HumiError as exc:
             return {"code": "invalid_params", "message": f"Invalid request payload: {exc}"}
-        params = request.get("params") or {}
-        handler = self.handlers().get(method)
-        if handler is None:
-            return {"code": "unknown_method", "message": f"Unknown method: {method}"}
-        if not isinstance(params, dict):
-            return {"code": "invalid_params", "message": f"Invalid params for {method}"}
+        name = request.get("method")
+        handler = self.handlers().get(name) if isinstance(name, str) else None
+        if handler is None and isinstance(name, str):
+            return {"code": "unknown_method", "message": f"Unknown method: {name}"}
+        try:
+            _, rid, params = _check_request(request)
+        except HumiError as exc:
+            return {"code": "invalid_params", "message": f"Invalid request payload: {exc}"}
         try:
             return {"id": rid, "result": handler(**params)}
         except (TypeError, HumiError, OSError) as exc:
