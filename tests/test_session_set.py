@@ -236,3 +236,45 @@ def test_a_session_failing_later_keeps_its_episodes_in_the_dataset(two_then_thre
     assert [e["session"] for e in result.kept] == ["day1", "day2", "day3"]
     assert any("day2" in n and "stay" in n for n in result.notes)
     assert HighLevelDataset(out / "highlevel.zarr").num_episodes == 3
+
+
+def test_names_read_or_made_are_checked_and_a_run_that_fails_everywhere_changes_nothing(
+        two_then_three, sessions, tmp_path):
+    """Issue 36's rows: a sessions.json naming a session ``../../victim`` is refused before
+    anything is deleted; two sessions whose folders end alike are refused whatever their
+    order; a run in which every session fails exits non-zero and leaves sessions.json and
+    the dataset as they were."""
+    out = tmp_path / "copy"
+    shutil.copytree(two_then_three[0], out)
+    victim = tmp_path / "victim"
+    victim.mkdir()
+    (victim / "keep.txt").write_text("mine")
+    listing = out / "sessions.json"
+    good = listing.read_text()
+    hostile = json.loads(good)
+    hostile["sessions"][0]["name"] = "../../victim"
+    listing.write_text(json.dumps(hostile))
+    code, _, err = run_main("process", str(sessions["day2"]), str(sessions["day3"]), "--out",
+                            str(out), "--remove", "../../victim")
+    assert code == 2 and "is not a session name" in err and (victim / "keep.txt").exists()
+    listing.write_text(good)
+    for a, b in (("x", "y"), ("y", "x")):
+        first, second = tmp_path / a / "lab" / "day1", tmp_path / b / "lab" / "day1"
+        for folder in (first, second):
+            if not folder.exists():
+                shutil.copytree(sessions["day1"], folder)
+        with pytest.raises(HumiError, match="cannot be told apart"):
+            process_sessions([first, second], tmp_path / f"new-{a}", CONFIG)
+    broken = []
+    for name in ("day1", "day2", "day3"):
+        folder = tmp_path / "broken" / name
+        shutil.copytree(sessions[name], folder)
+        meta = json.loads((folder / "session.json").read_text())
+        meta["calibration"] = {}
+        (folder / "session.json").write_text(json.dumps(meta))
+        broken.append(folder)
+    before = listing.read_bytes()
+    with pytest.raises(HumiError, match="every session failed"):
+        process_sessions(broken, out, CONFIG)
+    assert listing.read_bytes() == before
+    assert HighLevelDataset(out / "highlevel.zarr").num_episodes == 3

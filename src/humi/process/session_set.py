@@ -86,15 +86,25 @@ def session_names(paths: list[Path]) -> list[str]:
             raise InputError(f"{paths[i]}: the same session is given twice (as "
                              f"{paths[seen[r]]} too)")
         seen[r] = i
-    names = [r.name for r in resolved]
-    for i, r in enumerate(resolved):
-        if names.count(r.name) > 1:
-            names[i] = f"{r.parent.name}-{r.name}"
+    folders = [r.name for r in resolved]
+    names = [f"{r.parent.name}-{r.name}" if folders.count(r.name) > 1 else r.name
+             for r in resolved]  # every one of equal names, whatever the order
+    for name in names:
+        check_session_name(name, "a session folder's name")
     if len(set(names)) != len(names):
         dup = sorted({n for n in names if names.count(n) > 1})
         raise InputError(f"sessions {dup} cannot be told apart by their folders' names; "
                          "rename one")
     return names
+
+
+def check_session_name(name: object, where: str) -> str:
+    """``name`` as a session's folder under ``DATASET/sessions``: a plain name, no path
+    separator, not ``.`` or ``..``, nothing that could reach outside the dataset."""
+    if (not isinstance(name, str) or not name or name in (".", "..") or "/" in name
+            or "\\" in name or "\0" in name or name != name.strip()):
+        raise InputError(f"{where}: {name!r} is not a session name (a plain folder name)")
+    return name
 
 
 def read_sessions(out: Path) -> list[dict]:
@@ -106,7 +116,11 @@ def read_sessions(out: Path) -> list[dict]:
         data = json.loads(path.read_text())
         check_schema(data.get("schema"), SCHEMA, path, "a dataset's session list",
                      "restore it or use a new --out")
-        return [{"name": str(s["name"]), "path": str(s["path"])} for s in data["sessions"]]
+        sessions = [{"name": check_session_name(s["name"], str(path)), "path": str(s["path"])}
+                    for s in data["sessions"]]
+        if len({s["name"] for s in sessions}) != len(sessions):
+            raise ValueError("a session name stands twice")
+        return sessions
     except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
         raise InputError(f"{path}: unreadable ({exc}); restore it or use a new --out") from None
 
@@ -152,6 +166,12 @@ def process_sessions(paths: list[str | Path], out: str | Path,
     result.notes += _calibration_notes(result.sessions)
     for note in result.notes:
         warn(note)
+    if all(s.error for s in result.sessions):
+        # Every session failed: nothing of this run is recorded as if it had worked (the
+        # dataset, its report and sessions.json stay as they were).
+        result.seconds = _time.perf_counter() - started
+        raise HumiError("every session failed; the dataset is left as it was:\n  "
+                        + "\n  ".join(f"{s.name}: {s.error}" for s in result.sessions))
     merged = [s for s in result.sessions if s.kept]
     if not merged:
         held = _held_episodes(out)
