@@ -771,3 +771,37 @@ def test_their_offline_ik_into_humi_import(processed, peer, robot, tmp_path):
         at = np.stack([np.interp(motion.time, their_time, hand[:, i]) for i in range(3)], 1)
         error = np.linalg.norm(achieved[:, k] - at, axis=1)
         assert np.percentile(error, 95) < 0.005, (side, np.percentile(error, 95))
+
+
+def test_process_updates_only_its_own_dataset(processed, tmp_path):
+    """Issue 36's rows: ``humi process`` into an ordinary folder holding the user's own
+    ``motions/`` and ``report/``, or into another session's dataset, is refused with one line
+    before any work, every file left byte for byte; its own dataset moved together with its
+    session is still its own (the rerun test), and --force is the way to write anyway."""
+    session = tmp_path / "other"
+    shutil.copytree(SAMPLE, session)
+    mine = tmp_path / "mine"
+    (mine / "motions").mkdir(parents=True)
+    (mine / "report").mkdir()
+    (mine / "motions" / "notes.txt").write_text("my notes")
+    (mine / "report" / "index.html").write_text("<p>my page</p>")
+    theirs = tmp_path / "theirs"
+    shutil.copytree(processed[0], theirs)
+
+    def snapshot(folder):
+        return {p.relative_to(folder): p.read_bytes() for p in sorted(folder.rglob("*"))
+                if p.is_file()}
+
+
+    untouched = snapshot(mine)
+    for out, words in ((mine, "not a dataset humi process wrote"),
+                       (theirs, "holds the dataset of")):
+        before = snapshot(out)
+        code, _, err = run_main("process", str(session), "--out", str(out))
+        assert code == 2 and err.count("\n") == 1 and words in err and "--force" in err, err
+        assert snapshot(out) == before
+    # Two sessions into the user's folder: refused the same way.
+    code, _, err = run_main("process", str(session), str(processed[0].parent / "session"),
+                            "--out", str(mine))
+    assert code == 2 and "not a dataset humi process wrote" in err, err
+    assert snapshot(mine) == untouched

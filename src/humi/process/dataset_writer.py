@@ -9,6 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
+from humi.capture.session import Session
+from humi.errors import OutputError
 from humi.io import load_npz
 from humi.keypoints import convention_of
 from humi.process.episode_ik import motion_path
@@ -101,3 +103,55 @@ def swap_in(staging: Path, out: Path) -> None:
         (staging / name).rename(target)
         shutil.rmtree(old, ignore_errors=True)
     shutil.rmtree(staging, ignore_errors=True)
+
+
+def dataset_owner(out: Path) -> dict | None:
+    """The session a ``humi process SESSION`` dataset in ``out`` was made from, by what it
+    stores: ``{"path", "created"}`` from its manifest (``created``: the session's own
+    ``session.json`` stamp, which survives moving both folders), else the path from its
+    zarr's episode sources or its report (a run that kept nothing); None where ``out`` holds
+    no such dataset."""
+    import zarr
+
+    try:
+        manifest = json.loads((out / "cache" / "manifest.json").read_text())
+        if isinstance(manifest, dict) and isinstance(manifest.get("session"), str):
+            return {"path": manifest["session"], "created": manifest.get("session_created")}
+    except (OSError, ValueError):
+        pass
+    try:
+        sources = zarr.open_group(str(out / "highlevel.zarr"), mode="r").attrs.get("sources")
+    except Exception:  # no zarr there, or not one: zarr raises several types
+        sources = None
+    origins = {str(s).rsplit("#", 1)[0] for s in sources or ()}
+    if len(origins) == 1:
+        return {"path": origins.pop(), "created": None}
+    try:
+        report = json.loads((out / "report" / "report.json").read_text())
+    except (OSError, ValueError):
+        return None
+    session = report.get("session") if isinstance(report, dict) else None
+    if isinstance(session, str) and not origins:
+        return {"path": session, "created": None}
+    return None
+
+
+def check_output(session: Session, out: Path, force: bool = False) -> None:
+    """``out`` is this run's to update: missing, empty, or humi's dataset of this very
+    session (:func:`dataset_owner`: the same folder, or one of the same name and
+    ``created`` stamp, moved). A folder of anything else, or the dataset of another session,
+    is refused before any work unless ``force``."""
+    if force or not out.is_dir() or not any(out.iterdir()):
+        return
+    owner = dataset_owner(out)
+    if owner is None:
+        raise OutputError(f"{out}: not empty, and not a dataset humi process wrote (no "
+                          "highlevel.zarr or report of one); choose a new --out, or --force "
+                          "to write into it")
+    here = session.path.resolve()
+    moved = (owner["created"] is not None and owner["created"] == session.meta.get("created")
+             and Path(owner["path"]).name == here.name)
+    if Path(owner["path"]).resolve() != here and not moved:
+        raise OutputError(f"{out}: holds the dataset of {owner['path']}; choose a new --out "
+                          "(or give both sessions: humi process A B --out DIR), or --force "
+                          "to replace it")

@@ -55,7 +55,7 @@ from humi.capture.session import Session, VideoRecording
 from humi.errors import ConfigError, HumiError, InputError, OutputError
 from humi.io import load_npz
 from humi.process.config import ProcessConfig
-from humi.process.dataset_writer import existing_episodes, swap_in, write_outputs
+from humi.process.dataset_writer import check_output, existing_episodes, swap_in, write_outputs
 from humi.process.episode_ik import InlineExecutor, solve_episodes
 from humi.process.episode_plan import (
     EpisodeContext,
@@ -97,8 +97,12 @@ def _check_session(session: Session, config: ProcessConfig) -> list[VideoRecordi
 
 
 def process_session(session_path: str | Path, out: str | Path,
-                    config: ProcessConfig | None = None) -> ProcessResult:
-    """Process one session into ``out`` (see the module docstring)."""
+                    config: ProcessConfig | None = None,
+                    check_owner: bool = True) -> ProcessResult:
+    """Process one session into ``out`` (see the module docstring). ``out`` must be missing,
+    empty or this session's dataset unless ``config.force``
+    (:func:`humi.process.dataset_writer.check_output`; ``check_owner=False``: the caller
+    owns ``out``, as a dataset of several sessions owns its parts)."""
     config = config or ProcessConfig()
     config.check()
     started = _time.perf_counter()
@@ -111,6 +115,8 @@ def process_session(session_path: str | Path, out: str | Path,
     if out.resolve() == session.path.resolve() or session.path.resolve() in out.resolve(
             ).parents:
         raise OutputError(f"{out}: inside the session; write the dataset elsewhere")
+    if check_owner:
+        check_output(session, out, config.force)
     cache = out / "cache"
     cache.mkdir(parents=True, exist_ok=True)
     result = ProcessResult(tracker_calibrated=session.calibration is not None,
@@ -186,6 +192,8 @@ def _run_episodes(session: Session, out: Path, config: ProcessConfig, result: Pr
         return
     swap_in(staging, out)
     manifest.write_text(json.dumps({"schema": DATASET_SCHEMA, "key": run_key,
+                                    "session": str(session.path),
+                                    "session_created": session.meta.get("created"),
                                     "kept": result.kept,
                                     "rejected": result.rejected,
                                     "gripper_calibrations": result.gripper_calibrations})

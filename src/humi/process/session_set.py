@@ -130,7 +130,7 @@ def process_sessions(paths: list[str | Path], out: str | Path,
                      echo=print) -> SessionSetResult:
     """Process each session into ``DATASET/sessions/<name>`` and merge (module docstring);
     ``echo`` gets one line per session as it finishes."""
-    from humi.process.dataset_writer import swap_in
+    from humi.process.dataset_writer import dataset_owner, swap_in
     from humi.process.pipeline import process_session
 
     config = config or ProcessConfig()
@@ -142,11 +142,17 @@ def process_sessions(paths: list[str | Path], out: str | Path,
     previous = read_sessions(out)
     result = SessionSetResult()
     result.removed = _check_membership(out, previous, names, remove)
+    if (not config.force and out.is_dir() and any(out.iterdir()) and not previous
+            and dataset_owner(out) is None):
+        raise OutputError(f"{out}: not empty, and not a dataset humi process wrote (no "
+                          "sessions.json, highlevel.zarr or report of one); choose a new "
+                          "--out, or --force to write into it")
     _adopt_single_session_dataset(out, paths, names)
     for name, path in zip(names, paths, strict=True):
         outcome = SessionOutcome(name, str(path))
         try:
-            outcome.result = process_session(path, out / "sessions" / name, config)
+            outcome.result = process_session(path, out / "sessions" / name, config,
+                                             check_owner=False)
             if not outcome.result.kept:
                 outcome.error = "no episode was kept: " + "; ".join(
                     f"episode {e['episode']}: {e['reason']}"
