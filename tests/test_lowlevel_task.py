@@ -203,6 +203,9 @@ def test_evaluation_of_a_student_checkpoint(lowlevel_chain):
     (["--gpus", "2"], "--gpus 2: only 0 CUDA devices here; rsl-rl's multi-process training "
                       "runs on NCCL"),
     (["--hosts", "node1,node2"], "--gpus 1 on each of --hosts node1,node2: only 0 CUDA"),
+    (["--hosts", "gpu7"], "--gpus 1 on each of --hosts gpu7: only 0 CUDA"),
+    (["--hosts", ",".join(f"n{i}" for i in range(10_000))],
+     "--hosts n0,n1,n2,n3,n4,n5,n6,n7,... (10000 hosts): only 0 CUDA"),
     (["--hosts", "node1,,node2"], "--hosts: must be HOST[,HOST...]: 'node1,,node2'"),
     (["--hosts", "node1, my host"], "--hosts: must be HOST[,HOST...]"),
 ])
@@ -218,8 +221,35 @@ def test_multi_process_training_without_gpus_is_a_clear_error(argv, says, tmp_pa
     code, _, err = run_main("train", "lowlevel", "--motions", tmp_path / "motions", "--out",
                             tmp_path / "run", *argv)
     assert code == 2 and says in err.strip().splitlines()[-1], err  # one line says why
-    assert "Traceback" not in err
+    assert "Traceback" not in err and len(err) < 2000
     assert not (tmp_path / "run").exists()
+
+
+def test_several_motion_folders_never_touch_a_motion_file(processed, tmp_path):
+    """Issue 36: --motions D/motions B --out D --resume refused with D's motion files intact
+    (the resume check runs before the links are made, and the links never go into a folder
+    that is read or holds motion files of its own)."""
+    import shutil
+
+    from humi.datasets import MotionLibrary
+    from humi.errors import InputError
+
+    d, b = tmp_path / "D", tmp_path / "B"
+    (d / "motions").mkdir(parents=True)
+    b.mkdir()
+    source = sorted((processed[0] / "motions").glob("*.npz"))[0]
+    shutil.copy(source, d / "motions" / "episode_0001.npz")
+    shutil.copy(source, b / "walk.npz")
+    before = (d / "motions" / "episode_0001.npz").read_bytes()
+    code, _, err = run_main("train", "lowlevel", "--motions", d / "motions", b, "--out", d,
+                            "--resume")
+    assert code == 2 and "--resume: no checkpoint" in err, err
+    assert (d / "motions" / "episode_0001.npz").read_bytes() == before
+    assert not [p for p in (d / "motions").iterdir() if p.is_symlink()]
+    library = MotionLibrary([d / "motions", b])
+    with pytest.raises(InputError, match="one of the motion folders read"):
+        library.link_into(d / "motions")
+    assert (d / "motions" / "episode_0001.npz").read_bytes() == before
 
 
 def test_mjlab_finds_the_task_through_its_entry_point():

@@ -258,9 +258,16 @@ class MotionLibrary:
         """One folder of links to every file, in the library's order (``NNNNN_<folder>_<name>``:
         names from different folders never collide), for what takes one motion folder."""
         folder = Path(folder)
+        if folder.resolve() in {f.parent.resolve() for f in self.files}:
+            raise InputError(f"{folder}: it is one of the motion folders read; the links to "
+                             "them go in a folder of their own (choose another --out)")
+        real = [f for f in folder.glob("*.npz") if not f.is_symlink()] if folder.is_dir() else []
+        if real:
+            raise InputError(f"{folder}: holds motion files of its own ({real[0].name}, ...); "
+                             "the links go in a folder of their own (choose another --out)")
         folder.mkdir(parents=True, exist_ok=True)
         for old in folder.glob("*.npz"):
-            old.unlink()
+            old.unlink()  # links only: an earlier run's
         for i, f in enumerate(self.files):
             (folder / f"{i:05d}_{f.parent.parent.name}_{f.stem}.npz").symlink_to(f.resolve())
         return folder

@@ -29,10 +29,39 @@ def train_lowlevel(config: LowLevelTrainConfig) -> Path:
     """Train the teacher; returns the last checkpoint."""
     from dataclasses import replace
 
+    # Every check that can refuse runs before the first change on disk (the motion links).
+    launch = _launched(config)
+    if launch:
+        _check_devices(config)
+    _check_resume(config)
     config = replace(config, motions=(config.motion_source(),))  # several folders: one
-    if config.gpus > 1 or len(config.hosts) > 1:
-        return _launch_multi_gpu(config)
-    return _train_one(config)
+    return _launch_multi_gpu(config) if launch else _train_one(config)
+
+
+MAX_HOSTS_SHOWN = 8
+"""A refusal names at most this many of the hosts it was given."""
+
+
+def _launched(config: LowLevelTrainConfig) -> bool:
+    """Workers are launched (torchrunx) for several GPUs or any host but this machine."""
+    return config.gpus > 1 or tuple(config.hosts) != ("localhost",)
+
+
+def _check_devices(config: LowLevelTrainConfig) -> None:
+    found = torch.cuda.device_count()
+    if found < config.gpus or found == 0:
+        hosts = list(config.hosts)
+        shown = ",".join(hosts[:MAX_HOSTS_SHOWN]) + (
+            f",... ({len(hosts)} hosts)" if len(hosts) > MAX_HOSTS_SHOWN else "")
+        where = f" on each of --hosts {shown}" if hosts != ["localhost"] else ""
+        raise MissingDependencyError(
+            f"--gpus {config.gpus}{where}: only {found} CUDA devices here; rsl-rl's "
+            "multi-process training runs on NCCL, so every worker needs a CUDA GPU")
+
+
+def _check_resume(config: LowLevelTrainConfig) -> None:
+    if config.resume and latest_checkpoint(Path(config.out)) is None:
+        raise ConfigError(f"--resume: no checkpoint in {config.out}")
 
 
 def _launch_multi_gpu(config: LowLevelTrainConfig) -> Path:
@@ -44,13 +73,6 @@ def _launch_multi_gpu(config: LowLevelTrainConfig) -> Path:
 
     import torchrunx
 
-    found = torch.cuda.device_count()
-    if found < config.gpus:
-        where = (f" on each of --hosts {','.join(config.hosts)}" if len(config.hosts) > 1
-                 else "")
-        raise MissingDependencyError(
-            f"--gpus {config.gpus}{where}: only {found} CUDA devices here; rsl-rl's "
-            "multi-process training runs on NCCL, so every worker needs a CUDA GPU")
     os.environ.setdefault("TORCHRUNX_LOG_DIR", str(Path(config.out) / "torchrunx"))
     torchrunx.Launcher(hostnames=list(config.hosts), workers_per_host=config.gpus, backend=None,
                        copy_env_vars=(*torchrunx.DEFAULT_ENV_VARS_FOR_COPY, "MUJOCO*")
