@@ -69,6 +69,7 @@ def test_the_session_checks_its_calibration_once_and_calibrate_replaces_a_damage
     good = json.loads(meta_path.read_text())
     assert good["calibration"]["schema"] == "humi.calibration/1"
     for field, value, words in (("pelvis_height_scale", -1.0, "pelvis_height_scale must be"),
+                                ("floor_height", True, "floor_height must be a number"),
                                 ("standing_window", [3.0, 1.0], "standing_window"),
                                 ("offsets", {"pelvis": [[0, 0, 0], [1, 0, 0, 0]]}, "offsets"),
                                 ("schema", "humi.calibration/9", "schema")):
@@ -83,7 +84,13 @@ def test_the_session_checks_its_calibration_once_and_calibrate_replaces_a_damage
         0.95, abs=0.005)
     mounts = tmp_path / "mounts.json"
     for text, words in (('{"waist_to_pelvis": [0, 0]}', "not 3 finite numbers"),
-                        ('{"hips": 1}', r"not \['hips'\]"), ("{", "cannot read the mounts")):
+                        ('{"hips": 1}', r"not \['hips'\]"), ("{", "cannot read the mounts"),
+                        # Issue 36's rows: types and plausible bounds.
+                        ('{"gripper_tcp_in_tracker": [1, 2]}', "not list"),
+                        ('{"gripper_tcp_in_tracker": {"left_gripper": [[100, 0, 0], '
+                         '[1, 0, 0, 0]]}}', "100 m is not a plausible mount"),
+                        ('{"waist_to_pelvis": [50, 0, 0]}', "50 m is not a plausible mount"),
+                        ('{"foot_tracker_height": true}', "not 1 numbers")):
         mounts.write_text(text)
         with pytest.raises(InputError, match=words):
             CalibrationConfig().with_mounts(mounts)

@@ -68,7 +68,8 @@ class CalibrationConfig:
         --mounts``): any of ``foot_tracker_height`` (m), ``waist_to_pelvis`` and
         ``foot_to_sole`` (``[x, y, z]``, m, heading frame), ``gripper_tcp_in_tracker`` (per
         gripper role ``[[x, y, z], [w, x, y, z]]``); what the file leaves out keeps its value.
-        Measure them on your rig once and keep the file with it."""
+        Measure them on your rig once and keep the file with it. Each must be plausible for a
+        human body and a hand-held gripper (:data:`MOUNT_BOUNDS`, metres)."""
         path = Path(path)
         try:
             data = json.loads(path.read_text())
@@ -83,18 +84,27 @@ class CalibrationConfig:
         values: dict = {}
         try:
             if "foot_tracker_height" in data:
-                values["foot_tracker_height"] = float(data["foot_tracker_height"])
+                (height,) = _vector([data["foot_tracker_height"]], 1)
+                values["foot_tracker_height"] = _bounded("foot_tracker_height", height)
             for key in ("waist_to_pelvis", "foot_to_sole"):
                 if key in data:
                     values[key] = _vector(data[key], 3)
+                    _bounded(key, float(np.linalg.norm(values[key])))
             if "gripper_tcp_in_tracker" in data:
+                given = data["gripper_tcp_in_tracker"]
+                if not isinstance(given, dict):
+                    raise ValueError("gripper_tcp_in_tracker is {role: [[x, y, z], [w, x, y, "
+                                     f"z]]}}, not {type(given).__name__}")
                 tcp = dict(self.gripper_tcp_in_tracker)
-                for role, (p, q) in data["gripper_tcp_in_tracker"].items():
+                for role, (p, q) in given.items():
                     if role not in tcp:
                         raise ValueError(f"{role!r} is not a gripper role ({list(tcp)})")
                     tcp[role] = (_vector(p, 3), _vector(q, 4))
+                    _bounded("gripper_tcp_in_tracker", float(np.linalg.norm(tcp[role][0])))
+                    if abs(np.linalg.norm(tcp[role][1]) - 1.0) > 1e-3:
+                        raise ValueError(f"{role}: {list(q)} is not a unit quaternion")
                 values["gripper_tcp_in_tracker"] = tcp
-        except (TypeError, ValueError) as exc:
+        except (TypeError, ValueError, AttributeError) as exc:
             raise InputError(f"{path}: bad mounts ({exc})") from None
         return replace(self, **values)
 
@@ -107,7 +117,28 @@ class CalibrationConfig:
                                            in self.gripper_tcp_in_tracker.items()}}
 
 
+MOUNT_BOUNDS: dict[str, float] = {
+    "foot_tracker_height": 0.3,
+    "waist_to_pelvis": 0.5,
+    "foot_to_sole": 0.3,
+    "gripper_tcp_in_tracker": 0.5,
+}
+"""The most each mount may measure, metres: a foot tracker's height above the sole, the
+waist tracker's offset to the pelvis and the foot tracker's to the sole (their lengths), and
+a gripper's TCP from its tracker (a hand-held gripper is under half a metre long)."""
+
+
+def _bounded(key: str, length: float) -> float:
+    if not 0.0 <= length <= MOUNT_BOUNDS[key]:
+        raise ValueError(f"{key}: {length:.3g} m is not a plausible mount (0 to "
+                         f"{MOUNT_BOUNDS[key]} m)")
+    return length
+
+
 def _vector(value: object, n: int) -> tuple[float, ...]:
+    if isinstance(value, str | bytes | dict) or any(
+            isinstance(x, bool) for x in value):  # type: ignore[union-attr]
+        raise ValueError(f"{value!r} is not {n} numbers")
     v = tuple(float(x) for x in value)  # type: ignore[union-attr]
     if len(v) != n or not all(np.isfinite(v)):
         raise ValueError(f"{value!r} is not {n} finite numbers")

@@ -118,8 +118,8 @@ class Calibration:
 
 
 def _number(data: dict, key: str, where: str, lo: float, hi: float) -> float:
-    try:
-        value = float(data[key])
+    try:  # a JSON true is no number (float(True) would read it as 1.0)
+        value = float("nan") if isinstance(data[key], bool) else float(data[key])
     except (TypeError, ValueError):
         value = float("nan")
     if not lo <= value <= hi:
