@@ -248,7 +248,13 @@ def bad_models_and_files(tmp: Path) -> list[Case]:
     calibration = tmp / "c.json"
     calibration.write_text(json.dumps({"gripper_id": 0, "closed_raw": 0.08, "open_raw": 0.03}))
     train = ["train", "highlevel", "--dataset", str(dataset), *TINY_TRAIN]
+    from tests.highlevel_data import write_dataset
+
+    write_dataset(tmp / "empty.zarr", episodes=0, steps=20)
+    empty = ["train", "highlevel", "--dataset", str(tmp / "empty.zarr"), *TINY_TRAIN]
     return [
+        Case([*empty, "--out", str(tmp / "r0"), "--random-init"], ("no episode to train on",),
+             absent=[tmp / "r0"]),
         Case([*train, "--out", str(tmp / "r1"), "--backbone", "no_such_net", "--random-init"],
              ("not a timm model",), absent=[tmp / "r1"]),
         Case([*train, "--out", str(tmp / "r2"), "--backbone", "vit_tiny_patch16_224",

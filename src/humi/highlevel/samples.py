@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from humi.datasets.highlevel import HighLevelDataset, HighLevelDatasets, Window
-from humi.errors import ConfigError
+from humi.errors import ConfigError, InputError
 from humi.highlevel.actions import GRIPPERS, ActionConfig, encode_chunk
 
 MIN_SCALE = 1e-4
@@ -108,6 +108,10 @@ class PolicyDataset:
             raise ConfigError(f"{path}: dataset at {self.data.fps} Hz, the policy expects "
                             f"{config.fps} Hz")
         chosen = episodes if episodes is not None else list(range(self.data.num_episodes))
+        if not chosen:
+            raise InputError(f"{path}: no episode to train on (the dataset holds "
+                             f"{self.data.num_episodes}); process a session with kept "
+                             "episodes first")
         if action_norm is None or proprio_norm is None:
             chunks = np.concatenate([episode_chunks(self.data, e, config) for e in chosen])
             joints = np.concatenate([self.data.episode(e, "joint_pos")[:, LOWER_BODY]

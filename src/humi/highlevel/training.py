@@ -17,6 +17,7 @@ import json
 import math
 import os
 import random
+import shutil
 import sys
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -189,7 +190,6 @@ class _Run:
 def train(config: TrainConfig, progress: bool = True) -> dict:
     """Train; returns a summary (losses per epoch, steps, checkpoint path)."""
     from torch.utils.data import DataLoader
-    from tqdm import tqdm
 
     process = _Process.start(config)
     seed_everything(config.seed + process.rank)
@@ -210,7 +210,25 @@ def train(config: TrainConfig, progress: bool = True) -> dict:
     net = (torch.nn.parallel.DistributedDataParallel(
         run.model, device_ids=[process.device] if process.device.type == "cuda" else None)
         if process.distributed else run.model)
+    fresh = not config.resume and not (out / "config.json").exists()
     writer = _writer(config, out) if process.rank == 0 else None
+    try:
+        return _loop(config, process, run, net, loader, sampler, data, total, writer, progress,
+                     ckpt_path)
+    except HumiError:
+        if fresh and writer is not None and not ckpt_path.exists():
+            # A refusal before the first checkpoint leaves no half-made run behind.
+            writer.close()
+            (out / "config.json").unlink(missing_ok=True)
+            shutil.rmtree(out / "tensorboard", ignore_errors=True)
+        raise
+
+
+def _loop(config: TrainConfig, process: _Process, run: _Run, net: torch.nn.Module, loader,
+          sampler, data: _Data, total: int, writer, progress: bool, ckpt_path: Path) -> dict:
+    """The epochs, checkpoints and the summary of :func:`train`."""
+    from tqdm import tqdm
+
     losses: list[float] = []
     bar = tqdm(total=total, initial=run.step, desc="train highlevel", unit="step",
                disable=not progress or process.rank != 0)
