@@ -301,3 +301,15 @@ def test_implausible_recordings_are_skipped_saying_why(robot, tmp_path):
                                 "--json").stdout)
     assert len(report["motions"]) == 1
     assert far.name in report["skipped"][0] and "implausible span" in report["skipped"][0]
+
+
+def test_export_lerobot_openhlm_layout_refuses_keypoints():
+    """Issue 36: --layout openhlm fixes the state and actions, so --keypoints is refused
+    rather than ignored; without it the humi layout keeps its default interface."""
+    from humi.errors import ConfigError
+    from humi.interop.config import LeRobotExportConfig
+
+    with pytest.raises(ConfigError, match="--keypoints ee with --layout openhlm"):
+        LeRobotExportConfig(layout="openhlm", keypoints="ee")
+    assert LeRobotExportConfig().interface == "ee_pelvis"
+    assert LeRobotExportConfig(keypoints="ee").interface == "ee"

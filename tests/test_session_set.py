@@ -265,6 +265,12 @@ def test_names_read_or_made_are_checked_and_a_run_that_fails_everywhere_changes_
                 shutil.copytree(sessions["day1"], folder)
         with pytest.raises(HumiError, match="cannot be told apart"):
             process_sessions([first, second], tmp_path / f"new-{a}", CONFIG)
+    # A file, or a path that does not exist, is no session: refused, nothing recorded.
+    (tmp_path / "notes.txt").write_text("x")
+    for nothing in (tmp_path / "notes.txt", tmp_path / "missing"):
+        with pytest.raises(HumiError, match="not a session"):
+            process_sessions([sessions["day1"], nothing], out, CONFIG)
+        assert listing.read_bytes() == good.encode()
     broken = []
     for name in ("day1", "day2", "day3"):
         folder = tmp_path / "broken" / name

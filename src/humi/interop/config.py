@@ -35,9 +35,9 @@ class OpenHLMExportConfig:
 class LeRobotExportConfig:
     repo_id: str = "humi/dataset"
     """The dataset's repo id, USER/NAME, recorded in it; nothing is pushed."""
-    keypoints: InterfaceName = "ee_pelvis"
-    """Which keypoints the action holds (ee_pelvis: the paper's interface, pelvis and
-    grippers); the humi layout's."""
+    keypoints: InterfaceName | None = None
+    """Which keypoints the action holds, for the humi layout (default ee_pelvis: the paper's
+    interface, pelvis and grippers); the openhlm layout's actions are fixed by theirs."""
     layout: Literal["humi", "openhlm"] = "humi"
     """humi: humi's features at the dataset's rate (docs/formats.md); openhlm: the public
     HuMI pipeline's openpi features (34-D state and actions, 30 fps), as their
@@ -46,6 +46,15 @@ class LeRobotExportConfig:
     def __post_init__(self) -> None:
         if "/" not in self.repo_id.strip("/"):
             raise ConfigError(f"--repo-id {self.repo_id!r}: use USER/NAME")
+        if self.layout == "openhlm" and self.keypoints is not None:
+            raise ConfigError(f"--keypoints {self.keypoints} with --layout openhlm: their "
+                              "layout's state and actions are fixed (34 numbers); leave "
+                              "--keypoints out, or use --layout humi")
+
+    @property
+    def interface(self) -> InterfaceName:
+        """The humi layout's keypoints."""
+        return self.keypoints or "ee_pelvis"
 
 
 @dataclass

@@ -82,7 +82,7 @@ def export_lerobot(dataset: str | Path, out: str | Path,
     if config.layout == "openhlm":
         fps, spec, episodes = _openhlm_plan(Path(dataset))
     elif config.layout == "humi":
-        fps, spec, episodes = _humi_plan(Path(dataset), config.keypoints)
+        fps, spec, episodes = _humi_plan(Path(dataset), config.interface)
     else:
         raise UnknownNameError("layout", config.layout, ("humi", "openhlm"))
     out = Path(out)
@@ -113,7 +113,7 @@ def export_lerobot(dataset: str | Path, out: str | Path,
         out.rmdir()
     partial.rename(out)
     return {"out": str(out), "repo_id": config.repo_id, "fps": fps, "layout": config.layout,
-            "interface": config.keypoints if config.layout == "humi" else None,
+            "interface": config.interface if config.layout == "humi" else None,
             "episodes": written}
 
 

@@ -138,6 +138,10 @@ def process_sessions(paths: list[str | Path], out: str | Path,
     started = _time.perf_counter()
     out = Path(out)
     paths = [Path(p) for p in paths]
+    for path in paths:  # nothing that is no session is ever recorded as one
+        if not (path / "session.json").is_file():
+            raise InputError(f"{path}: not a session (no session.json there); give session "
+                             "folders (humi record, humi import or humi make-sample write them)")
     names = session_names(paths)
     previous = read_sessions(out)
     result = SessionSetResult()
