@@ -14,7 +14,7 @@ from humi.highlevel.config import (
     PolicyConfig,
     TrainConfig,
 )
-from humi.robot import INTERFACES
+from humi.robot import DEFAULT_INTERFACE, INTERFACES
 
 
 def add_train(sub: argparse._SubParsersAction) -> None:
@@ -38,7 +38,7 @@ def add_train(sub: argparse._SubParsersAction) -> None:
         required=("dataset",))
     add_config_arguments(p, PolicyConfig, skip=POLICY_SHAPE_FIELDS, metavars={
         "backbone_weights": "FILE|cache", "backbone_kwargs": "JSON", "down_dims": "A,B,C"})
-    p.add_argument("--interface", choices=sorted(INTERFACES), default="ee_pelvis",
+    p.add_argument("--interface", choices=sorted(INTERFACES), default=DEFAULT_INTERFACE,
                    help="keypoints the policy commands (default ee_pelvis: grippers + pelvis)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_run_train)

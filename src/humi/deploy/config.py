@@ -14,7 +14,7 @@ from typing import Literal
 
 from humi.errors import ConfigError, HumiError
 from humi.parsers import finite_float, port_number, positive_float
-from humi.robot.keypoints import InterfaceName
+from humi.robot.keypoints import DEFAULT_INTERFACE, InterfaceName
 
 __all__ = ["DEFAULT_PORT", "BackendName", "HierarchyEvalConfig", "HighLevelNodeConfig",
            "LowLevelNodeConfig", "RobotCalibrationConfig", "SafetyConfig", "mount_text",
@@ -152,7 +152,7 @@ class HighLevelNodeConfig:
     cameras: str = "0,1"
     """UVC device indices of the left and right gripper cameras, or `sim`: the simulated
     robot's wrist cameras (rendered here from its state; needs OpenGL)."""
-    interface: InterfaceName = "ee_pelvis"
+    interface: InterfaceName = DEFAULT_INTERFACE
     """oracle: the keypoints its chunks carry."""
     reference: Reference = "target"
     """What each chunk is referenced to."""

@@ -32,7 +32,7 @@ import numpy as np
 from humi.errors import ConfigError, InputError
 from humi.geometry import matrix_to_quat, quat_to_matrix
 from humi.robot import BLIND_KEYPOINTS as BLIND
-from humi.robot import INTERFACES, KEYPOINT_NAMES
+from humi.robot import DEFAULT_INTERFACE, INTERFACES, KEYPOINT_NAMES
 from humi.robot import SIGHTED_KEYPOINTS as GRIPPERS
 
 __all__ = ["INTERFACES", "ActionConfig", "Chunk", "ChunkReference"]
@@ -40,7 +40,7 @@ __all__ = ["INTERFACES", "ActionConfig", "Chunk", "ChunkReference"]
 
 @dataclass(frozen=True)
 class ActionConfig:
-    keypoints: tuple[str, ...] = INTERFACES["ee_pelvis"]
+    keypoints: tuple[str, ...] = INTERFACES[DEFAULT_INTERFACE]
     horizon: int = 48
     fps: float = 20.0
 

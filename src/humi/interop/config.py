@@ -12,7 +12,7 @@ from typing import Literal
 
 from humi.errors import ConfigError
 from humi.parsers import nonnegative_float, positive_float, rate_hz, tcp_port, unit_fraction
-from humi.robot.keypoints import InterfaceName
+from humi.robot.keypoints import DEFAULT_INTERFACE, InterfaceName
 
 __all__ = ["RPC_PORT", "LeRobotExportConfig", "OpenHLMExportConfig", "TrackerServerConfig"]
 
@@ -54,7 +54,7 @@ class LeRobotExportConfig:
     @property
     def interface(self) -> InterfaceName:
         """The humi layout's keypoints."""
-        return self.keypoints or "ee_pelvis"
+        return self.keypoints or DEFAULT_INTERFACE
 
 
 @dataclass

@@ -24,6 +24,7 @@ from humi.lowlevel.metrics import ee_state
 from humi.lowlevel.schedules import Curriculum, iteration
 from humi.lowlevel.student import StudentObservationConfig
 from humi.lowlevel.student_torch import keypoint_command
+from humi.robot.keypoints import DEFAULT_INTERFACE
 
 if TYPE_CHECKING:
     from mjlab.envs import ManagerBasedRlEnv
@@ -101,7 +102,7 @@ def keypoint_poses(env: ManagerBasedRlEnv, interface: str, command_name: str = "
                         off_p, off_q)
 
 
-def student_keypoint_command(env: ManagerBasedRlEnv, interface: str = "ee_pelvis",
+def student_keypoint_command(env: ManagerBasedRlEnv, interface: str = DEFAULT_INTERFACE,
                              waypoints: int = 10, horizon_s: float = 2.0,
                              blind_mode: str = "relative", command_name: str = "motion"
                              ) -> torch.Tensor:

@@ -39,7 +39,12 @@ import numpy as np
 
 from humi.errors import ConfigError, InputError
 from humi.geometry import quat_conjugate, quat_multiply, quat_rotate, quat_to_matrix, so3_log
-from humi.robot.keypoints import INTERFACES, SIGHTED_KEYPOINTS, InterfaceName
+from humi.robot.keypoints import (
+    DEFAULT_INTERFACE,
+    INTERFACES,
+    SIGHTED_KEYPOINTS,
+    InterfaceName,
+)
 
 SIGHTED_DIM = 15
 BLIND_DIM = 6
@@ -51,7 +56,7 @@ STATE_TERMS: tuple[str, ...] = ("joint_pos", "base_lin_vel", "base_ang_vel",
 
 @dataclass(frozen=True)
 class StudentObservationConfig:
-    interface: InterfaceName = "ee_pelvis"
+    interface: InterfaceName = DEFAULT_INTERFACE
     """Which keypoints the command carries: the grippers (ee), with the pelvis (ee_pelvis,
     the paper's), or with the pelvis and feet (ee_pelvis_feet)."""
     history: int = 25

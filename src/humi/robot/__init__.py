@@ -12,6 +12,7 @@ from humi.robot.g1 import (
 )
 from humi.robot.keypoints import (
     BLIND_KEYPOINTS,
+    DEFAULT_INTERFACE,
     INTERFACES,
     KEYPOINT_NAMES,
     SIGHTED_KEYPOINTS,
@@ -29,9 +30,26 @@ from humi.robot.umi_gripper import (
 )
 
 __all__ = [
-    "BLIND_KEYPOINTS", "DEFAULT_GRIPPER_TCP_OFFSET", "GRIPPER_GEAR_RAD_PER_M",
-    "GRIPPER_JOINT_NAMES", "GRIPPER_MAX_WIDTH_M", "INTERFACES", "KEYPOINT_NAMES",
-    "NATURAL_POSTURE", "SIGHTED_KEYPOINTS", "G1Config", "G1Robot", "GripperTransmission",
-    "InterfaceName", "KeypointFrame", "KeypointLink", "KinematicModel", "UmiGripperBody",
-    "add_umi_grippers", "default_robot", "mjlab_g1_xml_path", "umi_gripper_bodies",
+    "BLIND_KEYPOINTS",
+    "DEFAULT_GRIPPER_TCP_OFFSET",
+    "DEFAULT_INTERFACE",
+    "GRIPPER_GEAR_RAD_PER_M",
+    "GRIPPER_JOINT_NAMES",
+    "GRIPPER_MAX_WIDTH_M",
+    "INTERFACES",
+    "KEYPOINT_NAMES",
+    "NATURAL_POSTURE",
+    "SIGHTED_KEYPOINTS",
+    "G1Config",
+    "G1Robot",
+    "GripperTransmission",
+    "InterfaceName",
+    "KeypointFrame",
+    "KeypointLink",
+    "KinematicModel",
+    "UmiGripperBody",
+    "add_umi_grippers",
+    "default_robot",
+    "mjlab_g1_xml_path",
+    "umi_gripper_bodies",
 ]

@@ -8,8 +8,8 @@ from __future__ import annotations
 
 from typing import Literal
 
-__all__ = ["BLIND_KEYPOINTS", "INTERFACES", "KEYPOINT_NAMES", "SIGHTED_KEYPOINTS",
-           "InterfaceName"]
+__all__ = ["BLIND_KEYPOINTS", "DEFAULT_INTERFACE", "INTERFACES", "KEYPOINT_NAMES",
+           "SIGHTED_KEYPOINTS", "InterfaceName"]
 
 KEYPOINT_NAMES: tuple[str, ...] = (
     "pelvis",
@@ -33,3 +33,6 @@ INTERFACES: dict[InterfaceName, tuple[str, ...]] = {
 }
 """The keypoint sets the hierarchy can command (the paper's interfaces); ``ee_pelvis``, the
 grippers and the base, is the paper's default."""
+
+DEFAULT_INTERFACE: InterfaceName = "ee_pelvis"
+"""The paper's interface, the grippers and the base: every stage's default (one place)."""
