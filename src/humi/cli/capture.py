@@ -9,8 +9,9 @@ from pathlib import Path
 
 from humi.cli.config_arguments import add_config_arguments, config_from_args
 from humi.cli.outputs import output_dir
+from humi.cli.sensors import add_camera_utc_offset
 from humi.errors import ConfigError, HumiError, InputError
-from humi.parsers import positive_float, utc_offset
+from humi.parsers import positive_float
 from humi.preview.config import ServeConfig
 
 
@@ -54,10 +55,8 @@ def _add_capture(sub: argparse._SubParsersAction) -> None:
                      help="which gripper id is which hand: umi (gripper 0 left, humi's "
                      "default) or humi-openhlm (gripper 0 right, the public HuMI pipeline's); "
                      "stored in the session")
-    add.add_argument("--camera-utc-offset", default=None, metavar="±HH:MM|ZONE",
-                     type=utc_offset,
-                     help="the GoPro clock's UTC offset, to tell another day's clip from this "
-                     "session's when the camera had no GPS fix")
+    add_camera_utc_offset(add, "to tell another day's clip from this session's when the "
+                          "camera had no GPS fix")
     add.add_argument("--copy", action="store_true",
                      help="copy the files even where a hard link is possible")
     add.set_defaults(func=_run_add_videos)

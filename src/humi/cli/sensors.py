@@ -146,12 +146,15 @@ def _run_sync(args: argparse.Namespace) -> int:
     return 0
 
 
-def add_camera_utc_offset(p: argparse.ArgumentParser) -> None:
+def add_camera_utc_offset(p: argparse.ArgumentParser,
+                          use: str = "to read its timecode as a time; used only to rank sync "
+                          "candidates when the camera had no GPS fix (default: zone unknown, "
+                          "the prior only tells the day)") -> None:
+    """The one ``--camera-utc-offset`` option (checked by :func:`humi.parsers.utc_offset`);
+    ``use``: what the command does with it, for the help."""
     p.add_argument("--camera-utc-offset", default=None, metavar="±HH:MM|ZONE",
-                     type=utc_offset,
-                   help="the GoPro clock's UTC offset (e.g. +01:00 or Europe/Zurich), to read "
-                   "its timecode as a time; used only to rank sync candidates when the camera "
-                   "had no GPS fix (default: zone unknown, the prior only tells the day)")
+                   type=utc_offset,
+                   help=f"the GoPro clock's UTC offset (e.g. +01:00 or Europe/Zurich), {use}")
 
 
 WIDTH_OPTIONS = ("gripper_id", "workers")
