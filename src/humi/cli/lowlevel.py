@@ -11,11 +11,11 @@ from pathlib import Path
 
 from humi.cli.config_arguments import add_config_arguments, config_from_args
 from humi.cli.outputs import add_force, output_dir, output_file
+from humi.deploy.config import Sim2SimConfig
 from humi.lowlevel.config import (
     ExportConfig,
     LowLevelEvalConfig,
     LowLevelTrainConfig,
-    Sim2SimConfig,
     StudentTrainConfig,
 )
 from humi.lowlevel.student import StudentObservationConfig

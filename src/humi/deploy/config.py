@@ -17,8 +17,8 @@ from humi.parsers import finite_float, port_number, positive_float
 from humi.robot.keypoints import DEFAULT_INTERFACE, InterfaceName
 
 __all__ = ["DEFAULT_PORT", "BackendName", "HierarchyEvalConfig", "HighLevelNodeConfig",
-           "LowLevelNodeConfig", "RobotCalibrationConfig", "SafetyConfig", "mount_text",
-           "robot_endpoint"]
+           "LowLevelNodeConfig", "RobotCalibrationConfig", "SafetyConfig", "Sim2SimConfig",
+           "mount_text", "robot_endpoint"]
 
 DEFAULT_PORT = 5555
 """The low-level node's command port; it publishes the robot state on the next one."""
@@ -207,6 +207,27 @@ class HierarchyEvalConfig:
     @property
     def references(self) -> tuple[Reference, ...]:
         return ("target", "executed") if self.reference == "both" else (self.reference,)
+
+
+@dataclass
+class Sim2SimConfig:
+    policy: Path
+    """`humi export lowlevel`'s .onnx, or with --tracker the tracker's released .onnx."""
+    motions: Path
+    """A directory of motion files, or one file."""
+    tracker: Literal["twist2"] | None = None
+    """Run a released whole-body tracker (twist2: TWIST2's) instead of a humi student, on
+    chunks of all five keypoints (needs humi[capture] for the IK)."""
+    max_seconds: float | None = field(default=None, metadata={"parse": positive_float})
+    """Stop each motion after this long, s."""
+    reference: Literal["target", "executed"] = "target"
+    """Chunks relative to the previous chunk's target (the paper) or to the executed pose."""
+    chunk_hz: float = field(default=5.0, metadata={"parse": positive_float})
+    """The oracle high level's chunk rate (the paper: 5 Hz)."""
+    video: Path | None = None
+    """Also write an MP4 (needs an OpenGL backend, e.g. MUJOCO_GL=egl)."""
+    json: bool = False
+    """Print the result as JSON."""
 
 
 @dataclass

@@ -22,9 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from humi.deploy.config import TRACKER_INTERFACE
+from humi.deploy.config import TRACKER_INTERFACE, Sim2SimConfig
 from humi.errors import InputError
-from humi.lowlevel.config import Sim2SimConfig
 from humi.stats import mean_p95
 
 

@@ -9,10 +9,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
 
 from humi.lowlevel.student import StudentObservationConfig
-from humi.parsers import host_list, positive_float, positive_int
+from humi.parsers import host_list, positive_int
 
 
 @dataclass(kw_only=True)
@@ -99,27 +98,6 @@ class LowLevelEvalConfig:
     """Torch device for the simulation and the policy: cpu, cuda, cuda:N or auto."""
     max_steps: int | None = field(default=None, metadata={"parse": positive_int})
     """Stop after this many control steps (default: every motion to its end)."""
-    json: bool = False
-    """Print the result as JSON."""
-
-
-@dataclass
-class Sim2SimConfig:
-    policy: Path
-    """`humi export lowlevel`'s .onnx, or with --tracker the tracker's released .onnx."""
-    motions: Path
-    """A directory of motion files, or one file."""
-    tracker: Literal["twist2"] | None = None
-    """Run a released whole-body tracker (twist2: TWIST2's) instead of a humi student, on
-    chunks of all five keypoints (needs humi[capture] for the IK)."""
-    max_seconds: float | None = field(default=None, metadata={"parse": positive_float})
-    """Stop each motion after this long, s."""
-    reference: Literal["target", "executed"] = "target"
-    """Chunks relative to the previous chunk's target (the paper) or to the executed pose."""
-    chunk_hz: float = field(default=5.0, metadata={"parse": positive_float})
-    """The oracle high level's chunk rate (the paper: 5 Hz)."""
-    video: Path | None = None
-    """Also write an MP4 (needs an OpenGL backend, e.g. MUJOCO_GL=egl)."""
     json: bool = False
     """Print the result as JSON."""
 
