@@ -284,7 +284,8 @@ def test_the_readme_demo_runs_in_an_empty_folder_then_serves_from_its_cache(tmp_
 @pytest.fixture(scope="module")
 def tiny_highlevel(processed, tmp_path_factory):
     """A high-level policy trained for two steps on the processed sample (a tiny randomly
-    initialised ViT: no DINOv2 weights here) and its training summary."""
+    initialised ViT: no DINOv2 weights here) and its training summary. Its tests share an
+    xdist group, so one worker trains it."""
     from humi.highlevel import ActionConfig, PolicyConfig
     from humi.highlevel.training import TrainConfig, train
 
@@ -300,12 +301,14 @@ def tiny_highlevel(processed, tmp_path_factory):
     return run / "checkpoints" / "latest.pt", train(config, progress=False)
 
 
+@pytest.mark.xdist_group("tiny_highlevel")
 def test_the_high_level_policy_trains_on_the_processed_dataset(tiny_highlevel):
     checkpoint, summary = tiny_highlevel
     assert summary["steps"] == 2 and len(summary["val_episodes"]) == 0
     assert checkpoint.exists()
 
 
+@pytest.mark.xdist_group("tiny_highlevel")
 def test_the_learned_hierarchy_runs_closed_loop_in_simulation(processed, tiny_highlevel,
                                                               lowlevel_chain):
     """humi process -> train highlevel -> eval hierarchy --highlevel: the learned policy on
@@ -332,6 +335,7 @@ def test_the_learned_hierarchy_runs_closed_loop_in_simulation(processed, tiny_hi
         assert not ep["success"] and ep["rejected_messages"] > 0
 
 
+@pytest.mark.xdist_group("tiny_highlevel")
 def test_the_learned_high_level_drives_the_released_tracker(processed, tiny_highlevel):
     """The same closed loop with TWIST2's released tracker as the low level (``--tracker
     twist2`` on the policy's own interface, ee_pelvis): the learned chunks reach the node and
@@ -350,6 +354,7 @@ def test_the_learned_high_level_drives_the_released_tracker(processed, tiny_high
         assert ep["chunks_published"] == 5 and ep["fell_at_s"] is None
 
 
+@pytest.mark.xdist_group("tiny_highlevel")
 def test_the_seams_agree_from_process_to_deployment(processed, tiny_highlevel, lowlevel_chain):
     """The contract at each seam, on the real pieces: the policy deployed gets the keypoint
     convention, the camera view and the joint-history spacing it was trained on."""
