@@ -155,7 +155,7 @@ def add_videos(session_path: str | Path, folders: list[str | Path],
     existing = session.recordings
     meta = session.meta
     original = json.loads(json.dumps(meta))
-    layout = _session_layout(session, config)
+    layout = _chosen_layout(session, config)
     meta["gripper_layout"] = layout.to_dict()
     span = session.tracker_span
     result = AddVideosResult()
@@ -191,20 +191,20 @@ def add_videos(session_path: str | Path, folders: list[str | Path],
     return result
 
 
-def _session_layout(session: Session, config: AddVideosConfig) -> GripperLayout:
+def _chosen_layout(session: Session, config: AddVideosConfig) -> GripperLayout:
     """The session's gripper layout: --gripper-layout's preset (refused when recordings were
     added under another), else the one recorded, else UMI's."""
-    from humi.process.gripper_layout import preset
+    from humi.process.gripper_layout import preset, recorded_layout
 
     meta = session.meta
     if config.gripper_layout is not None:
         layout = preset(config.gripper_layout)
-        if "gripper_layout" in meta and GripperLayout.from_dict(
-                meta["gripper_layout"]) != layout and session.recordings:
+        if "gripper_layout" in meta and recorded_layout(session) != layout \
+                and session.recordings:
             raise InputError(f"{session.path}: its recordings were added under another gripper "
                             "layout; make a new session to change it")
         return layout
-    return GripperLayout.from_dict(meta.get("gripper_layout", "umi"))
+    return recorded_layout(session)
 
 
 def _check_clock(chapters: list, span: tuple[float, float] | None,

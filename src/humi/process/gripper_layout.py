@@ -18,8 +18,12 @@ reads the same one.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field, replace
+from typing import TYPE_CHECKING
 
-from humi.errors import InputError, UnknownNameError
+from humi.errors import HumiError, InputError, UnknownNameError
+
+if TYPE_CHECKING:
+    from humi.capture.session import Session
 
 GRIPPER_ROLES = ("left_gripper", "right_gripper")
 
@@ -93,3 +97,12 @@ def preset(name: str) -> GripperLayout:
     if name not in PRESETS:
         raise UnknownNameError("gripper layout", name, sorted(PRESETS))
     return replace(PRESETS[name])
+
+
+def recorded_layout(session: Session) -> GripperLayout:
+    """The gripper layout a session records (``session.json``'s ``gripper_layout``; UMI's
+    when it records none); a bad one is an :class:`InputError` naming the file."""
+    try:
+        return GripperLayout.from_dict(session.meta.get("gripper_layout", "umi"))
+    except HumiError as exc:
+        raise InputError(f"{session.path / 'session.json'}: gripper_layout: {exc}") from None

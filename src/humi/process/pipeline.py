@@ -52,7 +52,7 @@ from multiprocessing import get_context
 from pathlib import Path
 
 from humi.capture.session import Session, VideoRecording
-from humi.errors import ConfigError, HumiError, InputError, OutputError
+from humi.errors import ConfigError, InputError, OutputError
 from humi.io import load_npz
 from humi.process.config import ProcessConfig
 from humi.process.dataset_writer import check_output, existing_episodes, swap_in, write_outputs
@@ -65,18 +65,10 @@ from humi.process.episode_plan import (
     robot_key,
 )
 from humi.process.gripper_calibration import gripper_calibrations
-from humi.process.gripper_layout import GRIPPER_ROLES, GripperLayout
+from humi.process.gripper_layout import GRIPPER_ROLES, GripperLayout, recorded_layout
 from humi.process.recording_step import recording_tasks, run_recordings
 from humi.process.results import DATASET_SCHEMA, SCHEMA, ProcessResult, digest, stream_digest
 from humi.robot import KEYPOINT_NAMES
-
-
-def _session_layout(session: Session) -> GripperLayout:
-    try:
-        return GripperLayout.from_dict(session.meta.get("gripper_layout", "umi"))
-    except HumiError as exc:
-        raise InputError(f"{session.path / 'session.json'}: gripper_layout: {exc}") from None
-
 
 
 def _check_session(session: Session, config: ProcessConfig) -> list[VideoRecording]:
@@ -108,7 +100,7 @@ def process_session(session_path: str | Path, out: str | Path,
     started = _time.perf_counter()
     session = Session.open(session_path)
     recordings = _check_session(session, config)
-    layout = _session_layout(session)
+    layout = recorded_layout(session)
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise OutputError(f"{out}: exists and is not a folder; --out names the dataset folder")
