@@ -176,7 +176,8 @@ def _run_lowlevel(args: argparse.Namespace) -> int:
     summary = {"mode": node.mode, "reason": node.reason, "rejected": node.rejected,
                "policy": str(config.policy), "tracker": config.tracker,
                **stats.posture(), "all": stats.summary(rate),
-               "running": stats.summary(rate, ("run", "hold-stand"))}
+               "running": stats.summary(rate, ("run", "hold-stand")),
+               **(backend.link_stats() if hasattr(backend, "link_stats") else {})}
     if config.json:
         print(json.dumps(summary))
         return 0
@@ -189,6 +190,11 @@ def _run_lowlevel(args: argparse.Namespace) -> int:
         print(f"  pelvis lowest {summary['pelvis_min_m']:.3f} m, last "
               f"{summary['pelvis_last_m']:.3f} m: "
               + ("FELL" if summary["fell"] else "no fall"))
+    if "lowstate_age_p99_ms" in summary:
+        print(f"  rt/lowstate age at each tick: median {summary['lowstate_age_p50_ms']:.1f} "
+              f"ms, p99 {summary['lowstate_age_p99_ms']:.1f} ms, max "
+              f"{summary['lowstate_age_max_ms']:.1f} ms; {summary['lowcmd_sent']} rt/lowcmd "
+              "sent")
     return 0
 
 
@@ -222,25 +228,29 @@ def _sim_backend(config: LowLevelNodeConfig, sim, default_joint_pos):
 
 
 def _unitree_backend(config: LowLevelNodeConfig, joint_names: list[str]):
-    """The real G1 over Unitree's SDK, localised by the pelvis tracker."""
+    """The G1 over DDS (humi.deploy.unitree), localised by the pelvis tracker; or Unitree's
+    MuJoCo simulator (--unitree-sim), localised by its own odometry."""
     import importlib.util
 
-    from humi.deploy.backends import UnitreeBackend
-
-    if config.pelvis_tracker is None:
-        raise ConfigError("--backend unitree needs --pelvis-tracker SERIAL: the student needs "
-                        "the pelvis pose in the world")
-    if importlib.util.find_spec("unitree_sdk2py") is None:
-        raise MissingDependencyError("the unitree backend needs Unitree's SDK: pip install "
+    if importlib.util.find_spec("cyclonedds") is None:
+        raise MissingDependencyError("the unitree backend needs DDS (cyclonedds): pip install "
                                      "'humi[robot]'")
+    from humi.deploy.unitree.backend import UnitreeBackend
+
+    if config.pelvis_tracker is None and not config.unitree_sim:
+        raise ConfigError("--backend unitree needs --pelvis-tracker SERIAL: the controller "
+                          "needs the pelvis pose in the world (--unitree-sim: the "
+                          "simulator's own)")
     localiser = None
     if config.robot_calibration is not None:
         localiser = _localiser(config.robot_calibration)
-    else:
+    elif config.pelvis_tracker is not None:
         print("humi deploy lowlevel: WARNING: no --robot-calibration: the pelvis pose is the "
               "raw tracker's (off by its mount; run humi calibrate robot)", file=sys.stderr)
-    return UnitreeBackend(joint_names, config.network_interface,
-                          _pelvis_pose_source(config.pelvis_tracker), localiser)
+    pose = (_pelvis_pose_source(config.pelvis_tracker) if config.pelvis_tracker is not None
+            else None)
+    return UnitreeBackend(joint_names, config.network_interface, pose, localiser,
+                          simulator=config.unitree_sim, domain_id=config.dds_domain)
 
 
 def _robot_link(config: LowLevelNodeConfig, log):
@@ -395,7 +405,7 @@ def _standing_sim(config: RobotCalibrationConfig, model, joint_names, standing,
 
 def _standing_unitree(config: RobotCalibrationConfig, joint_names):
     """The real G1 (in Unitree's own stand mode) and its pelvis tracker."""
-    from humi.deploy.backends import UnitreeBackend
+    from humi.deploy.unitree.backend import UnitreeBackend
 
     if config.pelvis_tracker is None:
         raise ConfigError("humi calibrate robot --backend unitree needs --pelvis-tracker SERIAL")

@@ -57,7 +57,7 @@ EXTRA_OF_MODULE: dict[str, str] = {
                     "process"),
     **dict.fromkeys(("torch", "rsl_rl", "warp", "tensordict", "timm", "onnx"), "learn"),
     **dict.fromkeys(("lerobot", "datasets"), "lerobot"),
-    "unitree_sdk2py": "robot",
+    "cyclonedds": "robot",
     "openvr": "robot",
 }
 """Which extra of pyproject.toml brings a module that the base (robot) install lacks."""

@@ -116,7 +116,13 @@ class LowLevelNodeConfig:
     log: Path | None = None
     """Write every event and control step here (JSON lines)."""
     network_interface: str = "eth0"
-    """unitree: the interface on the robot's network."""
+    """unitree: the interface on the robot's network (Unitree's simulator: lo)."""
+    unitree_sim: bool = False
+    """unitree: drive Unitree's MuJoCo simulator (unitree_mujoco's simulate_python), not the
+    robot: DDS domain 1, no motion switcher to release, mode_machine 0, and the pelvis from
+    its rt/sportmodestate unless --pelvis-tracker."""
+    dds_domain: int | None = None
+    """unitree: the DDS domain (default: 0 on the robot, 1 for --unitree-sim)."""
     pelvis_tracker: str | None = None
     """unitree: the Vive tracker on the pelvis (global localisation)."""
     robot_calibration: Path | None = None

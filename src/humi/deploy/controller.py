@@ -56,6 +56,9 @@ class RobotState:
     base_quat: np.ndarray
     """(4,) pelvis orientation, wxyz."""
     gripper_width: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    fault: str | None = None
+    """Why this is not a state to act on (the robot's link stale, a non-finite value, the
+    wrong robot), as the backend saw it; the node then holds the last good posture."""
 
     @property
     def projected_gravity(self) -> np.ndarray:

@@ -165,6 +165,7 @@ class LowLevelNode:
         self._hold_from: np.ndarray | None = None
         self._hold_since = 0.0
         self._last_state: RobotState | None = None
+        self._last_good_joint_pos: np.ndarray | None = None
         self.stats = LoopStats()
         self.max_messages_per_tick = 16
         """Messages a bare :meth:`tick` handles first. :meth:`run` handles none there: it
@@ -319,7 +320,12 @@ class LowLevelNode:
     def _hold_targets(self, now: float, state: RobotState) -> tuple[np.ndarray, np.ndarray]:
         c = self.controller
         if self._hold_from is None:
-            self._hold_from = np.clip(state.joint_pos, c.lower, c.upper)
+            # A state not to act on holds the last good posture (the default before any).
+            good = state.fault is None and np.all(np.isfinite(state.joint_pos))
+            last = self._last_good_joint_pos
+            self._hold_from = np.clip(state.joint_pos if good else
+                                      (last if last is not None else c.default_joint_pos),
+                                      c.lower, c.upper)
             self._hold_since = now
         # Waiting (never run yet) keeps the posture; a hold blends to the default stance.
         blend = 0.0 if self.mode == "waiting" else min(
@@ -340,6 +346,10 @@ class LowLevelNode:
         state = self.backend.read(now)
         self._last_state = state
         c = self.controller
+        if state.fault is not None:  # nothing to act on: the last good posture, damped
+            self.hold(now, state.fault, "posture")
+        elif np.all(np.isfinite(state.joint_pos)):
+            self._last_good_joint_pos = state.joint_pos
         if self.mode == "run":
             why = self.fault(now, state)
             if why is None:
