@@ -6,8 +6,8 @@ motors 0-28 (``mode`` 1) with ``q`` the target, ``dq`` and ``tau`` 0, ``kp`` and
 controller's gains, and carries ``mode_machine`` 5 (the G1 29-DoF) and its CRC
 (:mod:`humi.deploy.unitree.crc`); motors 29-34 stay off.
 
-What the state may not be, each one line on stderr and a :attr:`RobotState.fault`, on which
-the node holds the last good posture on PD (damped, blending to the stance; never a jump):
+What the state may not be, each a :attr:`RobotState.fault`, on which the node holds the last
+good posture on PD (damped, blending to the stance; never a jump) and says why in one line:
 
 - older than :attr:`UnitreeBackend.stale_s` (0.1 s: five control periods): the link is down;
 - non-finite anywhere humi reads it;
@@ -189,8 +189,6 @@ class UnitreeBackend:
         else:
             pos, quat, vel = self.localiser(now, *self.pose_source(),
                                             imu_quat=imu if self._fuse_imu else None)
-        if fault is not None:
-            self._say(fault)
         return RobotState(time=now, joint_pos=q, joint_vel=dq, imu_lin_vel=vel,
                           imu_ang_vel=gyro, base_pos=pos, base_quat=quat, fault=fault)
 

@@ -12,8 +12,10 @@ arrival time (``time.monotonic``), which is what a 50 Hz loop wants of a 500 Hz 
 
 from __future__ import annotations
 
+import atexit
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +28,15 @@ _CONFIG = """<?xml version="1.0" encoding="UTF-8" ?>
 
 _participants: dict[int, tuple[str, Any, Any]] = {}
 _lock = threading.Lock()
+_listening: list[Any] = []
+"""Readers with a listener: their listeners are removed at exit, before the interpreter
+finalises (a listener's thread calling into a finalising interpreter hangs the exit)."""
+
+
+@atexit.register
+def _quiet() -> None:
+    for reader in _listening:
+        reader.set_listener(None)
 
 
 def interfaces() -> list[str]:
@@ -61,6 +72,19 @@ def participant(domain_id: int, interface: str):
         return dp
 
 
+def listening_reader(dp, topic_name: str, message_type, on_data: Callable[[Any], None]):
+    """A reader of ``message_type`` on ``topic_name`` that calls ``on_data(reader)`` as
+    samples arrive (in DDS's thread)."""
+    from cyclonedds.core import Listener
+    from cyclonedds.sub import DataReader
+    from cyclonedds.topic import Topic
+
+    reader = DataReader(dp, Topic(dp, topic_name, message_type),
+                        listener=Listener(on_data_available=on_data))
+    _listening.append(reader)
+    return reader
+
+
 def writer(dp, topic_name: str, message_type):
     """A writer of ``message_type`` on ``topic_name``."""
     from cyclonedds.pub import DataWriter
@@ -73,16 +97,11 @@ class LatestReader:
     """The newest sample of a topic and when it arrived (``time.monotonic``)."""
 
     def __init__(self, dp, topic_name: str, message_type) -> None:
-        from cyclonedds.core import Listener
-        from cyclonedds.sub import DataReader
-        from cyclonedds.topic import Topic
-
         self._lock = threading.Lock()
         self.sample: Any = None
         self.arrived: float | None = None
         self.count = 0
-        self._reader = DataReader(dp, Topic(dp, topic_name, message_type),
-                                  listener=Listener(on_data_available=self._on_data))
+        self._reader = listening_reader(dp, topic_name, message_type, self._on_data)
 
     def _on_data(self, reader) -> None:
         from cyclonedds.internal import InvalidSample

@@ -40,12 +40,8 @@ class MotionSwitcher:
         self._writer = channel.writer(dp, f"rt/api/{SERVICE}/request", Request)
         self._replies: dict[int, Response] = {}
         self._cond = threading.Condition()
-        from cyclonedds.core import Listener
-        from cyclonedds.sub import DataReader
-        from cyclonedds.topic import Topic
-
-        self._reader = DataReader(dp, Topic(dp, f"rt/api/{SERVICE}/response", Response),
-                                  listener=Listener(on_data_available=self._on_reply))
+        self._reader = channel.listening_reader(dp, f"rt/api/{SERVICE}/response", Response,
+                                                self._on_reply)
 
     def _on_reply(self, reader) -> None:
         for reply in reader.take(8):
