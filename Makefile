@@ -120,7 +120,9 @@ $(ROBOT_STAMP): pyproject.toml
 TEST_WORKERS ?= 2
 test: $(STAMP) $(PEER_STAMP) $(OPENPI_STAMP) $(TWIST2_STAMP) $(UNITREE_STAMP) $(ROBOT_STAMP)
 	$(BIN)/ruff check src tests bench
-	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadgroup
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadgroup -m "not unitree_sim"
+	@# Unitree's simulator keeps real time only with the machine to itself.
+	$(BIN)/python -m pytest -q -m unitree_sim
 
 lint: $(STAMP)
 	$(BIN)/ruff check src tests bench

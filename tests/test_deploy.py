@@ -404,16 +404,29 @@ def test_oracle_hierarchy_on_the_bundled_sample(lowlevel_chain, tmp_path):
 
 
 def test_unitree_backend_says_what_it_needs(lowlevel_chain):
+    """Each missing piece of the robot side is one line and exit status 2: the pelvis
+    tracker, DDS (without humi[robot]), SteamVR, a network interface this machine lacks, a
+    simulator that is not running."""
     import importlib.util
 
     base = [sys.executable, "-m", "humi.cli", "deploy", "lowlevel", "--policy",
             str(lowlevel_chain["policy"]), "--backend", "unitree"]
-    proc = subprocess.run(base, capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 2 and "--pelvis-tracker" in proc.stderr
-    if importlib.util.find_spec("unitree_sdk2py") is None:
-        proc = subprocess.run([*base, "--pelvis-tracker", "LHR-0"], capture_output=True,
-                              text=True, timeout=300)
-        assert proc.returncode == 2 and "humi[robot]" in proc.stderr
+
+    def error(*extra: str) -> str:
+        proc = subprocess.run([*base, *extra], capture_output=True, text=True, timeout=300)
+        lines = [ln for ln in proc.stderr.splitlines() if ln.startswith("humi: error:")]
+        assert proc.returncode == 2 and len(lines) == 1, proc.stderr[-2000:]
+        return lines[0]
+
+    assert "--pelvis-tracker" in error()
+    if importlib.util.find_spec("cyclonedds") is None:
+        assert "humi[robot]" in error("--pelvis-tracker", "LHR-0")
+        return
+    assert "SteamVR" in error("--pelvis-tracker", "LHR-0")
+    line = error("--unitree-sim", "--network-interface", "nosuch0")
+    assert "'nosuch0' does not exist here" in line and "lo" in line
+    assert "no rt/lowstate in 3 s on lo (DDS domain 17)" in error(
+        "--unitree-sim", "--network-interface", "lo", "--dds-domain", "17")
 
 
 def test_simulated_wrist_cameras_ride_on_the_grippers():

@@ -28,6 +28,10 @@ SIMULATE = UNITREE / "unitree_mujoco" / "simulate_python"
 UNITREE_PYTHON = REPO / ".venv-unitree" / "bin" / "python"
 ROBOT_PYTHON = REPO / ".venv-robot" / "bin" / "python"
 pytestmark = pytest.mark.xdist_group("unitree")
+ALONE = pytest.mark.unitree_sim
+"""Tests of their simulator, which needs the machine to itself to keep real time (a 50 Hz
+controller at 0.7x real time is a 36 Hz one, and the G1 falls): `make test` runs them after
+the rest, in one process."""
 
 
 def _pythons() -> tuple[Path, Path]:
@@ -135,7 +139,9 @@ def test_bad_state_from_the_robot_is_one_line_and_a_fault(tmp_path, case, line):
         return
     assert humi.returncode == 0, humi.stderr[-2000:]
     faults = json.loads((tmp_path / "humi.json").read_text())["faults"]
-    assert faults and all(line in why for _, why in faults)
+    # A loaded machine may also delay a state past 0.1 s: that fault, and no other.
+    assert any(line in why for _, why in faults)
+    assert all(line in why or "no rt/lowstate for" in why for _, why in faults)
     assert faults[0][0] > 0.3  # good until 0.5 s after humi's first command
 
 
@@ -212,6 +218,7 @@ def their_simulator():
     sim.close()
 
 
+@ALONE
 def test_one_named_joint_moves_alone_in_unitrees_simulator(their_simulator, tmp_path):
     """Hanging from the band, every motor held on PD where it was, the left elbow (motor 18)
     commanded 0.6 rad further: it moves there, and no other joint moves."""
@@ -224,6 +231,7 @@ def test_one_named_joint_moves_alone_in_unitrees_simulator(their_simulator, tmp_
     assert np.delete(moved, 18).max() < 0.1, moved
 
 
+@ALONE
 def test_the_g1_stands_in_unitrees_simulator(their_simulator, tmp_path):
     """``humi deploy lowlevel --backend unitree --unitree-sim --tracker twist2`` keeps the G1
     standing for 20 s (their simulator's clock) after the band lets go; their simulator
@@ -237,8 +245,11 @@ def test_the_g1_stands_in_unitrees_simulator(their_simulator, tmp_path):
          "--log", str(tmp_path / "node.jsonl")],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        time.sleep(8.0)  # the node up, standing on its stance in the band
-        assert node.poll() is None, node.stderr.read()[-2000:]
+        # The band lets go as the controller starts (a gantry lowered once the controller
+        # runs): a policy left running on a robot hanging from the band swings its legs, and
+        # Unitree's own velocity policy falls after a release 2 s later as TWIST2's does.
+        while "listening on" not in (line := node.stderr.readline()):
+            assert line, "the node ended before it ran"
         start = their_simulator.ask("release")["released"]
         heights = []
         while (state := their_simulator.ask("state"))["t"] < start + 20.0:
@@ -252,12 +263,98 @@ def test_the_g1_stands_in_unitrees_simulator(their_simulator, tmp_path):
         time.sleep(1.0)
     finally:
         node.send_signal(signal.SIGINT)
-        out, err = node.communicate(timeout=30)
+        try:
+            out, err = node.communicate(timeout=30)
+        except subprocess.TimeoutExpired:
+            node.kill()  # never left commanding their simulator for the next test
+            raise
     summary = json.loads(out.strip().splitlines()[-1])
     assert summary["mode"] == "hold" and "no rt/lowstate for" in summary["reason"]
-    assert err.count("no rt/lowstate for") == 1
+    assert err.count("no rt/lowstate for") == 1, err[-2000:]
     print(f"\n50 Hz loop against their simulator: jitter p99 "
           f"{summary['all']['jitter_p99_ms']:.2f} ms, rt/lowstate age p50 "
           f"{summary['lowstate_age_p50_ms']:.1f} ms, p99 {summary['lowstate_age_p99_ms']:.1f} "
           f"ms; pelvis lowest {min(heights):.3f} m over 20 s", file=sys.stderr)
     assert summary["all"]["jitter_p99_ms"] < 40  # --no-spin, beside their simulator
+
+
+VELOCITY_POLICY = (UNITREE / "unitree_rl_mjlab" / "deploy" / "robots" / "g1" / "config" /
+                   "policy" / "velocity" / "v0")
+
+
+def _humi_sim_walk(stand_s: float, walk_s: float, speed: float) -> dict:
+    """Their policy in humi's SimulatedG1 (HuMI's training scene: grippers and GoPros)."""
+    import contextlib
+
+    from humi.deploy.sim import SimulatedG1
+    from humi.deploy.unitree.velocity_policy import VelocityPolicy, VelocityPolicyFile
+    from humi.robot.g1 import default_robot
+
+    spec = VelocityPolicyFile.load(VELOCITY_POLICY)
+    policy = VelocityPolicy(spec)
+    with contextlib.redirect_stdout(sys.stderr):
+        sim = SimulatedG1(list(default_robot().joint_names), spec.stiffness, spec.damping)
+    assert sim.control_dt == pytest.approx(spec.step_dt)
+    sim.reset(spec.default_joint_pos, np.array([0.0, 0.0, 0.78]), np.array([1.0, 0, 0, 0]))
+    track = []
+    for k in range(round((stand_s + walk_s) / spec.step_dt)):
+        t = k * spec.step_dt
+        state = sim.state()
+        track.append((t, *state.base_pos))
+        sim.step(policy.step(state, [speed if t >= stand_s else 0.0, 0.0, 0.0]))
+    return _walk_summary(np.array(track), stand_s)
+
+
+def _walk_summary(track: np.ndarray, stand_s: float) -> dict:
+    """(t, x, y, z) rows: the lowest pelvis while standing and walking, the drift standing,
+    the forward speed over the walk after its first 2 s."""
+    stand, walk = track[track[:, 0] < stand_s], track[track[:, 0] >= stand_s + 2.0]
+    return {"stand_z_min": float(stand[:, 3].min()),
+            "stand_drift_m": float(np.linalg.norm(stand[-1, 1:3] - stand[0, 1:3])),
+            "walk_z_min": float(walk[:, 3].min()),
+            "speed": float((walk[-1, 1] - walk[0, 1]) / (walk[-1, 0] - walk[0, 0]))}
+
+
+def test_unitrees_velocity_policy_stands_and_walks_in_humis_simulator():
+    """Their mjlab-trained policy, its observation as their deploy code builds it, in humi's
+    simulated G1: it stands 20 s on a zero command and walks forward at 0.5 m/s."""
+    require_shared(VELOCITY_POLICY)
+    out = _humi_sim_walk(20.0, 6.0, 0.5)
+    print(f"\nUnitree's velocity policy in humi's SimulatedG1: {out}", file=sys.stderr)
+    assert out["stand_z_min"] > 0.7 and out["stand_drift_m"] < 0.05
+    assert out["walk_z_min"] > 0.7 and 0.3 < out["speed"] < 0.7
+
+
+@ALONE
+def test_unitrees_velocity_policy_in_their_simulator_through_humi(their_simulator):
+    """The same policy through humi's unitree backend in their simulator: it stands after
+    the band lets go and walks forward; the speeds of the two simulators are reported."""
+    require_shared(VELOCITY_POLICY)
+    driver = subprocess.Popen(
+        [str(REPO / ".venv" / "bin" / "python"), str(PEER_DRIVERS / "humi_velocity_policy.py"),
+         str(VELOCITY_POLICY), "12", "8", "0.5"], stdout=subprocess.PIPE, text=True)
+    assert "ready" in driver.stdout.readline()
+    start = their_simulator.ask("release")["released"]  # as the controller starts
+    track = []
+    walking_at = None
+    import selectors
+
+    sel = selectors.DefaultSelector()
+    sel.register(driver.stdout, selectors.EVENT_READ)
+    while driver.poll() is None:
+        if sel.select(timeout=0) and walking_at is None:
+            line = driver.stdout.readline()
+            if "walking" in line:
+                walking_at = their_simulator.ask("state")["t"]
+        state = their_simulator.ask("state")
+        track.append((state["t"], *state["pelvis"]))
+        time.sleep(0.2)
+    driver.wait(30)
+    summary = json.loads(driver.stdout.read().strip().splitlines()[-1])
+    assert walking_at is not None and summary["faults"] == 0
+    track = np.array([row for row in track if row[0] >= start])
+    theirs = _walk_summary(track, walking_at)
+    print(f"\nUnitree's velocity policy in their simulator through humi: {theirs}",
+          file=sys.stderr)
+    assert theirs["stand_z_min"] > 0.65 and theirs["walk_z_min"] > 0.65
+    assert theirs["speed"] > 0.2

@@ -19,8 +19,8 @@ The node decides at 50 Hz; the motors' PD runs on the robot's drivers, from the 
 command. Unitree's own code publishes at 500 Hz, and Unitree's MuJoCo simulator recomputes
 each motor's PD torque only when a command arrives (its bridge: ``tau + kp (q - q_meas) +
 kd (dq - dq_meas)`` on arrival, held until the next). So the backend re-publishes the newest
-command at :attr:`UnitreeBackend.resend_hz` (200 Hz: the simulator's physics rate) from a
-thread of its own; the targets change only at the node's ticks.
+command at :attr:`UnitreeBackend.resend_hz` (500 Hz, Unitree's rate) from a thread of its
+own; the targets change only at the node's ticks.
 
 The pelvis pose in the world comes from the pelvis tracker (``pose_source``, through its
 calibration); against Unitree's MuJoCo simulator (``simulator=True``) from the simulator's
@@ -70,7 +70,7 @@ class UnitreeBackend:
 
     stale_s = 0.1
     """A state older than this is a fault (s)."""
-    resend_hz = 200.0
+    resend_hz = 500.0
     """The newest command goes out this often (module doc)."""
 
     def __init__(self, joint_names: list[str], network_interface: str,
