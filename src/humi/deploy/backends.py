@@ -24,7 +24,9 @@ class Backend(Protocol):
     joint_names: list[str]
 
     def read(self, now: float) -> RobotState:
-        """The robot's state at ``now`` (the shared clock), in ``joint_names`` order."""
+        """The robot's state at ``now`` (the shared clock), in ``joint_names`` order; one
+        the backend cannot vouch for (stale, non-finite, the wrong robot) carries its
+        ``fault``, and the node holds the last good posture."""
         ...
 
     def send(self, targets: np.ndarray, kp: np.ndarray, kd: np.ndarray) -> None:
