@@ -3,7 +3,10 @@ in Unitree's MuJoCo simulator through humi's unitree backend (tests/test_unitree
 
     python humi_velocity_policy.py POLICY_FOLDER STAND_S WALK_S SPEED
 
-A zero command for STAND_S seconds, then SPEED m/s forward for WALK_S seconds; prints
+First, as Unitree's own deploy code does (its FixStand state), 1 s of PD from where the
+joints are to the policy's default pose, while the G1 hangs from the band; the policy is run
+once on zeros (onnxruntime's first run is slow). Then {"ready": true}, and at once the
+policy: a zero command for STAND_S seconds, then SPEED m/s forward for WALK_S seconds; prints
 {"walking": true} when the command changes and a summary JSON line at the end.
 """
 
@@ -21,6 +24,12 @@ folder, stand_s, walk_s, speed = sys.argv[1], *map(float, sys.argv[2:5])
 spec = VelocityPolicyFile.load(folder)
 policy = VelocityPolicy(spec)
 backend = UnitreeBackend([str(i) for i in range(29)], "lo", simulator=True)
+policy.session.run(None, {policy.input: np.zeros((1, 96), np.float32)})
+q0 = backend.read(0.0).joint_pos
+for k in range(50):  # FixStand: 1 s to the default pose
+    f = (k + 1) / 50
+    backend.send((1 - f) * q0 + f * spec.default_joint_pos, spec.stiffness, spec.damping)
+    time.sleep(spec.step_dt)
 print(json.dumps({"ready": True}), flush=True)
 start = next_tick = time.monotonic()
 walking, faults = False, 0
