@@ -444,3 +444,31 @@ def test_simulated_wrist_cameras_ride_on_the_grippers():
         assert "OpenGL" in str(exc)
     else:
         assert [i.shape for i in images] == [(32, 32, 3)] * 2
+
+
+def test_an_anchored_demonstration_starts_where_the_robot_stands():
+    """``humi deploy highlevel --oracle --anchor``: the episode turned and shifted on the floor
+    so that its first pelvis pose has the robot's floor position and heading; distances,
+    heights and the relative headings are kept."""
+    from humi.deploy.oracle import Demonstration
+    from humi.errors import HumiError
+    from humi.geometry import heading, quat_from_euler
+
+    rng = np.random.default_rng(0)
+    n = 6
+    yaw = quat_from_euler(np.c_[np.zeros((n, 2)), np.linspace(0.3, 0.8, n)], "xyz")
+    demo = Demonstration(np.arange(n) * 0.1, ("pelvis", "left_gripper"),
+                         rng.normal(size=(n, 2, 3)), np.stack([yaw, yaw[::-1]], 1),
+                         np.zeros((n, 2)))
+    moved = demo.anchored([2.0, -1.0, 0.7], quat_from_euler([0.1, 0.0, -1.2], "xyz"))
+    np.testing.assert_allclose(moved.pos[0, 0, :2], [2.0, -1.0])
+    assert heading(moved.quat[0, 0]) == pytest.approx(-1.2)
+    np.testing.assert_allclose(moved.pos[..., 2], demo.pos[..., 2])
+    np.testing.assert_allclose(np.linalg.norm(moved.pos[:, 1] - moved.pos[:, 0], axis=-1),
+                               np.linalg.norm(demo.pos[:, 1] - demo.pos[:, 0], axis=-1))
+    turned = [heading(q) - heading(p) for q, p in zip(moved.quat[:, 1], demo.quat[:, 1],
+                                                      strict=True)]
+    np.testing.assert_allclose(np.unwrap(turned), -1.2 - 0.3, atol=1e-9)
+    with pytest.raises(HumiError, match="pelvis"):
+        Demonstration(demo.time, ("left_gripper", "right_gripper"), demo.pos, demo.quat,
+                      demo.widths).anchored([0, 0, 0], [1.0, 0, 0, 0])

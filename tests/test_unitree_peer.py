@@ -359,3 +359,51 @@ def test_unitrees_velocity_policy_in_their_simulator_through_humi(their_simulato
           file=sys.stderr)
     assert theirs["stand_z_min"] > 0.65 and theirs["walk_z_min"] > 0.65
     assert theirs["speed"] > 0.2
+
+
+@ALONE
+def test_the_oracle_hierarchy_runs_a_sample_episode_in_unitrees_simulator(
+        their_simulator, processed, tmp_path):
+    """``humi deploy highlevel --oracle --anchor`` on the bundled sample's first episode,
+    into ``humi deploy lowlevel --backend unitree --unitree-sim --tracker twist2``: the node
+    runs the whole episode (resumed, never held) and the G1 does not fall in their
+    simulator."""
+    release = require_shared(TWIST2_RELEASE)
+    out, result, _ = processed
+    motion = out / "motions" / result.kept[0]["motion"]
+    humi, log = REPO / ".venv" / "bin" / "humi", tmp_path / "node.jsonl"
+    node = subprocess.Popen(
+        [str(humi), "deploy", "lowlevel", "--backend", "unitree", "--unitree-sim",
+         "--network-interface", "lo", "--tracker", "twist2", "--policy", str(release),
+         "--duration", "120", "--json", "--no-spin", "--port", "5821", "--log", str(log)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    heights = []
+    try:
+        while "listening on" not in (line := node.stderr.readline()):
+            assert line, "the node ended before it ran"
+        their_simulator.ask("release")
+        time.sleep(3.0)  # standing on its stance
+        high = subprocess.Popen(
+            [str(humi), "deploy", "highlevel", "--oracle", str(motion), "--anchor",
+             "--interface", "ee_pelvis_feet", "--robot", "tcp://127.0.0.1:5821"],
+            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        while high.poll() is None:
+            heights.append(their_simulator.ask("state")["pelvis"][2])
+            time.sleep(0.25)
+        assert high.returncode == 0, high.stderr.read()[-2000:]
+    finally:
+        node.send_signal(signal.SIGINT)
+        try:
+            node.communicate(timeout=30)
+        except subprocess.TimeoutExpired:
+            node.kill()
+            raise
+    events = [json.loads(line) for line in log.read_text().splitlines()]
+    resumed = [e for e in events if e.get("event") == "resume"]
+    ran = [e for e in events if e.get("event") == "tick" and e["mode"] == "run"]
+    held = [e for e in events if e.get("event") == "hold"]
+    assert resumed and len(ran) > 50 * (result.kept[0]["seconds"] - 1.0), len(ran)
+    assert all(e["reason"] in ("heartbeat lost", "no chunk") for e in held), held
+    print(f"\nthe oracle hierarchy in their simulator: {len(ran)} ticks run, pelvis lowest "
+          f"{min(heights):.3f} m", file=sys.stderr)
+    assert min(heights) > 0.6, heights

@@ -490,7 +490,8 @@ def _oracle_source(config: HighLevelNodeConfig):
     keypoints = INTERFACES[config.interface]
     demo = Demonstration.from_motion(Motion.load(config.oracle), keypoints, source="targets")
     return OracleSource(OracleChunker(demo, ActionConfig(keypoints=keypoints),
-                                      reference=config.reference), loop=config.loop)
+                                      reference=config.reference), loop=config.loop,
+                        anchor=config.anchor)
 
 
 def _policy_source(config: HighLevelNodeConfig, robot_state):

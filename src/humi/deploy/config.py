@@ -166,6 +166,10 @@ class HighLevelNodeConfig:
     """Chunks per second (the paper: 5)."""
     loop: bool = False
     """oracle: replay the episode again and again (soak tests)."""
+    anchor: bool = False
+    """oracle: replay the episode from where the robot stands: moved on the floor (x, y and
+    heading) so that its first pelvis pose is the robot's at the first chunk (a robot whose
+    world is not the demonstration's, e.g. Unitree's simulator)."""
     duration: float | None = field(default=None, metadata={"parse": positive_float})
     """Stop after this many seconds (default: until Ctrl-C)."""
     log: Path | None = None

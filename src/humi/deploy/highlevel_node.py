@@ -57,13 +57,16 @@ class OracleSource:
     then), referenced like a trained policy's (:class:`humi.deploy.oracle.OracleChunker`)."""
 
     def __init__(self, chunker, kinematics: KeypointKinematics | None = None,
-                 loop: bool = False) -> None:
-        """``loop`` replays the demonstration again and again (for soak tests)."""
+                 loop: bool = False, anchor: bool = False) -> None:
+        """``loop`` replays the demonstration again and again (for soak tests); ``anchor``
+        moves it, at the first chunk, to start where the robot's pelvis is
+        (:meth:`humi.deploy.oracle.Demonstration.anchored`)."""
         self.chunker = chunker
         self.keypoints = chunker.config.keypoints
         self.kinematics = kinematics or KeypointKinematics(self.keypoints)
         self.t_start: float | None = None
         self.loop = loop
+        self.anchor = anchor
 
     def observe(self, state: RobotState) -> None:
         """The demonstration needs no state history."""
@@ -71,6 +74,8 @@ class OracleSource:
     def chunk(self, t: float, state: RobotState) -> Chunk:
         if self.t_start is None:
             self.t_start = t
+            if self.anchor:
+                self.chunker.demo = self.chunker.demo.anchored(state.base_pos, state.base_quat)
         while self.loop and t - self.t_start > self.chunker.demo.duration:
             self.t_start += self.chunker.demo.duration
         pos, quat = self.kinematics.poses(state)

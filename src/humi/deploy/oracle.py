@@ -77,6 +77,28 @@ class Demonstration:
         return cls(motion.time, tuple(keypoints), np.stack(pos, 1), np.stack(quat, 1),
                    np.asarray(widths, float))
 
+    def anchored(self, pelvis_pos: np.ndarray, pelvis_quat: np.ndarray) -> Demonstration:
+        r"""The demonstration moved on the floor so that it starts where a robot stands: a
+        turn about the vertical and a horizontal shift,
+
+        .. math:: p' = R_z(\psi_r - \psi_0)\,(p - c_0) + c_r,\qquad q' = R_z(\psi_r -
+                  \psi_0)\,q,
+
+        with :math:`c_0, \psi_0` the first pelvis pose's floor position and heading and
+        :math:`c_r, \psi_r` the robot's (heights kept: the floor is the floor)."""
+        from humi.geometry import heading, quat_from_euler
+
+        if "pelvis" not in self.keypoints:
+            raise InputError("anchoring a demonstration needs its pelvis keypoint")
+        k = self.keypoints.index("pelvis")
+        turn = quat_from_euler([0.0, 0.0, heading(pelvis_quat) - heading(self.quat[0, k])],
+                               "xyz")
+        start = np.array([*self.pos[0, k, :2], 0.0])
+        to = np.array([*np.asarray(pelvis_pos, float)[:2], 0.0])
+        pos = quat_rotate(turn, (self.pos - start).reshape(-1, 3)).reshape(self.pos.shape) + to
+        quat = quat_multiply(np.broadcast_to(turn, self.quat.shape), self.quat)
+        return Demonstration(self.time, self.keypoints, pos, quat, self.widths)
+
     def sample(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Poses ``(n, K, 3|4)`` and widths ``(n, 2)`` at times ``t``, held at the ends."""
         t = np.clip(np.atleast_1d(np.asarray(t, float)), self.time[0], self.time[-1])
