@@ -19,8 +19,10 @@ The node decides at 50 Hz; the motors' PD runs on the robot's drivers, from the 
 command. Unitree's own code publishes at 500 Hz, and Unitree's MuJoCo simulator recomputes
 each motor's PD torque only when a command arrives (its bridge: ``tau + kp (q - q_meas) +
 kd (dq - dq_meas)`` on arrival, held until the next). So the backend re-publishes the newest
-command at :attr:`UnitreeBackend.resend_hz` (500 Hz, Unitree's rate) from a thread of its
-own; the targets change only at the node's ticks.
+command at :attr:`UnitreeBackend.resend_hz` (500 Hz, Unitree's rate; at 200 Hz the G1 falls in
+their simulator) from a thread of its own, the bytes serialised once per command
+(:class:`~humi.deploy.unitree.channel.Repeater`); the targets change only at the node's
+ticks.
 
 The pelvis pose in the world comes from the pelvis tracker (``pose_source``, through its
 calibration); against Unitree's MuJoCo simulator (``simulator=True``) from the simulator's
@@ -71,7 +73,8 @@ class UnitreeBackend:
     stale_s = 0.1
     """A state older than this is a fault (s)."""
     resend_hz = 500.0
-    """The newest command goes out this often (module doc)."""
+    """The newest command goes out this often to the robot (module doc)."""
+
 
     def __init__(self, joint_names: list[str], network_interface: str,
                  pose_source: PoseSource | None = None, localiser: Localiser | None = None,
@@ -111,7 +114,8 @@ class UnitreeBackend:
         self.commanding = release_motion_mode
         if release_motion_mode and not simulator:
             MotionSwitcher(dp, switcher_timeout_s).release()
-        self._writer = channel.writer(dp, "rt/lowcmd", LowCmd) if release_motion_mode else None
+        self._writer = (channel.Repeater(dp, "rt/lowcmd", LowCmd) if release_motion_mode
+                        else None)
         self._said: set[str] = set()
         self.state_ages: list[float] = []
         """The age of the newest rt/lowstate at each read, s."""
@@ -129,9 +133,8 @@ class UnitreeBackend:
         period = 1.0 / self.resend_hz
         next_at = time.monotonic()
         while not self._stop.is_set():
-            cmd = self._latest
-            if cmd is not None:
-                self._writer.write(cmd)
+            if self._latest is not None:
+                self._writer.write_again()
                 self.published += 1
             next_at += period
             self._stop.wait(max(0.0, next_at - time.monotonic()))
@@ -171,6 +174,12 @@ class UnitreeBackend:
     def read(self, now: float) -> RobotState:
         low, arrived = self._state.latest()
         age = time.monotonic() - arrived
+        if age > self.stale_s:
+            # Samples that arrived while this process held the interpreter (a slow first
+            # policy step) wait in DDS for the listener: let it run before calling it stale.
+            self._state.wait_newer(arrived, 0.005)
+            low, arrived = self._state.latest()
+            age = time.monotonic() - arrived
         self.state_ages.append(age)
         n = G1_MOTORS
         q = np.array([low.motor_state[i].q for i in range(n)], float)

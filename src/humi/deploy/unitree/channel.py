@@ -93,6 +93,41 @@ def writer(dp, topic_name: str, message_type):
     return DataWriter(dp, Topic(dp, topic_name, message_type))
 
 
+class Repeater:
+    """A writer that can publish its last sample again without serialising it again (a
+    command re-published at 500 Hz costs 0.3 ms of Python a time through ``write``)."""
+
+    def __init__(self, dp, topic_name: str, message_type) -> None:
+        self._writer = writer(dp, topic_name, message_type)
+        self._bytes: bytes | None = None
+        self._lock = threading.Lock()
+
+    def write(self, sample) -> None:
+        """Publish ``sample`` and keep its bytes (cyclonedds's own ``write``, its steps)."""
+        from cyclonedds._clayer import ddspy_write
+
+        data = sample.serialize(use_version_2=self._writer._use_version_2)
+        data = data.ljust((len(data) + 3) & ~3, b"\0")
+        with self._lock:
+            self._bytes = data
+            self._publish(ddspy_write, data)
+
+    def write_again(self) -> None:
+        """Publish the last sample's bytes again."""
+        from cyclonedds._clayer import ddspy_write
+
+        with self._lock:
+            if self._bytes is not None:
+                self._publish(ddspy_write, self._bytes)
+
+    def _publish(self, write, data: bytes) -> None:
+        from cyclonedds.core import DDSException
+
+        ret = write(self._writer._ref, data)
+        if ret < 0:
+            raise DDSException(ret, f"while writing on {self._writer}")
+
+
 class LatestReader:
     """The newest sample of a topic and when it arrived (``time.monotonic``)."""
 
@@ -117,6 +152,15 @@ class LatestReader:
         """The newest sample (None before the first) and its arrival time."""
         with self._lock:
             return self.sample, self.arrived
+
+    def wait_newer(self, than: float | None, timeout_s: float) -> bool:
+        """Wait up to ``timeout_s`` for a sample that arrived after ``than``."""
+        deadline = time.monotonic() + timeout_s
+        while self.arrived == than:
+            if time.monotonic() > deadline:
+                return False
+            time.sleep(0.0005)
+        return True
 
     def wait(self, timeout_s: float) -> bool:
         """Wait up to ``timeout_s`` for a first sample."""
