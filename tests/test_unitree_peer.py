@@ -146,7 +146,8 @@ def test_bad_state_from_the_robot_is_one_line_and_a_fault(tmp_path, case, line):
     # A loaded machine may also delay a state past 0.1 s: that fault, and no other.
     assert any(line in why for _, why in faults)
     assert all(line in why or "no rt/lowstate for" in why for _, why in faults)
-    assert faults[0][0] > 0.3  # good until 0.5 s after humi's first command
+    # Good until 0.5 s after humi's first command (a stale state before that is the load).
+    assert next(t for t, why in faults if line in why) > 0.3
 
 
 def test_the_joint_order_is_unitrees():

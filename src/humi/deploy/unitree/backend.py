@@ -80,7 +80,7 @@ class UnitreeBackend:
                  pose_source: PoseSource | None = None, localiser: Localiser | None = None,
                  release_motion_mode: bool = True, simulator: bool = False,
                  domain_id: int | None = None, state_timeout_s: float = 3.0,
-                 switcher_timeout_s: float = 2.0) -> None:
+                 switcher_timeout_s: float = 3.0) -> None:
         """``release_motion_mode=False`` only reads the robot (``humi calibrate robot``,
         while Unitree's own controller keeps it standing); ``send`` is then refused."""
         if len(joint_names) != G1_MOTORS:

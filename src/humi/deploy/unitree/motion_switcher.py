@@ -35,7 +35,9 @@ class NoMotionSwitcherError(InputError):
 class MotionSwitcher:
     """A client of the G1's motion switcher."""
 
-    def __init__(self, dp, timeout_s: float = 2.0) -> None:
+    retry_s = 0.5
+
+    def __init__(self, dp, timeout_s: float = 3.0) -> None:
         self.timeout_s = timeout_s
         self._writer = channel.writer(dp, f"rt/api/{SERVICE}/request", Request)
         self._replies: dict[int, Response] = {}
@@ -51,21 +53,31 @@ class MotionSwitcher:
                     self._cond.notify_all()
 
     def call(self, api_id: int) -> tuple[int, str]:
-        """The answer's status code and data; :class:`NoMotionSwitcherError` without one."""
+        """The answer's status code and data; :class:`NoMotionSwitcherError` without one.
+
+        DDS finds the other side some time after the writer is made, and a request sent
+        before that is lost: the request goes out once the writer has matched a reader, and
+        again every :attr:`retry_s` until an answer comes or the timeout passes (check and
+        release are idempotent)."""
         request = Request(parameter=json.dumps({}))
         call_id = time.monotonic_ns()
         request.header.identity.id, request.header.identity.api_id = call_id, api_id
-        self._writer.write(request)
         deadline = time.monotonic() + self.timeout_s
+        sent_at = None
         with self._cond:
             while call_id not in self._replies:
-                left = deadline - time.monotonic()
+                now = time.monotonic()
+                if (sent_at is None or now - sent_at > self.retry_s) and \
+                        self._writer.get_matched_subscriptions():
+                    self._writer.write(request)
+                    sent_at = now
+                left = deadline - now
                 if left <= 0:
                     raise NoMotionSwitcherError(
                         f"no answer from the G1's motion switcher in {self.timeout_s:g} s "
                         "(is the robot on this network interface and switched on? Against "
                         "Unitree's MuJoCo simulator, which has none, pass --unitree-sim)")
-                self._cond.wait(left)
+                self._cond.wait(min(left, 0.05))
             reply = self._replies.pop(call_id)
         return reply.header.status.code, reply.data
 
